@@ -1,0 +1,1 @@
+"""Subcommands of ``acr``; each module has ``register(subparsers)``."""

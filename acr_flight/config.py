@@ -1,0 +1,251 @@
+"""Typed, validated mission configuration.
+
+Every number the paper (section IV, Table "Environmental setup parameters") or
+design.md section 2 fixes lives in ``mission_configs/paper.yaml`` and is loaded
+into these models. Unknown keys are errors, so a misspelt key never silently
+falls back to a default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+PAPER_CONFIG = Path(__file__).resolve().parent.parent / "mission_configs" / "paper.yaml"
+
+
+class ConfigError(ValueError):
+    """A mission config that cannot be used; the message names the file and the field."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GeoOrigin(_Strict):
+    """Where the map's south-west corner lies on the globe (design.md section 2)."""
+
+    lat_deg: float = Field(37.5, ge=-90, le=90)
+    lon_deg: float = Field(127.0, ge=-180, le=180)
+    alt_m: float = 0.0
+
+
+class MapConfig(_Strict):
+    width_m: float = Field(2400.0, gt=0)
+    height_m: float = Field(2400.0, gt=0)
+    origin: GeoOrigin = GeoOrigin()
+
+
+class FleetConfig(_Strict):
+    num_agents: int = Field(4, ge=1)
+    num_non_agents: int = Field(3, ge=0)
+    cruise_speed_mps: float = Field(5.5556, gt=0)
+    survey_altitude_m: float = Field(50.0, gt=0)
+    altitude_step_m: float = Field(5.0, ge=0)
+    non_agent_distance_m: float = Field(750.0, ge=0)
+    non_agent_resolution_p: int = Field(1080, gt=0)
+    non_agent_failure_prob: float = Field(0.03, ge=0, le=1)
+
+
+class UsersConfig(_Strict):
+    num_users: int = Field(25, ge=1)
+    random_walk_sigma_m: float = Field(0.0, ge=0)
+
+
+class EpisodeConfig(_Strict):
+    step_s: float = Field(60.0, gt=0)
+    num_steps: int = Field(40, ge=1)
+
+
+class ActionsConfig(_Strict):
+    alpha_m: float = Field(333.0, gt=0)
+    beta_m: float = Field(236.0, gt=0)
+
+
+class CameraConfig(_Strict):
+    resolutions_p: tuple[int, ...] = (720, 1080, 2160)
+    base_radius_m: float = Field(500.0, gt=0)
+    base_power_w: float = Field(5.0, ge=0)
+
+    @field_validator("resolutions_p")
+    @classmethod
+    def _sorted_nonempty(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) == 0:
+            raise ValueError("needs at least one resolution")
+        if any(q <= 0 for q in v):
+            raise ValueError("resolutions must be positive")
+        if list(v) != sorted(set(v)):
+            raise ValueError("resolutions must be strictly increasing")
+        return v
+
+
+class EnergyConfig(_Strict):
+    hover_power_w: float = Field(128.89, ge=0)
+    cruise_power_w: float = Field(170.32, ge=0)
+    battery_wh: float = Field(100.0, gt=0)
+    reserve_wh: float = Field(10.0, ge=0)
+
+
+class RewardConfig(_Strict):
+    rho_e1: float = 1.0
+    rho_e2: float = 1.0
+    rho_c: float = 1.0
+    rho_u: float = 3.0
+    overlap_threshold: float = Field(0.5, ge=0, le=1)
+
+
+class ProtocolConfig(_Strict):
+    """The paper's test protocol: fixed user and non-agent positions across episodes."""
+
+    fixed_layout: bool = False
+    layout_seed: int = 2021
+
+
+class LinkFault(_Strict):
+    vehicle: int = Field(ge=0)
+    at_s: float = Field(ge=0)
+
+
+class BatteryFault(_Strict):
+    vehicle: int = Field(ge=0)
+    at_s: float = Field(ge=0)
+    drop_wh: float = Field(gt=0)
+
+
+class SimConfig(_Strict):
+    """Settings of the MAVLink simulator that the MDP itself does not use."""
+
+    gps_noise_sigma_m: float = Field(0.0, ge=0)
+    detection_noise_sigma_m: float = Field(0.0, ge=0)
+    max_accel_mps2: float = Field(3.0, gt=0)
+    max_climb_mps: float = Field(3.0, gt=0)
+    max_yaw_rate_dps: float = Field(90.0, gt=0)
+    ground_station_sysid: int = Field(250, ge=1, le=255)
+    packet_loss_pct: float = Field(0.0, ge=0, le=100)
+    latency_ms: float = Field(0.0, ge=0)
+    link_cuts: tuple[LinkFault, ...] = ()
+    battery_faults: tuple[BatteryFault, ...] = ()
+
+
+class MissionConfig(_Strict):
+    map: MapConfig = MapConfig()
+    fleet: FleetConfig = FleetConfig()
+    users: UsersConfig = UsersConfig()
+    episode: EpisodeConfig = EpisodeConfig()
+    actions: ActionsConfig = ActionsConfig()
+    camera: CameraConfig = CameraConfig()
+    energy: EnergyConfig = EnergyConfig()
+    reward: RewardConfig = RewardConfig()
+    protocol: ProtocolConfig = ProtocolConfig()
+    sim: SimConfig = SimConfig()
+
+    @model_validator(mode="after")
+    def _map_holds_a_move(self) -> "MissionConfig":
+        move = max(self.actions.alpha_m, self.actions.beta_m)
+        if min(self.map.width_m, self.map.height_m) < move:
+            raise ValueError(
+                f"map.width_m/height_m ({self.map.width_m} x {self.map.height_m} m) is smaller "
+                f"than one move ({move} m)"
+            )
+        if 2 * self.camera.base_radius_m >= min(self.map.width_m, self.map.height_m):
+            raise ValueError(
+                f"camera.base_radius_m ({self.camera.base_radius_m} m) must be under half the "
+                f"map's shorter side ({min(self.map.width_m, self.map.height_m)} m)"
+            )
+        return self
+
+    # Derived quantities, named as in the paper.
+
+    @property
+    def coverage_radius_m(self) -> tuple[float, ...]:
+        """R(q) = R_0 * sqrt(q_0 / q): coverage area inversely proportional to q (design.md)."""
+        q0 = self.camera.resolutions_p[0]
+        return tuple(self.camera.base_radius_m * math.sqrt(q0 / q) for q in self.camera.resolutions_p)
+
+    @property
+    def camera_power_w(self) -> tuple[float, ...]:
+        """e^c power: 5 W scaled by R(q)/R(q_0) (paper eq. 5 with design.md's scaling)."""
+        r0 = self.coverage_radius_m[0]
+        return tuple(self.camera.base_power_w * r / r0 for r in self.coverage_radius_m)
+
+    @property
+    def num_uavs(self) -> int:
+        return self.fleet.num_agents + self.fleet.num_non_agents
+
+    def survey_altitude_of(self, agent: int) -> float:
+        return self.fleet.survey_altitude_m + self.fleet.altitude_step_m * agent
+
+    def digest(self) -> str:
+        """A short hash of every value, recorded in policy cards."""
+        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in extra.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _overrides_to_tree(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``fleet__num_agents=2`` or ``{"fleet": {"num_agents": 2}}`` -> nested dict."""
+    tree: dict[str, Any] = {}
+    for key, value in overrides.items():
+        parts = key.split("__")
+        node = tree
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return tree
+
+
+def _format_error(source: str, err: ValidationError) -> str:
+    lines = [f"{source}: invalid mission config"]
+    for e in err.errors():
+        field = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (misspelt?)"
+        lines.append(f"  field '{field}': {msg} (got {e.get('input')!r})")
+    return "\n".join(lines)
+
+
+def load_config(path: str | Path | MissionConfig | None = None, **overrides: Any) -> MissionConfig:
+    """Load a YAML mission config, apply keyword overrides, and validate.
+
+    ``path`` None means the paper's config. Overrides use ``section__field=value``
+    or a nested dict per section, e.g. ``load_config(fleet__num_agents=2)``.
+    """
+    if isinstance(path, MissionConfig):
+        data: dict[str, Any] = path.model_dump()
+        source = "<MissionConfig>"
+    else:
+        p = Path(path) if path is not None else PAPER_CONFIG
+        source = str(p)
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise ConfigError(f"{source}: cannot read mission config: {e.strerror}") from None
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{source}: not valid YAML: {e}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: a mission config must be a mapping of sections")
+    if overrides:
+        data = _deep_merge(data, _overrides_to_tree(overrides))
+        source += " (with overrides)"
+    try:
+        return MissionConfig.model_validate(data)
+    except ValidationError as e:
+        raise ConfigError(_format_error(source, e)) from None
