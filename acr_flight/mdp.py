@@ -46,6 +46,8 @@ class MdpParams:
     battery_wh: float
     non_agent_resolution_p: float
     non_agent_radius_m: float
+    non_agent_distance_m: float
+    non_agent_failure_prob: float
     rho_e1: float
     rho_e2: float
     rho_c: float
@@ -82,6 +84,8 @@ class MdpParams:
             battery_wh=cfg.energy.battery_wh,
             non_agent_resolution_p=na_q,
             non_agent_radius_m=float(r0 * np.sqrt(q0 / na_q)),
+            non_agent_distance_m=cfg.fleet.non_agent_distance_m,
+            non_agent_failure_prob=cfg.fleet.non_agent_failure_prob,
             rho_e1=cfg.reward.rho_e1,
             rho_e2=cfg.reward.rho_e2,
             rho_c=cfg.reward.rho_c,
@@ -125,21 +129,49 @@ def apply_actions(
     return target, new_res, flown
 
 
+def flight_power_w(p: MdpParams, speed_mps: np.ndarray) -> np.ndarray:
+    """Propulsion power (the e^b term of eq. 4): the table's hover power at rest, cruise
+    power at the cruise speed, linear in between and flat above."""
+    frac = np.clip(np.asarray(speed_mps) / p.cruise_speed_mps, 0.0, 1.0)
+    return p.hover_power_w + (p.cruise_power_w - p.hover_power_w) * frac
+
+
 def step_energy_wh(
     p: MdpParams, distance_m: np.ndarray, res_idx: np.ndarray, operating: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Energy of one decision step in Wh: (e^b, e^c), eqs. 4 and 5.
 
-    e^b uses the table's powers: hover at 0 km/h, cruise power at the cruise
-    speed, linear in between; the step lasts ``step_s`` whatever the distance.
+    The step lasts ``step_s`` whatever the distance, flown at distance / step_s.
     e^c = camera power of the current resolution, which scales with R(q).
     """
-    speed_frac = np.clip(distance_m / (p.step_s * p.cruise_speed_mps), 0.0, 1.0)
-    power_w = p.hover_power_w + (p.cruise_power_w - p.hover_power_w) * speed_frac
     hours = p.step_s / 3600.0
-    e_b = np.where(operating, power_w * hours, 0.0)
+    e_b = np.where(operating, flight_power_w(p, distance_m / p.step_s) * hours, 0.0)
     e_c = np.where(operating, p.camera_power_w[res_idx] * hours, 0.0)
     return e_b, e_c
+
+
+# ---------------------------------------------------------------- the world's layout
+
+
+def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """Users uniform on the map; non-agent UAVs on a ring around the centre, equally
+    spaced in angle with a random rotation (design.md section 2).
+
+    Returns user positions (B, N, 2) and non-agent positions (B, K, 2). The
+    simulator draws its world with this same function, so a seed means one world.
+    """
+    scale = np.array([p.width_m, p.height_m])
+    users = rng.random((batch, p.num_users, 2)) * scale
+    rotation = rng.random((batch, 1)) * 2 * np.pi
+    angle = rotation + 2 * np.pi * np.arange(p.num_non_agents) / max(p.num_non_agents, 1)
+    ring = p.non_agent_distance_m * np.stack([np.cos(angle), np.sin(angle)], -1)
+    non_agents = np.clip(scale / 2 + ring, 0.0, scale)
+    return users, non_agents
+
+
+def draw_failures(p: MdpParams, rng: np.random.Generator, non_agent_alive: np.ndarray) -> np.ndarray:
+    """Each live non-agent UAV malfunctions with probability p per step, permanently."""
+    return non_agent_alive & (rng.random(non_agent_alive.shape) >= p.non_agent_failure_prob)
 
 
 # ---------------------------------------------------------------- allocation (C1-C3)
