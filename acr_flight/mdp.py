@@ -202,25 +202,35 @@ def allocate(
     uav_q: np.ndarray,
     uav_alive: np.ndarray,
     user_xy: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """Assign each user to at most one live UAV that covers it (C1-C3).
 
     Among the covering UAVs the highest resolution wins (C2); ties go to the
-    nearest, then to the lower index. Returns ``holder`` (B, N), the UAV index
-    or -1, and the UAV-user distances (B, U, N) for reuse.
+    nearest, then to the lower index. Returns ``holder`` (B, N): the UAV index, or -1.
     """
-    dist = np.sqrt(((uav_xy[:, :, None, :] - user_xy[:, None, :, :]) ** 2).sum(-1))
-    covers = (dist <= uav_radius[..., None]) & uav_alive[..., None]
-    # Resolutions are integers apart, distances < 1e6 m: q - d/1e6 orders by q, then by -d.
-    score = np.where(covers, uav_q[..., None] - dist * 1e-6, -np.inf)
-    holder = np.argmax(score, axis=1)
-    holder = np.where(covers.any(axis=1), holder, -1)
-    return holder, dist
+    d2 = pairwise_sq_dist(uav_xy, user_xy)  # (B, U, N)
+    covers = (d2 <= (uav_radius * uav_radius)[..., None]) & uav_alive[..., None]
+    # One key orders by resolution, then by nearness: resolutions differ by >= 1 p and
+    # d2 / scale < 1 for any user the UAV covers, so the q term always dominates.
+    scale = 2.0 * float((uav_radius.max() if uav_radius.size else 1.0) ** 2) + 1.0
+    key = np.where(covers, uav_q[..., None] - d2 / scale, -1.0)
+    holder = key.argmax(axis=1)
+    held = np.take_along_axis(key, holder[:, None, :], axis=1)[:, 0] >= 0
+    return np.where(held, holder, -1)
+
+
+def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
+    """(B, A, 2), (B, C, 2) -> squared distances (B, A, C), float32."""
+    dx = a_xy[..., 0, None].astype(np.float32) - b_xy[:, None, :, 0].astype(np.float32)
+    dy = a_xy[..., 1, None].astype(np.float32) - b_xy[:, None, :, 1].astype(np.float32)
+    return dx * dx + dy * dy
 
 
 def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
     """Users held by each UAV, (B, U)."""
-    return (holder[:, None, :] == np.arange(num_uavs)[None, :, None]).sum(-1)
+    b = holder.shape[0]
+    flat = (holder + 1) + (num_uavs + 1) * np.arange(b)[:, None]
+    return np.bincount(flat.ravel(), minlength=b * (num_uavs + 1)).reshape(b, num_uavs + 1)[:, 1:]
 
 
 # ---------------------------------------------------------------- overlap (eq. 11)
@@ -400,47 +410,55 @@ def observe(
     user_xy: np.ndarray,
     holder: np.ndarray,
 ) -> np.ndarray:
-    """Build every agent's observation (B, M, D), float32, layout of ``obs_layout``.
+    """Build every agent's observation (B, M, D), float32, in the layout of ``obs_layout``.
 
     Dead or failed entities are masked: their relative terms are zero and their
     alive bit is 0; a dead agent's whole observation is zero.
     """
     bsz, m = agent_alive.shape
-    scale = np.array([p.width_m, p.height_m])
-    diag = float(np.hypot(p.width_m, p.height_m))
-    own = agent_xy / scale  # (B, M, 2)
+    f = np.float32
+    w, h = f(p.width_m), f(p.height_m)
+    inv_diag = f(1.0 / np.hypot(p.width_m, p.height_m))
+    obs = np.empty((bsz, m, obs_dim(p)), dtype=f)
+    off = dict(zip([n for n, _ in obs_layout(p)], np.cumsum([0] + [w_ for _, w_ in obs_layout(p)])))
+    ax, ay = agent_xy[..., 0].astype(f), agent_xy[..., 1].astype(f)
 
-    def rel(targets_xy, target_alive):
-        # (B, M, T, 3) dx, dy, distance from each agent to each target, masked.
-        delta = (targets_xy[:, None, :, :] - agent_xy[:, :, None, :]) / scale
-        dist = np.sqrt((((targets_xy[:, None, :, :] - agent_xy[:, :, None, :])) ** 2).sum(-1)) / diag
-        out = np.concatenate([delta, dist[..., None]], axis=-1)
-        if target_alive is not None:
-            out = out * target_alive[:, None, :, None]
-        return out
+    def relative(block, xy, per, extra):
+        """Write dx, dy, distance (+ extra columns) from every agent to each target."""
+        n = xy.shape[1]
+        view = obs[:, :, off[block]: off[block] + per * n].reshape(bsz, m, n, per)
+        dx = xy[:, None, :, 0].astype(f) - ax[..., None]
+        dy = xy[:, None, :, 1].astype(f) - ay[..., None]
+        view[..., 0] = dx / w
+        view[..., 1] = dy / h
+        view[..., 2] = np.sqrt(dx * dx + dy * dy) * inv_diag
+        for j, col in enumerate(extra):
+            view[..., 3 + j] = col
+        return view
 
-    blocks = [
-        own,
-        np.stack([e_b / p.max_step_energy_wh, e_c / p.max_camera_energy_wh, battery_wh / p.battery_wh], -1),
-        (p.coverage_radius_m[res_idx] / p.coverage_radius_m[0])[..., None],
-        np.eye(p.num_resolutions)[res_idx],
-    ]
+    obs[..., 0] = ax / w
+    obs[..., 1] = ay / h
+    o = off["own_energy"]
+    obs[..., o] = e_b / p.max_step_energy_wh
+    obs[..., o + 1] = e_c / p.max_camera_energy_wh
+    obs[..., o + 2] = battery_wh / p.battery_wh
+    obs[..., off["own_radius"]] = p.coverage_radius_m[res_idx] / p.coverage_radius_m[0]
+    o = off["own_resolution_onehot"]
+    obs[..., o: o + p.num_resolutions] = res_idx[..., None] == np.arange(p.num_resolutions)
     if m > 1:
         idx = _others_index(m)
-        others_xy = agent_xy[:, idx]  # (B, M, M-1, 2)
-        others_alive = agent_alive[:, idx]
-        delta = (others_xy - agent_xy[:, :, None, :]) / scale
-        dist = np.sqrt(((others_xy - agent_xy[:, :, None, :]) ** 2).sum(-1)) / diag
-        a = np.concatenate([delta, dist[..., None], np.ones_like(dist)[..., None]], -1)
-        blocks.append((a * others_alive[..., None]).reshape(bsz, m, -1))
-    u = rel(user_xy, None)
+        alive_o = agent_alive[:, idx]  # (B, M, M-1)
+        view = obs[:, :, off["agents"]: off["agents"] + 4 * (m - 1)].reshape(bsz, m, m - 1, 4)
+        oxy = agent_xy[:, idx].astype(f)  # (B, M, M-1, 2)
+        dx, dy = oxy[..., 0] - ax[..., None], oxy[..., 1] - ay[..., None]
+        view[..., 0] = dx / w * alive_o
+        view[..., 1] = dy / h * alive_o
+        view[..., 2] = np.sqrt(dx * dx + dy * dy) * inv_diag * alive_o
+        view[..., 3] = alive_o
     mine = holder[:, None, :] == np.arange(m)[None, :, None]  # (B, M, N)
-    other = (holder[:, None, :] >= 0) & ~mine
-    blocks.append(np.concatenate([u, mine[..., None], other[..., None]], -1).reshape(bsz, m, -1))
+    relative("users", user_xy, 5, (mine, (holder[:, None, :] >= 0) & ~mine))
     if p.num_non_agents:
-        h = rel(non_agent_xy, non_agent_alive)
-        h = np.concatenate([h, np.broadcast_to(non_agent_alive[:, None, :, None], h.shape[:-1] + (1,))], -1)
-        blocks.append(h.reshape(bsz, m, -1))
-    obs = np.concatenate([np.asarray(b_, dtype=np.float32).reshape(bsz, m, -1) for b_ in blocks], axis=-1)
-    obs *= agent_alive[..., None]
+        view = relative("non_agents", non_agent_xy, 4, (np.broadcast_to(non_agent_alive[:, None, :], (bsz, m, p.num_non_agents)),))
+        view[..., :3] *= non_agent_alive[:, None, :, None]
+    obs[~agent_alive] = 0.0
     return obs
