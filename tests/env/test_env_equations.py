@@ -1,0 +1,126 @@
+"""Each equation of section III-B against a case worked by hand."""
+
+import math
+
+import numpy as np
+import pytest
+
+from acr_flight import mdp
+from acr_flight.config import load_config
+
+P = mdp.MdpParams.from_config(load_config())
+
+
+def test_action_table_and_clipping():
+    xy = np.array([[[1200.0, 1200.0], [10.0, 2390.0]]])
+    res = np.array([[0, 2]])
+    alive = np.array([[True, True]])
+    for a, (dx, dy) in enumerate([(333, 0), (-333, 0), (0, 333), (0, -333), (236, 236), (236, -236), (-236, 236), (-236, -236)]):
+        new, new_res, flown = mdp.apply_actions(P, xy, res, alive, np.array([[a, a]]))
+        assert new[0, 0] == pytest.approx([1200 + dx, 1200 + dy])
+        assert flown[0, 0] == pytest.approx(math.hypot(dx, dy))
+        assert 0 <= new[0, 1, 0] <= 2400 and 0 <= new[0, 1, 1] <= 2400
+    _, new_res, flown = mdp.apply_actions(P, xy, res, alive, np.array([[9, 9]]))
+    assert new_res.tolist() == [[1, 2]] and flown.tolist() == [[0, 0]]  # clipped at 2160p
+    _, new_res, _ = mdp.apply_actions(P, xy, res, alive, np.array([[8, 8]]))
+    assert new_res.tolist() == [[0, 1]]  # clipped at 720p
+    new, _, flown = mdp.apply_actions(P, xy, res, alive, np.array([[0, 2]]))
+    assert new[0, 1].tolist() == [10.0, 2400.0] and flown[0, 1] == pytest.approx(10.0)
+    dead = np.array([[False, True]])
+    new, _, _ = mdp.apply_actions(P, xy, res, dead, np.array([[0, 0]]))
+    assert new[0, 0].tolist() == [1200.0, 1200.0]
+
+
+def test_energy_eqs_4_5():
+    # Hover one minute: 128.89 W * 60 s = 2.14817 Wh; full-speed minute: 170.32 / 60 Wh.
+    dist = np.array([[0.0, P.cruise_speed_mps * 60, P.cruise_speed_mps * 30]])
+    e_b, e_c = mdp.step_energy_wh(P, dist, np.array([[0, 2, 1]]), np.array([[True, True, True]]))
+    assert e_b[0] == pytest.approx([128.89 / 60, 170.32 / 60, (128.89 + 170.32) / 2 / 60])
+    # Camera: 5 W * R(q)/R(720): 5/60 Wh at 720p, 5*sqrt(720/2160)/60 at 2160p.
+    assert e_c[0] == pytest.approx([5 / 60, 5 * math.sqrt(1 / 3) / 60, 5 * math.sqrt(720 / 1080) / 60])
+    e_b, e_c = mdp.step_energy_wh(P, dist, np.array([[0, 0, 0]]), np.array([[False, True, False]]))
+    assert e_b[0, 0] == 0 and e_c[0, 2] == 0
+
+
+def test_allocation_c1_c3():
+    # UAV 0: 720p (r=500) at origin-ish; UAV 1: 2160p (r=289) nearby; UAV 2 dead, on top of user 0.
+    uav_xy = np.array([[[1000.0, 1000.0], [1200.0, 1000.0], [1100.0, 1000.0], [1900.0, 1000.0]]])
+    radius = np.array([[500.0, 288.7, 500.0, 500.0]])
+    q = np.array([[720.0, 2160.0, 2160.0, 720.0]])
+    alive = np.array([[True, True, False, True]])
+    users = np.array([[[1100.0, 1000.0],   # covered by 0 and 1 -> 1 (higher resolution)
+                       [700.0, 1000.0],    # only by 0
+                       [1450.0, 1200.0],   # 0 and 3 both at d=492, same q: tie -> lower index 0
+                       [1500.0, 1000.0],   # 0 (d=500) and 3 (d=400): same q -> nearest, 3
+                       [100.0, 100.0]]])   # nobody
+    holder = mdp.allocate(uav_xy, radius, q, alive, users)
+    assert holder.tolist() == [[1, 0, 0, 3, -1]]
+    assert mdp.held_counts(holder, 4).tolist() == [[2, 1, 0, 1]]
+
+
+def _lens(r, d):
+    return 2 * r * r * math.acos(d / (2 * r)) - d / 2 * math.sqrt(4 * r * r - d * d)
+
+
+def test_overlap_eq_11_hand_cases():
+    r = np.array([[500.0, 500.0]])
+    alive = np.array([[True, True]])
+    same = mdp.overlap_fraction(P, np.array([[[1200.0, 1200.0], [1200.0, 1200.0]]]), r, alive)
+    apart = mdp.overlap_fraction(P, np.array([[[600.0, 1200.0], [1700.0, 1200.0]]]), r, alive)
+    lens = mdp.overlap_fraction(P, np.array([[[900.0, 1200.0], [1400.0, 1200.0]]]), r, alive)
+    L = _lens(500.0, 500.0)
+    union = 2 * math.pi * 500 ** 2 - L
+    assert same[0] == pytest.approx(1.0)
+    assert apart[0] == pytest.approx(0.0, abs=1e-6)
+    assert lens[0] == pytest.approx(L / union, abs=1e-4)  # 1 - (union - L) / union
+    # A lone circle in a corner: clipped to a quarter, still no overlap; none alive: 0.
+    one = mdp.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[True, False]]))
+    none = mdp.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[False, False]]))
+    assert one[0] == pytest.approx(0.0, abs=1e-6) and none[0] == 0.0
+
+
+def test_rewards_eqs_9_10_12_13():
+    e_b = np.array([[2.0, 2.5]])
+    e_c = np.array([[0.1, 0.05]])
+    operating = np.array([[True, True]])
+    q = np.array([[720.0, 2160.0]])
+    held = np.array([[3, 2]])
+    p2 = mdp.MdpParams.from_config(load_config(fleet__num_agents=2))
+    low = mdp.rewards(p2, e_b, e_c, operating, q, held, np.array([0.2]))
+    r_u = 3.0 * 5 / 25
+    assert low.energy[0] == pytest.approx([-(2.1) - 1, -(2.55) - 1])
+    assert low.surveillance[0] == pytest.approx([math.log(720) * 3, math.log(2160) * 2])
+    assert low.utilization[0] == pytest.approx(r_u)
+    assert low.total[0] == pytest.approx(low.energy[0] + low.surveillance[0] + r_u)
+    high = mdp.rewards(p2, e_b, e_c, operating, q, held, np.array([0.5]))  # omega >= threshold
+    assert high.utilization[0] == 0.0
+    dead = mdp.rewards(p2, e_b * 0, e_c * 0, np.array([[True, False]]), q, np.array([[3, 0]]), np.array([0.2]))
+    assert dead.total[0, 1] == 0.0
+
+
+def test_observation_layout_and_masking():
+    m, k, n = P.num_agents, P.num_non_agents, P.num_users
+    assert mdp.obs_dim(P) == 2 + 3 + 1 + 3 + 4 * (m - 1) + 5 * n + 4 * k
+    rng = np.random.default_rng(0)
+    agent_xy = rng.random((1, m, 2)) * 2400
+    users, na = mdp.sample_layout(P, rng, 1)
+    alive = np.array([[True, False, True, True]])
+    na_alive = np.array([[True, False, True]])
+    holder = np.full((1, n), -1)
+    holder[0, :3] = [0, 2, 5]
+    obs = mdp.observe(P, agent_xy, np.array([[0, 1, 2, 0]]), alive, np.full((1, m), 50.0),
+                      np.full((1, m), 1.0), np.full((1, m), 0.05), na, na_alive, users, holder)
+    assert obs.shape == (1, m, mdp.obs_dim(P)) and obs.dtype == np.float32
+    assert np.all(np.abs(obs) <= 1.0)
+    assert not obs[0, 1].any()  # a dead agent observes nothing
+    off = dict(zip([b for b, _ in mdp.obs_layout(P)], np.cumsum([0] + [w for _, w in mdp.obs_layout(P)])))
+    a0 = obs[0, 0]
+    assert a0[:2] == pytest.approx(agent_xy[0, 0] / 2400)
+    assert a0[off["own_energy"] + 2] == pytest.approx(0.5)
+    others = a0[off["agents"]: off["agents"] + 4 * (m - 1)].reshape(m - 1, 4)
+    assert others[0].tolist() == [0, 0, 0, 0]  # agent 1 is dead: masked
+    assert others[1, :2] == pytest.approx((agent_xy[0, 2] - agent_xy[0, 0]) / 2400, abs=1e-6)
+    u = a0[off["users"]: off["users"] + 5 * n].reshape(n, 5)
+    assert u[0, 3:].tolist() == [1, 0] and u[1, 3:].tolist() == [0, 1] and u[3, 3:].tolist() == [0, 0]
+    h = a0[off["non_agents"]:].reshape(k, 4)
+    assert h[1].tolist() == [0, 0, 0, 0] and h[0, 3] == 1

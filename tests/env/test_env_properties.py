@@ -1,0 +1,108 @@
+"""Properties of the model that must hold in every world (hypothesis), and omega against shapely."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import Point, box
+from shapely.ops import unary_union
+
+from acr_flight import mdp
+from acr_flight.config import load_config
+from acr_flight.env import VectorEnv
+
+P = mdp.MdpParams.from_config(load_config())
+coord = st.floats(0, 2400, allow_nan=False)
+res = st.integers(0, 2)
+
+
+def _shapely_omega(xy, radius, alive):
+    world = box(0, 0, P.width_m, P.height_m)
+    discs = [Point(*c).buffer(r, quad_segs=512).intersection(world) for c, r, a in zip(xy, radius, alive) if a]
+    if not discs:
+        return 0.0
+    union = unary_union(discs)
+    alone = sum(d.difference(unary_union(discs[:i] + discs[i + 1:])).area if len(discs) > 1 else d.area
+                for i, d in enumerate(discs))
+    return 1.0 - alone / union.area
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(coord, coord, res, st.booleans()), min_size=1, max_size=6),
+       st.sampled_from([0.0, 333.0, 236.0]))
+def test_omega_matches_exact_polygons(circles, snap):
+    xy = np.array([[c[0], c[1]] for c in circles])
+    if snap:  # grid-aligned positions, as agents moving from the centre produce: coincidences, tangencies
+        xy = np.clip(1200 + np.round((xy - 1200) / snap) * snap, 0, 2400)
+    radius = P.coverage_radius_m[[c[2] for c in circles]]
+    alive = np.array([c[3] for c in circles])
+    omega = mdp.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
+    assert omega == pytest.approx(_shapely_omega(xy, radius, alive), abs=0.01)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_allocation_rules(seed):
+    rng = np.random.default_rng(seed)
+    b, u, n = 4, 7, 25
+    xy = rng.random((b, u, 2)) * 2400
+    ridx = rng.integers(0, 3, (b, u))
+    radius, q = P.coverage_radius_m[ridx], P.resolutions_p[ridx]
+    alive = rng.random((b, u)) > 0.3
+    users = rng.random((b, n, 2)) * 2400
+    holder = mdp.allocate(xy, radius, q, alive, users)
+    d = np.linalg.norm(xy[:, :, None] - users[:, None], axis=-1)
+    covers = (d <= radius[..., None] + 1e-6) & alive[..., None]
+    for bi in range(b):
+        for ni in range(n):
+            h = holder[bi, ni]
+            if not covers[bi, :, ni].any():
+                assert h == -1
+                continue
+            assert h >= 0 and alive[bi, h] and covers[bi, h, ni]  # C3: the holder covers the user
+            assert q[bi, h] == q[bi][covers[bi, :, ni]].max()  # C2: best resolution among those that do
+            same_q = covers[bi, :, ni] & (q[bi] == q[bi, h])
+            assert d[bi, h, ni] <= d[bi][same_q, ni].min() + 1e-3  # ties: the nearest
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 8))
+def test_trajectory_invariants(seed, num_envs):
+    env = VectorEnv(num_envs=num_envs, seed=seed, autoreset=False, fleet__non_agent_failure_prob=0.3)
+    env.reset()
+    rng = np.random.default_rng(seed)
+    battery = env.state.battery_wh.copy()
+    failed = ~env.state.non_agent_alive
+    for _ in range(env.params.num_steps):
+        _, rew, done, info = env.step(rng.integers(0, 10, (num_envs, env.num_agents)))
+        s = env.state
+        assert np.all((s.agent_xy >= 0) & (s.agent_xy <= [2400, 2400]))  # never leave the map
+        assert np.all(s.battery_wh <= battery + 1e-12)  # batteries never rise
+        assert np.all(failed <= ~s.non_agent_alive)  # malfunctions are permanent
+        failed = ~s.non_agent_alive
+        battery = s.battery_wh.copy()
+        u = env.num_agents
+        dead_uavs = np.concatenate([~s.agent_alive, ~s.non_agent_alive], 1)
+        held = info["users_per_uav"]
+        assert np.all(held[dead_uavs] == 0)  # failed or dead UAVs hold nobody
+        assert np.all(held.sum(1) <= env.params.num_users)  # each user held at most once (C1)
+        assert np.all(rew[~info["alive"] & (s.battery_wh <= 0)] <= 0)
+        if done.all():
+            break
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = VectorEnv(num_envs=5, seed=seed)
+        obs = [env.reset()]
+        acts = np.random.default_rng(7)
+        rews = []
+        for _ in range(90):  # crosses two auto-resets
+            o, r, _, _ = env.step(acts.integers(0, 10, (5, env.num_agents)))
+            obs.append(o)
+            rews.append(r)
+        return np.array(obs), np.array(rews)
+
+    a, b, c = run(3), run(3), run(4)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
