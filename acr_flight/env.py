@@ -134,28 +134,25 @@ class VectorEnv:
         if self._walk_sigma > 0:
             s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
                                 0, [p.width_m, p.height_m])
-        uav_xy, uav_r, uav_q, uav_alive = self._uavs(s)
-        s.holder = mdp.allocate(uav_xy, uav_r, uav_q, uav_alive, s.user_xy)
-        counts = mdp.held_counts(s.holder, p.num_agents + p.num_non_agents)
-        agent_held = counts[:, : p.num_agents]
-        omega = mdp.overlap_fraction(p, s.agent_xy, uav_r[:, : p.num_agents], s.agent_alive)
-        rew = mdp.rewards(p, s.e_b, s.e_c, operating, uav_q[:, : p.num_agents], agent_held, omega)
+        out = mdp.score_step(p, s.agent_xy, s.res_idx, s.agent_alive, operating, s.e_b, s.e_c,
+                             s.non_agent_xy, s.non_agent_alive, s.user_xy)
+        s.holder = out.holder
         s.t = s.t + 1
         done = (s.t >= p.num_steps) | ~s.agent_alive.any(1)
         obs = self.observe()
         info = {
             "t": s.t.copy(),
-            "support_rate": (s.holder >= 0).mean(1),
-            "omega": omega,
-            "users_per_uav": counts,
+            "support_rate": out.support_rate,
+            "omega": out.omega,
+            "users_per_uav": out.users_per_uav,
             "position_m": s.agent_xy.copy(),
-            "resolution_p": uav_q[:, : p.num_agents],
+            "resolution_p": out.resolution_p,
             "battery_wh": s.battery_wh.copy(),
             "alive": s.agent_alive.copy(),
             "non_agent_alive": s.non_agent_alive.copy(),
-            "reward_energy": rew.energy,
-            "reward_surveillance": rew.surveillance,
-            "reward_utilization": rew.utilization,
+            "reward_energy": out.rewards.energy,
+            "reward_surveillance": out.rewards.surveillance,
+            "reward_utilization": out.rewards.utilization,
             "done": done,
         }
         if self.autoreset and done.any():
@@ -165,7 +162,7 @@ class VectorEnv:
                 getattr(s, f.name)[done] = getattr(fresh, f.name)
             obs[done] = self.observe(fresh)
         self.last_info = info
-        return obs, rew.total, done, info
+        return obs, out.rewards.total, done, info
 
 
 # ---------------------------------------------------------------- PettingZoo

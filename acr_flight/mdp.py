@@ -367,6 +367,47 @@ def rewards(
     return Rewards(r_e * operating, r_c * operating, r_u, total)
 
 
+# ---------------------------------------------------------------- one step's outcome
+
+
+@dataclass
+class StepOutcome:
+    """What a decision step achieved: the allocation, overlap and rewards it earned."""
+
+    holder: np.ndarray  # (B, N) UAV index or -1
+    users_per_uav: np.ndarray  # (B, U), agents first
+    omega: np.ndarray  # (B,)
+    rewards: Rewards
+    support_rate: np.ndarray  # (B,) users held by any live UAV / N
+    resolution_p: np.ndarray  # (B, M) agents' resolutions
+
+
+def score_step(
+    p: MdpParams,
+    agent_xy: np.ndarray,
+    res_idx: np.ndarray,
+    agent_alive: np.ndarray,
+    operating: np.ndarray,
+    e_b: np.ndarray,
+    e_c: np.ndarray,
+    non_agent_xy: np.ndarray,
+    non_agent_alive: np.ndarray,
+    user_xy: np.ndarray,
+) -> StepOutcome:
+    """Allocate (C1-C3), measure overlap (eq. 11) and reward (eqs. 9-13) a world after its move.
+
+    The env calls this on simulated state, the bridge on state heard over MAVLink.
+    ``operating`` marks the agents that flew the step (alive at its start).
+    """
+    m = p.num_agents
+    uav_xy, uav_r, uav_q, uav_alive = uav_arrays(p, agent_xy, res_idx, agent_alive, non_agent_xy, non_agent_alive)
+    holder = allocate(uav_xy, uav_r, uav_q, uav_alive, user_xy)
+    counts = held_counts(holder, m + p.num_non_agents)
+    omega = overlap_fraction(p, agent_xy, uav_r[:, :m], agent_alive)
+    rew = rewards(p, e_b, e_c, operating, uav_q[:, :m], counts[:, :m], omega)
+    return StepOutcome(holder, counts, omega, rew, (holder >= 0).mean(1), uav_q[:, :m])
+
+
 # ---------------------------------------------------------------- observation s_m = {p_m, e_m, c_m}
 
 
