@@ -1,0 +1,366 @@
+"""Algorithm 1: shared-parameter actor-critic with replay and target networks, CleanRL style.
+
+One **iteration** is one ``VectorEnv.step`` of ``num_envs`` worlds (every agent
+acts once) followed by one gradient update of critic and actor on a minibatch
+of ``batch_size`` stored env transitions (each with all M agents) and one soft
+target update. The paper's 100,000 iterations are 100,000 of these.
+
+Per design.md section 2: critic Q(s, .) has one output per action and regresses
+y = r + gamma * sum_a pi_target(a|s') Q_target(s', a) (Algorithm 1 line 11 with
+the expectation over the discrete target actor); the actor ascends
+sum_a pi(a|s) Q(s, a) (lines 13-14). A transition ends for an agent when its
+world finishes or it dies; dead agents are masked out of both losses.
+Exploration: with probability epsilon a uniform action, otherwise a sample from
+pi (line 5); epsilon = max(eps_min, 0.3 - 1e-4 * iteration). The leader of the
+proposed scheme is drawn per world at its episode start and stored in the buffer.
+Rewards are multiplied by ``reward_scale`` inside the losses only (a positive
+constant: same optimal policy, critic targets near 1 instead of near 500).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from acr_flight import mdp
+from acr_flight.config import ConfigError, MissionConfig, load_config
+from acr_flight.env import VectorEnv
+from acr_flight.evaluation_core import rollout_protocol
+from acr_flight.policy import SCHEMES, Policy, build_nets, save_policy, scheme_forward
+
+METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
+
+
+@dataclass
+class TrainArgs:
+    scheme: str = "proposed"
+    iterations: int = 100_000
+    seed: int = 0
+    num_envs: int = 8
+    batch_size: int = 64
+    buffer_size: int = 50_000  # env transitions (x M agents)
+    learning_starts: int = 500  # iterations of pure collection before the first update
+    gamma: float = 0.95
+    lr: float = 1e-3
+    eps_start: float = 0.3
+    eps_decay: float = 1e-4  # per iteration
+    eps_min: float = 0.02
+    tau: float = 0.01  # soft target update per iteration
+    reward_scale: float = 0.02
+    max_grad_norm: float = 10.0
+    log_every: int = 100
+    checkpoint_every: int = 10_000
+    threads: int = 1
+
+
+def epsilon_at(args: TrainArgs, iteration: int) -> float:
+    """epsilon-greedy schedule of section IV-B: 0.3 minus 1e-4 per iteration, floored."""
+    return max(args.eps_min, args.eps_start - args.eps_decay * iteration)
+
+
+def critic_target(reward, terminal, next_pi, next_q, gamma):
+    """y = r + gamma * (1 - terminal) * sum_a pi_target(a|s') Q_target(s', a)."""
+    return reward + gamma * (1.0 - terminal) * (next_pi * next_q).sum(-1)
+
+
+class ReplayBuffer:
+    """Preallocated ring of env transitions: (S, A, R, S', alive, alive', terminal, leader)."""
+
+    def __init__(self, size: int, m: int, d: int):
+        self.size, self.pos, self.full = size, 0, False
+        self.obs = np.zeros((size, m, d), np.float32)
+        self.next_obs = np.zeros((size, m, d), np.float32)
+        self.actions = np.zeros((size, m), np.int64)
+        self.rewards = np.zeros((size, m), np.float32)
+        self.alive = np.zeros((size, m), bool)
+        self.next_alive = np.zeros((size, m), bool)
+        self.terminal = np.zeros((size, m), np.float32)
+        self.leader = np.zeros(size, np.int64)
+
+    def fields(self):
+        return ("obs", "next_obs", "actions", "rewards", "alive", "next_alive", "terminal", "leader")
+
+    def add(self, **batch):
+        n = len(batch["leader"])
+        idx = (self.pos + np.arange(n)) % self.size
+        for k in self.fields():
+            getattr(self, k)[idx] = batch[k]
+        self.pos = (self.pos + n) % self.size
+        self.full = self.full or self.pos < n
+
+    def sample(self, rng: np.random.Generator, n: int) -> dict[str, torch.Tensor]:
+        idx = rng.integers(0, self.size if self.full else self.pos, n)
+        return {k: torch.from_numpy(getattr(self, k)[idx]) for k in self.fields()}
+
+    def state(self) -> dict:
+        n = self.size if self.full else self.pos
+        return {"pos": self.pos, "full": self.full, **{k: getattr(self, k)[:n].copy() for k in self.fields()}}
+
+    def load(self, st: dict):
+        self.pos, self.full = st["pos"], st["full"]
+        for k in self.fields():
+            getattr(self, k)[: len(st[k])] = st[k]
+
+
+class Trainer:
+    """Everything Algorithm 1 holds between iterations, so a checkpoint can restore all of it."""
+
+    def __init__(self, args: TrainArgs, config: MissionConfig):
+        if args.scheme not in SCHEMES:
+            raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
+        self.args, self.config = args, config
+        torch.manual_seed(args.seed)
+        self.rng = np.random.default_rng(args.seed)
+        self.env = VectorEnv(config, num_envs=args.num_envs, seed=args.seed)
+        m, d = self.env.num_agents, self.env.obs_dim
+        # Algorithm 1 lines 1-2: actor, critic and their targets.
+        self.actor = build_nets(args.scheme, d)
+        self.critic = build_nets(args.scheme, d)
+        self.target_actor = build_nets(args.scheme, d)
+        self.target_critic = build_nets(args.scheme, d)
+        self.target_actor.load_state_dict(self.actor.state_dict())
+        self.target_critic.load_state_dict(self.critic.state_dict())
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr)
+        self.buffer = ReplayBuffer(args.buffer_size, m, d)
+        self.obs = self.env.reset()
+        self.alive = np.ones((args.num_envs, m), bool)
+        self.leader = self.rng.integers(0, m, args.num_envs)
+        self.episode_return = np.zeros((args.num_envs, m))
+        self.iteration = 0
+        self.train_seconds = 0.0
+        self.window = self._empty_window()
+
+    def _empty_window(self) -> dict:
+        m = self.env.num_agents
+        return {"returns": np.zeros(m), "episodes": 0, "critic": torch.zeros(()), "actor": torch.zeros(()),
+                "updates": 0, "support": 0.0, "steps": 0}
+
+    # ------------------------------------------------------------ acting (lines 5-7)
+
+    @torch.no_grad()
+    def select_actions(self, eps: float) -> np.ndarray:
+        logits = scheme_forward(self.actor, self.args.scheme, torch.from_numpy(self.obs),
+                                torch.from_numpy(self.alive), torch.from_numpy(self.leader))
+        sampled = torch.distributions.Categorical(logits=logits).sample().numpy()
+        explore = self.rng.random(sampled.shape) < eps
+        return np.where(explore, self.rng.integers(0, mdp.NUM_ACTIONS, sampled.shape), sampled)
+
+    def collect(self, eps: float):
+        actions = self.select_actions(eps)
+        next_obs, reward, done, info = self.env.step(actions)
+        real_next = info["final_obs"] if done.any() else next_obs
+        next_alive = info["alive"]
+        self.buffer.add(obs=self.obs, next_obs=real_next, actions=actions, rewards=reward, alive=self.alive,
+                        next_alive=next_alive, terminal=(done[:, None] | ~next_alive), leader=self.leader)
+        self.episode_return += reward
+        w = self.window
+        w["support"] += float(info["support_rate"].mean())
+        w["steps"] += 1
+        if done.any():
+            w["returns"] += self.episode_return[done].sum(0)
+            w["episodes"] += int(done.sum())
+            self.episode_return[done] = 0.0
+            next_alive = next_alive.copy()
+            next_alive[done] = True
+            self.leader[done] = self.rng.integers(0, self.env.num_agents, int(done.sum()))
+        self.obs, self.alive = next_obs, next_alive
+
+    # ------------------------------------------------------------ learning (lines 9-15)
+
+    def update(self):
+        a = self.args
+        b = self.buffer.sample(self.rng, a.batch_size)
+        mask = b["alive"].float()
+        n = mask.sum().clamp(min=1.0)
+        with torch.no_grad():
+            next_pi = F.softmax(scheme_forward(self.target_actor, a.scheme, b["next_obs"], b["next_alive"], b["leader"]), -1)
+            next_q = scheme_forward(self.target_critic, a.scheme, b["next_obs"], b["next_alive"], b["leader"])
+            y = critic_target(b["rewards"] * a.reward_scale, b["terminal"], next_pi, next_q, a.gamma)
+        q_all = scheme_forward(self.critic, a.scheme, b["obs"], b["alive"], b["leader"])
+        q = q_all.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
+        critic_loss = (((y - q) ** 2) * mask).sum() / n
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), a.max_grad_norm)
+        self.critic_opt.step()
+
+        pi = F.softmax(scheme_forward(self.actor, a.scheme, b["obs"], b["alive"], b["leader"]), -1)
+        actor_loss = -((pi * q_all.detach()).sum(-1) * mask).sum() / n
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
+        self.actor_opt.step()
+
+        with torch.no_grad():
+            for net, target in ((self.actor, self.target_actor), (self.critic, self.target_critic)):
+                torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), a.tau)
+        w = self.window
+        w["critic"] += critic_loss.detach()
+        w["actor"] += actor_loss.detach()
+        w["updates"] += 1
+
+    def step(self):
+        """One iteration: one batched env step, then (after warm-up) one update."""
+        self.collect(epsilon_at(self.args, self.iteration))
+        if self.iteration >= self.args.learning_starts:
+            self.update()
+        self.iteration += 1
+
+    def flush_window(self) -> dict:
+        """The metrics row of the iterations since the last flush."""
+        w, m = self.window, self.env.num_agents
+        per_agent = w["returns"] / max(w["episodes"], 1)
+        ups = max(w["updates"], 1)
+        row = {"iteration": self.iteration, "episode_reward_total": float(per_agent.sum()),
+               **{f"episode_reward_agent{i}": float(per_agent[i]) for i in range(m)},
+               "critic_loss": float(w["critic"]) / ups, "actor_loss": float(w["actor"]) / ups,
+               "epsilon": epsilon_at(self.args, self.iteration), "support_rate": w["support"] / max(w["steps"], 1),
+               "episodes": w["episodes"]}
+        self.window = self._empty_window()
+        return row
+
+    # ------------------------------------------------------------ checkpoints
+
+    def state_dict(self) -> dict:
+        nets = {k: getattr(self, k).state_dict() for k in ("actor", "critic", "target_actor", "target_critic")}
+        return {
+            "args": dataclasses.asdict(self.args), "config_digest": self.config.digest(), **nets,
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "buffer": self.buffer.state(), "env_state": self.env.state.copy(), "env_rng": self.env.rng.bit_generator.state,
+            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "obs": self.obs, "alive": self.alive, "leader": self.leader, "episode_return": self.episode_return,
+            "iteration": self.iteration, "train_seconds": self.train_seconds, "window": self.window,
+        }
+
+    def load_state_dict(self, st: dict):
+        for k in ("actor", "critic", "target_actor", "target_critic", "actor_opt", "critic_opt"):
+            getattr(self, k).load_state_dict(st[k])
+        self.buffer.load(st["buffer"])
+        self.env.state = st["env_state"]
+        self.env.rng.bit_generator.state = st["env_rng"]
+        self.rng.bit_generator.state = st["rng"]
+        torch.set_rng_state(st["torch_rng"])
+        for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
+            setattr(self, k, st[k])
+
+
+def save_checkpoint(trainer: Trainer, path: Path):
+    """Atomic: a killed write never leaves a half checkpoint behind."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(trainer.state_dict(), tmp)
+    os.replace(tmp, path)
+
+
+def _metrics_writer(path: Path, m: int, resume_at: int | None):
+    """Open metrics.csv; on resume keep only rows up to the checkpoint's iteration."""
+    header = METRICS[:2] + [f"episode_reward_agent{i}" for i in range(m)] + METRICS[2:] + ["episodes"]
+    rows = []
+    if resume_at is not None and path.exists():
+        with path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_at]
+    f = path.open("w", newline="")
+    writer = csv.DictWriter(f, fieldnames=header)
+    writer.writeheader()
+    writer.writerows(rows)
+    return f, writer
+
+
+def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Run Algorithm 1 to ``args.iterations`` in ``out``; returns the policy card.
+
+    SIGINT finishes the current iteration, checkpoints and raises KeyboardInterrupt.
+    """
+    from tqdm import tqdm
+
+    from acr_flight.plots import plot_training
+
+    out = Path(out)
+    ckpt = out / "checkpoint.pt"
+    if resume and not ckpt.exists():
+        raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
+    config = load_config(config_path)
+    torch.set_num_threads(args.threads)
+    trainer = Trainer(args, config)
+    if resume:
+        st = torch.load(ckpt, map_location="cpu", weights_only=False)
+        if st["config_digest"] != config.digest() or st["args"]["scheme"] != args.scheme:
+            raise ConfigError(f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
+                              f"not {args.scheme} / {config.digest()}")
+        trainer.args = args = TrainArgs(**{**st["args"], "iterations": args.iterations,
+                                           "checkpoint_every": args.checkpoint_every})
+        trainer.load_state_dict(st)
+    out.mkdir(parents=True, exist_ok=True)
+    f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
+
+    stop = {"now": False}
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
+    bar = tqdm(total=args.iterations, initial=trainer.iteration, disable=not progress, mininterval=1.0,
+               dynamic_ncols=True, desc=args.scheme)
+    try:
+        t0 = time.perf_counter()
+        while trainer.iteration < args.iterations and not stop["now"]:
+            trainer.step()
+            if trainer.iteration % args.log_every == 0:
+                row = trainer.flush_window()
+                writer.writerow(row)
+                bar.set_postfix(reward=f"{row['episode_reward_total']:.0f}", loss=f"{row['critic_loss']:.3f}",
+                                eps=f"{row['epsilon']:.3f}", support=f"{row['support_rate']:.2f}", refresh=False)
+                bar.update(args.log_every)
+            if trainer.iteration % args.checkpoint_every == 0:
+                trainer.train_seconds += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                f.flush()
+                save_checkpoint(trainer, ckpt)
+        trainer.train_seconds += time.perf_counter() - t0
+        f.flush()
+        save_checkpoint(trainer, ckpt)
+    finally:
+        bar.close()
+        f.close()
+        signal.signal(signal.SIGINT, previous)
+    if stop["now"]:
+        raise KeyboardInterrupt
+    plot_training(out / "metrics.csv", out, title=args.scheme)
+    return finish(trainer, config_path, out)
+
+
+def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
+    """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol figures."""
+    a, cfg = trainer.args, trainer.config
+    policy = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
+    figures = rollout_protocol(policy.act, cfg, episodes=25, seed=a.seed)
+    sr = figures["support_rate"]
+    card = {
+        "scheme": a.scheme,
+        "config": str(config_path),
+        "config_digest": cfg.digest(),
+        "obs_layout_version": mdp.OBS_LAYOUT_VERSION,
+        "obs_dim": trainer.env.obs_dim,
+        "num_agents": trainer.env.num_agents,
+        "iterations": trainer.iteration,
+        "iteration_definition": "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size "
+                                "env transitions + one soft target update (tau)",
+        "seed": a.seed,
+        "training_wall_time_s": round(trainer.train_seconds, 1),
+        "torch_threads": a.threads,
+        "hyperparameters": {k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")},
+        "target_update": f"soft, tau={a.tau} every iteration",
+        "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",
+        "test_protocol": {"episodes": 25, "seed": a.seed, "fixed_layout": True,
+                          "layout_seed": cfg.protocol.layout_seed, **figures,
+                          "support_rate_mean_t20_40": float(np.mean(sr[19:]))},
+    }
+    save_policy(out / "policy.pt", a.scheme, trainer.actor, trainer.env.params, meta={"card": "policy.json"})
+    (out / "policy.json").write_text(json.dumps(card, indent=1))
+    return card
