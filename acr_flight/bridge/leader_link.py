@@ -1,0 +1,94 @@
+"""The CommNet leader link (section III-C) over ACR_LEADER_EMBEDDING messages.
+
+A 64-float vector does not fit one MAVLink 2 payload beside its header fields,
+so it travels as ``ceil(64 / 32)`` = 2 chunks of 32 exact float32 values: no
+precision is lost, so the policy flown is bit-for-bit the policy trained.
+Lost or late chunks never hang a step: the leader averages the vectors that
+arrived whole by its deadline, and a member that misses the mean falls back
+(``Policy.act_agent`` with no mean: the DNN path, or a zero message for a
+CommNet). Both are counted.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from acr_flight.dialect import EMBEDDING_CHUNK_FLOATS, mavlink_module
+
+mav = mavlink_module()
+TO_LEADER = mav.ACR_EMBEDDING_TO_LEADER
+MEAN_FROM_LEADER = mav.ACR_EMBEDDING_MEAN_FROM_LEADER
+
+
+def send_vector(conn, vector: np.ndarray, *, step: int, sender: int, kind: int, target_system: int,
+                layer: int = 1) -> int:
+    """Send one vector as chunks on a pymavlink connection; returns the number of chunks."""
+    v = np.asarray(vector, dtype=np.float32).ravel()
+    n = max(1, math.ceil(len(v) / EMBEDDING_CHUNK_FLOATS))
+    for c in range(n):
+        part = v[c * EMBEDDING_CHUNK_FLOATS: (c + 1) * EMBEDDING_CHUNK_FLOATS]
+        values = np.zeros(EMBEDDING_CHUNK_FLOATS, dtype=np.float32)
+        values[: len(part)] = part
+        conn.mav.acr_leader_embedding_send(
+            step=step, values=values.tolist(), target_system=target_system, target_component=0,
+            sender=sender, layer=layer, kind=kind, chunk=c, num_chunks=n, count=len(part),
+        )
+    return n
+
+
+@dataclass
+class Reassembler:
+    """Collects chunks into whole vectors, keyed by (step, kind, sender)."""
+
+    parts: dict = field(default_factory=dict)
+
+    def feed(self, msg) -> tuple[tuple[int, int, int], np.ndarray] | None:
+        key = (msg.step, msg.kind, msg.sender)
+        chunks = self.parts.setdefault(key, {})
+        chunks[msg.chunk] = np.asarray(msg.values[: msg.count], dtype=np.float32)
+        if len(chunks) == msg.num_chunks:
+            del self.parts[key]
+            return key, np.concatenate([chunks[i] for i in range(msg.num_chunks)])
+        return None
+
+    def drop_before(self, step: int) -> None:
+        for key in [k for k in self.parts if k[0] < step]:
+            del self.parts[key]
+
+
+@dataclass
+class LinkStats:
+    sent: int = 0
+    received: int = 0
+    missing_at_deadline: int = 0  # embeddings the leader did not have by its deadline
+    fallbacks: int = 0  # members that acted without the leader's mean
+    round_trip_s: list[float] = field(default_factory=list)
+
+
+def collect(links, reassemblers, wanted: dict[int, set], step: int, kind: int, deadline_s: float,
+            pump) -> dict[int, dict[int, np.ndarray]]:
+    """Pump every link until each receiver ``r`` has vectors from all of ``wanted[r]``, or the deadline.
+
+    ``links[r].embeddings`` are the raw messages heard on receiver r's link.
+    Returns receiver -> sender -> vector.
+    """
+    got: dict[int, dict[int, np.ndarray]] = {r: {} for r in wanted}
+    end = time.monotonic() + deadline_s
+    while True:
+        pump()
+        for r in wanted:
+            link = links[r]
+            for msg in link.embeddings:
+                done = reassemblers[r].feed(msg)
+                if done is not None:
+                    (s, k, sender), vec = done
+                    if s == step and k == kind and sender in wanted[r]:
+                        got[r][sender] = vec
+            link.embeddings.clear()
+        if all(set(got[r]) >= wanted[r] for r in wanted) or time.monotonic() >= end:
+            return got
+        time.sleep(0.0005)

@@ -1,0 +1,370 @@
+"""A surveillance mission flown through MAVLink: the env's decision loop, fed by telemetry.
+
+Each decision step: telemetry snapshot -> ``mdp.observe`` (the env's own code)
+-> policy, with the leader link over MAVLink -> a reposition alpha or beta away
+(clipped to the map) or a camera resolution command -> wait one step of sim
+time -> ``mdp.score_step`` on what the vehicles then report. The bridge never
+touches the simulator: it hears and commands vehicles only over the wire, so
+the same loop flies real PX4 or ArduPilot vehicles.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from acr_flight import mdp
+from acr_flight.bridge import leader_link
+from acr_flight.bridge.estimation import UserMap
+from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
+from acr_flight.config import MissionConfig
+from acr_flight.policy import Policy
+from acr_flight.recording import MissionRecorder
+
+#: A vehicle silent this long (wall seconds; sim seconds in lockstep) is lost.
+HEARTBEAT_LOST_S = 3.0
+
+
+class Clock:
+    """Sim time as the vehicles report it; in lockstep, the bridge advances it."""
+
+    def __init__(self, links: list[VehicleLink], lockstep: bool, pump):
+        self.links, self.lockstep, self.pump = links, lockstep, pump
+
+    def now_s(self) -> float:
+        return max(link.telemetry.sim_time_s for link in self.links)
+
+    def advance(self, seconds: float, timeout_s: float = 30.0) -> float:
+        target = self.now_s() + seconds
+        if self.lockstep:
+            self.links[0].conn.mav.acr_sim_control_send(advance_to_us=int(target * 1e6), advance_by_us=0,
+                                                        target_system=0)
+        end = time.monotonic() + (timeout_s if self.lockstep else seconds * 2 + timeout_s)
+        while self.now_s() < target - 1e-6:
+            self.pump()
+            if time.monotonic() > end:
+                raise LinkError(f"sim time did not reach {target:.1f} s (at {self.now_s():.1f} s)")
+            time.sleep(0.0005)
+        return self.now_s()
+
+
+@dataclass
+class MissionResult:
+    steps: int = 0
+    support_rate: list[float] = field(default_factory=list)
+    mean_resolution: list[float] = field(default_factory=list)
+    users_per_agent: list[list[int]] = field(default_factory=list)
+    users_per_uav: list[list[int]] = field(default_factory=list)
+    holder: list[list[int]] = field(default_factory=list)
+    rewards: list[list[float]] = field(default_factory=list)
+    actions: list[list[int]] = field(default_factory=list)
+    energy_wh: list[float] = field(default_factory=list)
+    battery_wh: list[list[float]] = field(default_factory=list)
+    leader: list[int | None] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    decision_overhead_s: list[float] = field(default_factory=list)
+    leader_link: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+class Mission:
+    """M agent links (commanded) and K watched non-agent links (read-only)."""
+
+    def __init__(self, cfg: MissionConfig, policy: Policy | None, agent_urls: list[str],
+                 watch_urls: list[str], *, lockstep: bool, seed: int = 0, scheme: str | None = None,
+                 recorder: MissionRecorder | None = None, fixed_actions: list[list[int]] | None = None,
+                 leader_deadline_s: float = 0.5):
+        self.cfg, self.policy = cfg, policy
+        self.p = mdp.MdpParams.from_config(cfg)
+        if len(agent_urls) != self.p.num_agents:
+            raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
+        self.scheme = scheme or (policy.scheme if policy else "comp2")
+        self.users = UserMap(cfg.sim.detection_noise_sigma_m)
+        self.agents = [VehicleLink(u, cfg, self.users) for u in agent_urls]
+        self.watched = [VehicleLink(u, cfg) for u in watch_urls]
+        self.links = self.agents + self.watched
+        self.clock = Clock(self.links, lockstep, self.pump)
+        self.rng = np.random.default_rng(seed)
+        self.recorder = recorder
+        self.fixed_actions = fixed_actions
+        self.leader_deadline_s = leader_deadline_s
+        self.result = MissionResult()
+        self.stats = leader_link.LinkStats()
+        self.reassemblers = [leader_link.Reassembler() for _ in self.agents]
+        self.lost = np.zeros(self.p.num_agents, dtype=bool)
+
+    # ------------------------------------------------------------ plumbing
+
+    def pump(self) -> None:
+        for link in self.links:
+            link.poll()
+
+    def event(self, text: str) -> None:
+        self.result.events.append(text)
+        if self.recorder is not None:
+            self.recorder.log_event(self.result.steps, text)
+
+    def _wait(self, cond, what: str, sim_timeout_s: float, tick_s: float = 1.0) -> None:
+        """Let sim time pass (in ticks) until ``cond()``; fail after ``sim_timeout_s``."""
+        start = self.clock.now_s()
+        while not cond():
+            if self.clock.now_s() - start > sim_timeout_s:
+                raise LinkError(f"timed out waiting for {what}")
+            if self.clock.lockstep:
+                self.clock.advance(tick_s)
+            else:
+                self.pump()
+                time.sleep(0.01)
+
+    # ------------------------------------------------------------ start and end
+
+    def connect(self, timeout_s: float = 15.0) -> None:
+        """Wait for every vehicle's heartbeat, position and battery report."""
+        end = time.monotonic() + timeout_s
+        while True:
+            if self.clock.lockstep:
+                self.clock.links[0].conn.mav.acr_sim_control_send(0, 200_000, 0)  # 0.2 s: let them talk
+            time.sleep(0.02)
+            self.pump()
+            missing = [l.url for l in self.links if l.telemetry.sysid is None or l.telemetry.xy is None]
+            if not missing:
+                return
+            if time.monotonic() > end:
+                raise LinkError(f"no heartbeat and position within {timeout_s:.0f} s from: {', '.join(missing)}")
+
+    def preflight(self) -> None:
+        """Refuse to fly, before arming anything, when a vehicle is not ready."""
+        problems = []
+        for i, link in enumerate(self.agents):
+            if link.telemetry.fix_type < 3:
+                problems.append(f"uav_{i}: no 3D position fix (fix_type {link.telemetry.fix_type})")
+            if link.battery_wh() <= self.cfg.energy.reserve_wh:
+                problems.append(f"uav_{i}: battery {link.battery_wh():.1f} Wh at or below reserve")
+            for mode in ("RTL", "LAND"):
+                try:
+                    link.mode_params(mode)
+                except LinkError as e:
+                    problems.append(str(e))
+        if problems:
+            raise LinkError("preflight failed:\n  " + "\n  ".join(problems))
+
+    def take_off(self) -> None:
+        for i, link in enumerate(self.agents):
+            alt = self.cfg.survey_altitude_of(i)
+            if link.telemetry.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+                self._ok(link.set_mode("GUIDED", pump=self.pump), f"uav_{i} GUIDED")
+            self._ok(link.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, pump=self.pump), f"uav_{i} arm")
+            self._ok(link.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"),
+                                  float("nan"), alt, pump=self.pump), f"uav_{i} takeoff")
+        self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < 1.0
+                               for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
+        self.event("all agents at survey altitude")
+
+    def land(self) -> None:
+        for i, link in enumerate(self.agents):
+            if self.lost[i]:
+                continue
+            try:
+                link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+            except LinkError as e:
+                self.event(f"uav_{i}: RTL not acknowledged ({e})")
+        try:
+            self._wait(lambda: all(not l.telemetry.armed for i, l in enumerate(self.agents) if not self.lost[i]),
+                       "landing", 600.0, tick_s=5.0)
+            self.event("all agents landed")
+        except LinkError as e:
+            self.event(str(e))
+
+    def _ok(self, result: int, what: str) -> None:
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"{what}: refused by the vehicle (MAV_RESULT {result})")
+
+    # ------------------------------------------------------------ the decision loop
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry."""
+        p = self.p
+        now = self.clock.now_s()
+        agent_xy = np.stack([l.position_xy() for l in self.agents])[None]
+        alive = np.array([not l.telemetry.failed and not self.lost[i] and l.battery_wh() > 0
+                          for i, l in enumerate(self.agents)])[None]
+        non_xy = (np.stack([l.position_xy() for l in self.watched]) if self.watched
+                  else np.zeros((0, 2)))[None]
+        non_alive = np.array([self._heard_recently(l, now) for l in self.watched], dtype=bool)[None]
+        return {
+            "agent_xy": agent_xy,
+            "res_idx": np.array([[l.telemetry.resolution_index for l in self.agents]]),
+            "agent_alive": alive,
+            "battery_wh": np.array([[l.battery_wh() for l in self.agents]]),
+            "non_agent_xy": non_xy,
+            "non_agent_alive": non_alive,
+            "user_xy": self.users.positions(p.num_users)[None],
+        }
+
+    def _heard_recently(self, link: VehicleLink, now_s: float) -> bool:
+        return link.heartbeat_age_s() < HEARTBEAT_LOST_S and link.telemetry.sim_time_s > now_s - HEARTBEAT_LOST_S
+
+    def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:
+        """Every agent's action; the leader link's messages really cross the MAVLink links."""
+        m = self.p.num_agents
+        if self.fixed_actions is not None:
+            return np.asarray(self.fixed_actions[t - 1])
+        pol = self.policy
+        if pol is None:
+            raise ValueError("a mission needs a policy or fixed actions")
+        if self.scheme == "comp2" or leader is None:
+            return np.array([pol.act_agent(obs[i]) for i in range(m)])
+        live = [i for i in range(m) if alive[i]]
+        t0 = time.monotonic()
+        senders = [i for i in live if i != leader] if self.scheme == "proposed" else live
+        for i in senders:
+            if i == leader:
+                continue
+            self.stats.sent += leader_link.send_vector(
+                self.agents[i].conn, pol.message(obs[i], leader=False), step=t, sender=i,
+                kind=leader_link.TO_LEADER, target_system=self.agents[leader].target)
+        got = leader_link.collect(self.agents, self.reassemblers, {leader: set(senders) - {leader}}, t,
+                                  leader_link.TO_LEADER, self.leader_deadline_s, self.pump)[leader]
+        self.stats.received += len(got)
+        self.stats.missing_at_deadline += len(set(senders) - {leader} - set(got))
+        vectors = dict(got)
+        if self.scheme == "comp1":
+            vectors[leader] = pol.message(obs[leader], leader=True)
+        actions = np.full(m, 8)
+        lead_in = [v for s, v in vectors.items() if s != leader]
+        lead_mean = np.mean(lead_in, axis=0) if lead_in else None
+        actions[leader] = pol.act_agent(obs[leader], lead_mean, leader=True)
+        if self.scheme == "proposed":
+            mean = lead_mean if lead_mean is not None else np.zeros(0, np.float32)
+            leader_link.send_vector(self.agents[leader].conn, mean, step=t, sender=leader,
+                                    kind=leader_link.MEAN_FROM_LEADER, target_system=0)
+            for i in live:
+                if i != leader:
+                    actions[i] = pol.act_agent(obs[i], leader=False)
+        else:  # comp1: each member gets the mean of the others, computed by the leader
+            for i in live:
+                if i == leader:
+                    continue
+                others = [v for s, v in vectors.items() if s != i]
+                if others:
+                    leader_link.send_vector(self.agents[leader].conn, np.mean(others, axis=0), step=t,
+                                            sender=leader, kind=leader_link.MEAN_FROM_LEADER,
+                                            target_system=self.agents[i].target)
+            members = [i for i in live if i != leader]
+            means = leader_link.collect(self.agents, self.reassemblers, {i: {leader} for i in members}, t,
+                                        leader_link.MEAN_FROM_LEADER, self.leader_deadline_s, self.pump)
+            for i in members:
+                mean = means[i].get(leader)
+                if mean is None:
+                    self.stats.fallbacks += 1
+                actions[i] = pol.act_agent(obs[i], mean, leader=False)
+        self.stats.round_trip_s.append(time.monotonic() - t0)
+        return actions
+
+    def send_actions(self, actions: np.ndarray, snap: dict[str, np.ndarray]) -> np.ndarray:
+        """Each action as a reposition (clipped to the map) or a camera command; returns targets."""
+        p = self.p
+        alive = snap["agent_alive"][0]
+        targets, res_idx, _ = mdp.apply_actions(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
+                                                actions[None])
+        for i, link in enumerate(self.agents):
+            if not alive[i]:
+                continue
+            if actions[i] >= 8:
+                if res_idx[0, i] != snap["res_idx"][0, i]:
+                    pct = 100.0 * res_idx[0, i] / max(p.num_resolutions - 1, 1)
+                    link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=self.pump)
+            else:
+                tx, ty = targets[0, i]
+                link.reposition(tx, ty, self.cfg.survey_altitude_of(i), pump=self.pump)
+        return targets[0]
+
+    def fly(self) -> MissionResult:
+        p, res = self.p, self.result
+        m = p.num_agents
+        leader = None if self.scheme == "comp2" else int(self.rng.integers(m))
+        snap = self.snapshot()
+        e_b = e_c = np.zeros((1, m))
+        holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
+                                              snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
+        if leader is not None:
+            self.event(f"step 0: leader is uav_{leader}")
+        for t in range(1, p.num_steps + 1):
+            t_start = time.perf_counter()
+            self.pump()
+            snap = self.snapshot()
+            alive = snap["agent_alive"][0]
+            if not alive.any():
+                self.event(f"step {t}: no agent left")
+                break
+            if leader is not None and not alive[leader]:
+                old, leader = leader, int(np.flatnonzero(alive)[0])
+                self.event(f"step {t}: leader uav_{old} lost, uav_{leader} takes over")
+            obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
+                              e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
+            actions = self.choose_actions(t, obs[0], alive, leader)
+            targets = self.send_actions(actions, snap)
+            res.decision_overhead_s.append(time.perf_counter() - t_start)
+            self.clock.advance(p.step_s)
+            self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5
+                                   for i, l in enumerate(self.agents) if alive[i] and not l.telemetry.failed),
+                       "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
+            after = self.snapshot()
+            flown = np.linalg.norm(after["agent_xy"] - snap["agent_xy"], axis=-1)
+            operating = snap["agent_alive"]
+            e_b, e_c = mdp.step_energy_wh(p, flown, after["res_idx"], operating)
+            out = mdp.score_step(p, after["agent_xy"], after["res_idx"], after["agent_alive"], operating, e_b, e_c,
+                                 after["non_agent_xy"], after["non_agent_alive"], after["user_xy"])
+            holder = out.holder
+            self._record(t, actions, after, out, leader)
+        res.energy_wh = [float(p.battery_wh - l.battery_wh()) for l in self.agents]
+        res.leader_link = {"sent_chunks": self.stats.sent, "received": self.stats.received,
+                           "missing_at_deadline": self.stats.missing_at_deadline, "fallbacks": self.stats.fallbacks,
+                           "round_trip_p50_s": _pct(self.stats.round_trip_s, 50),
+                           "round_trip_p99_s": _pct(self.stats.round_trip_s, 99)}
+        return res
+
+    def _record(self, t, actions, snap, out: mdp.StepOutcome, leader) -> None:
+        res, m = self.result, self.p.num_agents
+        res.steps = t
+        res.support_rate.append(float(out.support_rate[0]))
+        res.mean_resolution.append(float(out.resolution_p[0][snap["agent_alive"][0]].mean())
+                                   if snap["agent_alive"][0].any() else 0.0)
+        res.users_per_agent.append(out.users_per_uav[0, :m].tolist())
+        res.users_per_uav.append(out.users_per_uav[0].tolist())
+        res.holder.append(out.holder[0].tolist())
+        res.rewards.append(out.rewards.total[0].tolist())
+        res.actions.append([int(a) for a in actions])
+        res.battery_wh.append(snap["battery_wh"][0].tolist())
+        res.leader.append(leader)
+        for k, l in enumerate(self.watched):
+            if not snap["non_agent_alive"][0, k] and f"non_agent_{k} failed" not in " ".join(res.events):
+                self.event(f"step {t}: non_agent_{k} failed (heartbeat lost)")
+        if self.recorder is not None:
+            radius = self.p.coverage_radius_m[snap["res_idx"][0]]
+            self.recorder.log_step(t, snap["agent_xy"][0], radius, snap["agent_alive"][0], snap["battery_wh"][0],
+                                   snap["non_agent_xy"][0], snap["non_agent_alive"][0], snap["user_xy"][0],
+                                   out.holder[0], float(out.support_rate[0]), leader, actions)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+def _pct(xs: list[float], q: float) -> float | None:
+    return float(np.percentile(xs, q)) if xs else None
+
+
+def write_summary(result: MissionResult, out_dir: Path, extra: dict | None = None) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "summary.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({**result.summary(), **(extra or {})}, indent=1))
+    tmp.replace(path)
+    return path

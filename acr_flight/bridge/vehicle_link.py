@@ -1,0 +1,237 @@
+"""One vehicle over MAVLink: what the bridge hears from it and the commands it sends.
+
+Everything here is plain MAVLink (common.xml plus the project's dialect), so the
+same code drives the simulator and a real PX4 or ArduPilot vehicle.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from acr_flight import dialect, geo
+from acr_flight.bridge.estimation import PositionTrack, UserMap
+from acr_flight.config import MissionConfig
+
+mav = dialect.mavlink_module()
+
+#: Our own MAVLink identity: a companion computer (onboard agent) component.
+BRIDGE_SYSID = 245
+BRIDGE_COMPID = mav.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+class LinkError(RuntimeError):
+    """A vehicle that does not answer, refuses a command, or cannot be reached."""
+
+
+@dataclass
+class Telemetry:
+    """The latest of what a vehicle reported, in map metres and sim seconds."""
+
+    sysid: int | None = None
+    autopilot: int | None = None
+    custom_mode: int | None = None
+    armed: bool = False
+    heartbeat_wall_s: float | None = None
+    sim_time_s: float = 0.0
+    xy: PositionTrack | None = None
+    rel_alt_m: float = 0.0
+    fix_type: int = 0
+    battery_remaining_pct: float | None = None
+    energy_consumed_wh: float | None = None
+    resolution_index: int = 0
+    resolution_p: int | None = None
+    failed: bool = False
+    statustext: list[str] = field(default_factory=list)
+
+
+class VehicleLink:
+    """A pymavlink connection to one vehicle, polled without blocking.
+
+    ``poll()`` drains the socket into ``telemetry`` and the shared ``users``
+    map; commands wait for their COMMAND_ACK while polling, with retries.
+    """
+
+    def __init__(self, url: str, cfg: MissionConfig, users: UserMap | None = None,
+                 source_system: int = BRIDGE_SYSID, signing_key: bytes | None = None):
+        self.url = url
+        self.cfg = cfg
+        self.users = users
+        try:
+            self.conn = dialect.connect(url, source_system=source_system, source_component=BRIDGE_COMPID,
+                                        autoreconnect=False)
+        except OSError as e:
+            raise LinkError(f"{url}: cannot open the link ({e.strerror or e})") from None
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+        self.telemetry = Telemetry()
+        self.acks: dict[int, int] = {}
+        self.embeddings: list = []  # ACR_LEADER_EMBEDDING messages, consumed by the leader link
+        self.sim_time_reports: list[float] = []
+
+    # ------------------------------------------------------------ hearing
+
+    def poll(self) -> int:
+        """Handle every message waiting on the socket; returns how many."""
+        n = 0
+        while True:
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError):
+                break
+            if msg is None:
+                break
+            n += 1
+            self._handle(msg)
+        return n
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        tel = self.telemetry
+        src = msg.get_srcSystem()
+        if kind == "BAD_DATA":
+            return
+        if kind == "ACR_USER_BRIEFING":
+            if self.users is not None:
+                self.users.observe(msg.user_id, (msg.x_m, msg.y_m), tel.sim_time_s, msg.num_users)
+            return
+        if kind == "ACR_LEADER_EMBEDDING":
+            self.embeddings.append(msg)
+            return
+        if kind == "ACR_SIM_TIME":
+            tel.sim_time_s = max(tel.sim_time_s, msg.time_usec / 1e6)
+            self.sim_time_reports.append(msg.time_usec / 1e6)
+            return
+        if tel.sysid is None and kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            tel.sysid = src
+        if src != tel.sysid:
+            return
+        if kind == "HEARTBEAT":
+            tel.autopilot = msg.autopilot
+            tel.custom_mode = msg.custom_mode
+            tel.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            tel.heartbeat_wall_s = time.monotonic()
+        elif kind == "GLOBAL_POSITION_INT":
+            tel.sim_time_s = max(tel.sim_time_s, msg.time_boot_ms / 1e3)
+            x, y = geo.geodetic_to_map(self.cfg.map.origin, msg.lat / 1e7, msg.lon / 1e7)
+            if tel.xy is None:
+                tel.xy = PositionTrack((x, y), tel.sim_time_s, self.cfg.sim.gps_noise_sigma_m)
+            else:
+                tel.xy.update((x, y), tel.sim_time_s)
+            tel.rel_alt_m = msg.relative_alt / 1e3
+        elif kind == "GPS_RAW_INT":
+            tel.fix_type = msg.fix_type
+        elif kind == "BATTERY_STATUS":
+            if msg.energy_consumed >= 0:
+                tel.energy_consumed_wh = msg.energy_consumed * 100.0 / 3600.0  # hJ -> Wh
+            if msg.battery_remaining >= 0:
+                tel.battery_remaining_pct = float(msg.battery_remaining)
+        elif kind == "ACR_CAMERA_STATUS":
+            tel.resolution_index = int(msg.resolution_index)
+            tel.resolution_p = int(msg.resolution_p)
+        elif kind == "SYSTEM_TIME":
+            tel.sim_time_s = max(tel.sim_time_s, msg.time_boot_ms / 1e3)
+        elif kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+        elif kind == "STATUSTEXT":
+            tel.statustext.append(msg.text)
+
+    # ------------------------------------------------------------ derived state
+
+    def battery_wh(self) -> float:
+        """Usable energy left: capacity minus what BATTERY_STATUS says was consumed."""
+        tel, cap = self.telemetry, self.cfg.energy.battery_wh
+        if tel.energy_consumed_wh is not None:
+            return max(cap - tel.energy_consumed_wh, 0.0)
+        if tel.battery_remaining_pct is not None:
+            return cap * tel.battery_remaining_pct / 100.0
+        return cap
+
+    def position_xy(self) -> np.ndarray | None:
+        tel = self.telemetry
+        return None if tel.xy is None else tel.xy.position()
+
+    def heartbeat_age_s(self) -> float:
+        t = self.telemetry.heartbeat_wall_s
+        return float("inf") if t is None else time.monotonic() - t
+
+    # ------------------------------------------------------------ commands
+
+    @property
+    def target(self) -> int:
+        if self.telemetry.sysid is None:
+            raise LinkError(f"{self.url}: no heartbeat heard yet")
+        return self.telemetry.sysid
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 1.5, retries: int = 3,
+                pump=None) -> int:
+        """COMMAND_LONG with retries until a COMMAND_ACK; returns its MAV_RESULT.
+
+        ``pump`` is called while waiting (the mission passes one that keeps
+        every link drained and, in lockstep, lets the clock tick).
+        """
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries + 1):
+            self.acks.pop(cmd, None)
+            self.conn.mav.command_long_send(self.target, 1, cmd, attempt, *p)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                (pump or self.poll)()
+                if cmd in self.acks:
+                    return self.acks.pop(cmd)
+                time.sleep(0.001)
+        raise LinkError(f"{self.url}: no COMMAND_ACK for command {cmd} after {retries + 1} tries")
+
+    def command_int(self, cmd: int, frame: int, params: tuple[float, float, float, float],
+                    x: int, y: int, z: float, timeout_s: float = 1.5, retries: int = 3, pump=None) -> int:
+        for _ in range(retries + 1):
+            self.acks.pop(cmd, None)
+            self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                (pump or self.poll)()
+                if cmd in self.acks:
+                    return self.acks.pop(cmd)
+                time.sleep(0.001)
+        raise LinkError(f"{self.url}: no COMMAND_ACK for command {cmd} after {retries + 1} tries")
+
+    def mode_params(self, name: str) -> tuple[float, ...]:
+        """MAV_CMD_DO_SET_MODE parameters for a mode name, in the vehicle's own flavour."""
+        mapping = self.conn.mode_mapping() or {}
+        if name not in mapping:
+            raise LinkError(f"{self.url}: the vehicle offers no mode {name!r} (has {sorted(mapping)})")
+        value = mapping[name]
+        if isinstance(value, tuple):  # PX4: (base flags, main mode, sub mode)
+            return tuple(float(v) for v in value)
+        return (float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(value))
+
+    def set_mode(self, name: str, pump=None) -> int:
+        return self.command(mav.MAV_CMD_DO_SET_MODE, *self.mode_params(name), pump=pump)
+
+    def mode_name(self) -> str | None:
+        mapping = self.conn.mode_mapping() or {}
+        cm = self.telemetry.custom_mode
+        for name, value in mapping.items():
+            if isinstance(value, tuple):
+                if cm == (int(value[1]) << 16) | (int(value[2]) << 24):
+                    return name
+            elif cm == value:
+                return name
+        return None
+
+    def reposition(self, x_m: float, y_m: float, rel_alt_m: float, pump=None) -> int:
+        """MAV_CMD_DO_REPOSITION to a map point, in the global frame with relative altitude."""
+        lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
+        return self.command_int(
+            mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            (-1.0, float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, float("nan")),
+            int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), pump=pump,
+        )
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass

@@ -1,0 +1,133 @@
+"""``acr mission run``: fly one paper mission through MAVLink, on the simulator or given endpoints."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
+
+POLICY_DIR = Path(__file__).resolve().parents[2] / "policies"
+
+
+def register(sub) -> None:
+    mission = sub.add_parser("mission", help="fly a surveillance mission through MAVLink")
+    msub = mission.add_subparsers(dest="mission_command", metavar="ACTION")
+    msub.required = True
+    run = msub.add_parser("run", help="fly one mission; starts the simulator unless --endpoints are given")
+    run.add_argument("config", nargs="?", default=str(PAPER_CONFIG), help="mission config (YAML)")
+    run.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default="proposed")
+    run.add_argument("--policy", help="policy file (default: policies/<scheme>.pt)")
+    run.add_argument("--out", required=True, help="output folder for mission.rrd and summary.json")
+    run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
+    run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                     help="flavour of the simulator this command starts")
+    run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
+    run.set_defaults(func=run_command)
+
+
+def free_base_port(count: int) -> int:
+    """A port P with P .. P+count-1 all free on 127.0.0.1 (checked by binding each)."""
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + count >= 65535:
+            continue
+        try:
+            with ExitStack() as stack:
+                for i in range(count):
+                    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
+                    sock.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+    raise OSError("no run of free UDP ports found on 127.0.0.1")
+
+
+def start_simulator(config: str, base_port: int, seed: int, autopilot: str) -> subprocess.Popen:
+    """The simulator as its own process, in lockstep: the bridge meets it only on the wire."""
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, "--lockstep",
+           "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    time.sleep(0.3)
+    if proc.poll() is not None:
+        raise ConfigError(f"the simulator did not start: {proc.stderr.read().strip()}")
+    return proc
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from acr_flight.bridge.mission import Mission, write_summary
+    from acr_flight.bridge.vehicle_link import LinkError
+    from acr_flight.mdp import MdpParams
+    from acr_flight.policy import load_policy
+    from acr_flight.recording import MissionRecorder
+
+    cfg = load_config(args.config)
+    policy = load_policy(args.policy or POLICY_DIR / f"{args.scheme}.pt", cfg)
+    if policy.scheme != args.scheme:
+        raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
+    sim = None
+    if args.endpoints:
+        agents = args.endpoints.split(",")
+        watch = args.watch.split(",") if args.watch else []
+        lockstep = False
+    else:
+        base = args.base_port or free_base_port(m + k)
+        sim = start_simulator(args.config, base, args.seed, args.autopilot)
+        agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
+        watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
+        lockstep = True
+    recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
+    mission = None
+    t0 = time.monotonic()
+    try:
+        mission = Mission(cfg, policy, agents, watch, lockstep=lockstep, seed=args.seed, recorder=recorder)
+        mission.connect()
+        mission.preflight()
+        mission.take_off()
+        result = mission.fly()
+        mission.land()
+    except LinkError as e:
+        print(f"acr mission: {e}", file=sys.stderr)
+        if mission is not None:
+            write_summary(mission.result, out, {"error": str(e), "scheme": args.scheme})
+        return 1
+    except KeyboardInterrupt:
+        print("acr mission: interrupted; returning the fleet home", file=sys.stderr)
+        if mission is not None:
+            mission.event("interrupted by the operator: RTL")
+            mission.land()
+            write_summary(mission.result, out, {"scheme": args.scheme, "interrupted": True})
+        return 130
+    finally:
+        recorder.close()
+        if mission is not None:
+            mission.close()
+        if sim is not None:
+            sim.terminate()
+            try:
+                sim.wait(5)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+    wall = time.monotonic() - t0
+    write_summary(result, out, {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall})
+    print(f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, {out}/mission.rrd")
+    print(f"{'t':>3} {'support':>8} {'res (p)':>8}  users per agent")
+    for t in range(0, result.steps, max(1, result.steps // 8)):
+        print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")
+    for e in result.events:
+        print(f"  event: {e}")
+    return 0
