@@ -1,0 +1,73 @@
+"""Bridge overhead per decision, leader-link round trip, and the wall time of a paper mission.
+
+    python bench/bridge_latency.py
+
+Starts the simulator (lockstep, its own process) and flies the shipped policy
+through MAVLink. "Decision overhead" is telemetry snapshot to all commands sent
+(it includes the leader link). Targets (issue 5): p99 <= 20 ms at 4 UAVs; the
+40-step paper mission in <= 60 s wall.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from acr_flight.bridge.mission import Mission
+from acr_flight.commands.mission import POLICY_DIR, free_base_port, start_simulator
+from acr_flight.config import load_config
+from acr_flight.policy import load_policy
+
+
+def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
+    cfg = load_config(fleet__num_agents=num_agents, episode__num_steps=num_steps)
+    policy_path = POLICY_DIR / f"{scheme}.pt"
+    policy = load_policy(policy_path, cfg) if num_agents == 4 and policy_path.exists() else None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mission.yaml"
+        path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+        m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
+        base = free_base_port(m + k)
+        sim = start_simulator(str(path), base, 0, "px4")
+        t0 = time.monotonic()
+        rng = np.random.default_rng(0)
+        fixed = None if policy else rng.integers(0, 10, (num_steps, m)).tolist()
+        mission = Mission(cfg, policy, [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
+                          [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)], lockstep=True,
+                          scheme=None if policy else "comp2", fixed_actions=fixed)
+        try:
+            mission.connect()
+            mission.preflight()
+            mission.take_off()
+            result = mission.fly()
+        finally:
+            mission.close()
+            sim.terminate()
+            try:
+                sim.wait(5)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+        wall = time.monotonic() - t0
+    over = np.array(result.decision_overhead_s) * 1e3
+    return {"agents": num_agents, "policy": policy is not None, "p50_ms": np.percentile(over, 50),
+            "p99_ms": np.percentile(over, 99), "rtt": result.leader_link, "wall_s": wall, "steps": result.steps}
+
+
+def main() -> None:
+    rows = [fly(4, 40), fly(16, 10)]
+    print(f"{'UAV agents':>10} {'policy':>7} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'leader RTT p50 ms':>18} {'wall s':>8}")
+    for r in rows:
+        rtt = r["rtt"].get("round_trip_p50_s")
+        print(f"{r['agents']:10d} {str(r['policy']):>7} {r['steps']:6d} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} "
+              f"{(rtt or 0) * 1e3:18.2f} {r['wall_s']:8.1f}")
+    print(f"\ntarget p99 <= 20 ms at 4 UAVs: {'met' if rows[0]['p99_ms'] <= 20 else 'NOT met'}")
+    print(f"target 40-step paper mission <= 60 s wall: {'met' if rows[0]['wall_s'] <= 60 else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""The twin test: a mission flown through MAVLink equals the env, step for step.
+
+With noise off and lockstep, the bridge flying a fixed action sequence against
+the simulator must produce the same per-step allocation, support rate and
+rewards as ``VectorEnv`` with the same seed and actions. Non-agent failures are
+off here: the simulator draws them on its own clock, which starts at power-on,
+not at the mission's first step.
+"""
+
+import numpy as np
+import pytest
+
+from acr_flight.bridge.mission import Mission
+from acr_flight.env import VectorEnv
+from acr_flight.policy import load_policy
+from acr_flight.commands.mission import POLICY_DIR
+
+STEPS = 8
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_mission_through_mavlink_matches_env(sim_world, autopilot):
+    cfg, _, agents, watch = sim_world(seed=11, autopilot=autopilot, episode__num_steps=STEPS,
+                                      fleet__non_agent_failure_prob=0.0)
+    rng = np.random.default_rng(3)
+    actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
+    mission = Mission(cfg, None, agents, watch, lockstep=True, seed=0, scheme="comp2", fixed_actions=actions)
+    try:
+        mission.connect()
+        mission.preflight()
+        mission.take_off()
+        result = mission.fly()
+    finally:
+        mission.close()
+    assert result.steps == STEPS
+    env = VectorEnv(cfg, num_envs=1, seed=11, autoreset=False)
+    env.reset(seed=11)
+    assert np.allclose(env.state.user_xy[0], np.array(mission.users.positions(cfg.users.num_users)), atol=1e-3)
+    for t in range(STEPS):
+        _, rew, _, info = env.step(np.array([actions[t]]))
+        assert result.holder[t] == env.state.holder[0].tolist(), f"allocation differs at step {t + 1}"
+        assert result.support_rate[t] == pytest.approx(info["support_rate"][0])
+        assert result.rewards[t] == pytest.approx(rew[0].tolist(), abs=1e-2)
+
+
+def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
+    cfg, _, agents, watch = sim_world(seed=2, episode__num_steps=4)
+    policy = load_policy(POLICY_DIR / "proposed.pt", cfg) if (POLICY_DIR / "proposed.pt").exists() else None
+    if policy is None:
+        pytest.skip("policies/proposed.pt is not trained yet")
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5)
+    try:
+        mission.connect()
+        mission.preflight()
+        mission.take_off()
+        result = mission.fly()
+    finally:
+        mission.close()
+    assert result.steps == 4
+    assert result.leader_link["received"] == 3 * 4  # three members' embeddings reach the leader each step
+    assert result.leader_link["missing_at_deadline"] == 0
+    assert len(set(result.leader)) == 1
