@@ -8,7 +8,8 @@ target update. The paper's 100,000 iterations are 100,000 of these.
 Per design.md section 2: critic Q(s, .) has one output per action and regresses
 y = r + gamma * sum_a pi_target(a|s') Q_target(s', a) (Algorithm 1 line 11 with
 the expectation over the discrete target actor); the actor ascends
-sum_a pi(a|s) Q(s, a) (lines 13-14). A transition ends for an agent when its
+sum_a pi(a|s) Q(s, a) (lines 13-14) plus ``entropy_coef`` times the policy's
+entropy (a regulariser on the actor only; the reward is the paper's). A transition ends for an agent when its
 world finishes or it dies; dead agents are masked out of both losses.
 Exploration: with probability epsilon a uniform action, otherwise a sample from
 pi (line 5); epsilon = max(eps_min, 0.3 - 1e-4 * iteration). The leader of the
@@ -54,9 +55,10 @@ class TrainArgs:
     lr: float = 1e-3
     eps_start: float = 0.3
     eps_decay: float = 1e-4  # per iteration
-    eps_min: float = 0.02
+    eps_min: float = 0.05
     tau: float = 0.01  # soft target update per iteration
     reward_scale: float = 0.02
+    entropy_coef: float = 0.01  # keeps pi from collapsing onto one action before Q is fit
     max_grad_norm: float = 10.0
     log_every: int = 100
     checkpoint_every: int = 10_000
@@ -195,8 +197,10 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(self.critic.parameters(), a.max_grad_norm)
         self.critic_opt.step()
 
-        pi = F.softmax(scheme_forward(self.actor, a.scheme, b["obs"], b["alive"], b["leader"]), -1)
-        actor_loss = -((pi * q_all.detach()).sum(-1) * mask).sum() / n
+        logp = F.log_softmax(scheme_forward(self.actor, a.scheme, b["obs"], b["alive"], b["leader"]), -1)
+        pi = logp.exp()
+        objective = (pi * (q_all.detach() - a.entropy_coef * logp)).sum(-1)
+        actor_loss = -(objective * mask).sum() / n
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         torch.nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
