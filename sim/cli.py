@@ -1,0 +1,97 @@
+"""``acr sim``: run the MAVLink world from a mission config until Ctrl-C (or --duration)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+
+from acr_flight.config import PAPER_CONFIG, load_config
+from sim.mavlink_link import SimError, parse_signing_key
+
+
+def _pair(text: str, n: int, what: str) -> tuple[float, ...]:
+    parts = text.split(":")
+    try:
+        if len(parts) != n:
+            raise ValueError
+        return tuple(float(x) for x in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: expected {n} numbers separated by ':', got {text!r}") from None
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "sim",
+        help="run the kinematic multirotor simulator that speaks MAVLink 2 (PX4 or ArduPilot)",
+        description="Vehicle i (system id i+1) sends to 127.0.0.1:(P+i); agents first, then non-agent UAVs.",
+    )
+    p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second (default 1)")
+    clock.add_argument("--lockstep", action="store_true", help="time advances only on ACR_SIM_CONTROL")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
+    p.add_argument("--local-base-port", type=int, default=None,
+                   help="vehicle i binds 127.0.0.1:(L+i); default P+1000, the ground station takes L+M+K")
+    p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
+    p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
+    p.add_argument("--packet-loss", type=float, default=None, help="percent of frames lost on every link")
+    p.add_argument("--latency-ms", type=float, default=None, help="added one-way latency, sim ms")
+    p.add_argument("--link-cut", action="append", default=[], metavar="I:T",
+                   type=lambda s: _pair(s, 2, "--link-cut"), help="cut vehicle I's link at sim time T s")
+    p.add_argument("--battery-fault", action="append", default=[], metavar="I:T:WH",
+                   type=lambda s: _pair(s, 3, "--battery-fault"), help="vehicle I loses WH at sim time T s")
+    p.set_defaults(func=run)
+
+
+def _overrides(args) -> dict:
+    sim: dict = {}
+    if args.packet_loss is not None:
+        sim["packet_loss_pct"] = args.packet_loss
+    if args.latency_ms is not None:
+        sim["latency_ms"] = args.latency_ms
+    if args.link_cut:
+        sim["link_cuts"] = [{"vehicle": int(i), "at_s": t} for i, t in args.link_cut]
+    if args.battery_fault:
+        sim["battery_faults"] = [{"vehicle": int(i), "at_s": t, "drop_wh": wh} for i, t, wh in args.battery_fault]
+    return {"sim": sim} if sim else {}
+
+
+def _terminate(*_) -> None:
+    """SIGTERM (a parent process stopping the sim) exits as cleanly as Ctrl-C."""
+    raise KeyboardInterrupt
+
+
+def run(args) -> int:
+    from sim.world import World
+
+    try:
+        key = parse_signing_key(args.signing_key) if args.signing_key else None
+        cfg = load_config(args.config, **_overrides(args))
+        world = World(cfg, autopilot=args.autopilot, base_port=args.base_port,
+                      local_base_port=args.local_base_port, lockstep=args.lockstep,
+                      speedup=args.speedup, seed=args.seed, signing_key=key)
+    except SimError as e:
+        print(f"acr sim: error: {e}", file=sys.stderr)
+        return 2
+    for e in world.endpoints():
+        print(f"sysid {e['sysid']:3d} {e['role']:<14} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
+              f"from 127.0.0.1:{e['local_port']}", flush=True)
+    clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
+    print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+    world.start()
+    try:
+        while args.duration is None or world.now_s < args.duration:
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        world.stop()
+    print(f"acr sim: stopped at sim time {world.now_s:.1f} s", flush=True)
+    return 0

@@ -1,0 +1,205 @@
+"""One vehicle's (or the ground station's) UDP link: MAVLink 2 framing, signing, faults.
+
+Each datagram is parsed on its own, so a truncated or garbled frame can never swallow the
+next one. With a signing key every outgoing frame is signed and every incoming frame must
+carry a valid signature with a fresh timestamp; the rest are dropped and counted by reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import random
+import socket
+import time
+from collections import Counter
+from typing import Iterator
+
+from acr_flight.dialect import mavlink_module
+
+mav = mavlink_module()
+
+#: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00 UTC.
+_SIGNING_EPOCH_S = 1420070400
+_MAX_PEERS = 8
+
+
+class SimError(RuntimeError):
+    """A simulator set-up problem with a message fit for one line on the console."""
+
+
+def parse_signing_key(hex_key: str) -> bytes:
+    """A 32-byte secret key from 64 hex characters."""
+    try:
+        key = bytes.fromhex(hex_key)
+    except ValueError:
+        raise SimError("signing key must be 64 hex characters (32 bytes)") from None
+    if len(key) != 32:
+        raise SimError(f"signing key must be 32 bytes (64 hex characters), got {len(key)} bytes")
+    return key
+
+
+def signing_timestamp_now() -> int:
+    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+
+
+def bind_udp(port: int) -> socket.socket:
+    """A non-blocking UDP socket on 127.0.0.1:port, or a SimError that names the port."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(("127.0.0.1", port))
+    except OSError as e:
+        sock.close()
+        raise SimError(f"cannot bind UDP 127.0.0.1:{port}: {e.strerror} (port in use?)") from None
+    sock.setblocking(False)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    return sock
+
+
+class Link:
+    """A MAVLink endpoint: sends to 127.0.0.1:remote_port and to whoever talked to it."""
+
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        local_port: int,
+        remote_port: int,
+        signing_key: bytes | None,
+        fault_rng: random.Random,
+        packet_loss_pct: float = 0.0,
+        latency_s: float = 0.0,
+        cut_at_s: float | None = None,
+    ):
+        self.sock = bind_udp(local_port)
+        self.local_port = local_port
+        self.peers: list[tuple[str, int]] = [("127.0.0.1", remote_port)]
+        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._rx = mav.MAVLink(None)
+        self._rx.robust_parsing = True
+        self.key = signing_key
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = signing_timestamp_now()
+        self._last_stamp: dict[tuple[int, int, int], int] = {}
+        self.rng = fault_rng
+        self.loss = packet_loss_pct / 100.0
+        self.latency_s = latency_s
+        self.cut_at_s = cut_at_s
+        self.now_s = 0.0
+        self._delayed: list[tuple[float, int, bytes | None, bytes]] = []  # (due, seq, out addr?, data)
+        self._seq = 0
+        self.stats: Counter[str] = Counter()
+
+    # ------------------------------------------------------------ faults
+
+    def _cut(self) -> bool:
+        return self.cut_at_s is not None and self.now_s >= self.cut_at_s
+
+    def _lost(self) -> bool:
+        return self._cut() or (self.loss > 0 and self.rng.random() < self.loss)
+
+    # ------------------------------------------------------------ sending
+
+    def send(self, msg) -> None:
+        self.send_bytes(msg.pack(self.mav))
+
+    def send_bytes(self, data: bytes) -> None:
+        if self._lost():
+            self.stats["tx_dropped"] += 1
+            return
+        if self.latency_s > 0:
+            self._push(b"tx", data)
+            return
+        self._transmit(data)
+
+    def _transmit(self, data: bytes) -> None:
+        for addr in self.peers:
+            try:
+                self.sock.sendto(data, addr)
+                self.stats["tx_frames"] += 1
+            except OSError:
+                self.stats["tx_errors"] += 1
+
+    def _push(self, kind: bytes, data: bytes) -> None:
+        self._seq += 1
+        heapq.heappush(self._delayed, (self.now_s + self.latency_s, self._seq, kind, data))
+
+    def flush_delayed(self) -> list[bytes]:
+        """Send delayed frames that are due; return delayed incoming datagrams that are due."""
+        incoming = []
+        while self._delayed and self._delayed[0][0] <= self.now_s:
+            _, _, kind, data = heapq.heappop(self._delayed)
+            if kind == b"tx":
+                self._transmit(data)
+            else:
+                incoming.append(data)
+        return incoming
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # ------------------------------------------------------------ receiving
+
+    def receive(self) -> Iterator[object]:
+        """Read every waiting datagram and yield the accepted messages."""
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats["rx_errors"] += 1
+                return
+            if self._lost():
+                self.stats["rx_dropped"] += 1
+                continue
+            if addr not in self.peers and len(self.peers) < _MAX_PEERS:
+                self.peers.append(addr)
+            if self.latency_s > 0:
+                self._push(b"rx", data)
+                continue
+            yield from self.decode(data)
+
+    def decode(self, data: bytes) -> Iterator[object]:
+        """Parse one datagram from scratch; never raises."""
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mav.HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception:
+            self.stats["rx_bad"] += 1
+            return
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.stats["rx_bad"] += 1
+                continue
+            if self.key is not None and not self._signature_ok(m):
+                continue
+            self.stats["rx_frames"] += 1
+            yield m
+
+    def _signature_ok(self, m) -> bool:
+        buf = bytes(m.get_msgbuf())
+        if not (buf[0] == mav.PROTOCOL_MARKER_V2 and buf[2] & mav.MAVLINK_IFLAG_SIGNED and len(buf) > 13):
+            self.stats["rejected_unsigned"] += 1
+            return False
+        link_id = buf[-13]
+        stamp = int.from_bytes(buf[-12:-6], "little")
+        digest = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
+        if digest != buf[-6:]:
+            self.stats["rejected_bad_signature"] += 1
+            return False
+        stream = (m.get_srcSystem(), m.get_srcComponent(), link_id)
+        if stamp <= self._last_stamp.get(stream, 0):
+            self.stats["rejected_replay"] += 1
+            return False
+        self._last_stamp[stream] = stamp
+        return True
+

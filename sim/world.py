@@ -1,0 +1,386 @@
+"""The simulated world: M agents, K non-agent UAVs, the users, a ground station, one event loop.
+
+One thread services every socket and ticks the fleet's physics at a fixed dt, either against
+the wall clock times ``speedup`` or, in lockstep, only when asked (``advance`` or an
+ACR_SIM_CONTROL frame). The world's random draws follow the ACR environment's order
+(``sample_layout`` at creation, ``draw_failures`` at every decision-step boundary), so a
+world with seed s has the env's users and non-agent failures for seed s.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import selectors
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acr_flight.config import MissionConfig, load_config
+from acr_flight.mdp import MdpParams, draw_failures, sample_layout
+from sim import commands, offboard
+from sim.flavour import FLAVOURS, mav
+from sim.mavlink_link import Link, SimError, parse_signing_key
+from sim.mission import Mission
+from sim.params import Params, defaults
+from sim.telemetry import DEFAULT_RATES_HZ, Streams, emit
+from sim.vehicle import Fleet, Vehicle
+
+PHYSICS_DT_S = 0.1
+#: Default offset of the vehicles' own (local) ports above the base port.
+LOCAL_PORT_OFFSET = 1000
+GROUND_STATION_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER
+_MAX_TICKS_PER_WAKE = 50
+
+
+def _mission_message(v, msg) -> None:
+    if getattr(msg, "target_system", 0) in (0, v.sysid):
+        v.mission.handle(v, msg)
+
+
+def _param_message(v, msg) -> None:
+    if getattr(msg, "target_system", 0) in (0, v.sysid):
+        v.params.handle(v, msg)
+
+
+def _set_mode_message(v, msg) -> None:
+    if msg.target_system == v.sysid:
+        result = commands.set_custom_mode(v, msg.custom_mode)
+        v.link.send(v.link.mav.command_ack_encode(
+            mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+
+
+def _timesync(v, msg) -> None:
+    """Answer TIMESYNC requests with sim time, so a client's clock offset follows the sim."""
+    if msg.tc1 == 0:
+        v.link.send(v.link.mav.timesync_encode(int(v.now_s * 1e9), msg.ts1))
+
+
+def _setup_signing(v, msg) -> None:
+    v.link.stats["setup_signing_refused"] += 1
+
+
+_DISPATCH = {
+    "COMMAND_LONG": commands.handle,
+    "COMMAND_INT": commands.handle,
+    "SET_MODE": _set_mode_message,
+    "SET_POSITION_TARGET_LOCAL_NED": offboard.handle,
+    "SET_POSITION_TARGET_GLOBAL_INT": offboard.handle,
+    "TIMESYNC": _timesync,
+    "SETUP_SIGNING": _setup_signing,
+    **{k: _param_message for k in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")},
+    **{
+        k: _mission_message
+        for k in (
+            "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+            "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK",
+        )
+    },
+}
+
+
+class World:
+    """Vehicle i (system id i + 1, component 1) sends to 127.0.0.1:(base_port + i) from its
+    own socket 127.0.0.1:(local_base_port + i); the ground station (system id
+    cfg.sim.ground_station_sysid) uses 127.0.0.1:(local_base_port + M + K)."""
+
+    def __init__(
+        self,
+        cfg: MissionConfig | str | Path | None = None,
+        autopilot: str = "px4",
+        base_port: int = 14540,
+        local_base_port: int | None = None,
+        lockstep: bool = False,
+        speedup: float = 1.0,
+        seed: int = 0,
+        signing_key: bytes | str | None = None,
+    ):
+        self.cfg = cfg if isinstance(cfg, MissionConfig) else load_config(cfg)
+        if autopilot not in FLAVOURS:
+            raise SimError(f"unknown autopilot {autopilot!r}: use px4 or ardupilot")
+        if speedup <= 0:
+            raise SimError("speedup must be positive")
+        if isinstance(signing_key, str):
+            signing_key = parse_signing_key(signing_key)
+        self.flavour = FLAVOURS[autopilot]
+        self.base_port = base_port
+        self.local_base_port = base_port + LOCAL_PORT_OFFSET if local_base_port is None else local_base_port
+        self.lockstep = lockstep
+        self.speedup = speedup
+        self.signing_key = signing_key
+        cfg, sim = self.cfg, self.cfg.sim
+        self.p = p = MdpParams.from_config(cfg)
+        self.rng = np.random.default_rng(seed)
+        self.noise_rng = np.random.default_rng([seed, 1])
+        if cfg.protocol.fixed_layout:
+            users, non_agents = sample_layout(p, np.random.default_rng(cfg.protocol.layout_seed), 1)
+        else:
+            users, non_agents = sample_layout(p, self.rng, 1)
+        self.users_xy = users[0]
+        self.non_agent_xy = non_agents[0]
+        self.non_agent_alive = np.ones((1, p.num_non_agents), bool)
+        self.origin = cfg.map.origin
+        self.gps_sigma_m = sim.gps_noise_sigma_m
+        self.detection_sigma_m = sim.detection_noise_sigma_m
+        self.reserve_wh = cfg.energy.reserve_wh
+        self.epoch_us = int(time.time() * 1e6)
+        self.now_us = 0
+        self.step_k = 0
+        self.dt_us = int(PHYSICS_DT_S * 1e6)
+        self._battery_faults = sorted((f.at_s, f.vehicle, f.drop_wh) for f in sim.battery_faults)
+        self._build(seed)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.errors = 0
+
+    # ------------------------------------------------------------ construction
+
+    def _build(self, seed: int) -> None:
+        cfg, p, sim = self.cfg, self.p, self.cfg.sim
+        m, k = p.num_agents, p.num_non_agents
+        n = m + k
+        self.fleet = fleet = Fleet(n, p, sim.max_accel_mps2, sim.max_climb_mps, sim.max_yaw_rate_dps)
+        home = np.array([p.width_m / 2, p.height_m / 2])
+        cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
+        for c in list(cuts) + [f.vehicle for f in sim.battery_faults]:
+            if not 0 <= c < n:
+                raise SimError(f"fault names vehicle {c}, but the world has vehicles 0..{n - 1}")
+        self.vehicles: list[Vehicle] = []
+        self.links: list[Link] = []
+        try:
+            for i in range(n):
+                alt = cfg.survey_altitude_of(i) if i < m else cfg.fleet.survey_altitude_m
+                v = Vehicle(i, i + 1, self.flavour, fleet, home, cfg.map.origin.alt_m,
+                            Params(defaults(self.flavour, cfg, i + 1, alt)))
+                v.world, v.mission, v.streams = self, Mission(), Streams(DEFAULT_RATES_HZ)
+                v.link = Link(i + 1, 1, self.local_base_port + i, self.base_port + i, self.signing_key,
+                              random.Random(f"{seed}-link-{i}"), sim.packet_loss_pct, sim.latency_ms / 1000.0,
+                              cuts.get(i))
+                self.links.append(v.link)
+                self.vehicles.append(v)
+            self.ground = Link(sim.ground_station_sysid, GROUND_STATION_COMPID, self.local_base_port + n,
+                               self.base_port, self.signing_key, random.Random(f"{seed}-gs"))
+            self.links.append(self.ground)
+        except SimError:
+            self.close()
+            raise
+        self.ground.peers = [("127.0.0.1", self.base_port + i) for i in range(m)]
+        fleet.pos[:, :2] = home
+        fleet.target[:] = fleet.pos
+        na_res = np.flatnonzero(p.resolutions_p == p.non_agent_resolution_p)
+        for j in range(k):
+            v = self.vehicles[m + j]
+            fleet.pos[m + j] = (*self.non_agent_xy[j], cfg.fleet.survey_altitude_m)
+            fleet.armed[m + j] = True
+            fleet.res_idx[m + j] = na_res[0] if na_res.size else 0
+            v.mode = self.flavour.by_name(self.flavour.hold_mode)
+            v.hold_here()
+
+    @property
+    def num_agents(self) -> int:
+        return self.p.num_agents
+
+    def is_non_agent(self, v: Vehicle) -> bool:
+        return v.index >= self.p.num_agents
+
+    def endpoints(self) -> list[dict]:
+        """One entry per vehicle and the ground station: who sends where, from which port."""
+        out = [
+            {"sysid": v.sysid, "role": "agent" if v.index < self.num_agents else "non-agent",
+             "flavour": self.flavour.name, "port": self.base_port + v.index, "local_port": v.link.local_port}
+            for v in self.vehicles
+        ]
+        out.append({"sysid": self.ground.mav.srcSystem, "role": "ground-station", "flavour": "gcs",
+                    "port": self.base_port, "local_port": self.ground.local_port})
+        return out
+
+    # ------------------------------------------------------------ running
+
+    def start(self) -> "World":
+        """Run the event loop in a background thread."""
+        if self._thread is None:
+            self._wall0 = time.monotonic()
+            self._sim0_us = self.now_us
+            with self._lock:
+                self._emit_all()
+                self._brief()
+            self._thread = threading.Thread(target=self._run, name="acr-sim", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        self.close()
+
+    def close(self) -> None:
+        for link in getattr(self, "links", []):
+            link.close()
+
+    def __enter__(self) -> "World":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @property
+    def now_s(self) -> float:
+        return self.now_us / 1e6
+
+    def advance(self, seconds: float) -> float:
+        """Lockstep: run the world ``seconds`` of sim time as fast as it can; returns sim time."""
+        with self._lock:
+            self._advance_to(self.now_us + int(round(seconds * 1e6)))
+            return self.now_s
+
+    def snapshot(self, i: int) -> dict:
+        with self._lock:
+            return self.vehicles[i].snapshot()
+
+    def link_stats(self, i: int) -> dict:
+        with self._lock:
+            return dict(self.links[i].stats)
+
+    def call(self, fn, *args):
+        """Run ``fn(*args)`` under the world's lock (for tests and tools poking at state)."""
+        with self._lock:
+            return fn(*args)
+
+    def _run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for link in self.links:
+            sel.register(link.sock, selectors.EVENT_READ, link)
+        try:
+            while not self._stop.is_set():
+                ready = sel.select(self._timeout_s())
+                with self._lock:
+                    for key, _ in ready:
+                        self._service(key.data)
+                    if not self.lockstep:
+                        self._run_clock()
+                    self._flush_delayed()
+        finally:
+            sel.close()
+
+    def _timeout_s(self) -> float:
+        if self.lockstep:
+            return 0.05
+        wall_target_us = (time.monotonic() - self._wall0) * self.speedup * 1e6 + self._sim0_us
+        return min(0.05, max(0.0, (self.now_us + self.dt_us - wall_target_us) / self.speedup / 1e6))
+
+    def _run_clock(self) -> None:
+        target_us = (time.monotonic() - self._wall0) * self.speedup * 1e6 + self._sim0_us
+        ticks = 0
+        while self.now_us + self.dt_us <= target_us and ticks < _MAX_TICKS_PER_WAKE:
+            self._tick(self.dt_us)
+            self._emit_all()
+            ticks += 1
+
+    def _advance_to(self, target_us: int) -> None:
+        """Lockstep advance: physics at dt, then each due stream once, then ACR_SIM_TIME everywhere."""
+        while self.now_us < target_us:
+            self._tick(min(self.dt_us, target_us - self.now_us))
+        self._emit_all()
+        self._flush_delayed()
+        for link in self.links[:-1]:
+            link.send(link.mav.acr_sim_time_encode(self.now_us))
+
+    # ------------------------------------------------------------ one tick
+
+    def _tick(self, dt_us: int) -> None:
+        self.now_us += dt_us
+        now = self.now_s
+        for i in self.fleet.integrate(dt_us / 1e6):
+            self.vehicles[i].fail("battery")
+        while self._battery_faults and self._battery_faults[0][0] <= now:
+            _, i, drop = self._battery_faults.pop(0)
+            self.fleet.energy_wh[i] = max(self.fleet.energy_wh[i] - drop, 0.0)
+            self.vehicles[i].events.append(f"battery fault: -{drop} Wh")
+        for v in self.vehicles:
+            v.now_s = now
+            v.link.now_s = now
+            if v.busy():
+                v.update(now)
+        self.ground.now_s = now
+        step = int(math.floor(now / self.p.step_s + 1e-9))
+        while self.step_k < step:
+            self.step_k += 1
+            self._decision_boundary()
+
+    def _decision_boundary(self) -> None:
+        """Non-agent malfunctions are drawn once per decision step, as in the env; then a briefing."""
+        alive = draw_failures(self.p, self.rng, self.non_agent_alive)
+        for j in np.flatnonzero(self.non_agent_alive[0] & ~alive[0]):
+            v = self.vehicles[self.num_agents + j]
+            v.fail("malfunction")
+            v.silent = True
+        self.non_agent_alive = alive
+        self._brief()
+
+    def _brief(self) -> None:
+        """ACR_USER_BRIEFING: every user's last known position, to every agent's port."""
+        n = len(self.users_xy)
+        for uid, (x, y) in enumerate(self.users_xy):
+            self.ground.send(self.ground.mav.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n))
+
+    def _emit_all(self) -> None:
+        for v in self.vehicles:
+            if not v.silent:
+                names = v.streams.due(v.now_s)
+                if names:
+                    emit(v, names)
+
+    def _flush_delayed(self) -> None:
+        for link in self.links:
+            for data in link.flush_delayed():
+                for msg in link.decode(data):
+                    self._on_message(link, msg)
+
+    # ------------------------------------------------------------ incoming
+
+    def _service(self, link: Link) -> None:
+        for msg in link.receive():
+            self._on_message(link, msg)
+
+    def _on_message(self, link: Link, msg) -> None:
+        try:
+            kind = msg.get_type()
+            if kind == "ACR_SIM_CONTROL":
+                self._sim_control(link, msg)
+                return
+            if link is self.ground:
+                return
+            v = self.vehicles[self.links.index(link)]
+            if kind == "ACR_LEADER_EMBEDDING":
+                self._route(v, msg)
+                return
+            handler = _DISPATCH.get(kind)
+            if handler is not None and not v.silent:
+                handler(v, msg)
+        except Exception:  # a hostile frame must never stop the world
+            self.errors += 1
+            link.stats["handler_errors"] += 1
+
+    def _sim_control(self, link: Link, msg) -> None:
+        if self.lockstep:
+            target = msg.advance_to_us or self.now_us + msg.advance_by_us
+            self._advance_to(max(int(target), self.now_us))
+        else:
+            link.send(link.mav.acr_sim_time_encode(self.now_us))
+
+    def _route(self, v: Vehicle, msg) -> None:
+        """The telemetry radio mesh: relay leader-link frames between agents' links."""
+        m = self.num_agents
+        if v.index >= m:
+            return
+        data = bytes(msg.get_msgbuf())
+        targets = [j for j in range(m) if j != v.index] if msg.target_system == 0 else [msg.target_system - 1]
+        for j in targets:
+            if 0 <= j < m and j != v.index:
+                self.links[j].send_bytes(data)
+                v.link.stats["relayed"] += 1
