@@ -1,0 +1,99 @@
+"""acr evaluate: results.json in design.md section 4's form, the report, the figures, exit codes."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acr_flight import baselines as bl
+from acr_flight import mdp
+from acr_flight.config import load_config
+from acr_flight.evaluate import BASELINES, evaluate, rollout
+from acr_flight.evaluation_core import hover_policy, random_policy, rollout_protocol
+from acr_flight.policy import SCHEMES, build_nets, save_policy
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER = ROOT / "mission_configs" / "paper.yaml"
+SHIPPED = ROOT / "policies"
+FIGURES = ("users_per_uav.png", "resolution_support.png", "behaviour.png")
+
+
+def untrained_policies(folder: Path, cfg) -> Path:
+    p = mdp.MdpParams.from_config(cfg)
+    folder.mkdir(parents=True, exist_ok=True)
+    for scheme in SCHEMES:
+        save_policy(folder / f"{scheme}.pt", scheme, build_nets(scheme, mdp.obs_dim(p)), p)
+    return folder
+
+
+def test_results_json_keys_and_shapes(tmp_path):
+    cfg = load_config(None, episode__num_steps=6)
+    res = evaluate(cfg, untrained_policies(tmp_path / "pol", cfg), episodes=2, out=tmp_path / "out", progress=False)
+    data = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert set(SCHEMES + BASELINES) <= set(data)
+    for name in SCHEMES + BASELINES:
+        r = data[name]
+        assert len(r["support_rate"]) == len(r["mean_resolution"]) == 6
+        assert np.asarray(r["users_per_uav"]).shape == (6, 7)
+        assert all(0 <= v <= 1 for v in r["support_rate"])
+        assert isinstance(r["fraction_of_oracle"], float)
+    assert data["oracle"]["fraction_of_oracle"] == pytest.approx(1.0)
+    assert res["_meta"]["skipped"] == []
+    for f in FIGURES:
+        assert (tmp_path / "out" / f).stat().st_size > 1000
+
+
+def test_missing_policy_is_skipped_with_a_warning(tmp_path):
+    cfg = load_config(None, episode__num_steps=3)
+    pol = untrained_policies(tmp_path / "pol", cfg)
+    (pol / "comp1.pt").unlink()
+    evaluate(cfg, pol, episodes=1, out=tmp_path / "out", progress=False)
+    data = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert "comp1" not in data and "proposed" in data
+    assert "comp1: no" in (tmp_path / "out" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("make", [lambda: (bl.hover_controller(), hover_policy), lambda: (bl.random_controller(4), random_policy(4))])
+def test_rollout_agrees_with_evaluation_core(make):
+    """Our rollout and the training card's rollout_protocol give the same figures."""
+    controller, act = make()
+    ours = rollout(controller, None, episodes=3, seed=4)
+    theirs = rollout_protocol(act, None, episodes=3, seed=4)
+    for k in ("support_rate", "mean_resolution", "users_per_uav"):
+        np.testing.assert_allclose(ours[k], theirs[k], atol=1e-4)
+
+
+def acr(*args):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-m", "acr_flight.cli", "evaluate", *args], capture_output=True,
+                          text=True, cwd=ROOT, env=env, timeout=300)
+
+
+def test_two_episode_run_on_the_shipped_policies(tmp_path):
+    if not all((SHIPPED / f"{s}.pt").is_file() for s in SCHEMES):
+        pytest.skip(f"no shipped policies in {SHIPPED} yet")
+    proc = acr("--config", str(PAPER), "--policies", str(SHIPPED), "--episodes", "2", "--out", str(tmp_path),
+               "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert set(SCHEMES + BASELINES) <= set(data)
+    assert "Ours beside the paper" in (tmp_path / "report.md").read_text()
+    for f in FIGURES:
+        assert (tmp_path / f).is_file()
+
+
+def test_bad_policies_dir_exits_2(tmp_path):
+    proc = acr("--config", str(PAPER), "--policies", str(tmp_path / "nowhere"), "--episodes", "1",
+               "--out", str(tmp_path / "out"))
+    assert proc.returncode == 2
+    assert "--policies" in proc.stderr and "not a directory" in proc.stderr
+
+
+def test_corrupt_policy_file_exits_2(tmp_path):
+    (tmp_path / "proposed.pt").write_bytes(b"not a policy")
+    proc = acr("--config", str(PAPER), "--policies", str(tmp_path), "--episodes", "1", "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2 and "proposed.pt" in proc.stderr
