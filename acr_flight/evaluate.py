@@ -298,15 +298,16 @@ def _flops_rows(cfg: MissionConfig) -> list[str]:
 
 
 def _compare(ours: tuple[float, float], paper: tuple[float, float], unit: str) -> str:
-    """The difference of our range from the paper's, in words."""
+    """Where our range lies against the paper's, in words."""
     lo, hi = ours
     if lo >= paper[0] and hi <= paper[1]:
         return "within the paper's range"
     if hi < paper[0]:
-        return f"below the paper's range by {paper[0] - hi:.1f} {unit} at best"
+        return f"below it: our highest ({hi:.1f}) is {paper[0] - hi:.1f}{unit} under the paper's lowest"
     if lo > paper[1]:
-        return f"above the paper's range by {lo - paper[1]:.1f} {unit} at least"
-    return f"overlaps the paper's range ({'reaches below' if lo < paper[0] else 'reaches above'} it)"
+        return f"above it: our lowest ({lo:.1f}) is {lo - paper[1]:.1f}{unit} over the paper's highest"
+    ends = [w for w, out in (("below", lo < paper[0]), ("above", hi > paper[1])) if out]
+    return f"overlaps it, and reaches {' and '.join(ends)} it"
 
 
 def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, Any], figures: dict[str, Any]) -> str:
@@ -342,10 +343,14 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
         rw = (s["total_reward_min"], s["total_reward_max"])
         lines.append(
             f"| {name} | {u[0]:.1f}-{u[1]:.1f} (mean {s['users_surveilled_mean']:.1f}) | "
-            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | {_compare(u, PAPER_USERS[name], 'users')} | "
+            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | {_compare(u, PAPER_USERS[name], ' users')} | "
             f"[{rw[0]:.0f}, {rw[1]:.0f}] (mean {s['total_reward_mean']:.0f}) | "
             f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | {_compare(rw, PAPER_REWARD[name], '')} |")
     lines += [
+        "",
+        "The paper does not give its reward's scale. Ours is dominated by r^c = log q * users held "
+        "(about 7 per user per step), so an episode holding 12-15 users earns several thousand, and an "
+        "episode whose agents stay stacked (omega >= omega_th) or hold few users earns a few hundred or less.",
         "",
         "## Every controller, and its fraction of the oracle",
         "",
