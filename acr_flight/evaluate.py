@@ -22,6 +22,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 from acr_flight.baselines import ActFnController, Controller, baseline_controllers, step_objective  # noqa: E402
 from acr_flight.config import ConfigError, MissionConfig, load_config  # noqa: E402
@@ -124,7 +125,6 @@ def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25
              seed: int = 0, training_runs: list[str | Path] | None = None, progress: bool = True) -> dict[str, Any]:
     """Run every scheme and baseline under the test protocol; write report.md, figures, results.json."""
     from acr_flight.policy import PolicyMismatch
-    from tqdm import tqdm
 
     if episodes < 1:
         raise EvaluationError(f"--episodes must be at least 1, got {episodes}")
@@ -134,7 +134,18 @@ def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25
     except PolicyMismatch as e:
         raise EvaluationError(str(e)) from None
     controllers = schemes + baseline_controllers(seed)
-    out = Path(out)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the nets see 100 rows a step: extra threads only contend on a shared CPU
+    try:
+        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress):
+    """Roll every controller out, then write the figures, results.json and report.md."""
+    from tqdm import tqdm
+
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, Any] = {}
     seconds: dict[str, float] = {}
@@ -152,7 +163,7 @@ def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25
             "num_agents": cfg.fleet.num_agents, "num_non_agents": cfg.fleet.num_non_agents,
             "num_users": cfg.users.num_users, "num_steps": cfg.episode.num_steps, "wall_time_s": wall,
             "seconds_per_controller": seconds, "skipped": warns}
-    figures = write_figures(results, cfg, out, training_runs or [])
+    figures = write_figures(results, cfg, out, training_runs)
     for name, r in results.items():
         r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
             "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]}
