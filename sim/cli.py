@@ -35,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
     p.add_argument("--local-base-port", type=int, default=None,
-                   help="vehicle i binds 127.0.0.1:(L+i); default P+1000, the ground station takes L+M+K")
+                   help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
@@ -78,9 +78,10 @@ def run(args) -> int:
     except SimError as e:
         print(f"acr sim: error: {e}", file=sys.stderr)
         return 2
-    for e in world.endpoints():
-        print(f"sysid {e['sysid']:3d} {e['role']:<14} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
+    for e in world.endpoints()[:-1]:
+        print(f"sysid {e['sysid']:3d} {e['role']:<9} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
               f"from 127.0.0.1:{e['local_port']}", flush=True)
+    print(f"sysid {world.ground.srcSystem:3d} ground station: briefings on every agent's link", flush=True)
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
     print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
     if threading.current_thread() is threading.main_thread():

@@ -236,6 +236,8 @@ class Vehicle:
             return mav.MAV_RESULT_DENIED
         self.fleet.armed[self.index] = False
         self.fleet.falling[self.index] = self.airborne
+        if not self.airborne:
+            self.fleet.pos[self.index, 2] = 0.0  # touchdown
         self.phase = ""
         self.events.append("disarmed")
         return mav.MAV_RESULT_ACCEPTED
@@ -371,7 +373,7 @@ class Vehicle:
         self.fleet.descent_max[self.index] = self.param_si("land_mps")
 
     def _offboard_lost(self) -> None:
-        """PX4's offboard-loss failsafe, COM_OBL_RC_ACT: 3 = RTL, 4 = land, else hold."""
+        """PX4's offboard-loss failsafe, COM_OBL_RC_ACT: 3 = RTL, 4 = land, else hold (LOITER)."""
         self.events.append("offboard setpoints lost")
         action = int(self.params["COM_OBL_RC_ACT"])
         if action == 3:

@@ -22,7 +22,7 @@ from acr_flight.config import MissionConfig, load_config
 from acr_flight.mdp import MdpParams, draw_failures, sample_layout
 from sim import commands, offboard
 from sim.flavour import FLAVOURS, mav
-from sim.mavlink_link import Link, SimError, parse_signing_key
+from sim.mavlink_link import Link, SimError, parse_signing_key, signing_timestamp_now
 from sim.mission import Mission
 from sim.params import Params, defaults
 from sim.telemetry import DEFAULT_RATES_HZ, Streams, emit
@@ -33,6 +33,9 @@ PHYSICS_DT_S = 0.1
 LOCAL_PORT_OFFSET = 1000
 GROUND_STATION_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER
 _MAX_TICKS_PER_WAKE = 50
+#: In lockstep an idle world still sends a HEARTBEAT this often (wall seconds), so clients
+#: listening with udpin learn each vehicle's address before they can ask for time.
+LOCKSTEP_ANNOUNCE_S = 0.5
 
 
 def _mission_message(v, msg) -> None:
@@ -84,7 +87,7 @@ _DISPATCH = {
 class World:
     """Vehicle i (system id i + 1, component 1) sends to 127.0.0.1:(base_port + i) from its
     own socket 127.0.0.1:(local_base_port + i); the ground station (system id
-    cfg.sim.ground_station_sysid) uses 127.0.0.1:(local_base_port + M + K)."""
+    cfg.sim.ground_station_sysid, component 190) speaks on every agent's link."""
 
     def __init__(
         self,
@@ -161,13 +164,10 @@ class World:
                               cuts.get(i))
                 self.links.append(v.link)
                 self.vehicles.append(v)
-            self.ground = Link(sim.ground_station_sysid, GROUND_STATION_COMPID, self.local_base_port + n,
-                               self.base_port, self.signing_key, random.Random(f"{seed}-gs"))
-            self.links.append(self.ground)
         except SimError:
             self.close()
             raise
-        self.ground.peers = [("127.0.0.1", self.base_port + i) for i in range(m)]
+        self.ground = self._ground_station(sim.ground_station_sysid)
         fleet.pos[:, :2] = home
         fleet.target[:] = fleet.pos
         na_res = np.flatnonzero(p.resolutions_p == p.non_agent_resolution_p)
@@ -178,6 +178,18 @@ class World:
             fleet.res_idx[m + j] = na_res[0] if na_res.size else 0
             v.mode = self.flavour.by_name(self.flavour.hold_mode)
             v.hold_here()
+
+    def _ground_station(self, sysid: int):
+        """The ground-station component's MAVLink encoder. Its frames travel on the agents' own
+        links (from their sockets): pymavlink's udpin answers the last sender's address, so a
+        second source socket on a vehicle's port would steal the client's uplink."""
+        gs = mav.MAVLink(None, srcSystem=sysid, srcComponent=GROUND_STATION_COMPID)
+        if self.signing_key is not None:
+            gs.signing.secret_key = self.signing_key
+            gs.signing.sign_outgoing = True
+            gs.signing.link_id = 1
+            gs.signing.timestamp = signing_timestamp_now()
+        return gs
 
     @property
     def num_agents(self) -> int:
@@ -193,8 +205,8 @@ class World:
              "flavour": self.flavour.name, "port": self.base_port + v.index, "local_port": v.link.local_port}
             for v in self.vehicles
         ]
-        out.append({"sysid": self.ground.mav.srcSystem, "role": "ground-station", "flavour": "gcs",
-                    "port": self.base_port, "local_port": self.ground.local_port})
+        out.append({"sysid": self.ground.srcSystem, "role": "ground-station", "flavour": "gcs",
+                    "port": self.base_port, "local_port": self.local_base_port})
         return out
 
     # ------------------------------------------------------------ running
@@ -203,6 +215,7 @@ class World:
         """Run the event loop in a background thread."""
         if self._thread is None:
             self._wall0 = time.monotonic()
+            self._next_announce = self._wall0
             self._sim0_us = self.now_us
             with self._lock:
                 self._emit_all()
@@ -263,6 +276,8 @@ class World:
                         self._service(key.data)
                     if not self.lockstep:
                         self._run_clock()
+                    elif time.monotonic() >= self._next_announce:
+                        self._announce()
                     self._flush_delayed()
         finally:
             sel.close()
@@ -272,6 +287,12 @@ class World:
             return 0.05
         wall_target_us = (time.monotonic() - self._wall0) * self.speedup * 1e6 + self._sim0_us
         return min(0.05, max(0.0, (self.now_us + self.dt_us - wall_target_us) / self.speedup / 1e6))
+
+    def _announce(self) -> None:
+        self._next_announce = time.monotonic() + LOCKSTEP_ANNOUNCE_S
+        for v in self.vehicles:
+            if not v.silent:
+                emit(v, ["HEARTBEAT"])
 
     def _run_clock(self) -> None:
         target_us = (time.monotonic() - self._wall0) * self.speedup * 1e6 + self._sim0_us
@@ -287,7 +308,7 @@ class World:
             self._tick(min(self.dt_us, target_us - self.now_us))
         self._emit_all()
         self._flush_delayed()
-        for link in self.links[:-1]:
+        for link in self.links:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
 
     # ------------------------------------------------------------ one tick
@@ -306,7 +327,6 @@ class World:
             v.link.now_s = now
             if v.busy():
                 v.update(now)
-        self.ground.now_s = now
         step = int(math.floor(now / self.p.step_s + 1e-9))
         while self.step_k < step:
             self.step_k += 1
@@ -323,10 +343,12 @@ class World:
         self._brief()
 
     def _brief(self) -> None:
-        """ACR_USER_BRIEFING: every user's last known position, to every agent's port."""
+        """ACR_USER_BRIEFING: every user's last known position, on every agent's link."""
         n = len(self.users_xy)
         for uid, (x, y) in enumerate(self.users_xy):
-            self.ground.send(self.ground.mav.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n))
+            data = self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
+            for link in self.links[: self.num_agents]:
+                link.send_bytes(data)
 
     def _emit_all(self) -> None:
         for v in self.vehicles:
@@ -352,8 +374,6 @@ class World:
             kind = msg.get_type()
             if kind == "ACR_SIM_CONTROL":
                 self._sim_control(link, msg)
-                return
-            if link is self.ground:
                 return
             v = self.vehicles[self.links.index(link)]
             if kind == "ACR_LEADER_EMBEDDING":
