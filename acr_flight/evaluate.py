@@ -59,6 +59,7 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
     p, s = env.params, env.state
     obs = env.reset()
     controller.reset(env)
+    leader = getattr(controller, "leader", None)
     frames = [_frame(env)]
     cols: dict[str, list] = {k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega")}
     total_reward = np.zeros(episodes)
@@ -88,7 +89,7 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
         "total_reward": total_reward.tolist(),
         "objective_sum": np.sum(cols["objective"], axis=0).tolist(),
         "trajectory": {"user_xy": s.user_xy[0].tolist(), "non_agent_xy": s.non_agent_xy[0].tolist(),
-                       "frames": frames},
+                       "leader": int(leader[0]) if leader is not None else None, "frames": frames},
     }
 
 
@@ -244,8 +245,9 @@ def _plot_resolution_support(results, path):
 
 
 def _plot_behaviour(results, cfg, path):
-    """One row per controller, one column per snapshot t: users (squares, filled when held),
-    agents (stars, CommNet purple / DNN blue) with coverage circles, non-agent UAVs (failed: x)."""
+    """One row per scheme (then greedy and oracle), one column per snapshot t, as the paper's
+    behaviour figure: users (squares, green when held), agents (stars: CommNet purple, DNN and
+    baselines blue) with their coverage circles, non-agent UAVs (triangles), failed UAVs (red x)."""
     rows = [n for n in results if n not in BASELINES] + ["greedy", "oracle"]
     w, h = cfg.map.width_m, cfg.map.height_m
     na_r = cfg.camera.base_radius_m * np.sqrt(cfg.camera.resolutions_p[0] / cfg.fleet.non_agent_resolution_p)
@@ -263,8 +265,9 @@ def _plot_behaviour(results, cfg, path):
                 ax.scatter(*xy, marker="^" if up else "x", c="tab:orange" if up else "red", s=25)
                 if up:
                     ax.add_patch(plt.Circle(xy, na_r, fill=False, ec="tab:orange", ls=":", lw=0.6))
-            colour = "purple" if name == "comp1" else "tab:blue"
-            for xy, r, up in zip(f["agent_xy"], f["radius_m"], f["alive"]):
+            commnet = [name == "comp1" or (name == "proposed" and a == traj["leader"]) for a in range(len(f["alive"]))]
+            for xy, r, up, cn in zip(f["agent_xy"], f["radius_m"], f["alive"], commnet):
+                colour = "purple" if cn else "tab:blue"
                 ax.scatter(*xy, marker="*" if up else "x", c=colour if up else "red", s=40)
                 if up:
                     ax.add_patch(plt.Circle(xy, r, fill=False, ec=colour, lw=0.8))

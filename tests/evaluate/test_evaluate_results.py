@@ -97,3 +97,20 @@ def test_corrupt_policy_file_exits_2(tmp_path):
     (tmp_path / "proposed.pt").write_bytes(b"not a policy")
     proc = acr("--config", str(PAPER), "--policies", str(tmp_path), "--episodes", "1", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "proposed.pt" in proc.stderr
+
+
+def test_training_runs_give_the_training_figure(tmp_path):
+    """Training curves come through acr_flight.plots from `acr train` run folders (metrics.csv)."""
+    run = tmp_path / "run_comp2"
+    run.mkdir()
+    header = ["iteration", "episode_reward_total", "episode_reward_agent0", "episode_reward_agent1",
+              "episode_reward_agent2", "episode_reward_agent3", "critic_loss", "actor_loss", "epsilon",
+              "support_rate", "episodes"]
+    rows = [",".join(str(v) for v in (i, 10 * i, i, i, i, i, 1.0 / (i + 1), 0.0, 0.3, 0.5, 2)) for i in range(20)]
+    (run / "metrics.csv").write_text(",".join(header) + "\n" + "\n".join(rows) + "\n")
+    (run / "policy.json").write_text('{"scheme": "comp2"}')
+    cfg = load_config(None, episode__num_steps=2)
+    evaluate(cfg, tmp_path, episodes=1, out=tmp_path / "out", training_runs=[run], progress=False)
+    report = (tmp_path / "out" / "report.md").read_text()
+    for png in ("reward_total.png", "loss.png", "reward_per_agent.png"):
+        assert (tmp_path / "out" / png).is_file() and png in report
