@@ -123,8 +123,11 @@ def scheme_controllers(policies: str | Path, config: MissionConfig, seed: int = 
 
 
 def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25, out: str | Path = "evaluation",
-             seed: int = 0, training_runs: list[str | Path] | None = None, progress: bool = True) -> dict[str, Any]:
-    """Run every scheme and baseline under the test protocol; write report.md, figures, results.json."""
+             seed: int = 0, training_runs: list[str | Path] | None = None,
+             progress: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run every scheme and baseline under the test protocol; write report.md, the figures,
+    results.json (one entry per controller, design.md section 4) and meta.json (the run's
+    provenance and timings). Returns (results, meta)."""
     from acr_flight.policy import PolicyMismatch
 
     if episodes < 1:
@@ -168,9 +171,10 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
     for name, r in results.items():
         r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
             "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]}
-    (out / "results.json").write_text(json.dumps({**results, "_meta": meta}, indent=1))
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
     (out / "report.md").write_text(render_report(results, cfg, meta, figures))
-    return {**results, "_meta": meta}
+    return results, meta
 
 
 def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
@@ -403,12 +407,11 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
 
 def main_args(args) -> int:
     """The ``acr evaluate`` entry point; bad arguments raise EvaluationError, which acr turns into exit 2."""
-    res = evaluate(args.config, args.policies, args.episodes, args.out, args.seed, args.training_runs,
+    results, meta = evaluate(args.config, args.policies, args.episodes, args.out, args.seed, args.training_runs,
                    progress=not args.no_progress)
-    meta = res["_meta"]
     for w in meta["skipped"]:
         print(f"acr evaluate: warning: {w}")
-    print(f"acr evaluate: {meta['episodes']} episodes x {len(res) - 1} controllers in {meta['wall_time_s']} s; "
+    print(f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
           f"wrote {Path(args.out) / 'report.md'}, results.json and figures")
     return 0
 

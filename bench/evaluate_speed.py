@@ -30,7 +30,7 @@ def main() -> None:
             for s in SCHEMES:
                 save_policy(pol / f"{s}.pt", s, build_nets(s, mdp.obs_dim(p)), p)
         t0 = time.perf_counter()
-        meta = evaluate(cfg, pol, args.episodes, Path(tmp) / "out", progress=False)["_meta"]
+        _, meta = evaluate(cfg, pol, args.episodes, Path(tmp) / "out", progress=False)
         total = time.perf_counter() - t0
     print(json.dumps({"episodes": args.episodes, "policies": str(pol), "rollouts_s": meta["wall_time_s"],
                       "with_figures_and_report_s": round(total, 2), "budget_s": 300,

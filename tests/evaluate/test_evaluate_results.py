@@ -32,9 +32,8 @@ def untrained_policies(folder: Path, cfg) -> Path:
 
 def test_results_json_keys_and_shapes(tmp_path):
     cfg = load_config(None, episode__num_steps=6)
-    res = evaluate(cfg, untrained_policies(tmp_path / "pol", cfg), episodes=2, out=tmp_path / "out", progress=False)
+    _, meta = evaluate(cfg, untrained_policies(tmp_path / "pol", cfg), episodes=2, out=tmp_path / "out", progress=False)
     data = json.loads((tmp_path / "out" / "results.json").read_text())
-    assert set(SCHEMES + BASELINES) <= set(data)
     for name in SCHEMES + BASELINES:
         r = data[name]
         assert len(r["support_rate"]) == len(r["mean_resolution"]) == 6
@@ -42,7 +41,8 @@ def test_results_json_keys_and_shapes(tmp_path):
         assert all(0 <= v <= 1 for v in r["support_rate"])
         assert isinstance(r["fraction_of_oracle"], float)
     assert data["oracle"]["fraction_of_oracle"] == pytest.approx(1.0)
-    assert res["_meta"]["skipped"] == []
+    assert set(data) == set(SCHEMES + BASELINES)  # nothing but controller entries
+    assert meta["skipped"] == [] and json.loads((tmp_path / "out" / "meta.json").read_text())["episodes"] == 2
     for f in FIGURES:
         assert (tmp_path / "out" / f).stat().st_size > 1000
 
