@@ -387,6 +387,17 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
             f"| {name} | {s['objective_per_episode']:.0f} | {fmt(f['objective_per_episode'])} | "
             f"{s['support_rate_mean']:.3f} | {fmt(f['support_rate_mean'])} | {s['mean_resolution_mean']:.0f} | "
             f"{s['users_surveilled_min']:.1f}-{s['users_surveilled_max']:.1f} | {s['total_reward_mean']:.0f} |")
+    lines += ["", "## The baselines", "",
+              "- random: uniform actions. hover: action 8 (res- at 720p) every step, so the agents stay "
+              "stacked at the map centre at 720p (omega = 1, so J = 0 throughout).",
+              "- greedy: an agent that holds no user heads (best of the 8 moves) for the nearest uncovered "
+              "user it can still reach on its battery, agents claiming targets in index order; an agent that "
+              "holds users takes the action maximising its own next-step r^c with the other UAVs fixed "
+              "(the resolution that maximises r^c, or a move that holds more). It ignores energy and omega.",
+              "- oracle: full knowledge of the state; each step it evaluates all 10^M joint actions exactly "
+              "(allocation C1-C3 and omega) and takes the one with the largest J (ties: fewer moving agents); "
+              "if none meets omega < omega_th, the one with the least omega. Exact for the step, myopic "
+              "over the episode; the realised J can differ only when a non-agent UAV fails in that step."]
     lines += ["", "## Figures", "",
               f"- Test figure (a-c), users surveilled per UAV over t, one panel per controller: "
               f"![users]({figures['users_per_uav']})",
