@@ -28,6 +28,11 @@ _CAPABILITIES = (
 )
 
 
+def _int(x: float) -> int:
+    """A command parameter as an integer; NaN (MAVSDK's 'unused') counts as 0."""
+    return int(x) if math.isfinite(x) else 0
+
+
 class Cmd:
     """COMMAND_LONG and COMMAND_INT seen alike: params 1-7, frame, lat/lon in degrees."""
 
@@ -61,19 +66,19 @@ def _reposition(v, c: Cmd) -> int:
     if not math.isnan(alt):
         z = alt - v.home_amsl_m if c.frame in _ABSOLUTE_FRAMES else alt
     speed = c.p[0] if c.p[0] > 0 else None
-    change_mode = int(c.p[1]) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE if c.p[1] == c.p[1] else 0
+    change_mode = _int(c.p[1]) & mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
     return v.reposition(x, y, z, speed, bool(change_mode))
 
 
 def _set_mode(v, c: Cmd) -> int:
     """DO_SET_MODE: param1 base mode (CUSTOM_MODE_ENABLED), param2 custom mode; PX4 splits
     main mode (param2) and sub mode (param3)."""
-    if not int(c.p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    if not _int(c.p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return mav.MAV_RESULT_UNSUPPORTED
     if v.flavour.name == "px4":
-        custom = (int(c.p[1]) << 16) | (int(c.p[2]) << 24)
+        custom = (_int(c.p[1]) << 16) | (_int(c.p[2]) << 24)
     else:
-        custom = int(c.p[1])
+        custom = _int(c.p[1])
     return set_custom_mode(v, custom)
 
 
@@ -107,24 +112,24 @@ def _request_message(v, msg_id: int) -> int:
 def _message_interval(v, c: Cmd, set_it: bool) -> int:
     from sim.telemetry import BY_ID
 
-    name = BY_ID.get(int(c.p[0]))
+    name = BY_ID.get(_int(c.p[0]))
     if name is None:
         return mav.MAV_RESULT_UNSUPPORTED
     if set_it:
         v.streams.set_interval(name, c.p[1], v.now_s)
-    v.link.send(v.link.mav.message_interval_encode(int(c.p[0]), v.streams.interval_us(name)))
+    v.link.send(v.link.mav.message_interval_encode(_int(c.p[0]), v.streams.interval_us(name)))
     return mav.MAV_RESULT_ACCEPTED
 
 
 def _mission_start(v, c: Cmd) -> int:
-    if v.mission.items and c.p[0] == c.p[0] and 0 < c.p[0] < len(v.mission.items):
-        v.mission.current = int(c.p[0])
+    if 0 < _int(c.p[0]) < len(v.mission.items):
+        v.mission.current = _int(c.p[0])
     return v.set_mode(next(m.name for m in v.flavour.modes if m.nav is Nav.MISSION))
 
 
 HANDLERS = {
     mav.MAV_CMD_COMPONENT_ARM_DISARM: lambda v, c: (
-        v.arm(int(c.p[1]) == _FORCE_MAGIC) if c.p[0] >= 0.5 else v.disarm(int(c.p[1]) == _FORCE_MAGIC)
+        v.arm(_int(c.p[1]) == _FORCE_MAGIC) if c.p[0] >= 0.5 else v.disarm(_int(c.p[1]) == _FORCE_MAGIC)
     ),
     mav.MAV_CMD_NAV_TAKEOFF: lambda v, c: v.takeoff(
         c.p[6] - v.home_amsl_m if v.flavour.name == "px4" and not math.isnan(c.p[6]) else c.p[6]
@@ -134,15 +139,15 @@ HANDLERS = {
     mav.MAV_CMD_DO_SET_MODE: _set_mode,
     mav.MAV_CMD_DO_REPOSITION: _reposition,
     mav.MAV_CMD_DO_CHANGE_SPEED: lambda v, c: v.set_speed(c.p[1]),
-    mav.MAV_CMD_REQUEST_MESSAGE: lambda v, c: _request_message(v, int(c.p[0])),
+    mav.MAV_CMD_REQUEST_MESSAGE: lambda v, c: _request_message(v, _int(c.p[0])),
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda v, c: _request_message(v, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
     mav.MAV_CMD_REQUEST_CAMERA_INFORMATION: lambda v, c: _request_message(v, mav.MAVLINK_MSG_ID_CAMERA_INFORMATION),
     mav.MAV_CMD_REQUEST_CAMERA_SETTINGS: lambda v, c: _request_message(v, mav.MAVLINK_MSG_ID_CAMERA_SETTINGS),
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: lambda v, c: _message_interval(v, c, True),
     mav.MAV_CMD_GET_MESSAGE_INTERVAL: lambda v, c: _message_interval(v, c, False),
-    mav.MAV_CMD_SET_CAMERA_ZOOM: lambda v, c: camera.zoom(v, int(c.p[0]), c.p[1]),
+    mav.MAV_CMD_SET_CAMERA_ZOOM: lambda v, c: camera.zoom(v, _int(c.p[0]), c.p[1]),
     mav.MAV_CMD_MISSION_START: _mission_start,
-    mav.MAV_CMD_DO_SET_MISSION_CURRENT: lambda v, c: v.mission.set_current(v, int(c.p[0])),
+    mav.MAV_CMD_DO_SET_MISSION_CURRENT: lambda v, c: v.mission.set_current(v, _int(c.p[0])),
 }
 
 #: Commands a camera component (MAV_COMP_ID_CAMERA) answers besides the autopilot.
