@@ -27,6 +27,8 @@ from acr_flight.recording import MissionRecorder
 
 #: A vehicle silent this long (wall seconds; sim seconds in lockstep) is lost.
 HEARTBEAT_LOST_S = 3.0
+#: A vehicle reported this close to its waypoint is taken to be on it (see ``Mission.snapshot``).
+ON_WAYPOINT_M = 2.0
 
 
 class Clock:
@@ -98,6 +100,7 @@ class Mission:
         self.stats = leader_link.LinkStats()
         self.reassemblers = [leader_link.Reassembler() for _ in self.agents]
         self.lost = np.zeros(self.p.num_agents, dtype=bool)
+        self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
 
     # ------------------------------------------------------------ plumbing
 
@@ -188,10 +191,22 @@ class Mission:
     # ------------------------------------------------------------ the decision loop
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry."""
+        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry.
+
+        The MDP's positions are the waypoints of its moves. An agent whose
+        reported position lies within ``ON_WAYPOINT_M`` (or 3 sigma of GPS noise)
+        of its waypoint is placed on it, so fix quantisation and noise do not
+        accumulate from step to step or break the MDP's exact ties; one that is
+        farther (blown off, failing) is placed where it reports.
+        """
         p = self.p
         now = self.clock.now_s()
-        agent_xy = np.stack([l.position_xy() for l in self.agents])[None]
+        measured = np.stack([l.position_xy() for l in self.agents])
+        if self.waypoint_xy is not None:
+            tol = max(ON_WAYPOINT_M, 3 * self.cfg.sim.gps_noise_sigma_m)
+            on = np.linalg.norm(measured - self.waypoint_xy, axis=-1) < tol
+            measured = np.where(on[:, None], self.waypoint_xy, measured)
+        agent_xy = measured[None]
         alive = np.array([not l.telemetry.failed and not self.lost[i] and l.battery_wh() > 0
                           for i, l in enumerate(self.agents)])[None]
         non_xy = (np.stack([l.position_xy() for l in self.watched]) if self.watched
@@ -290,6 +305,7 @@ class Mission:
         m = p.num_agents
         leader = None if self.scheme == "comp2" else int(self.rng.integers(m))
         snap = self.snapshot()
+        self.waypoint_xy = snap["agent_xy"][0].copy()
         e_b = e_c = np.zeros((1, m))
         holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
                                               snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
@@ -312,6 +328,7 @@ class Mission:
             targets = self.send_actions(actions, snap)
             res.decision_overhead_s.append(time.perf_counter() - t_start)
             self.clock.advance(p.step_s)
+            self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
             self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5
                                    for i, l in enumerate(self.agents) if alive[i] and not l.telemetry.failed),
                        "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
