@@ -221,9 +221,9 @@ class OracleController:
 
     name = "oracle"
 
-    def __init__(self, first_chunk: int = 64, envs_per_chunk: int = 5):
+    def __init__(self, first_chunk: int = 64, max_elements: int = 1_250_000):
         self.first_chunk = first_chunk
-        self.envs_per_chunk = envs_per_chunk
+        self.max_elements = max_elements  # bounds the (envs, A^M, N) key array: 10 MB at float64; larger chunks ran slower (cache)
         self.planned_objective = np.zeros(0)
         self.planned_omega = np.zeros(0)
 
@@ -241,8 +241,9 @@ class OracleController:
         na = non_agent_keys(p, s)
         actions = np.empty((b, m), dtype=np.int64)
         self.planned_objective, self.planned_omega = np.empty(b), np.empty(b)
-        for lo in range(0, b, self.envs_per_chunk):
-            sl = slice(lo, min(lo + self.envs_per_chunk, b))
+        per_chunk = max(1, self.max_elements // (a ** m * p.num_users))
+        for lo in range(0, b, per_chunk):
+            sl = slice(lo, min(lo + per_chunk, b))
             best = keys[sl, 0].reshape((-1, a) + (1,) * (m - 1) + keys.shape[-1:])
             for i in range(1, m):  # the joint maximum, built one agent axis at a time
                 shape = (-1,) + (1,) * i + (a,) + (1,) * (m - 1 - i) + keys.shape[-1:]
