@@ -302,7 +302,7 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
             raise ConfigError(f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
                               f"not {args.scheme} / {config.digest()}")
         trainer.args = args = TrainArgs(**{**st["args"], "iterations": args.iterations,
-                                           "checkpoint_every": args.checkpoint_every})
+                                           "checkpoint_every": args.checkpoint_every, "threads": args.threads})
         trainer.load_state_dict(st)
     out.mkdir(parents=True, exist_ok=True)
     f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
