@@ -1,0 +1,32 @@
+"""``acr flops``: FLOPs per decision step beside the paper's Table III."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("flops", help="FLOPs per decision step of CommNet, DNN and the three schemes")
+    p.add_argument("--config", default=None, help="mission config (default: the paper's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from acr_flight import flops, mdp
+    from acr_flight.config import load_config
+
+    params = mdp.MdpParams.from_config(load_config(args.config))
+    table = flops.flops_table(mdp.obs_dim(params), params.num_agents)
+    if args.json:
+        print(json.dumps({**table, "paper": flops.PAPER}))
+        return 0
+    print(flops.__doc__.split("\n\n")[1].replace("\n", " ").strip())
+    print(f"obs dim {table['obs_dim']}, M = {table['num_agents']}, hidden {table['hidden']}\n")
+    print(f"{'':10}{'ours':>12}{'paper':>12}")
+    for k in ("commnet", "dnn", "proposed", "comp1", "comp2"):
+        print(f"{k:10}{table[k]:>12,}{flops.PAPER[k]:>12,}")
+    paper_ratio = flops.PAPER["commnet"] / flops.PAPER["dnn"]
+    print(f"{'CommNet/DNN':10}{table['commnet_over_dnn']:>12.3f}{paper_ratio:>12.3f}")
+    return 0

@@ -1,0 +1,35 @@
+"""``acr flops``: computed from the modules, summed per scheme, printed beside Table III."""
+
+import json
+
+from acr_flight import flops
+from acr_flight.policy import PolicyNet
+from conftest import acr
+
+
+def test_json_keys_and_scheme_sums():
+    r = acr("flops", "--json")
+    assert r.returncode == 0, r.stderr
+    t = json.loads(r.stdout)
+    assert {"commnet", "dnn", "proposed", "comp1", "comp2"} <= set(t)
+    assert t["proposed"] == t["commnet"] + 3 * t["dnn"]
+    assert t["comp1"] == 4 * t["commnet"] and t["comp2"] == 4 * t["dnn"]
+    assert t["comp2"] < t["proposed"] < t["comp1"]  # the paper's order
+
+
+def test_numbers_come_from_the_modules():
+    narrow = flops.flops_table(158, 4, hidden=64)
+    wide = flops.flops_table(158, 4, hidden=128)
+    assert wide["dnn"] > narrow["dnn"] and wide["commnet"] > narrow["commnet"]
+    # By hand for the DNN: 2*in*out + out per Linear, 64 per ReLU, 3 per softmax output.
+    lin = [(158, 64), (64, 64), (64, 64), (64, 64), (64, 64), (64, 10)]
+    assert narrow["dnn"] == sum(2 * i * o + o for i, o in lin) + 5 * 64 + 30
+    # CommNet adds C (2*64*64, no bias), the sum H h + C comm (64) and the mean over 3 messages (3*64).
+    assert narrow["commnet"] - narrow["dnn"] == 2 * 64 * 64 + 64 + 3 * 64
+    assert flops.policy_flops(PolicyNet(10, 10, communicates=False), 4) < narrow["dnn"]
+
+
+def test_table_printed_beside_the_papers():
+    r = acr("flops")
+    assert r.returncode == 0
+    assert "222,521" in r.stdout and "890,084" in r.stdout and "1.227" in r.stdout

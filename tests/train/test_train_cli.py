@@ -1,0 +1,85 @@
+"""``acr train`` end to end in a subprocess: outputs, resume, reproducibility, Ctrl-C."""
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import torch
+
+from conftest import ROOT, acr
+
+SMALL = ["--num-envs", "2", "--batch-size", "16", "--buffer-size", "4000", "--learning-starts", "50",
+         "--no-progress"]
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _train(out, scheme, iterations, *extra):
+    return acr("train", "--scheme", scheme, "--config", ROOT / "mission_configs/paper.yaml", "--out", out,
+               "--iterations", iterations, "--seed", "3", *SMALL, *extra)
+
+
+def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_path):
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    r = _train(straight, "proposed", 300)
+    assert r.returncode == 0, r.stderr
+    for name in ("metrics.csv", "reward_total.png", "loss.png", "reward_per_agent.png", "policy.pt",
+                 "policy.json", "checkpoint.pt"):
+        assert (straight / name).stat().st_size > 0, name
+    rows = _rows(straight / "metrics.csv")
+    assert [int(r["iteration"]) for r in rows] == [100, 200, 300]
+    assert {"episode_reward_total", "episode_reward_agent3", "critic_loss", "actor_loss", "epsilon",
+            "support_rate"} <= set(rows[0])
+    card = json.loads((straight / "policy.json").read_text())
+    assert card["scheme"] == "proposed" and card["iterations"] == 300 and card["seed"] == 3
+    assert card["obs_dim"] == 158 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
+    assert len(card["test_protocol"]["support_rate"]) == 40
+
+    assert _train(split, "proposed", 150).returncode == 0
+    r = _train(split, "proposed", 300, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert _rows(split / "metrics.csv") == rows  # same seed, killed and resumed: the same run
+
+
+def test_sigint_checkpoints_and_exits_130_then_resume_continues(tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "acr_flight.cli", "train", "--scheme", "comp1", "--config",
+           str(ROOT / "mission_configs/paper.yaml"), "--out", str(out), "--iterations", "1000000",
+           "--checkpoint-every", "1000000", *SMALL]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 90
+    while time.time() < deadline and not (out / "metrics.csv").exists():
+        time.sleep(0.2)
+    while time.time() < deadline and len(_rows(out / "metrics.csv")) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    ck = torch.load(out / "checkpoint.pt", weights_only=False)
+    done = ck["iteration"]
+    assert done >= 200
+    assert not (out / "checkpoint.tmp").exists()
+    target = (done // 100 + 1) * 100
+    r = acr("train", "--scheme", "comp1", "--config", ROOT / "mission_configs/paper.yaml", "--out", out,
+            "--iterations", target, "--resume", *SMALL)
+    assert r.returncode == 0, r.stderr
+    its = [int(r["iteration"]) for r in _rows(out / "metrics.csv")]
+    assert its == list(range(100, target + 1, 100))
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path):
+    cases = [
+        ("--scheme", "comp9", "--config", ROOT / "mission_configs/paper.yaml", "--out", tmp_path),
+        ("--scheme", "comp1", "--config", tmp_path / "missing.yaml", "--out", tmp_path),
+        ("--scheme", "comp1", "--config", ROOT / "mission_configs/paper.yaml", "--out", tmp_path / "x", "--resume"),
+    ]
+    for case in cases:
+        r = acr("train", *case)
+        assert r.returncode == 2, (case, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("acr: ")

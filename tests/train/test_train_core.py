@@ -1,0 +1,37 @@
+"""Pieces of Algorithm 1 on hand-made cases."""
+
+import numpy as np
+import torch
+
+from acr_flight.train import ReplayBuffer, TrainArgs, critic_target, epsilon_at
+
+
+def test_critic_target_hand_case():
+    r = torch.tensor([1.0, 2.0])
+    terminal = torch.tensor([0.0, 1.0])
+    pi = torch.tensor([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
+    q = torch.tensor([[2.0, 4.0, 100.0], [10.0, 0.0, 0.0]])
+    y = critic_target(r, terminal, pi, q, 0.9)
+    torch.testing.assert_close(y, torch.tensor([1.0 + 0.9 * 3.0, 2.0]))
+
+
+def test_epsilon_schedule():
+    a = TrainArgs()
+    assert epsilon_at(a, 0) == 0.3
+    assert abs(epsilon_at(a, 1000) - 0.2) < 1e-12
+    assert epsilon_at(a, 2500) == a.eps_min == 0.05
+    assert epsilon_at(a, 100_000) == a.eps_min
+
+
+def test_replay_buffer_ring_and_sample():
+    buf = ReplayBuffer(5, 2, 3)
+    for i in range(3):
+        n = 2
+        buf.add(obs=np.full((n, 2, 3), i, np.float32), next_obs=np.zeros((n, 2, 3), np.float32),
+                actions=np.full((n, 2), i), rewards=np.zeros((n, 2)), alive=np.ones((n, 2), bool),
+                next_alive=np.ones((n, 2), bool), terminal=np.zeros((n, 2)), leader=np.full(n, i))
+    assert buf.full and buf.pos == 1
+    assert buf.leader.tolist() == [2, 0, 1, 1, 2]
+    s = buf.sample(np.random.default_rng(0), 64)
+    assert s["obs"].shape == (64, 2, 3) and set(s["leader"].tolist()) <= {0, 1, 2}
+    assert (s["obs"][:, 0, 0].long() == s["actions"][:, 0]).all()
