@@ -41,17 +41,25 @@ class Clock:
         return max(link.telemetry.sim_time_s for link in self.links)
 
     def advance(self, seconds: float, timeout_s: float = 30.0) -> float:
+        """Let ``seconds`` of sim time pass. In lockstep, ask for it and wait until every link
+        has said it got there (ACR_SIM_TIME), so no link's telemetry lags behind; a link that
+        stays silent (cut) is waited for one second at most."""
         target = self.now_s() + seconds
         if self.lockstep:
-            self.links[0].conn.mav.acr_sim_control_send(advance_to_us=int(target * 1e6), advance_by_us=0,
+            self.links[0].conn.mav.acr_sim_control_send(advance_to_us=int(round(target * 1e6)), advance_by_us=0,
                                                         target_system=0)
-        end = time.monotonic() + (timeout_s if self.lockstep else seconds * 2 + timeout_s)
-        while self.now_s() < target - 1e-6:
+        start = time.monotonic()
+        end = start + (timeout_s if self.lockstep else seconds * 2 + timeout_s)
+        while True:
             self.pump()
+            reached = self.now_s() >= target - 1e-6
+            if reached and (not self.lockstep or all(
+                    link.telemetry.sim_time_s >= target - 1e-6 for link in self.links)
+                    or time.monotonic() - start > 1.0):
+                return self.now_s()
             if time.monotonic() > end:
                 raise LinkError(f"sim time did not reach {target:.1f} s (at {self.now_s():.1f} s)")
             time.sleep(0.0005)
-        return self.now_s()
 
 
 @dataclass
@@ -101,6 +109,8 @@ class Mission:
         self.reassemblers = [leader_link.Reassembler() for _ in self.agents]
         self.lost = np.zeros(self.p.num_agents, dtype=bool)
         self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
+        self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
+        self._heartbeats_seen: dict[int, tuple[int, float | None, bool]] = {}
 
     # ------------------------------------------------------------ plumbing
 
@@ -171,14 +181,15 @@ class Mission:
 
     def land(self) -> None:
         for i, link in enumerate(self.agents):
-            if self.lost[i]:
+            if self.lost[i] or self.returning[i] or link.telemetry.failed:
                 continue
             try:
                 link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
             except LinkError as e:
                 self.event(f"uav_{i}: RTL not acknowledged ({e})")
         try:
-            self._wait(lambda: all(not l.telemetry.armed for i, l in enumerate(self.agents) if not self.lost[i]),
+            self._wait(lambda: all(not l.telemetry.armed for i, l in enumerate(self.agents)
+                                   if not (self.lost[i] or l.telemetry.failed)),
                        "landing", 600.0, tick_s=5.0)
             self.event("all agents landed")
         except LinkError as e:
@@ -207,7 +218,7 @@ class Mission:
             on = np.linalg.norm(measured - self.waypoint_xy, axis=-1) < tol
             measured = np.where(on[:, None], self.waypoint_xy, measured)
         agent_xy = measured[None]
-        alive = np.array([not l.telemetry.failed and not self.lost[i] and l.battery_wh() > 0
+        alive = np.array([not l.telemetry.failed and not self.lost[i] and not self.returning[i]
                           for i, l in enumerate(self.agents)])[None]
         non_xy = (np.stack([l.position_xy() for l in self.watched]) if self.watched
                   else np.zeros((0, 2)))[None]
@@ -223,7 +234,16 @@ class Mission:
         }
 
     def _heard_recently(self, link: VehicleLink, now_s: float) -> bool:
-        return link.heartbeat_age_s() < HEARTBEAT_LOST_S and link.telemetry.sim_time_s > now_s - HEARTBEAT_LOST_S
+        """Alive if it sent a HEARTBEAT lately: within 3 s of wall time, or in lockstep (where
+        wall time says nothing) at least once since the last look, a decision step ago."""
+        if not self.clock.lockstep:
+            return link.heartbeat_age_s() < HEARTBEAT_LOST_S
+        seen, at_s, verdict = self._heartbeats_seen.get(id(link), (0, None, False))
+        if at_s is not None and now_s <= at_s:
+            return verdict  # no sim time has passed since the last look
+        verdict = link.telemetry.heartbeats > seen
+        self._heartbeats_seen[id(link)] = (link.telemetry.heartbeats, now_s, verdict)
+        return verdict
 
     def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:
         """Every agent's action; the leader link's messages really cross the MAVLink links."""
@@ -314,6 +334,7 @@ class Mission:
         for t in range(1, p.num_steps + 1):
             t_start = time.perf_counter()
             self.pump()
+            self._battery_failsafe(t)
             snap = self.snapshot()
             alive = snap["agent_alive"][0]
             if not alive.any():
@@ -329,8 +350,8 @@ class Mission:
             res.decision_overhead_s.append(time.perf_counter() - t_start)
             self.clock.advance(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
-            self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5
-                                   for i, l in enumerate(self.agents) if alive[i] and not l.telemetry.failed),
+            self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5 or l.telemetry.failed
+                                   for i, l in enumerate(self.agents) if alive[i]),
                        "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
             after = self.snapshot()
             flown = np.linalg.norm(after["agent_xy"] - snap["agent_xy"], axis=-1)
@@ -346,6 +367,20 @@ class Mission:
                            "round_trip_p50_s": _pct(self.stats.round_trip_s, 50),
                            "round_trip_p99_s": _pct(self.stats.round_trip_s, 99)}
         return res
+
+    def _battery_failsafe(self, t: int) -> None:
+        """An agent whose next step could cut into its reserve returns home and leaves the CommNet."""
+        worst_step_wh = self.p.max_step_energy_wh + self.p.max_camera_energy_wh
+        for i, link in enumerate(self.agents):
+            if self.returning[i] or link.telemetry.failed or self.lost[i]:
+                continue
+            if link.battery_wh() - worst_step_wh <= self.cfg.energy.reserve_wh:
+                self.returning[i] = True
+                self.event(f"step {t}: uav_{i} battery {link.battery_wh():.1f} Wh at reserve: RTL, masked")
+                try:
+                    link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+                except LinkError as e:
+                    self.event(f"step {t}: uav_{i} RTL not acknowledged ({e})")
 
     def _record(self, t, actions, snap, out: mdp.StepOutcome, leader) -> None:
         res, m = self.result, self.p.num_agents

@@ -35,6 +35,7 @@ class Telemetry:
     custom_mode: int | None = None
     armed: bool = False
     heartbeat_wall_s: float | None = None
+    heartbeats: int = 0
     sim_time_s: float = 0.0
     xy: PositionTrack | None = None
     rel_alt_m: float = 0.0
@@ -112,7 +113,10 @@ class VehicleLink:
             tel.autopilot = msg.autopilot
             tel.custom_mode = msg.custom_mode
             tel.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            if msg.system_status in (mav.MAV_STATE_FLIGHT_TERMINATION, mav.MAV_STATE_EMERGENCY):
+                tel.failed = True
             tel.heartbeat_wall_s = time.monotonic()
+            tel.heartbeats += 1
         elif kind == "GLOBAL_POSITION_INT":
             tel.sim_time_s = max(tel.sim_time_s, msg.time_boot_ms / 1e3)
             x, y = geo.geodetic_to_map(self.cfg.map.origin, msg.lat / 1e7, msg.lon / 1e7)
@@ -141,7 +145,7 @@ class VehicleLink:
     # ------------------------------------------------------------ derived state
 
     def battery_wh(self) -> float:
-        """Usable energy left: capacity minus what BATTERY_STATUS says was consumed."""
+        """Energy left: capacity minus what BATTERY_STATUS says was consumed."""
         tel, cap = self.telemetry, self.cfg.energy.battery_wh
         if tel.energy_consumed_wh is not None:
             return max(cap - tel.energy_consumed_wh, 0.0)
