@@ -33,14 +33,17 @@ def hover_policy(obs: np.ndarray, alive: np.ndarray, leader: np.ndarray) -> np.n
 
 
 def rollout_protocol(act: ActFn, config: MissionConfig | str | None = None, episodes: int = 25,
-                     seed: int = 0) -> dict[str, list]:
+                     seed: int = 0, fixed_layout: bool = True) -> dict[str, list]:
     """Run ``episodes`` test episodes with fixed users and non-agent UAVs (the paper's protocol).
+
+    ``fixed_layout=False`` draws a fresh world per episode from ``seed`` instead
+    (training uses that as a validation set disjoint from the test world).
 
     Returns lists over t = 1..T, averaged over episodes: ``support_rate``,
     ``mean_resolution`` (over live agents, p; 0 when none is live) and
     ``users_per_uav`` (per UAV, agents first). A leader is drawn per episode.
     """
-    cfg = load_config(config, protocol__fixed_layout=True)
+    cfg = load_config(config, protocol__fixed_layout=fixed_layout)
     env = VectorEnv(cfg, num_envs=episodes, seed=seed, autoreset=False)
     obs = env.reset()
     alive = np.ones((episodes, env.num_agents), dtype=bool)

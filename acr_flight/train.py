@@ -16,6 +16,11 @@ pi (line 5); epsilon = max(eps_min, 0.3 - 1e-4 * iteration). The leader of the
 proposed scheme is drawn per world at its episode start and stored in the buffer.
 Rewards are multiplied by ``reward_scale`` inside the losses only (a positive
 constant: same optimal policy, critic targets near 1 instead of near 500).
+
+Every ``eval_every`` iterations the greedy actor is scored on 25 validation
+episodes (random worlds from seed 10,000 + seed, never the test world): the
+mean support rate over t = 20..T. The shipped ``policy.pt`` is the best-scoring
+actor; the card records its iteration and the final actor's test figures too.
 """
 
 from __future__ import annotations
@@ -61,6 +66,7 @@ class TrainArgs:
     entropy_coef: float = 0.01  # keeps pi from collapsing onto one action before Q is fit
     max_grad_norm: float = 10.0
     log_every: int = 100
+    eval_every: int = 2000
     checkpoint_every: int = 10_000
     threads: int = 1
 
@@ -142,6 +148,18 @@ class Trainer:
         self.iteration = 0
         self.train_seconds = 0.0
         self.window = self._empty_window()
+        self.best = {"score": -1.0, "iteration": 0, "actor": None}
+
+    def validate(self):
+        """Keep the actor with the best validation support rate (mean over t = 20..T)."""
+        policy = Policy(self.args.scheme, self.actor, self.env.obs_dim, self.env.num_agents)
+        sr = rollout_protocol(policy.act, self.config, 25, seed=10_000 + self.args.seed, fixed_layout=False)
+        score = float(np.mean(sr["support_rate"][19:]))
+        self.actor.train()
+        if score > self.best["score"]:
+            actor = {k: v.detach().clone() for k, v in self.actor.state_dict().items()}
+            self.best = {"score": score, "iteration": self.iteration, "actor": actor}
+        return score
 
     def _empty_window(self) -> dict:
         m = self.env.num_agents
@@ -245,6 +263,7 @@ class Trainer:
             "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
             "obs": self.obs, "alive": self.alive, "leader": self.leader, "episode_return": self.episode_return,
             "iteration": self.iteration, "train_seconds": self.train_seconds, "window": self.window,
+            "best": self.best,
         }
 
     def load_state_dict(self, st: dict):
@@ -257,6 +276,7 @@ class Trainer:
         torch.set_rng_state(st["torch_rng"])
         for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
             setattr(self, k, st[k])
+        self.best = st.get("best", self.best)
 
 
 def save_checkpoint(trainer: Trainer, path: Path):
@@ -321,6 +341,8 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
                 bar.set_postfix(reward=f"{row['episode_reward_total']:.0f}", loss=f"{row['critic_loss']:.3f}",
                                 eps=f"{row['epsilon']:.3f}", support=f"{row['support_rate']:.2f}", refresh=False)
                 bar.update(args.log_every)
+            if trainer.iteration % args.eval_every == 0:
+                trainer.validate()
             if trainer.iteration % args.checkpoint_every == 0:
                 trainer.train_seconds += time.perf_counter() - t0
                 t0 = time.perf_counter()
@@ -342,7 +364,12 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
 def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol figures."""
     a, cfg = trainer.args, trainer.config
-    policy = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
+    final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
+    final_sr = rollout_protocol(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
+    trainer.validate()
+    shipped = build_nets(a.scheme, trainer.env.obs_dim)
+    shipped.load_state_dict(trainer.best["actor"])
+    policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
     figures = rollout_protocol(policy.act, cfg, episodes=25, seed=a.seed)
     sr = figures["support_rate"]
     card = {
@@ -359,12 +386,17 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
         "hyperparameters": {k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")},
+        "selected_iteration": trainer.best["iteration"],
+        "selection": f"best validation support rate (mean t=20..T, 25 random worlds, seed {10_000 + a.seed}) "
+                     f"checked every {a.eval_every} iterations and at the end",
+        "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
+        "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
         "target_update": f"soft, tau={a.tau} every iteration",
         "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",
         "test_protocol": {"episodes": 25, "seed": a.seed, "fixed_layout": True,
                           "layout_seed": cfg.protocol.layout_seed, **figures,
                           "support_rate_mean_t20_40": float(np.mean(sr[19:]))},
     }
-    save_policy(out / "policy.pt", a.scheme, trainer.actor, trainer.env.params, meta={"card": "policy.json"})
+    save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})
     (out / "policy.json").write_text(json.dumps(card, indent=1))
     return card

@@ -1,0 +1,34 @@
+"""The policies shipped in policies/: they load for the paper's config, carry cards, and work."""
+
+import json
+
+import numpy as np
+import pytest
+
+from acr_flight.config import load_config
+from acr_flight.evaluation_core import random_policy, rollout_protocol
+from acr_flight.policy import load_policy
+from conftest import PAPER, ROOT
+
+CARD_KEYS = {"scheme", "config_digest", "obs_layout_version", "obs_dim", "num_agents", "iterations", "seed",
+             "training_wall_time_s", "hyperparameters", "test_protocol"}
+
+
+@pytest.mark.parametrize("scheme", ["proposed", "comp1", "comp2"])
+def test_shipped_policy_loads_with_its_card(scheme):
+    path = ROOT / "policies" / f"{scheme}.pt"
+    assert path.stat().st_size < 400_000  # kilobytes: float32 actor weights only
+    policy = load_policy(path, PAPER)
+    assert policy.scheme == scheme
+    card = json.loads((ROOT / "policies" / f"{scheme}.json").read_text())
+    assert CARD_KEYS <= set(card)
+    assert card["scheme"] == scheme and card["config_digest"] == load_config(PAPER).digest()
+    proto = card["test_protocol"]
+    assert proto["episodes"] == 25 and len(proto["support_rate"]) == len(proto["mean_resolution"]) == 40
+
+
+def test_shipped_proposed_beats_random_on_support_rate():
+    policy = load_policy(ROOT / "policies" / "proposed.pt", PAPER)
+    ours = np.array(rollout_protocol(policy.act, PAPER, episodes=3, seed=1)["support_rate"])
+    rand = np.array(rollout_protocol(random_policy(1), PAPER, episodes=3, seed=1)["support_rate"])
+    assert ours[9:].mean() > rand[9:].mean() + 0.1
