@@ -73,3 +73,15 @@ def test_oracle_at_least_greedy_at_least_random_on_a_fixed_state():
     j["random"] = realised_objective(env, state, np.random.default_rng(0).integers(0, 10, (200, 4))).mean()
     assert j["oracle"] >= j["greedy"] >= j["random"]
     assert j["greedy"] > j["random"]
+
+
+def test_oracle_matches_brute_force_on_three_agents():
+    """1000 joint actions: the joint maximum built over three agent axes."""
+    env = VectorEnv(num_envs=1, seed=11, autoreset=False, fleet__num_agents=3, fleet__num_non_agents=2,
+                    users__num_users=15, fleet__non_agent_failure_prob=0.0)
+    joint = np.stack(np.unravel_index(np.arange(1000), (10, 10, 10)), -1)
+    oracle = bl.OracleController(first_chunk=8)
+    for state in list(states_along(env, 8, np.random.default_rng(11)))[::4]:
+        env.state = state.copy()
+        oracle.act(None, env)
+        assert oracle.planned_objective[0] == pytest.approx(realised_objective(env, state, joint).max(), abs=1e-9)
