@@ -22,6 +22,8 @@ mav = mavlink_module()
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00 UTC.
 _SIGNING_EPOCH_S = 1420070400
 _MAX_PEERS = 8
+#: Frames queued in one tick travel together in datagrams up to this size, as PX4 does.
+_DATAGRAM_BYTES = 1400
 
 
 class SimError(RuntimeError):
@@ -92,6 +94,8 @@ class Link:
         self.now_s = 0.0
         self._delayed: list[tuple[float, int, bytes | None, bytes]] = []  # (due, seq, out addr?, data)
         self._seq = 0
+        self._out: list[bytes] = []
+        self._out_len = 0
         self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------ faults
@@ -117,10 +121,22 @@ class Link:
         self._transmit(data)
 
     def _transmit(self, data: bytes) -> None:
+        if self._out_len + len(data) > _DATAGRAM_BYTES:
+            self.flush()
+        self._out.append(data)
+        self._out_len += len(data)
+        self.stats["tx_frames"] += 1
+
+    def flush(self) -> None:
+        """Send the queued frames, several per datagram, to every peer."""
+        if not self._out:
+            return
+        data = b"".join(self._out)
+        self._out.clear()
+        self._out_len = 0
         for addr in self.peers:
             try:
                 self.sock.sendto(data, addr)
-                self.stats["tx_frames"] += 1
             except OSError:
                 self.stats["tx_errors"] += 1
 

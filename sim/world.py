@@ -246,7 +246,8 @@ class World:
         return self.now_us / 1e6
 
     def advance(self, seconds: float) -> float:
-        """Lockstep: run the world ``seconds`` of sim time as fast as it can; returns sim time."""
+        """Lockstep: run the world ``seconds`` of sim time as fast as it can; returns sim time.
+        Frames travel a few per datagram (pymavlink, MAVSDK and MAVProxy all read them)."""
         with self._lock:
             self._advance_to(self.now_us + int(round(seconds * 1e6)))
             return self.now_s
@@ -279,6 +280,7 @@ class World:
                     elif time.monotonic() >= self._next_announce:
                         self._announce()
                     self._flush_delayed()
+                    self._flush_links()
         finally:
             sel.close()
 
@@ -300,6 +302,7 @@ class World:
         while self.now_us + self.dt_us <= target_us and ticks < _MAX_TICKS_PER_WAKE:
             self._tick(self.dt_us)
             self._emit_all()
+            self._flush_links()
             ticks += 1
 
     def _advance_to(self, target_us: int) -> None:
@@ -310,6 +313,7 @@ class World:
         self._flush_delayed()
         for link in self.links:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
+        self._flush_links()
 
     # ------------------------------------------------------------ one tick
 
@@ -356,6 +360,10 @@ class World:
                 names = v.streams.due(v.now_s)
                 if names:
                     emit(v, names)
+
+    def _flush_links(self) -> None:
+        for link in self.links:
+            link.flush()
 
     def _flush_delayed(self) -> None:
         for link in self.links:
