@@ -104,6 +104,12 @@ class Gcs:
 
 
 @pytest.fixture
+def base_port_for():
+    """``base_port_for(n)``: a free base port for n vehicles (see ``free_base_port``)."""
+    return free_base_port
+
+
+@pytest.fixture
 def make_world():
     """``make_world(autopilot=..., lockstep=True, seed=0, signing_key=None, **cfg_overrides)``."""
     worlds: list[World] = []

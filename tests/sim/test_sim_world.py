@@ -16,8 +16,6 @@ from acr_flight.mdp import MdpParams, draw_failures, sample_layout
 from sim import World
 from sim.flavour import mav
 
-from conftest import free_base_port
-
 
 def test_world_draws_follow_the_env_order(make_world):
     w = make_world("px4", fleet__non_agent_failure_prob=0.5, seed=7)
@@ -106,8 +104,8 @@ def test_gps_noise_on_reported_positions(make_world):
     assert len(xs) > 20 and 1.0 < xs.std() < 6.0
 
 
-def test_cli_errors_and_clean_stop(tmp_path):
-    base = free_base_port(load_config().num_uavs)
+def test_cli_errors_and_clean_stop(base_port_for):
+    base = base_port_for(load_config().num_uavs)
     cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--base-port", str(base), "--lockstep"]
     bad = subprocess.run(cmd + ["--signing-key", "xyz"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "signing key" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
