@@ -35,18 +35,19 @@ def register(sub) -> None:
 
 
 def free_base_port(count: int) -> int:
-    """A port P with P .. P+count-1 all free on 127.0.0.1 (checked by binding each)."""
+    """A port P with P .. P+count-1 and the simulator's own P+1000 .. P+1000+count-1 all free
+    on 127.0.0.1 (checked by binding each)."""
     for _ in range(200):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             base = s.getsockname()[1]
-        if base + count >= 65535:
+        if base + 1000 + count >= 65535:
             continue
         try:
             with ExitStack() as stack:
-                for i in range(count):
+                for port in [*range(base, base + count), *range(base + 1000, base + 1000 + count)]:
                     sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-                    sock.bind(("127.0.0.1", base + i))
+                    sock.bind(("127.0.0.1", port))
             return base
         except OSError:
             continue
