@@ -215,19 +215,24 @@ def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, traini
 
 
 def _plot_users_per_uav(results, cfg, path):
+    """Test figure (a-c): one panel per scheme on the first row, the baselines on the second."""
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
-    names = list(results)
-    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 3.2), sharey=True, squeeze=False)
+    rows = [r for r in ([n for n in results if n not in BASELINES], [n for n in results if n in BASELINES]) if r]
+    ncols = max(len(r) for r in rows)
+    fig, axes = plt.subplots(len(rows), ncols, figsize=(3.4 * ncols, 3.0 * len(rows)), sharey=True, squeeze=False)
     labels = [f"b{i + 1}" for i in range(m)] + [f"non-agent {j + 1}" for j in range(k)]
-    for ax, name in zip(axes[0], names):
-        u = np.asarray(results[name]["users_per_uav"])
-        t = np.arange(1, len(u) + 1)
-        for j in range(u.shape[1]):
-            ax.plot(t, u[:, j], label=labels[j], ls="-" if j < m else ":")
-        ax.plot(t, u.sum(1), "k--", label="all UAVs")
-        ax.set(title=name, xlabel="t")
-    axes[0, 0].set_ylabel("users surveilled")
-    axes[0, -1].legend(fontsize=6)
+    for ax_row, names in zip(axes, rows):
+        for ax in ax_row[len(names):]:
+            ax.axis("off")
+        for ax, name in zip(ax_row, names):
+            u = np.asarray(results[name]["users_per_uav"])
+            t = np.arange(1, len(u) + 1)
+            for j in range(u.shape[1]):
+                ax.plot(t, u[:, j], label=labels[j], ls="-" if j < m else ":")
+            ax.plot(t, u.sum(1), "k--", label="all UAVs")
+            ax.set(title=name, xlabel="t")
+        ax_row[0].set_ylabel("users surveilled")
+    axes[0, len(rows[0]) - 1].legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
