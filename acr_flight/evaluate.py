@@ -51,7 +51,7 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
     Keys: ``support_rate``, ``mean_resolution`` (over live agents, 0 when none is live,
     as ``evaluation_core.rollout_protocol``), ``users_per_uav`` (per t, per UAV, agents
     first), ``users_surveilled``, ``objective`` (the per-step J of ``baselines``),
-    ``omega``; per episode ``total_reward`` (eq. 13 summed over agents and steps) and
+    ``omega``, ``overlap_ok`` (fraction of episodes with omega < omega_th); per episode ``total_reward`` (eq. 13 summed over agents and steps) and
     ``objective_sum``; ``trajectory`` of episode 0 for the behaviour figure.
     """
     cfg = load_config(config, protocol__fixed_layout=True)
@@ -61,7 +61,8 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
     controller.reset(env)
     leader = getattr(controller, "leader", None)
     frames = [_frame(env)]
-    cols: dict[str, list] = {k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega")}
+    cols: dict[str, list] = {k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega",
+                                             "overlap_ok")}
     total_reward = np.zeros(episodes)
     for _ in range(p.num_steps):
         obs, rew, _, info = env.step(controller.act(obs, env))
@@ -73,6 +74,7 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
         cols["users_per_uav"].append(info["users_per_uav"])
         cols["objective"].append(step_objective(p, info["resolution_p"], held, info["omega"]))
         cols["omega"].append(info["omega"])
+        cols["overlap_ok"].append(info["omega"] < p.overlap_threshold)
         total_reward += rew.sum(1)
         frames.append(_frame(env))
         if on_step is not None:
@@ -86,6 +88,7 @@ def rollout(controller: Controller, config: MissionConfig | str | None = None, e
         "users_surveilled": (mean["support_rate"] * p.num_users).tolist(),
         "objective": mean["objective"].tolist(),
         "omega": mean["omega"].tolist(),
+        "overlap_ok": mean["overlap_ok"].tolist(),
         "total_reward": total_reward.tolist(),
         "objective_sum": np.sum(cols["objective"], axis=0).tolist(),
         "trajectory": {"user_xy": s.user_xy[0].tolist(), "non_agent_xy": s.non_agent_xy[0].tolist(),
@@ -183,6 +186,7 @@ def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
         r["summary"] = {
             "objective_per_episode": float(np.mean(r["objective_sum"])),
             "support_rate_mean": float(np.mean(r["support_rate"])),
+            "overlap_ok_mean": float(np.mean(r["overlap_ok"])),
             "mean_resolution_mean": float(np.mean(r["mean_resolution"])),
             "users_surveilled_min": float(np.min(r["users_surveilled"])),
             "users_surveilled_max": float(np.max(r["users_surveilled"])),
@@ -382,8 +386,8 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
         "fractions compare trajectories: a controller may exceed 1 where myopia costs the oracle.",
         "",
         "| controller | J per episode | fraction of oracle (J) | support rate (mean over t) | fraction | "
-        "mean resolution [p] | users surveilled (min-max over t) | total reward (mean) |",
-        "|---|---:|---:|---:|---:|---:|---|---:|",
+        "mean resolution [p] | steps with omega < omega_th | users surveilled (min-max over t) | total reward (mean) |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---:|",
     ]
     for name, r in results.items():
         s, f = r["summary"], r["fraction_of_oracle_by_metric"]
@@ -391,6 +395,7 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
         lines.append(
             f"| {name} | {s['objective_per_episode']:.0f} | {fmt(f['objective_per_episode'])} | "
             f"{s['support_rate_mean']:.3f} | {fmt(f['support_rate_mean'])} | {s['mean_resolution_mean']:.0f} | "
+            f"{s['overlap_ok_mean']:.0%} | "
             f"{s['users_surveilled_min']:.1f}-{s['users_surveilled_max']:.1f} | {s['total_reward_mean']:.0f} |")
     lines += ["", "## The baselines", "",
               "- random: uniform actions. hover: action 8 (res- at 720p) every step, so the agents stay "
