@@ -89,7 +89,7 @@ class EnergyConfig(_Strict):
     hover_power_w: float = Field(128.89, ge=0)
     cruise_power_w: float = Field(170.32, ge=0)
     battery_wh: float = Field(100.0, gt=0)
-    reserve_wh: float = Field(10.0, ge=0)
+    reserve_wh: float = Field(20.0, ge=0)
 
 
 class RewardConfig(_Strict):

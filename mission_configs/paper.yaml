@@ -34,7 +34,8 @@ energy:
   hover_power_w: 128.89  # v = 0 km/h
   cruise_power_w: 170.32 # v = 20 km/h, linear in between
   battery_wh: 100.0      # usable capacity (decision)
-  reserve_wh: 10.0       # failsafe: below this a UAV returns home (bridge only)
+  reserve_wh: 20.0       # kept beyond the usable 100 Wh: the way home from the farthest corner
+                         # (1.7 km at cruise, 14.4 Wh) and the landing; the MDP never sees it
 reward:
   rho_e1: 1.0
   rho_e2: 1.0

@@ -25,7 +25,7 @@ def defaults(flavour: Flavour, cfg, sysid: int, takeoff_alt_m: float) -> dict[st
             "NAV_ACC_RAD": 2.0,
             "COM_OF_LOSS_T": 1.0,
             "COM_OBL_RC_ACT": 0.0,
-            "BAT1_CAPACITY": cfg.energy.battery_wh,
+            "BAT1_CAPACITY": cfg.energy.battery_wh + cfg.energy.reserve_wh,
         }
     return common | {
         "SYSID_THISMAV": float(sysid),
@@ -37,7 +37,7 @@ def defaults(flavour: Flavour, cfg, sysid: int, takeoff_alt_m: float) -> dict[st
         "WPNAV_RADIUS": 200.0,
         "COM_OF_LOSS_T": 1.0,
         "COM_OBL_RC_ACT": 0.0,
-        "BATT_CAPACITY": cfg.energy.battery_wh,
+        "BATT_CAPACITY": cfg.energy.battery_wh + cfg.energy.reserve_wh,
     }
 
 

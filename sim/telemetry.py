@@ -97,7 +97,7 @@ def reported_position(v) -> tuple[float, float, float]:
 
 def battery_fraction(v) -> float:
     f = v.fleet
-    return float(f.energy_wh[v.index] / f.p.battery_wh)
+    return float(f.energy_wh[v.index] / f.capacity_wh)
 
 
 def _volts(v) -> float:
@@ -111,7 +111,7 @@ def _heading_cdeg(v) -> int:
 def system_status(v) -> int:
     if v.failed:
         return mav.MAV_STATE_FLIGHT_TERMINATION
-    if battery_fraction(v) * v.fleet.p.battery_wh < v.world.reserve_wh:
+    if v.fleet.energy_wh[v.index] < v.world.reserve_wh:
         return mav.MAV_STATE_CRITICAL
     return mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
 
@@ -142,7 +142,7 @@ def sys_status(v):
 def battery_status(v):
     f, i = v.fleet, v.index
     volts = _volts(v)
-    used_wh = f.p.battery_wh - f.energy_wh[i]
+    used_wh = f.capacity_wh - f.energy_wh[i]
     power = f.power_w[i]
     remaining_s = int(f.energy_wh[i] * 3600 / power) if power > 0 else 0
     return v.link.mav.battery_status_encode(

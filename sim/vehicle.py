@@ -26,7 +26,8 @@ GROUND_M = 0.05
 class Fleet:
     """State of every vehicle as arrays, map frame: x east, y north, z up from home (m)."""
 
-    def __init__(self, n: int, p: MdpParams, accel_mps2: float, climb_mps: float, yaw_rate_dps: float):
+    def __init__(self, n: int, p: MdpParams, accel_mps2: float, climb_mps: float, yaw_rate_dps: float,
+                 capacity_wh: float | None = None):
         self.p = p
         self.accel = accel_mps2
         self.yaw_rate = math.radians(yaw_rate_dps)
@@ -42,7 +43,9 @@ class Fleet:
         self.armed = np.zeros(n, bool)
         self.alive = np.ones(n, bool)
         self.falling = np.zeros(n, bool)
-        self.energy_wh = np.full(n, p.battery_wh)
+        #: The pack holds the MDP's usable energy plus the reserve kept for the way home.
+        self.capacity_wh = p.battery_wh if capacity_wh is None else capacity_wh
+        self.energy_wh = np.full(n, self.capacity_wh)
         self.res_idx = np.zeros(n, np.int64)
         self.power_w = np.zeros(n)
 

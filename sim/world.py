@@ -145,7 +145,8 @@ class World:
         cfg, p, sim = self.cfg, self.p, self.cfg.sim
         m, k = p.num_agents, p.num_non_agents
         n = m + k
-        self.fleet = fleet = Fleet(n, p, sim.max_accel_mps2, sim.max_climb_mps, sim.max_yaw_rate_dps)
+        self.fleet = fleet = Fleet(n, p, sim.max_accel_mps2, sim.max_climb_mps, sim.max_yaw_rate_dps,
+                                   capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh)
         home = np.array([p.width_m / 2, p.height_m / 2])
         cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
         for c in list(cuts) + [f.vehicle for f in sim.battery_faults]:

@@ -25,7 +25,7 @@ from acr_flight.config import MissionConfig
 from acr_flight.policy import Policy
 from acr_flight.recording import MissionRecorder
 
-#: A vehicle silent this long (wall seconds; sim seconds in lockstep) is lost.
+#: A vehicle silent for this long in sim time is lost.
 HEARTBEAT_LOST_S = 3.0
 #: A vehicle reported this close to its waypoint is taken to be on it (see ``Mission.snapshot``).
 ON_WAYPOINT_M = 2.0
@@ -45,6 +45,7 @@ class Clock:
         has said it got there (ACR_SIM_TIME), so no link's telemetry lags behind; a link that
         stays silent (cut) is waited for one second at most."""
         target = self.now_s() + seconds
+        beats = [link.telemetry.heartbeats for link in self.links]
         if self.lockstep:
             self.links[0].conn.mav.acr_sim_control_send(advance_to_us=int(round(target * 1e6)), advance_by_us=0,
                                                         target_system=0)
@@ -56,6 +57,10 @@ class Clock:
             if reached and (not self.lockstep or all(
                     link.telemetry.sim_time_s >= target - 1e-6 for link in self.links)
                     or time.monotonic() - start > 1.0):
+                if self.lockstep:  # a burst's messages may arrive in any order: date its heartbeat at its end
+                    for link, n in zip(self.links, beats):
+                        if link.telemetry.heartbeats > n:
+                            link.telemetry.heartbeat_sim_s = target
                 return self.now_s()
             if time.monotonic() > end:
                 raise LinkError(f"sim time did not reach {target:.1f} s (at {self.now_s():.1f} s)")
@@ -110,7 +115,6 @@ class Mission:
         self.lost = np.zeros(self.p.num_agents, dtype=bool)
         self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
         self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
-        self._heartbeats_seen: dict[int, tuple[int, float | None, bool]] = {}
 
     # ------------------------------------------------------------ plumbing
 
@@ -157,8 +161,8 @@ class Mission:
         for i, link in enumerate(self.agents):
             if link.telemetry.fix_type < 3:
                 problems.append(f"uav_{i}: no 3D position fix (fix_type {link.telemetry.fix_type})")
-            if link.battery_wh() <= self.cfg.energy.reserve_wh:
-                problems.append(f"uav_{i}: battery {link.battery_wh():.1f} Wh at or below reserve")
+            if link.battery_wh() <= 0.0:
+                problems.append(f"uav_{i}: no usable battery above the {self.cfg.energy.reserve_wh} Wh reserve")
             for mode in ("RTL", "LAND"):
                 try:
                     link.mode_params(mode)
@@ -212,6 +216,10 @@ class Mission:
         """
         p = self.p
         now = self.clock.now_s()
+        for i, link in enumerate(self.agents):
+            if not self.lost[i] and not link.telemetry.failed and not self._heard_recently(link, now):
+                self.lost[i] = True
+                self.event(f"step {self.result.steps}: uav_{i} lost (no heartbeat), masked")
         measured = np.stack([l.position_xy() for l in self.agents])
         if self.waypoint_xy is not None:
             tol = max(ON_WAYPOINT_M, 3 * self.cfg.sim.gps_noise_sigma_m)
@@ -234,16 +242,7 @@ class Mission:
         }
 
     def _heard_recently(self, link: VehicleLink, now_s: float) -> bool:
-        """Alive if it sent a HEARTBEAT lately: within 3 s of wall time, or in lockstep (where
-        wall time says nothing) at least once since the last look, a decision step ago."""
-        if not self.clock.lockstep:
-            return link.heartbeat_age_s() < HEARTBEAT_LOST_S
-        seen, at_s, verdict = self._heartbeats_seen.get(id(link), (0, None, False))
-        if at_s is not None and now_s <= at_s:
-            return verdict  # no sim time has passed since the last look
-        verdict = link.telemetry.heartbeats > seen
-        self._heartbeats_seen[id(link)] = (link.telemetry.heartbeats, now_s, verdict)
-        return verdict
+        return link.heartbeat_age_s(now_s) <= HEARTBEAT_LOST_S
 
     def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:
         """Every agent's action; the leader link's messages really cross the MAVLink links."""
@@ -341,8 +340,8 @@ class Mission:
                 self.event(f"step {t}: no agent left")
                 break
             if leader is not None and not alive[leader]:
-                old, leader = leader, int(np.flatnonzero(alive)[0])
-                self.event(f"step {t}: leader uav_{old} lost, uav_{leader} takes over")
+                old, leader = leader, int(self.rng.choice(np.flatnonzero(alive)))
+                self.event(f"step {t}: leader uav_{old} out, uav_{leader} takes over as leader")
             obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
                               e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
             actions = self.choose_actions(t, obs[0], alive, leader)
@@ -351,6 +350,7 @@ class Mission:
             self.clock.advance(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
             self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5 or l.telemetry.failed
+                                   or not self._heard_recently(l, self.clock.now_s())
                                    for i, l in enumerate(self.agents) if alive[i]),
                        "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
             after = self.snapshot()
@@ -369,14 +369,14 @@ class Mission:
         return res
 
     def _battery_failsafe(self, t: int) -> None:
-        """An agent whose next step could cut into its reserve returns home and leaves the CommNet."""
-        worst_step_wh = self.p.max_step_energy_wh + self.p.max_camera_energy_wh
+        """An agent whose usable energy is spent (the env's drop-out) flies home on its reserve
+        and leaves the CommNet."""
         for i, link in enumerate(self.agents):
             if self.returning[i] or link.telemetry.failed or self.lost[i]:
                 continue
-            if link.battery_wh() - worst_step_wh <= self.cfg.energy.reserve_wh:
+            if link.battery_wh() <= 0.0:
                 self.returning[i] = True
-                self.event(f"step {t}: uav_{i} battery {link.battery_wh():.1f} Wh at reserve: RTL, masked")
+                self.event(f"step {t}: uav_{i} battery at reserve: RTL, masked")
                 try:
                     link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
                 except LinkError as e:

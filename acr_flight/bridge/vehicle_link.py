@@ -36,6 +36,7 @@ class Telemetry:
     armed: bool = False
     heartbeat_wall_s: float | None = None
     heartbeats: int = 0
+    heartbeat_sim_s: float | None = None
     sim_time_s: float = 0.0
     xy: PositionTrack | None = None
     rel_alt_m: float = 0.0
@@ -117,6 +118,7 @@ class VehicleLink:
                 tel.failed = True
             tel.heartbeat_wall_s = time.monotonic()
             tel.heartbeats += 1
+            tel.heartbeat_sim_s = tel.sim_time_s
         elif kind == "GLOBAL_POSITION_INT":
             tel.sim_time_s = max(tel.sim_time_s, msg.time_boot_ms / 1e3)
             x, y = geo.geodetic_to_map(self.cfg.map.origin, msg.lat / 1e7, msg.lon / 1e7)
@@ -145,21 +147,26 @@ class VehicleLink:
     # ------------------------------------------------------------ derived state
 
     def battery_wh(self) -> float:
-        """Energy left: capacity minus what BATTERY_STATUS says was consumed."""
-        tel, cap = self.telemetry, self.cfg.energy.battery_wh
+        """The MDP's battery: usable energy left above the reserve kept for the way home.
+
+        The pack holds ``energy.battery_wh`` usable plus ``energy.reserve_wh``;
+        BATTERY_STATUS's consumed energy (or remaining %) is counted against it.
+        """
+        tel, e = self.telemetry, self.cfg.energy
         if tel.energy_consumed_wh is not None:
-            return max(cap - tel.energy_consumed_wh, 0.0)
+            return max(e.battery_wh - tel.energy_consumed_wh, 0.0)
         if tel.battery_remaining_pct is not None:
-            return cap * tel.battery_remaining_pct / 100.0
-        return cap
+            return max((e.battery_wh + e.reserve_wh) * tel.battery_remaining_pct / 100.0 - e.reserve_wh, 0.0)
+        return e.battery_wh
 
     def position_xy(self) -> np.ndarray | None:
         tel = self.telemetry
         return None if tel.xy is None else tel.xy.position()
 
-    def heartbeat_age_s(self) -> float:
-        t = self.telemetry.heartbeat_wall_s
-        return float("inf") if t is None else time.monotonic() - t
+    def heartbeat_age_s(self, sim_now_s: float) -> float:
+        """Sim seconds since the last HEARTBEAT."""
+        t = self.telemetry.heartbeat_sim_s
+        return float("inf") if t is None else sim_now_s - t
 
     # ------------------------------------------------------------ commands
 

@@ -51,7 +51,7 @@ def test_malfunctioning_non_agent_goes_silent(make_world):
 
 
 def test_empty_battery_falls_and_fails(make_world):
-    w = make_world("px4", energy__battery_wh=1.0)
+    w = make_world("px4", energy__battery_wh=0.5, energy__reserve_wh=0.5)  # a 1 Wh pack
     v = w.vehicles[w.num_agents]  # a hovering non-agent
     w.advance(45.0)  # about 27 s of hover, then a 50 m fall
     assert v.failed == "battery" and w.snapshot(v.index)["alt_m"] == 0.0
@@ -63,7 +63,7 @@ def test_battery_fault_and_link_cut_from_config(make_world):
                                "link_cuts": [{"vehicle": 0, "at_s": 10.0}]})
     g = make_world.gcs(w, 0)
     w.advance(6.0)
-    assert w.snapshot(4)["energy_wh"] < 70.0
+    assert w.snapshot(4)["energy_wh"] < w.cfg.energy.battery_wh + w.cfg.energy.reserve_wh - 30.0
     g.drain()
     w.advance(5.0)
     time.sleep(0.2)
