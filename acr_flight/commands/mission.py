@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -54,15 +55,21 @@ def free_base_port(count: int) -> int:
     raise OSError("no run of free UDP ports found on 127.0.0.1")
 
 
-def start_simulator(config: str, base_port: int, seed: int, autopilot: str) -> subprocess.Popen:
-    """The simulator as its own process, in lockstep: the bridge meets it only on the wire."""
+def start_simulator(config: str, base_port: int, seed: int, autopilot: str,
+                    extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
+    """The simulator as its own process, in lockstep: the bridge meets it only on the wire.
+
+    Its output goes to a temporary file (a pipe nobody reads could fill and stall it).
+    """
     cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, "--lockstep",
-           "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+           "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot, *extra_args]
+    log = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     time.sleep(0.3)
     if proc.poll() is not None:
-        raise ConfigError(f"the simulator did not start: {proc.stderr.read().strip()}")
+        log.seek(0)
+        raise ConfigError(f"the simulator did not start: {log.read().strip()}")
     return proc
 
 

@@ -1,0 +1,88 @@
+"""`acr mission run` end to end, its recording read back with rerun's reader, and a lost leader."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from acr_flight import mdp
+from acr_flight.bridge.mission import Mission
+from acr_flight.config import load_config
+from acr_flight.policy import build_nets, save_policy
+from acr_flight.recording import read_recording
+
+
+def _policy(tmp_path, scheme: str, cfg) -> str:
+    """A policy file for the config (untrained weights: the wiring is what is tested here)."""
+    p = mdp.MdpParams.from_config(cfg)
+    path = tmp_path / f"{scheme}.pt"
+    save_policy(path, scheme, build_nets(scheme, mdp.obs_dim(p)), p)
+    return str(path)
+
+
+@pytest.mark.parametrize("scheme", ["proposed", "comp1"])
+def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
+    cfg = load_config(episode__num_steps=5)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", scheme,
+         "--policy", _policy(tmp_path, scheme, cfg), "--out", str(out), "--seed", "4"],
+        capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 5
+    for key in ("support_rate", "mean_resolution", "users_per_agent", "leader"):
+        assert len(summary[key]) == 5, key
+    assert len(summary["energy_wh"]) == 4 and all(e > 0 for e in summary["energy_wh"])
+    assert isinstance(summary["events"], list) and summary["events"]
+    assert len(set(summary["leader"])) == 1 and 0 <= summary["leader"][0] < 4
+    assert summary["leader_link"]["missing_at_deadline"] == 0
+    assert summary["leader_link"]["received"] == 3 * 5  # the three members' embeddings, every step
+    rec = read_recording(out / "mission.rrd")
+    for entity in ("/map/bounds", "/map/users", "/map/agents", "/map/coverage/agents", "/map/trails",
+                   "/map/leader_links", "/plots/support_rate", "/plots/battery_wh/uav_0", "/actions/uav_3"):
+        assert entity in rec, entity
+    logged = [row["Scalars:scalars"][0] for row in rec["/plots/support_rate"]]
+    assert logged == pytest.approx(summary["support_rate"])
+    agents = rec["/map/agents"][-1]["Points2D:positions"]
+    assert len(agents) == 4 and all(0 <= x <= 2400 and 0 <= y <= 2400 for x, y in agents)
+
+
+def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
+    small = load_config(fleet__num_agents=2)
+    proc = subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", "mission", "run", "--scheme", "comp2",
+         "--policy", _policy(tmp_path, "comp2", small), "--out", str(tmp_path / "x")],
+        capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "num_agents=2" in proc.stderr and "num_agents=4" in proc.stderr
+
+
+def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
+    seed = 6
+    leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
+    cfg, _, agents, watch = sim_world(seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6,
+                                      fleet__non_agent_failure_prob=0.0)
+    from acr_flight.policy import load_policy
+
+    policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed)
+    try:
+        mission.connect()
+        mission.preflight()
+        mission.take_off()
+        result = mission.fly()
+    finally:
+        mission.close()
+    assert result.steps == 6
+    assert result.leader[0] == leader
+    cut_step = next(t for t, lead in enumerate(result.leader) if lead != leader)
+    assert all(lead != leader for lead in result.leader[cut_step:])
+    assert any(f"uav_{leader} lost" in e for e in result.events)
+    assert any("takes over as leader" in e for e in result.events)
+    assert all(counts[leader] == 0 for counts in result.users_per_agent[cut_step:])
