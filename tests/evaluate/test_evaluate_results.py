@@ -74,13 +74,14 @@ def acr(*args):
 
 
 def test_two_episode_run_on_the_shipped_policies(tmp_path):
-    if not all((SHIPPED / f"{s}.pt").is_file() for s in SCHEMES):
+    shipped = [s for s in SCHEMES if (SHIPPED / f"{s}.pt").is_file()]
+    if not shipped:
         pytest.skip(f"no shipped policies in {SHIPPED} yet")
     proc = acr("--config", str(PAPER), "--policies", str(SHIPPED), "--episodes", "2", "--out", str(tmp_path),
                "--no-progress")
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "results.json").read_text())
-    assert set(SCHEMES + BASELINES) <= set(data)
+    assert set(data) == set(shipped) | set(BASELINES)
     assert "Ours beside the paper" in (tmp_path / "report.md").read_text()
     for f in FIGURES:
         assert (tmp_path / f).is_file()
