@@ -149,6 +149,7 @@ class Trainer:
         self.train_seconds = 0.0
         self.window = self._empty_window()
         self.best = {"score": -1.0, "iteration": 0, "actor": None}
+        self.config_digests = [config.digest()]
 
     def validate(self):
         """Keep the actor with the best validation support rate (mean over t = 20..T)."""
@@ -263,7 +264,7 @@ class Trainer:
             "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
             "obs": self.obs, "alive": self.alive, "leader": self.leader, "episode_return": self.episode_return,
             "iteration": self.iteration, "train_seconds": self.train_seconds, "window": self.window,
-            "best": self.best,
+            "best": self.best, "mdp_params": self.env.params, "config_digests": self.config_digests,
         }
 
     def load_state_dict(self, st: dict):
@@ -277,6 +278,14 @@ class Trainer:
         for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
             setattr(self, k, st[k])
         self.best = st.get("best", self.best)
+        seen = st.get("config_digests", [st["config_digest"]])
+        self.config_digests = seen + [d for d in self.config_digests if d not in seen]
+
+
+def _same_params(a: mdp.MdpParams | None, b: mdp.MdpParams) -> bool:
+    """Whether two configs give the same MDP (a bridge-only setting may differ)."""
+    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name))
+                                 for f in dataclasses.fields(b))
 
 
 def save_checkpoint(trainer: Trainer, path: Path):
@@ -318,7 +327,8 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
     trainer = Trainer(args, config)
     if resume:
         st = torch.load(ckpt, map_location="cpu", weights_only=False)
-        if st["config_digest"] != config.digest() or st["args"]["scheme"] != args.scheme:
+        same_mdp = st["config_digest"] == config.digest() or _same_params(st.get("mdp_params"), trainer.env.params)
+        if not same_mdp or st["args"]["scheme"] != args.scheme:
             raise ConfigError(f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
                               f"not {args.scheme} / {config.digest()}")
         trainer.args = args = TrainArgs(**{**st["args"], "iterations": args.iterations,
@@ -376,6 +386,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "scheme": a.scheme,
         "config": str(config_path),
         "config_digest": cfg.digest(),
+        "trained_config_digests": trainer.config_digests,
         "obs_layout_version": mdp.OBS_LAYOUT_VERSION,
         "obs_dim": trainer.env.obs_dim,
         "num_agents": trainer.env.num_agents,

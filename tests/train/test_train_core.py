@@ -35,3 +35,16 @@ def test_replay_buffer_ring_and_sample():
     s = buf.sample(np.random.default_rng(0), 64)
     assert s["obs"].shape == (64, 2, 3) and set(s["leader"].tolist()) <= {0, 1, 2}
     assert (s["obs"][:, 0, 0].long() == s["actions"][:, 0]).all()
+
+
+def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
+    from acr_flight import mdp
+    from acr_flight.config import load_config
+    from acr_flight.train import _same_params
+
+    from conftest import PAPER
+
+    base = mdp.MdpParams.from_config(load_config(PAPER))
+    assert _same_params(base, mdp.MdpParams.from_config(load_config(PAPER, energy__reserve_wh=5.0)))
+    assert not _same_params(base, mdp.MdpParams.from_config(load_config(PAPER, users__num_users=20)))
+    assert not _same_params(None, base)
