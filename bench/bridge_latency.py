@@ -41,10 +41,7 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
                           [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)], lockstep=True,
                           scheme=None if policy else "comp2", fixed_actions=fixed)
         try:
-            mission.connect()
-            mission.preflight()
-            mission.take_off()
-            result = mission.fly()
+            result = mission.run(land=False)
         finally:
             mission.close()
             sim.terminate()

@@ -404,6 +404,16 @@ class Mission:
                                    snap["non_agent_xy"][0], snap["non_agent_alive"][0], snap["user_xy"][0],
                                    out.holder[0], float(out.support_rate[0]), leader, actions)
 
+    def run(self, land: bool = True) -> MissionResult:
+        """Connect, preflight, take off, fly every decision step, and (by default) come home."""
+        self.connect()
+        self.preflight()
+        self.take_off()
+        result = self.fly()
+        if land:
+            self.land()
+        return result
+
     def close(self) -> None:
         for link in self.links:
             link.close()

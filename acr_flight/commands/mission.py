@@ -103,11 +103,7 @@ def run_command(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     try:
         mission = Mission(cfg, policy, agents, watch, lockstep=lockstep, seed=args.seed, recorder=recorder)
-        mission.connect()
-        mission.preflight()
-        mission.take_off()
-        result = mission.fly()
-        mission.land()
+        result = mission.run()
     except LinkError as e:
         print(f"acr mission: {e}", file=sys.stderr)
         if mission is not None:

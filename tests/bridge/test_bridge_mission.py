@@ -73,10 +73,7 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed)
     try:
-        mission.connect()
-        mission.preflight()
-        mission.take_off()
-        result = mission.fly()
+        result = mission.run(land=False)
     finally:
         mission.close()
     assert result.steps == 6

@@ -26,10 +26,7 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
     mission = Mission(cfg, None, agents, watch, lockstep=True, seed=0, scheme="comp2", fixed_actions=actions)
     try:
-        mission.connect()
-        mission.preflight()
-        mission.take_off()
-        result = mission.fly()
+        result = mission.run(land=False)
     finally:
         mission.close()
     assert result.steps == STEPS
@@ -50,10 +47,7 @@ def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
         pytest.skip("policies/proposed.pt is not trained yet")
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5)
     try:
-        mission.connect()
-        mission.preflight()
-        mission.take_off()
-        result = mission.fly()
+        result = mission.run(land=False)
     finally:
         mission.close()
     assert result.steps == 4
