@@ -71,6 +71,7 @@ class VectorEnv:
             self._fixed_layout = mdp.sample_layout(
                 self.params, np.random.default_rng(self.config.protocol.layout_seed), 1
             )
+        self._na_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
 
@@ -111,10 +112,21 @@ class VectorEnv:
     def _uavs(self, s: State):
         return mdp.uav_arrays(self.params, s.agent_xy, s.res_idx, s.agent_alive, s.non_agent_xy, s.non_agent_alive)
 
-    def observe(self, s: State | None = None) -> np.ndarray:
+    def observe(self, s: State | None = None, geometry: mdp.UserGeometry | None = None) -> np.ndarray:
         s = self.state if s is None else s
         return mdp.observe(self.params, s.agent_xy, s.res_idx, s.agent_alive, s.battery_wh, s.e_b, s.e_c,
-                           s.non_agent_xy, s.non_agent_alive, s.user_xy, s.holder)
+                           s.non_agent_xy, s.non_agent_alive, s.user_xy, s.holder, geometry)
+
+    def _non_agent_d2(self, s: State) -> np.ndarray:
+        """Non-agent-to-user squared distances (B, K, N), kept while neither moves.
+
+        Both are static within an episode unless users walk; the cache is tied to the
+        very arrays it was computed from, so a replaced state (e.g. a restored
+        checkpoint) recomputes it, and autoreset refreshes the rows it redraws.
+        """
+        if self._na_cache is None or self._na_cache[0] is not s.non_agent_xy or self._na_cache[1] is not s.user_xy:
+            self._na_cache = (s.non_agent_xy, s.user_xy, mdp.pairwise_sq_dist(s.non_agent_xy, s.user_xy))
+        return self._na_cache[2]
 
     # ------------------------------------------------------------ one decision step
 
@@ -134,12 +146,13 @@ class VectorEnv:
         if self._walk_sigma > 0:
             s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
                                 0, [p.width_m, p.height_m])
+        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, self._non_agent_d2(s))
         out = mdp.score_step(p, s.agent_xy, s.res_idx, s.agent_alive, operating, s.e_b, s.e_c,
-                             s.non_agent_xy, s.non_agent_alive, s.user_xy)
+                             s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry)
         s.holder = out.holder
         s.t = s.t + 1
         done = (s.t >= p.num_steps) | ~s.agent_alive.any(1)
-        obs = self.observe()
+        obs = self.observe(s, geometry)
         info = {
             "t": s.t.copy(),
             "support_rate": out.support_rate,
@@ -160,6 +173,7 @@ class VectorEnv:
             fresh = self._initial_state(int(done.sum()))
             for f in fields(State):
                 getattr(s, f.name)[done] = getattr(fresh, f.name)
+            self._non_agent_d2(s)[done] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
             obs[done] = self.observe(fresh)
         self.last_info = info
         return obs, out.rewards.total, done, info

@@ -202,21 +202,45 @@ def allocate(
     uav_q: np.ndarray,
     uav_alive: np.ndarray,
     user_xy: np.ndarray,
+    d2: np.ndarray | None = None,
 ) -> np.ndarray:
     """Assign each user to at most one live UAV that covers it (C1-C3).
 
     Among the covering UAVs the highest resolution wins (C2); ties go to the
     nearest, then to the lower index. Returns ``holder`` (B, N): the UAV index, or -1.
+    ``d2`` may pass ``pairwise_sq_dist(uav_xy, user_xy)`` when the caller has it.
     """
-    d2 = pairwise_sq_dist(uav_xy, user_xy)  # (B, U, N)
-    covers = (d2 <= (uav_radius * uav_radius)[..., None]) & uav_alive[..., None]
-    # One key orders by resolution, then by nearness: resolutions differ by >= 1 p and
-    # d2 / scale < 1 for any user the UAV covers, so the q term always dominates.
-    scale = 2.0 * float((uav_radius.max() if uav_radius.size else 1.0) ** 2) + 1.0
-    key = np.where(covers, uav_q[..., None] - d2 / scale, -1.0)
-    holder = key.argmax(axis=1)
-    held = np.take_along_axis(key, holder[:, None, :], axis=1)[:, 0] >= 0
-    return np.where(held, holder, -1)
+    u = uav_q.shape[1]
+    if d2 is None:
+        d2 = pairwise_sq_dist(uav_xy, user_xy)
+    return holder_from_key(cover_key(d2, uav_radius, uav_q, uav_alive, 0, u), u)
+
+
+def cover_key(
+    d2: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray, first: int, num_uavs: int
+) -> np.ndarray:
+    """Each user's best covering UAV among UAVs ``first ..`` of a fleet of ``num_uavs``, as an int64 key.
+
+    ``d2`` (B, Ub, N) float32; ``radius``, ``q``, ``alive`` (B, Ub). The key packs the
+    resolution (whole pixels, C2), then the float32 bits of d2 inverted (for d2 >= 0 their
+    integer order is the float order: nearest), then the index inverted, so a max over
+    UAVs replaces an argmax and keys of separate blocks combine by ``np.maximum``.
+    0 where none covers the user.
+    """
+    ib = max(num_uavs - 1, 1).bit_length()
+    r2 = np.where(alive, np.square(radius, dtype=np.float32), np.float32(-1.0))
+    base = (np.rint(q).astype(np.int64) << (31 + ib)) - (first + np.arange(d2.shape[1]))
+    key = d2.view(np.int32).astype(np.int64)
+    key <<= ib
+    np.subtract(base[..., None], key, out=key)
+    key *= d2 <= r2[..., None]
+    return key.max(axis=1)
+
+
+def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
+    """Decode ``cover_key``: the holding UAV's index per user, or -1."""
+    mask = (1 << max(num_uavs - 1, 1).bit_length()) - 1
+    return np.where(key > 0, -key & mask, -1)
 
 
 def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
@@ -224,6 +248,36 @@ def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
     dx = a_xy[..., 0, None].astype(np.float32) - b_xy[:, None, :, 0].astype(np.float32)
     dy = a_xy[..., 1, None].astype(np.float32) - b_xy[:, None, :, 1].astype(np.float32)
     return dx * dx + dy * dy
+
+
+@dataclass
+class UserGeometry:
+    """Agent-to-user offsets of one state, computed once and shared by allocation and observation.
+
+    ``dx``, ``dy`` (B, M, N) float32 are user minus agent; ``d2`` = dx^2 + dy^2.
+    ``non_agent_d2`` (B, K, N) depends only on the static non-agents and users, so the env
+    keeps it across steps.
+    """
+
+    dx: np.ndarray
+    dy: np.ndarray
+    d2: np.ndarray
+    non_agent_d2: np.ndarray
+
+
+def user_geometry(
+    agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray, non_agent_d2: np.ndarray | None = None
+) -> UserGeometry:
+    """Offsets from every agent to every user, float32, as ``pairwise_sq_dist`` and ``observe`` use them."""
+    f = np.float32
+    ux, uy = user_xy[:, None, :, 0].astype(f), user_xy[:, None, :, 1].astype(f)
+    dx = ux - agent_xy[..., 0, None].astype(f)
+    dy = uy - agent_xy[..., 1, None].astype(f)
+    d2 = np.multiply(dx, dx)
+    d2 += dy * dy
+    if non_agent_d2 is None:
+        non_agent_d2 = pairwise_sq_dist(non_agent_xy, user_xy)
+    return UserGeometry(dx, dy, d2, non_agent_d2)
 
 
 def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
@@ -236,19 +290,18 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
 # ---------------------------------------------------------------- overlap (eq. 11)
 
 
-def _level_lengths(starts, labels, base, period_end, levels):
-    """Lengths where a piecewise-constant count reaches each level.
+def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths of [0, length] covered by >= 1 and >= 2 of the intervals [lo, hi], all (M, B).
 
-    ``starts`` (..., P) are break points, ``labels`` (..., P) the count's change
-    at each, ``base`` (...) the count before the first. The last piece ends at
-    ``period_end``. Returns, per level k, the sorted pieces' lengths masked by
-    count >= k, as (..., P) arrays, plus the order used.
+    The sorted end points cut the line into pieces; each piece's count is a direct
+    test of its midpoint against every interval, so no labels travel with the sort.
     """
-    order = np.argsort(starts, axis=-1)
-    s = np.take_along_axis(starts, order, -1)
-    count = base[..., None] + np.cumsum(np.take_along_axis(labels, order, -1), -1)
-    ends = np.concatenate([s[..., 1:], np.broadcast_to(period_end, s[..., :1].shape)], -1)
-    return s, ends, count
+    s = np.ascontiguousarray(np.sort(np.concatenate([lo, hi]).T, -1).T)  # (2M, B)
+    e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
+    mid = 0.5 * (s + e)
+    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).sum(1)
+    seg = e - s
+    return (seg * (n >= 1)).sum(0), (seg * (n >= 2)).sum(0)
 
 
 def overlap_fraction(
@@ -260,79 +313,69 @@ def overlap_fraction(
     map is 1/2 of the integral of (x dy - y dx) along its boundary, which is
     made of the arcs of circle m lying inside exactly k-1 other circles, and of
     the map's edges where the count reaches k (with the origin at a map corner
-    only the top and right edges contribute). Along each circle the count of
-    other circles changes by +-1 at their crossings, so a sort and a cumulative
-    sum give it on every arc. Returns (B,); 0 where no live agent covers anything.
+    only the top and right edges contribute). Each circle is cut at its crossings
+    with the others and with the nearer map lines; a piece's count is a direct
+    test of its midpoint against every other circle. Arrays are laid out batch
+    last, so every operation runs over B contiguous values. Returns (B,) float32;
+    0 where no live agent covers anything.
     """
-    f = np.float32  # exact geometry; float32 keeps omega within ~1e-5 and halves the time
+    f = np.float32
     w, h = f(p.width_m), f(p.height_m)
-    cx, cy = xy[..., 0].astype(f), xy[..., 1].astype(f)
-    r = np.where(alive, radius, 0.0).astype(f)
-    bsz, m = cx.shape
-    idx = _others_index(m)  # (M, M-1)
+    cx = np.ascontiguousarray(xy[..., 0].T, dtype=f)  # (M, B)
+    cy = np.ascontiguousarray(xy[..., 1].T, dtype=f)
+    r = np.ascontiguousarray(np.where(alive, radius, 0.0).T, dtype=f)
+    m = cx.shape[0]
     two_pi = f(2 * np.pi)
-
-    # Crossings of circle m with each other circle m': circle m lies inside m' on (phi - g, phi + g).
-    dx, dy = cx[:, idx] - cx[..., None], cy[:, idx] - cy[..., None]  # (B, M, M-1) from m to m'
+    idx = _others_index(m)  # (M, M-1)
+    rm, xm, ym = r[:, None], cx[:, None], cy[:, None]
+    dx, dy, ro = cx[idx] - xm, cy[idx] - ym, r[idx]  # (M, M-1, B) from m to each other m'
     d2 = dx * dx + dy * dy
     d = np.sqrt(d2)
-    r_o = r[:, idx]
-    rm = r[..., None]
-    crosses = (d > np.abs(rm - r_o)) & (d < rm + r_o) & (rm > 0) & (r_o > 0)
+    live = (rm > 0) & (ro > 0)
+    crosses = (d > np.abs(rm - ro)) & (d < rm + ro) & live
     with np.errstate(divide="ignore", invalid="ignore"):
-        cos_g = np.where(crosses, (d2 + rm * rm - r_o * r_o) / (2 * d * rm), 1.0)
-    gamma = np.arccos(np.clip(cos_g, -1.0, 1.0))
+        # The point of circle m at direction u lies inside m' iff u . (c' - c) > thr.
+        thr = (d2 + rm * rm - ro * ro) / (2 * rm)
+        gamma = np.where(crosses, np.arccos(np.clip(thr / d, -1, 1)), f(0))  # half-width of that arc
     phi = np.arctan2(dy, dx)
-    lab = crosses.astype(f)
+    coincident = (d2 == 0) & (rm == ro)
+    lower = (idx < np.arange(m)[:, None])[..., None]  # m' < m covers m when coincident
+    contained = live & np.where(coincident, lower, d <= ro - rm)
+    thr = np.where(crosses, thr, np.where(contained, f(-np.inf), f(np.inf))).astype(f)
     # Crossings with the nearer vertical and horizontal map lines (R < half the map, so a
     # circle meets at most one of each pair) split arcs into inside and outside pieces.
-    near_x = np.where(cx < w / 2, 0, w).astype(f)
-    near_y = np.where(cy < h / 2, 0, h).astype(f)
+    near_x = np.where(cx < w / 2, f(0), w)
+    near_y = np.where(cy < h / 2, f(0), h)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ax = np.arccos(np.clip(np.nan_to_num((near_x - cx) / r), -1, 1))
-        ay = np.arcsin(np.clip(np.nan_to_num((near_y - cy) / r), -1, 1))
-    line_breaks = np.stack([ax, -ax, ay, np.pi - ay], -1)  # (B, M, 4)
-    starts = np.concatenate([phi - gamma, phi + gamma, line_breaks, np.zeros((bsz, m, 1), f)], -1)
-    labels = np.concatenate([lab, -lab, np.zeros((bsz, m, 5), f)], -1)
-    starts = np.where(starts < 0, starts + two_pi, starts)
-    starts = np.where(starts >= two_pi, starts - two_pi, starts).astype(f)
-    t0, t1, steps = _level_lengths(starts, labels, np.zeros((bsz, m), f), two_pi, None)
-    # Anchor the cumulative count on the longest arc, where a direct test is unambiguous.
-    ref = np.argmax(t1 - t0, axis=-1)[..., None]
-    t_ref = 0.5 * (np.take_along_axis(t0, ref, -1) + np.take_along_axis(t1, ref, -1))  # (B, M, 1)
-    px, py = cx[..., None] + rm * np.cos(t_ref), cy[..., None] + rm * np.sin(t_ref)
-    inside_ref = ((px - cx[:, idx]) ** 2 + (py - cy[:, idx]) ** 2) < r_o * r_o
-    coincident = (d < 1e-9) & (np.abs(rm - r_o) < 1e-9)
-    lower = idx < np.arange(m)[:, None]  # m' < m covers m when coincident
-    inside_ref = np.where(coincident, lower[None], inside_ref) & (r_o > 0)
-    count = inside_ref.sum(-1)[..., None] + steps - np.take_along_axis(steps, ref, -1)
+        ax = np.arccos(np.clip(np.nan_to_num((near_x - cx) / r), -1, 1))[:, None]
+        ay = np.arcsin(np.clip(np.nan_to_num((near_y - cy) / r), -1, 1))[:, None]
+    br = np.concatenate([phi - gamma, phi + gamma, ax, -ax, ay, np.pi - ay], 1)  # (M, P, B)
+    br += two_pi * (br < 0)
+    br -= two_pi * (br >= two_pi)
+    t0 = np.ascontiguousarray(np.sort(br.transpose(0, 2, 1), -1).transpose(0, 2, 1))
+    t1 = np.concatenate([t0[:, 1:], t0[:, :1] + two_pi], 1)  # the last piece wraps to the first
     tm = 0.5 * (t0 + t1)
-    mx, my = cx[..., None] + rm * np.cos(tm), cy[..., None] + rm * np.sin(tm)
-    in_map = (mx > 0) & (mx < w) & (my > 0) & (my < h) & (rm > 0)
-    cos0, sin0 = np.cos(t0), np.sin(t0)
-    cos1 = np.concatenate([cos0[..., 1:], np.ones((bsz, m, 1), f)], -1)  # t1 is the next t0, or 2 pi
-    sin1 = np.concatenate([sin0[..., 1:], np.zeros((bsz, m, 1), f)], -1)
-    arc = 0.5 * (rm * cx[..., None] * (sin1 - sin0) - rm * cy[..., None] * (cos1 - cos0) + rm * rm * (t1 - t0))
-    arc = np.where(in_map, arc, 0.0)
+    ct, st = np.cos(tm), np.sin(tm)
+    count = ((ct[:, :, None] * dx[:, None] + st[:, :, None] * dy[:, None]) > thr[:, None]).sum(2)
+    mx, my = xm + rm * ct, ym + rm * st
+    in_map = (mx > 0) & (mx < w) & (my > 0) & (my < h)
+    s0, c0 = np.sin(t0), np.cos(t0)
+    ds = np.concatenate([s0[:, 1:], s0[:, :1]], 1) - s0
+    dc = np.concatenate([c0[:, 1:], c0[:, :1]], 1) - c0
+    arc = (0.5 * rm) * (xm * ds - ym * dc + rm * (t1 - t0))
+    arc *= in_map
 
     # The top (y = h) and right (x = w) edges: chords of each circle, counted the same way.
-    def edge(centre_along, centre_across, across_edge, length):
-        half = np.sqrt(np.maximum(r * r - (across_edge - centre_across) ** 2, 0.0))
-        lo, hi = np.clip(centre_along - half, 0, length), np.clip(centre_along + half, 0, length)
-        pts = np.concatenate([lo, hi], -1)
-        labs = np.concatenate([(hi > lo).astype(f), -(hi > lo).astype(f)], -1)
-        s, e, c = _level_lengths(pts, labs, np.zeros(bsz, f), length, None)
-        return [((e - s) * (c >= k)).sum(-1) for k in (1, 2)]
+    def edge(along, across, at, length):
+        half = np.sqrt(np.maximum(r * r - (at - across) ** 2, 0))
+        return _covered_lengths(np.clip(along - half, 0, length), np.clip(along + half, 0, length), length)
 
     top = edge(cx, cy, h, w)
     right = edge(cy, cx, w, h)
-    area_ge = [
-        np.where(count == k - 1, arc, 0.0).sum(axis=(1, 2)) + 0.5 * h * top[k - 1] + 0.5 * w * right[k - 1]
-        for k in (1, 2)
-    ]
+    area_ge = [(arc * (count == k - 1)).sum((0, 1)) + 0.5 * h * top[k - 1] + 0.5 * w * right[k - 1] for k in (1, 2)]
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
-    return np.where(ok, np.clip(1.0 - exactly_one / np.where(ok, union, 1.0), 0.0, 1.0), 0.0)
+    return np.where(ok, np.clip(1 - exactly_one / np.where(ok, union, 1), 0, 1), 0).astype(f)
 
 
 # ---------------------------------------------------------------- rewards (eqs. 9, 10, 12, 13)
@@ -393,15 +436,22 @@ def score_step(
     non_agent_xy: np.ndarray,
     non_agent_alive: np.ndarray,
     user_xy: np.ndarray,
+    geometry: UserGeometry | None = None,
 ) -> StepOutcome:
     """Allocate (C1-C3), measure overlap (eq. 11) and reward (eqs. 9-13) a world after its move.
 
     The env calls this on simulated state, the bridge on state heard over MAVLink.
     ``operating`` marks the agents that flew the step (alive at its start).
+    ``geometry`` may pass ``user_geometry`` of this state, which ``observe`` then reuses.
     """
-    m = p.num_agents
+    m, k = p.num_agents, p.num_non_agents
     uav_xy, uav_r, uav_q, uav_alive = uav_arrays(p, agent_xy, res_idx, agent_alive, non_agent_xy, non_agent_alive)
-    holder = allocate(uav_xy, uav_r, uav_q, uav_alive, user_xy)
+    if geometry is None:
+        geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
+    key = cover_key(geometry.d2, uav_r[:, :m], uav_q[:, :m], agent_alive, 0, m + k)
+    if k:
+        np.maximum(key, cover_key(geometry.non_agent_d2, uav_r[:, m:], uav_q[:, m:], non_agent_alive, m, m + k), out=key)
+    holder = holder_from_key(key, m + k)
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, uav_r[:, :m], agent_alive)
     rew = rewards(p, e_b, e_c, operating, uav_q[:, :m], counts[:, :m], omega)
@@ -450,56 +500,61 @@ def observe(
     non_agent_alive: np.ndarray,
     user_xy: np.ndarray,
     holder: np.ndarray,
+    geometry: UserGeometry | None = None,
 ) -> np.ndarray:
     """Build every agent's observation (B, M, D), float32, in the layout of ``obs_layout``.
 
     Dead or failed entities are masked: their relative terms are zero and their
-    alive bit is 0; a dead agent's whole observation is zero.
+    alive bit is 0; a dead agent's whole observation is zero. ``geometry`` may pass
+    ``user_geometry`` of this state. Blocks are written in place (``out=``), so the
+    only large array made is the observation itself.
     """
     bsz, m = agent_alive.shape
+    k, n = non_agent_xy.shape[1], user_xy.shape[1]
     f = np.float32
     w, h = f(p.width_m), f(p.height_m)
     inv_diag = f(1.0 / np.hypot(p.width_m, p.height_m))
     obs = np.empty((bsz, m, obs_dim(p)), dtype=f)
-    off = dict(zip([n for n, _ in obs_layout(p)], np.cumsum([0] + [w_ for _, w_ in obs_layout(p)])))
+    off = dict(zip([name for name, _ in obs_layout(p)], np.cumsum([0] + [wd for _, wd in obs_layout(p)])))
     ax, ay = agent_xy[..., 0].astype(f), agent_xy[..., 1].astype(f)
 
-    def relative(block, xy, per, extra):
-        """Write dx, dy, distance (+ extra columns) from every agent to each target."""
-        n = xy.shape[1]
-        view = obs[:, :, off[block]: off[block] + per * n].reshape(bsz, m, n, per)
-        dx = xy[:, None, :, 0].astype(f) - ax[..., None]
-        dy = xy[:, None, :, 1].astype(f) - ay[..., None]
-        view[..., 0] = dx / w
-        view[..., 1] = dy / h
-        view[..., 2] = np.sqrt(dx * dx + dy * dy) * inv_diag
-        for j, col in enumerate(extra):
-            view[..., 3 + j] = col
-        return view
+    def relative(view, dx, dy, d2, mask):
+        """dx / w, dy / h, distance / diagonal into ``view`` (..., >= 3), zeroed where ``mask`` is False."""
+        np.divide(dx, w, out=view[..., 0])
+        np.divide(dy, h, out=view[..., 1])
+        np.sqrt(d2, out=view[..., 2])
+        view[..., 2] *= inv_diag
+        if mask is not None:
+            view[..., :3] *= mask[..., None]
 
-    obs[..., 0] = ax / w
-    obs[..., 1] = ay / h
+    np.divide(ax, w, out=obs[..., 0])
+    np.divide(ay, h, out=obs[..., 1])
     o = off["own_energy"]
     obs[..., o] = e_b / p.max_step_energy_wh
     obs[..., o + 1] = e_c / p.max_camera_energy_wh
     obs[..., o + 2] = battery_wh / p.battery_wh
-    obs[..., off["own_radius"]] = p.coverage_radius_m[res_idx] / p.coverage_radius_m[0]
+    obs[..., off["own_radius"]] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
     o = off["own_resolution_onehot"]
-    obs[..., o: o + p.num_resolutions] = res_idx[..., None] == np.arange(p.num_resolutions)
+    np.equal(res_idx[..., None], np.arange(p.num_resolutions), out=obs[..., o: o + p.num_resolutions], casting="unsafe")
     if m > 1:
         idx = _others_index(m)
         alive_o = agent_alive[:, idx]  # (B, M, M-1)
         view = obs[:, :, off["agents"]: off["agents"] + 4 * (m - 1)].reshape(bsz, m, m - 1, 4)
-        oxy = agent_xy[:, idx].astype(f)  # (B, M, M-1, 2)
-        dx, dy = oxy[..., 0] - ax[..., None], oxy[..., 1] - ay[..., None]
-        view[..., 0] = dx / w * alive_o
-        view[..., 1] = dy / h * alive_o
-        view[..., 2] = np.sqrt(dx * dx + dy * dy) * inv_diag * alive_o
+        dx, dy = ax[:, idx] - ax[..., None], ay[:, idx] - ay[..., None]
+        relative(view, dx, dy, dx * dx + dy * dy, alive_o)
         view[..., 3] = alive_o
-    mine = holder[:, None, :] == np.arange(m)[None, :, None]  # (B, M, N)
-    relative("users", user_xy, 5, (mine, (holder[:, None, :] >= 0) & ~mine))
-    if p.num_non_agents:
-        view = relative("non_agents", non_agent_xy, 4, (np.broadcast_to(non_agent_alive[:, None, :], (bsz, m, p.num_non_agents)),))
-        view[..., :3] *= non_agent_alive[:, None, :, None]
+    if geometry is None:
+        geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
+    view = obs[:, :, off["users"]: off["users"] + 5 * n].reshape(bsz, m, n, 5)
+    relative(view, geometry.dx, geometry.dy, geometry.d2, None)
+    mine = view[..., 3]
+    np.equal(holder[:, None, :], np.arange(m)[:, None], out=mine, casting="unsafe")
+    np.subtract(holder[:, None, :] >= 0, mine, out=view[..., 4])
+    if k:
+        view = obs[:, :, off["non_agents"]: off["non_agents"] + 4 * k].reshape(bsz, m, k, 4)
+        dx = non_agent_xy[:, None, :, 0].astype(f) - ax[..., None]
+        dy = non_agent_xy[:, None, :, 1].astype(f) - ay[..., None]
+        relative(view, dx, dy, dx * dx + dy * dy, non_agent_alive[:, None, :])
+        view[..., 3] = non_agent_alive[:, None, :]
     obs[~agent_alive] = 0.0
     return obs
