@@ -38,6 +38,10 @@ _MAX_TICKS_PER_WAKE = 50
 LOCKSTEP_ANNOUNCE_S = 0.5
 
 
+#: Frames an agent sends to other agents over the telemetry radio mesh, relayed by target_system.
+MESH_MESSAGES = frozenset({"ACR_LEADER_EMBEDDING", "ACR_AGENT_STATE"})
+
+
 def _mission_message(v, msg) -> None:
     if getattr(msg, "target_system", 0) in (0, v.sysid):
         v.mission.handle(v, msg)
@@ -348,11 +352,19 @@ class World:
         self._brief()
 
     def _brief(self) -> None:
-        """ACR_USER_BRIEFING: every user's last known position, on every agent's link."""
-        n = len(self.users_xy)
-        for uid, (x, y) in enumerate(self.users_xy):
-            data = self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
-            for link in self.links[: self.num_agents]:
+        """Once per decision step on every agent's link: ACR_USER_BRIEFING with every user's last
+        known position, and ACR_UAV_BRIEFING with each non-agent UAV as the ground station hears it
+        (silent once it malfunctioned)."""
+        n, k, m = len(self.users_xy), self.p.num_non_agents, self.num_agents
+        frames = [self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
+                  for uid, (x, y) in enumerate(self.users_xy)]
+        for j in range(k):
+            v = self.vehicles[m + j]
+            x, y = v.pos[:2]
+            frames.append(self.ground.acr_uav_briefing_encode(self.step_k, float(x), float(y), j,
+                                                              int(not v.silent), k).pack(self.ground))
+        for data in frames:
+            for link in self.links[:m]:
                 link.send_bytes(data)
 
     def _emit_all(self) -> None:
@@ -385,7 +397,7 @@ class World:
                 self._sim_control(link, msg)
                 return
             v = self.vehicles[self.links.index(link)]
-            if kind == "ACR_LEADER_EMBEDDING":
+            if kind in MESH_MESSAGES:
                 self._route(v, msg)
                 return
             handler = _DISPATCH.get(kind)
@@ -403,7 +415,7 @@ class World:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
 
     def _route(self, v: Vehicle, msg) -> None:
-        """The telemetry radio mesh: relay leader-link frames between agents' links."""
+        """The telemetry radio mesh: relay agent-to-agent frames (MESH_MESSAGES) between agents' links."""
         m = self.num_agents
         if v.index >= m:
             return

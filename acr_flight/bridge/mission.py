@@ -31,6 +31,33 @@ HEARTBEAT_LOST_S = 3.0
 ON_WAYPOINT_M = 2.0
 
 
+def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: MissionConfig) -> np.ndarray:
+    """The MDP's positions are the waypoints of its moves: an agent reported within
+    ``ON_WAYPOINT_M`` (or 3 sigma of GPS noise) of its waypoint is placed on it, so fix
+    quantisation and noise neither accumulate from step to step nor break the MDP's exact
+    ties; one that is farther (blown off, failing) is placed where it reports."""
+    if waypoint_xy is None:
+        return measured_xy
+    tol = max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
+    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < tol
+    return np.where(on[..., None], waypoint_xy, measured_xy)
+
+
+def command_action(p: mdp.MdpParams, cfg: MissionConfig, link: VehicleLink, index: int, xy: np.ndarray,
+                   res_idx: int, action: int, pump) -> np.ndarray:
+    """Fly one agent's action: a reposition alpha or beta away (clipped to the map, at the agent's
+    own survey altitude) or a camera resolution command. Returns the agent's new waypoint."""
+    target, new_res, _ = mdp.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
+                                           np.array([[action]]))
+    if action >= 8:
+        if new_res[0, 0] != res_idx:
+            pct = 100.0 * new_res[0, 0] / max(p.num_resolutions - 1, 1)
+            link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=pump)
+    else:
+        link.reposition(*target[0, 0], cfg.survey_altitude_of(index), pump=pump)
+    return target[0, 0]
+
+
 class Clock:
     """Sim time as the vehicles report it; in lockstep, the bridge advances it."""
 
@@ -173,12 +200,7 @@ class Mission:
 
     def take_off(self) -> None:
         for i, link in enumerate(self.agents):
-            alt = self.cfg.survey_altitude_of(i)
-            if link.telemetry.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
-                self._ok(link.set_mode("GUIDED", pump=self.pump), f"uav_{i} GUIDED")
-            self._ok(link.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, pump=self.pump), f"uav_{i} arm")
-            self._ok(link.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"),
-                                  float("nan"), alt, pump=self.pump), f"uav_{i} takeoff")
+            link.arm_and_take_off(self.cfg.survey_altitude_of(i), pump=self.pump)
         self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < 1.0
                                for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
         self.event("all agents at survey altitude")
@@ -199,32 +221,18 @@ class Mission:
         except LinkError as e:
             self.event(str(e))
 
-    def _ok(self, result: int, what: str) -> None:
-        if result != mav.MAV_RESULT_ACCEPTED:
-            raise LinkError(f"{what}: refused by the vehicle (MAV_RESULT {result})")
-
     # ------------------------------------------------------------ the decision loop
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry.
-
-        The MDP's positions are the waypoints of its moves. An agent whose
-        reported position lies within ``ON_WAYPOINT_M`` (or 3 sigma of GPS noise)
-        of its waypoint is placed on it, so fix quantisation and noise do not
-        accumulate from step to step or break the MDP's exact ties; one that is
-        farther (blown off, failing) is placed where it reports.
-        """
+        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry
+        (agents on their waypoints, see ``on_waypoints``)."""
         p = self.p
         now = self.clock.now_s()
         for i, link in enumerate(self.agents):
             if not self.lost[i] and not link.telemetry.failed and not self._heard_recently(link, now):
                 self.lost[i] = True
                 self.event(f"step {self.result.steps}: uav_{i} lost (no heartbeat), masked")
-        measured = np.stack([l.position_xy() for l in self.agents])
-        if self.waypoint_xy is not None:
-            tol = max(ON_WAYPOINT_M, 3 * self.cfg.sim.gps_noise_sigma_m)
-            on = np.linalg.norm(measured - self.waypoint_xy, axis=-1) < tol
-            measured = np.where(on[:, None], self.waypoint_xy, measured)
+        measured = on_waypoints(np.stack([l.position_xy() for l in self.agents]), self.waypoint_xy, self.cfg)
         agent_xy = measured[None]
         alive = np.array([not l.telemetry.failed and not self.lost[i] and not self.returning[i]
                           for i, l in enumerate(self.agents)])[None]
@@ -302,22 +310,13 @@ class Mission:
         return actions
 
     def send_actions(self, actions: np.ndarray, snap: dict[str, np.ndarray]) -> np.ndarray:
-        """Each action as a reposition (clipped to the map) or a camera command; returns targets."""
-        p = self.p
-        alive = snap["agent_alive"][0]
-        targets, res_idx, _ = mdp.apply_actions(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                                                actions[None])
+        """Fly every live agent's action; returns the waypoints (M, 2)."""
+        targets = snap["agent_xy"][0].copy()
         for i, link in enumerate(self.agents):
-            if not alive[i]:
-                continue
-            if actions[i] >= 8:
-                if res_idx[0, i] != snap["res_idx"][0, i]:
-                    pct = 100.0 * res_idx[0, i] / max(p.num_resolutions - 1, 1)
-                    link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=self.pump)
-            else:
-                tx, ty = targets[0, i]
-                link.reposition(tx, ty, self.cfg.survey_altitude_of(i), pump=self.pump)
-        return targets[0]
+            if snap["agent_alive"][0, i]:
+                targets[i] = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
+                                            int(snap["res_idx"][0, i]), int(actions[i]), self.pump)
+        return targets
 
     def fly(self) -> MissionResult:
         p, res = self.p, self.result

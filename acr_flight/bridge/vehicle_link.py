@@ -44,6 +44,7 @@ class Telemetry:
     battery_remaining_pct: float | None = None
     energy_consumed_wh: float | None = None
     resolution_index: int = 0
+    briefing_step: int = -1  # latest ground-station step heard
     resolution_p: int | None = None
     failed: bool = False
     statustext: list[str] = field(default_factory=list)
@@ -71,6 +72,8 @@ class VehicleLink:
         self.telemetry = Telemetry()
         self.acks: dict[int, int] = {}
         self.embeddings: list = []  # ACR_LEADER_EMBEDDING messages, consumed by the leader link
+        self.peer_states: dict[int, object] = {}  # agent index -> its latest ACR_AGENT_STATE
+        self.uav_briefing: dict[int, object] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
         self.sim_time_reports: list[float] = []
 
     # ------------------------------------------------------------ hearing
@@ -96,11 +99,20 @@ class VehicleLink:
         if kind == "BAD_DATA":
             return
         if kind == "ACR_USER_BRIEFING":
+            tel.briefing_step = max(tel.briefing_step, msg.step)
             if self.users is not None:
                 self.users.observe(msg.user_id, (msg.x_m, msg.y_m), tel.sim_time_s, msg.num_users)
             return
         if kind == "ACR_LEADER_EMBEDDING":
             self.embeddings.append(msg)
+            return
+        if kind == "ACR_AGENT_STATE":
+            old = self.peer_states.get(msg.sender)
+            if old is None or msg.step >= old.step:
+                self.peer_states[msg.sender] = msg
+            return
+        if kind == "ACR_UAV_BRIEFING":
+            self.uav_briefing[msg.uav_index] = msg
             return
         if kind == "ACR_SIM_TIME":
             tel.sim_time_s = max(tel.sim_time_s, msg.time_usec / 1e6)
@@ -240,6 +252,19 @@ class VehicleLink:
             (-1.0, float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, float("nan")),
             int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), pump=pump,
         )
+
+    def arm_and_take_off(self, rel_alt_m: float, pump=None) -> None:
+        """Arm and climb to ``rel_alt_m``: ArduPilot takes off in GUIDED, PX4 in its TAKEOFF mode."""
+        if self.telemetry.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            self._expect_accepted(self.set_mode("GUIDED", pump=pump), "GUIDED")
+        self._expect_accepted(self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, pump=pump), "arm")
+        nan = float("nan")
+        self._expect_accepted(self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, rel_alt_m, pump=pump),
+                              "takeoff")
+
+    def _expect_accepted(self, result: int, what: str) -> None:
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"{self.url}: {what} refused by the vehicle (MAV_RESULT {result})")
 
     def close(self) -> None:
         try:

@@ -368,6 +368,16 @@ enums["ACR_EMBEDDING_KIND"][1] = EnumEntry("ACR_EMBEDDING_MEAN_FROM_LEADER", """
 ACR_EMBEDDING_KIND_ENUM_END = 2
 enums["ACR_EMBEDDING_KIND"][2] = EnumEntry("ACR_EMBEDDING_KIND_ENUM_END", """""")
 
+# ACR_AGENT_STATE_FLAGS
+enums["ACR_AGENT_STATE_FLAGS"] = Enum()
+enums["ACR_AGENT_STATE_FLAGS"].bitmask = True
+ACR_AGENT_OPERATING = 1
+enums["ACR_AGENT_STATE_FLAGS"][1] = EnumEntry("ACR_AGENT_OPERATING", """The agent is flying the mission (alive, not returning).""")
+ACR_AGENT_RETURNING = 2
+enums["ACR_AGENT_STATE_FLAGS"][2] = EnumEntry("ACR_AGENT_RETURNING", """The agent left the mission (battery reserve, failsafe) and returns home.""")
+ACR_AGENT_STATE_FLAGS_ENUM_END = 3
+enums["ACR_AGENT_STATE_FLAGS"][3] = EnumEntry("ACR_AGENT_STATE_FLAGS_ENUM_END", """""")
+
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()
 enums["HL_FAILURE_FLAG"].bitmask = True
@@ -6332,6 +6342,8 @@ MAVLINK_MSG_ID_ACR_USER_BRIEFING = 45002
 MAVLINK_MSG_ID_ACR_LEADER_EMBEDDING = 45003
 MAVLINK_MSG_ID_ACR_SIM_CONTROL = 45004
 MAVLINK_MSG_ID_ACR_SIM_TIME = 45005
+MAVLINK_MSG_ID_ACR_AGENT_STATE = 45006
+MAVLINK_MSG_ID_ACR_UAV_BRIEFING = 45007
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6801,6 +6813,103 @@ class MAVLink_acr_sim_time_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_acr_sim_time_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_acr_agent_state_message(MAVLink_message):
+    """
+    An onboard agent's own state at a decision step, broadcast on the
+    mesh to the other agents (and the ground station), so each
+    companion computer can build the observation the policy was
+    trained on.
+    """
+
+    id = MAVLINK_MSG_ID_ACR_AGENT_STATE
+    msgname = "ACR_AGENT_STATE"
+    fieldnames = ["step", "ready_step", "x_m", "y_m", "battery_wh", "e_b_wh", "e_c_wh", "target_system", "target_component", "sender", "resolution_index", "flags", "action"]
+    ordered_fieldnames = ["step", "ready_step", "x_m", "y_m", "battery_wh", "e_b_wh", "e_c_wh", "target_system", "target_component", "sender", "resolution_index", "flags", "action"]
+    fieldtypes = ["uint32_t", "uint32_t", "float", "float", "float", "float", "float", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
+    fieldenums_by_name: Dict[str, str] = {"flags": "ACR_AGENT_STATE_FLAGS"}
+    fieldunits_by_name: Dict[str, str] = {"x_m": "m", "y_m": "m", "battery_wh": "Wh", "e_b_wh": "Wh", "e_c_wh": "Wh"}
+    native_format = bytearray(b"<IIfffffBBBBBB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    crc_extra = 122
+    unpacker = struct.Struct("<IIfffffBBBBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, step: int, ready_step: int, x_m: float, y_m: float, battery_wh: float, e_b_wh: float, e_c_wh: float, target_system: int, target_component: int, sender: int, resolution_index: int, flags: int, action: int):
+        MAVLink_message.__init__(self, MAVLink_acr_agent_state_message.id, MAVLink_acr_agent_state_message.msgname)
+        self._fieldnames = MAVLink_acr_agent_state_message.fieldnames
+        self._instance_field = MAVLink_acr_agent_state_message.instance_field
+        self._instance_offset = MAVLink_acr_agent_state_message.instance_offset
+        self.step = step
+        self.ready_step = ready_step
+        self.x_m = x_m
+        self.y_m = y_m
+        self.battery_wh = battery_wh
+        self.e_b_wh = e_b_wh
+        self.e_c_wh = e_c_wh
+        self.target_system = target_system
+        self.target_component = target_component
+        self.sender = sender
+        self.resolution_index = resolution_index
+        self.flags = flags
+        self.action = action
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.step, self.ready_step, self.x_m, self.y_m, self.battery_wh, self.e_b_wh, self.e_c_wh, self.target_system, self.target_component, self.sender, self.resolution_index, self.flags, self.action), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_acr_agent_state_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_acr_uav_briefing_message(MAVLink_message):
+    """
+    A non-agent UAV as the ground station last heard it, once per
+    decision step on every agent's link.
+    """
+
+    id = MAVLINK_MSG_ID_ACR_UAV_BRIEFING
+    msgname = "ACR_UAV_BRIEFING"
+    fieldnames = ["step", "x_m", "y_m", "uav_index", "alive", "num_uavs"]
+    ordered_fieldnames = ["step", "x_m", "y_m", "uav_index", "alive", "num_uavs"]
+    fieldtypes = ["uint32_t", "float", "float", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"x_m": "m", "y_m": "m"}
+    native_format = bytearray(b"<IffBBB")
+    orders = [0, 1, 2, 3, 4, 5]
+    lengths = [1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0]
+    crc_extra = 67
+    unpacker = struct.Struct("<IffBBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, step: int, x_m: float, y_m: float, uav_index: int, alive: int, num_uavs: int):
+        MAVLink_message.__init__(self, MAVLink_acr_uav_briefing_message.id, MAVLink_acr_uav_briefing_message.msgname)
+        self._fieldnames = MAVLink_acr_uav_briefing_message.fieldnames
+        self._instance_field = MAVLink_acr_uav_briefing_message.instance_field
+        self._instance_offset = MAVLink_acr_uav_briefing_message.instance_offset
+        self.step = step
+        self.x_m = x_m
+        self.y_m = y_m
+        self.uav_index = uav_index
+        self.alive = alive
+        self.num_uavs = num_uavs
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.step, self.x_m, self.y_m, self.uav_index, self.alive, self.num_uavs), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_acr_uav_briefing_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16882,6 +16991,8 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_ACR_LEADER_EMBEDDING: MAVLink_acr_leader_embedding_message,
     MAVLINK_MSG_ID_ACR_SIM_CONTROL: MAVLink_acr_sim_control_message,
     MAVLINK_MSG_ID_ACR_SIM_TIME: MAVLink_acr_sim_time_message,
+    MAVLINK_MSG_ID_ACR_AGENT_STATE: MAVLink_acr_agent_state_message,
+    MAVLINK_MSG_ID_ACR_UAV_BRIEFING: MAVLink_acr_uav_briefing_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17659,6 +17770,84 @@ class MAVLink(object):
 
         """
         self.send(self.acr_sim_time_encode(time_usec), force_mavlink1=force_mavlink1)
+
+    def acr_agent_state_encode(self, step: int, ready_step: int, x_m: float, y_m: float, battery_wh: float, e_b_wh: float, e_c_wh: float, target_system: int, target_component: int, sender: int, resolution_index: int, flags: int, action: int) -> MAVLink_acr_agent_state_message:
+        """
+        An onboard agent's own state at a decision step, broadcast on the mesh
+        to the other agents (and the ground station), so each
+        companion computer can build the observation the policy was
+        trained on.
+
+        step                      : Decision step of the mission (1-based) this state opens; 0 while forming up. (type:uint32_t)
+        ready_step                : While forming up: the first ground-station step (ACR_USER_BRIEFING.step) this agent can fly; the mission starts one step after the latest of all agents. (type:uint32_t)
+        x_m                       : Position east of the map's south-west corner (the agent's current waypoint). [m] (type:float)
+        y_m                       : Position north of the map's south-west corner. [m] (type:float)
+        battery_wh                : Usable energy left above the reserve. [Wh] (type:float)
+        e_b_wh                    : Flight energy of the last step (eq. 4). [Wh] (type:float)
+        e_c_wh                    : Camera energy of the last step (eq. 5). [Wh] (type:float)
+        target_system             : Receiving vehicle's system id, 0 = all agents. (type:uint8_t)
+        target_component          : Receiving component (0 = all). (type:uint8_t)
+        sender                    : Sending agent index. (type:uint8_t)
+        resolution_index          : Index of the camera resolution. (type:uint8_t)
+        flags                     : State flags. (type:uint8_t, values:ACR_AGENT_STATE_FLAGS)
+        action                    : Action taken at this step (255 = none yet). (type:uint8_t)
+
+        """
+        return MAVLink_acr_agent_state_message(step, ready_step, x_m, y_m, battery_wh, e_b_wh, e_c_wh, target_system, target_component, sender, resolution_index, flags, action)
+
+    def acr_agent_state_send(self, step: int, ready_step: int, x_m: float, y_m: float, battery_wh: float, e_b_wh: float, e_c_wh: float, target_system: int, target_component: int, sender: int, resolution_index: int, flags: int, action: int, force_mavlink1: bool = False) -> None:
+        """
+        An onboard agent's own state at a decision step, broadcast on the mesh
+        to the other agents (and the ground station), so each
+        companion computer can build the observation the policy was
+        trained on.
+
+        step                      : Decision step of the mission (1-based) this state opens; 0 while forming up. (type:uint32_t)
+        ready_step                : While forming up: the first ground-station step (ACR_USER_BRIEFING.step) this agent can fly; the mission starts one step after the latest of all agents. (type:uint32_t)
+        x_m                       : Position east of the map's south-west corner (the agent's current waypoint). [m] (type:float)
+        y_m                       : Position north of the map's south-west corner. [m] (type:float)
+        battery_wh                : Usable energy left above the reserve. [Wh] (type:float)
+        e_b_wh                    : Flight energy of the last step (eq. 4). [Wh] (type:float)
+        e_c_wh                    : Camera energy of the last step (eq. 5). [Wh] (type:float)
+        target_system             : Receiving vehicle's system id, 0 = all agents. (type:uint8_t)
+        target_component          : Receiving component (0 = all). (type:uint8_t)
+        sender                    : Sending agent index. (type:uint8_t)
+        resolution_index          : Index of the camera resolution. (type:uint8_t)
+        flags                     : State flags. (type:uint8_t, values:ACR_AGENT_STATE_FLAGS)
+        action                    : Action taken at this step (255 = none yet). (type:uint8_t)
+
+        """
+        self.send(self.acr_agent_state_encode(step, ready_step, x_m, y_m, battery_wh, e_b_wh, e_c_wh, target_system, target_component, sender, resolution_index, flags, action), force_mavlink1=force_mavlink1)
+
+    def acr_uav_briefing_encode(self, step: int, x_m: float, y_m: float, uav_index: int, alive: int, num_uavs: int) -> MAVLink_acr_uav_briefing_message:
+        """
+        A non-agent UAV as the ground station last heard it, once per decision
+        step on every agent's link.
+
+        step                      : Decision step index (t = step * step_s). (type:uint32_t)
+        x_m                       : Position east of the map's south-west corner. [m] (type:float)
+        y_m                       : Position north of the map's south-west corner. [m] (type:float)
+        uav_index                 : Non-agent index k (vehicle index M + k). (type:uint8_t)
+        alive                     : 1 while its heartbeat is heard, 0 once it went silent. (type:uint8_t)
+        num_uavs                  : Number of non-agent UAVs in the briefing. (type:uint8_t)
+
+        """
+        return MAVLink_acr_uav_briefing_message(step, x_m, y_m, uav_index, alive, num_uavs)
+
+    def acr_uav_briefing_send(self, step: int, x_m: float, y_m: float, uav_index: int, alive: int, num_uavs: int, force_mavlink1: bool = False) -> None:
+        """
+        A non-agent UAV as the ground station last heard it, once per decision
+        step on every agent's link.
+
+        step                      : Decision step index (t = step * step_s). (type:uint32_t)
+        x_m                       : Position east of the map's south-west corner. [m] (type:float)
+        y_m                       : Position north of the map's south-west corner. [m] (type:float)
+        uav_index                 : Non-agent index k (vehicle index M + k). (type:uint8_t)
+        alive                     : 1 while its heartbeat is heard, 0 once it went silent. (type:uint8_t)
+        num_uavs                  : Number of non-agent UAVs in the briefing. (type:uint8_t)
+
+        """
+        self.send(self.acr_uav_briefing_encode(step, x_m, y_m, uav_index, alive, num_uavs), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

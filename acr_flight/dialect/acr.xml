@@ -15,6 +15,15 @@
         <description>The leader's mean of the other agents' embeddings, sent back to them.</description>
       </entry>
     </enum>
+    <enum name="ACR_AGENT_STATE_FLAGS" bitmask="true">
+      <description>Flags of ACR_AGENT_STATE.</description>
+      <entry value="1" name="ACR_AGENT_OPERATING">
+        <description>The agent is flying the mission (alive, not returning).</description>
+      </entry>
+      <entry value="2" name="ACR_AGENT_RETURNING">
+        <description>The agent left the mission (battery reserve, failsafe) and returns home.</description>
+      </entry>
+    </enum>
   </enums>
   <messages>
     <message id="45000" name="ACR_CAMERA_STATUS">
@@ -64,6 +73,31 @@
     <message id="45005" name="ACR_SIM_TIME">
       <description>Sim time reached, sent on every vehicle link after each lockstep advance.</description>
       <field type="uint64_t" name="time_usec" units="us">Current sim time since the world started.</field>
+    </message>
+    <message id="45006" name="ACR_AGENT_STATE">
+      <description>An onboard agent's own state at a decision step, broadcast on the mesh to the other agents (and the ground station), so each companion computer can build the observation the policy was trained on.</description>
+      <field type="uint32_t" name="step">Decision step of the mission (1-based) this state opens; 0 while forming up.</field>
+      <field type="uint32_t" name="ready_step">While forming up: the first ground-station step (ACR_USER_BRIEFING.step) this agent can fly; the mission starts one step after the latest of all agents.</field>
+      <field type="float" name="x_m" units="m">Position east of the map's south-west corner (the agent's current waypoint).</field>
+      <field type="float" name="y_m" units="m">Position north of the map's south-west corner.</field>
+      <field type="float" name="battery_wh" units="Wh">Usable energy left above the reserve.</field>
+      <field type="float" name="e_b_wh" units="Wh">Flight energy of the last step (eq. 4).</field>
+      <field type="float" name="e_c_wh" units="Wh">Camera energy of the last step (eq. 5).</field>
+      <field type="uint8_t" name="target_system">Receiving vehicle's system id, 0 = all agents.</field>
+      <field type="uint8_t" name="target_component">Receiving component (0 = all).</field>
+      <field type="uint8_t" name="sender">Sending agent index.</field>
+      <field type="uint8_t" name="resolution_index">Index of the camera resolution.</field>
+      <field type="uint8_t" name="flags" enum="ACR_AGENT_STATE_FLAGS" display="bitmask">State flags.</field>
+      <field type="uint8_t" name="action">Action taken at this step (255 = none yet).</field>
+    </message>
+    <message id="45007" name="ACR_UAV_BRIEFING">
+      <description>A non-agent UAV as the ground station last heard it, once per decision step on every agent's link.</description>
+      <field type="uint32_t" name="step">Decision step index (t = step * step_s).</field>
+      <field type="float" name="x_m" units="m">Position east of the map's south-west corner.</field>
+      <field type="float" name="y_m" units="m">Position north of the map's south-west corner.</field>
+      <field type="uint8_t" name="uav_index">Non-agent index k (vehicle index M + k).</field>
+      <field type="uint8_t" name="alive">1 while its heartbeat is heard, 0 once it went silent.</field>
+      <field type="uint8_t" name="num_uavs">Number of non-agent UAVs in the briefing.</field>
     </message>
   </messages>
 </mavlink>
