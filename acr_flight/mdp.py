@@ -290,6 +290,11 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
 # ---------------------------------------------------------------- overlap (eq. 11)
 
 
+def _count(flags: np.ndarray, axis: int) -> np.ndarray:
+    """How many of ``flags`` are set along ``axis``, as uint8 (a bool sum casts to int64 and is ~10x slower)."""
+    return flags.view(np.uint8).sum(axis, dtype=np.uint8)
+
+
 def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray, np.ndarray]:
     """Lengths of [0, length] covered by >= 1 and >= 2 of the intervals [lo, hi], all (M, B).
 
@@ -299,7 +304,7 @@ def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray
     s = np.ascontiguousarray(np.sort(np.concatenate([lo, hi]).T, -1).T)  # (2M, B)
     e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
     mid = 0.5 * (s + e)
-    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).sum(1)
+    n = _count((mid[:, None] > lo[None]) & (mid[:, None] < hi[None]), 1)
     seg = e - s
     return (seg * (n >= 1)).sum(0), (seg * (n >= 2)).sum(0)
 
@@ -316,14 +321,29 @@ def overlap_fraction(
     only the top and right edges contribute). Each circle is cut at its crossings
     with the others and with the nearer map lines; a piece's count is a direct
     test of its midpoint against every other circle. Arrays are laid out batch
-    last, so every operation runs over B contiguous values. Returns (B,) float32;
-    0 where no live agent covers anything.
+    last, so every operation runs over B contiguous values. Worlds where no two
+    live circles overlap have nothing covered twice, so omega = 0 there without
+    the arcs. Returns (B,) float32; 0 where no live agent covers anything.
     """
     f = np.float32
-    w, h = f(p.width_m), f(p.height_m)
     cx = np.ascontiguousarray(xy[..., 0].T, dtype=f)  # (M, B)
     cy = np.ascontiguousarray(xy[..., 1].T, dtype=f)
     r = np.ascontiguousarray(np.where(alive, radius, 0.0).T, dtype=f)
+    i, j = np.triu_indices(cx.shape[0], 1)
+    gap_x, gap_y, reach = cx[i] - cx[j], cy[i] - cy[j], r[i] + r[j]
+    overlaps = ((gap_x * gap_x + gap_y * gap_y < reach * reach) & (r[i] > 0) & (r[j] > 0)).any(0)
+    if overlaps.all():
+        return _overlap_exact(f(p.width_m), f(p.height_m), cx, cy, r)
+    omega = np.zeros(cx.shape[1], f)
+    rows = np.flatnonzero(overlaps)
+    if rows.size:
+        omega[rows] = _overlap_exact(f(p.width_m), f(p.height_m), cx[:, rows], cy[:, rows], r[:, rows])
+    return omega
+
+
+def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """omega of ``overlap_fraction`` by Green's theorem, for circles (M, B) float32, batch last."""
+    f = np.float32
     m = cx.shape[0]
     two_pi = f(2 * np.pi)
     idx = _others_index(m)  # (M, M-1)
@@ -356,7 +376,7 @@ def overlap_fraction(
     t1 = np.concatenate([t0[:, 1:], t0[:, :1] + two_pi], 1)  # the last piece wraps to the first
     tm = 0.5 * (t0 + t1)
     ct, st = np.cos(tm), np.sin(tm)
-    count = ((ct[:, :, None] * dx[:, None] + st[:, :, None] * dy[:, None]) > thr[:, None]).sum(2)
+    count = _count((ct[:, :, None] * dx[:, None] + st[:, :, None] * dy[:, None]) > thr[:, None], 2)
     mx, my = xm + rm * ct, ym + rm * st
     in_map = (mx > 0) & (mx < w) & (my > 0) & (my < h)
     s0, c0 = np.sin(t0), np.cos(t0)
