@@ -20,6 +20,7 @@ import numpy as np
 from acr_flight import mdp
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
+from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, config_problems, vehicle_problems
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
 from acr_flight.policy import Policy
@@ -27,8 +28,12 @@ from acr_flight.recording import MissionRecorder
 
 #: A vehicle silent for this long in sim time is lost.
 HEARTBEAT_LOST_S = 3.0
-#: A vehicle reported this close to its waypoint is taken to be on it (see ``Mission.snapshot``).
+#: A vehicle reported this close to its waypoint is taken to be on it (see ``on_waypoints``).
 ON_WAYPOINT_M = 2.0
+#: Moves fly this much above the cruise speed, so that one, with its acceleration and braking,
+#: ends inside its decision step (alpha is exactly one minute at cruise). The power model is
+#: flat above cruise, so the energy of a step is unchanged.
+MOVE_SPEED_FACTOR = 1.1
 
 
 def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: MissionConfig) -> np.ndarray:
@@ -54,7 +59,8 @@ def command_action(p: mdp.MdpParams, cfg: MissionConfig, link: VehicleLink, inde
             pct = 100.0 * new_res[0, 0] / max(p.num_resolutions - 1, 1)
             link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=pump)
     else:
-        link.reposition(*target[0, 0], cfg.survey_altitude_of(index), pump=pump)
+        link.goto(*target[0, 0], cfg.survey_altitude_of(index),
+                  speed_mps=MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps, pump=pump)
     return target[0, 0]
 
 
@@ -121,15 +127,26 @@ class Mission:
     def __init__(self, cfg: MissionConfig, policy: Policy | None, agent_urls: list[str],
                  watch_urls: list[str], *, lockstep: bool, seed: int = 0, scheme: str | None = None,
                  recorder: MissionRecorder | None = None, fixed_actions: list[list[int]] | None = None,
-                 leader_deadline_s: float = 0.5):
+                 leader_deadline_s: float = 0.5, signing_key: bytes | None = None, control=None,
+                 fence: Geofence | None = None):
+        """``control``: a backend that takes off and flies the agents instead of pymavlink
+        (``px4_offboard.Px4Offboard``); ``fence`` defaults to the map and altitude limits."""
         self.cfg, self.policy = cfg, policy
         self.p = mdp.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
-        self.agents = [VehicleLink(u, cfg, self.users) for u in agent_urls]
-        self.watched = [VehicleLink(u, cfg) for u in watch_urls]
+        self.agents = [VehicleLink(u, cfg, self.users, signing_key=signing_key, link_id=i)
+                       for i, u in enumerate(agent_urls)]
+        self.watched = [VehicleLink(u, cfg, signing_key=signing_key, link_id=len(agent_urls) + k)
+                        for k, u in enumerate(watch_urls)]
+        self.fence = fence or Geofence.from_config(cfg)
+        self.fence.on_breach = self.event
+        for i, link in enumerate(self.agents):
+            link.index, link.fence = i, self.fence
+        self.control = control
+        self.failsafes = FailsafeWatch(self.p.num_agents)
         self.links = self.agents + self.watched
         self.clock = Clock(self.links, lockstep, self.pump)
         self.rng = np.random.default_rng(seed)
@@ -195,22 +212,29 @@ class Mission:
                     link.mode_params(mode)
                 except LinkError as e:
                     problems.append(str(e))
+        problems += vehicle_problems(self.agents) + config_problems(self.cfg, self.fence)
         if problems:
             raise LinkError("preflight failed:\n  " + "\n  ".join(problems))
 
     def take_off(self) -> None:
+        if self.control is not None:
+            self.control.take_off(self)
+            return
         for i, link in enumerate(self.agents):
             link.arm_and_take_off(self.cfg.survey_altitude_of(i), pump=self.pump)
         self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < 1.0
                                for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
+        for i, link in enumerate(self.agents):
+            self.failsafes.fly_in(i, link.mode_name())
         self.event("all agents at survey altitude")
 
     def land(self) -> None:
         for i, link in enumerate(self.agents):
             if self.lost[i] or self.returning[i] or link.telemetry.failed:
                 continue
+            self.failsafes.expect(i, "RTL")
             try:
-                link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+                link.rtl(pump=self.pump)
             except LinkError as e:
                 self.event(f"uav_{i}: RTL not acknowledged ({e})")
         try:
@@ -333,6 +357,7 @@ class Mission:
             t_start = time.perf_counter()
             self.pump()
             self._battery_failsafe(t)
+            self.failsafes.observe(self.agents, t, self.event)
             snap = self.snapshot()
             alive = snap["agent_alive"][0]
             if not alive.any():
@@ -376,8 +401,9 @@ class Mission:
             if link.battery_wh() <= 0.0:
                 self.returning[i] = True
                 self.event(f"step {t}: uav_{i} battery at reserve: RTL, masked")
+                self.failsafes.expect(i, "RTL")
                 try:
-                    link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+                    link.rtl(pump=self.pump)
                 except LinkError as e:
                     self.event(f"step {t}: uav_{i} RTL not acknowledged ({e})")
 
@@ -414,6 +440,8 @@ class Mission:
         return result
 
     def close(self) -> None:
+        if self.control is not None:
+            self.control.close()
         for link in self.links:
             link.close()
 

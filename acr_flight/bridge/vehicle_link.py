@@ -58,7 +58,7 @@ class VehicleLink:
     """
 
     def __init__(self, url: str, cfg: MissionConfig, users: UserMap | None = None,
-                 source_system: int = BRIDGE_SYSID, signing_key: bytes | None = None):
+                 source_system: int = BRIDGE_SYSID, signing_key: bytes | None = None, link_id: int = 0):
         self.url = url
         self.cfg = cfg
         self.users = users
@@ -68,7 +68,15 @@ class VehicleLink:
         except OSError as e:
             raise LinkError(f"{url}: cannot open the link ({e.strerror or e})") from None
         if signing_key is not None:
-            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            # link_id apart per link: leader-link frames relayed between links keep the sender's
+            # (system, component, link) stream, whose timestamps must rise for replay checks.
+            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=link_id)
+        self.rejected_signature = 0  # frames dropped for a missing, wrong or replayed signature
+        self.index = 0  # the agent's index in the mission, for the geofence
+        self.fence = None  # failsafe.Geofence: every position this link sends goes through it
+        self.use_setpoints = False  # ArduPilot: SET_POSITION_TARGET_GLOBAL_INT instead of DO_REPOSITION
+        self.setpoint_sender = None  # (index, x, y, alt) -> MAV_RESULT: another backend (MAVSDK offboard)
+        self.rtl_override = None  # index -> MAV_RESULT: another backend's RTL
         self.telemetry = Telemetry()
         self.acks: dict[int, int] = {}
         self.embeddings: list = []  # ACR_LEADER_EMBEDDING messages, consumed by the leader link
@@ -97,6 +105,8 @@ class VehicleLink:
         tel = self.telemetry
         src = msg.get_srcSystem()
         if kind == "BAD_DATA":
+            if getattr(msg, "reason", "") == "Invalid signature":
+                self.rejected_signature += 1
             return
         if kind == "ACR_USER_BRIEFING":
             tel.briefing_step = max(tel.briefing_step, msg.step)
@@ -244,14 +254,46 @@ class VehicleLink:
                 return name
         return None
 
-    def reposition(self, x_m: float, y_m: float, rel_alt_m: float, pump=None) -> int:
-        """MAV_CMD_DO_REPOSITION to a map point, in the global frame with relative altitude."""
+    def reposition(self, x_m: float, y_m: float, rel_alt_m: float, speed_mps: float = -1.0, pump=None) -> int:
+        """MAV_CMD_DO_REPOSITION to a map point, in the global frame with relative altitude
+        (speed -1: the vehicle's default)."""
         lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
         return self.command_int(
             mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            (-1.0, float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, float("nan")),
+            (float(speed_mps), float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, float("nan")),
             int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), pump=pump,
         )
+
+    def goto(self, x_m: float, y_m: float, rel_alt_m: float, speed_mps: float = -1.0, pump=None) -> int:
+        """Fly to a map point through the geofence, by whichever backend flies this vehicle."""
+        if self.fence is not None:
+            fenced = self.fence.admit(self.index, x_m, y_m, rel_alt_m,
+                                      "mavsdk offboard" if self.setpoint_sender else
+                                      "set_position_target" if self.use_setpoints else "do_reposition")
+            if fenced is None:
+                return mav.MAV_RESULT_DENIED
+            x_m, y_m, rel_alt_m = fenced
+        if self.setpoint_sender is not None:
+            return self.setpoint_sender(self.index, x_m, y_m, rel_alt_m)
+        if self.use_setpoints:
+            self.set_position_target(x_m, y_m, rel_alt_m)
+            return mav.MAV_RESULT_ACCEPTED
+        return self.reposition(x_m, y_m, rel_alt_m, speed_mps=speed_mps, pump=pump)
+
+    def set_position_target(self, x_m: float, y_m: float, rel_alt_m: float) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (position only): ArduPilot GUIDED flies to it and holds.
+        No ACK exists for it; the mission sees the move in the next telemetry."""
+        lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
+        ignore_all_but_position = 0b110111111000
+        self.conn.mav.set_position_target_global_int_send(
+            0, self.target, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, ignore_all_but_position,
+            int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def rtl(self, pump=None) -> int:
+        """Return to launch, by whichever backend flies this vehicle."""
+        if self.rtl_override is not None:
+            return self.rtl_override(self.index)
+        return self.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=pump)
 
     def arm_and_take_off(self, rel_alt_m: float, pump=None) -> None:
         """Arm and climb to ``rel_alt_m``: ArduPilot takes off in GUIDED, PX4 in its TAKEOFF mode."""

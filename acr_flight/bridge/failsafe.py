@@ -1,0 +1,150 @@
+"""The bridge's own safety layer: a geofence on every setpoint, vertical separation, preflight
+checks beyond readiness, and vehicle failsafes heard on the wire turned into mission events.
+
+The fence sits at the single point where a position leaves the bridge (``Geofence.admit``),
+whatever the backend (DO_REPOSITION, SET_POSITION_TARGET_GLOBAL_INT, MAVSDK offboard), and
+keeps a log of every setpoint it let through, so tests check what was really sent.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+from acr_flight.config import MissionConfig
+
+#: Default altitude ceiling above home: the 120 m AGL limit of EU and US small-drone rules.
+MAX_ALT_M = 120.0
+#: Default floor for any survey setpoint above home.
+MIN_ALT_M = 10.0
+#: Smallest vertical gap between two agents' survey altitudes (design.md section 2 gives 5 m).
+MIN_VERTICAL_SEPARATION_M = 3.0
+#: A setpoint's altitude may differ this much from the UAV's own survey altitude.
+ALT_TOLERANCE_M = 0.5
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    uav: int
+    x_m: float
+    y_m: float
+    alt_m: float
+    via: str
+    wall_s: float
+    clamped: bool
+
+
+@dataclass
+class Geofence:
+    """The map rectangle (map metres) and an altitude band above home; each agent pinned to its
+    own survey altitude, so agents that share a launch point never share a height."""
+
+    width_m: float
+    height_m: float
+    survey_alt_m: list[float]
+    min_alt_m: float = MIN_ALT_M
+    max_alt_m: float = MAX_ALT_M
+    log: list[Setpoint] = field(default_factory=list)
+    on_breach: object = None  # callable(text) for events; set by the mission
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    @classmethod
+    def from_config(cls, cfg: MissionConfig, **kw) -> "Geofence":
+        return cls(cfg.map.width_m, cfg.map.height_m,
+                   [cfg.survey_altitude_of(i) for i in range(cfg.fleet.num_agents)], **kw)
+
+    def contains(self, x_m: float, y_m: float, alt_m: float) -> bool:
+        return (0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m
+                and self.min_alt_m <= alt_m <= self.max_alt_m)
+
+    def admit(self, uav: int, x_m: float, y_m: float, alt_m: float, via: str) -> tuple[float, float, float] | None:
+        """The setpoint to send: clamped into the map, at the UAV's own survey altitude.
+        None (send nothing) for a non-finite position. Every admitted setpoint is logged."""
+        if not all(math.isfinite(v) for v in (x_m, y_m, alt_m)):
+            self._breach(f"uav_{uav}: non-finite setpoint ({x_m}, {y_m}, {alt_m}) refused")
+            return None
+        own = self.survey_alt_m[uav]
+        x = min(max(x_m, 0.0), self.width_m)
+        y = min(max(y_m, 0.0), self.height_m)
+        alt = own if abs(alt_m - own) > ALT_TOLERANCE_M else alt_m
+        alt = min(max(alt, self.min_alt_m), self.max_alt_m)
+        clamped = (x, y, alt) != (x_m, y_m, alt_m)
+        if clamped:
+            self._breach(f"uav_{uav}: setpoint ({x_m:.1f}, {y_m:.1f}, {alt_m:.1f} m) outside the fence or "
+                         f"off its survey altitude, sent as ({x:.1f}, {y:.1f}, {alt:.1f} m)")
+        with self._lock:
+            self.log.append(Setpoint(uav, x, y, alt, via, time.monotonic(), clamped))
+        return x, y, alt
+
+    def _breach(self, text: str) -> None:
+        if callable(self.on_breach):
+            self.on_breach(f"geofence: {text}")
+
+
+def config_problems(cfg: MissionConfig, fence: Geofence) -> list[str]:
+    """What makes a config unsafe to fly whatever the vehicles say: survey altitudes outside the
+    fence's band or closer than ``MIN_VERTICAL_SEPARATION_M`` to each other."""
+    alts = fence.survey_alt_m
+    out = [f"uav_{i}: survey altitude {a:.1f} m outside the fence's {fence.min_alt_m:.0f}..{fence.max_alt_m:.0f} m"
+           for i, a in enumerate(alts) if not fence.min_alt_m <= a <= fence.max_alt_m]
+    ordered = sorted(alts)
+    gaps = [b - a for a, b in zip(ordered, ordered[1:])]
+    if gaps and min(gaps) < MIN_VERTICAL_SEPARATION_M:
+        out.append(f"survey altitudes {ordered} are closer than {MIN_VERTICAL_SEPARATION_M} m apart "
+                   f"(fleet.altitude_step_m = {cfg.fleet.altitude_step_m})")
+    return out
+
+
+def vehicle_problems(links) -> list[str]:
+    """Agents already armed or off the ground: another pilot or mode has them; never take over."""
+    out = []
+    for i, link in enumerate(links):
+        tel = link.telemetry
+        if tel.armed or tel.rel_alt_m > 1.0:
+            out.append(f"uav_{i}: already {'armed' if tel.armed else 'airborne'} "
+                       f"(mode {link.mode_name() or tel.custom_mode}, {tel.rel_alt_m:.1f} m): "
+                       f"land and disarm it first")
+    return out
+
+
+#: Modes a vehicle falls into on its own failsafes (offboard loss, battery, geofence, link loss).
+FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "BRAKE", "LOITER", "AUTO.RTL", "AUTO.LAND"})
+
+
+class FailsafeWatch:
+    """Turns what the vehicles report on their own into mission events: a mode change the bridge
+    did not command, a HEARTBEAT in EMERGENCY/FLIGHT_TERMINATION, and STATUSTEXT lines."""
+
+    def __init__(self, num_agents: int):
+        self.flight_mode: list[str | None] = [None] * num_agents  # the mode the bridge flies each agent in
+        self.commanded: list[set[str]] = [set() for _ in range(num_agents)]
+        self.last_mode: list[str | None] = [None] * num_agents
+        self.failed_seen = [False] * num_agents
+        self.texts_seen = [0] * num_agents
+
+    def expect(self, i: int, mode: str) -> None:
+        """The bridge itself put agent i into ``mode`` (or asked for it): not a failsafe."""
+        self.commanded[i].add(mode)
+
+    def fly_in(self, i: int, mode: str) -> None:
+        self.flight_mode[i] = mode
+        self.commanded[i] = {mode}
+
+    def observe(self, links, step: int, event) -> None:
+        for i, link in enumerate(links):
+            tel = link.telemetry
+            if tel.failed and not self.failed_seen[i]:
+                self.failed_seen[i] = True
+                event(f"step {step}: uav_{i} vehicle failure (HEARTBEAT in emergency): masked")
+            for text in tel.statustext[self.texts_seen[i]:]:
+                event(f"step {step}: uav_{i} says: {text}")
+            self.texts_seen[i] = len(tel.statustext)
+            mode = link.mode_name()
+            if mode is None or mode == self.last_mode[i]:
+                continue
+            self.last_mode[i] = mode
+            if self.flight_mode[i] is not None and mode not in self.commanded[i] and (
+                    mode in FAILSAFE_MODES or mode != self.flight_mode[i]):
+                event(f"step {step}: uav_{i} vehicle failsafe: mode {mode} (flown in {self.flight_mode[i]})")
