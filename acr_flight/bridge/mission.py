@@ -338,8 +338,11 @@ class Mission:
         targets = snap["agent_xy"][0].copy()
         for i, link in enumerate(self.agents):
             if snap["agent_alive"][0, i]:
-                targets[i] = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
-                                            int(snap["res_idx"][0, i]), int(actions[i]), self.pump)
+                try:
+                    targets[i] = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
+                                                int(snap["res_idx"][0, i]), int(actions[i]), self.pump)
+                except LinkError as e:  # retries are bounded: the mission goes on without this command
+                    self.event(f"step {self.result.steps + 1}: uav_{i} command dropped ({e})")
         return targets
 
     def fly(self) -> MissionResult:

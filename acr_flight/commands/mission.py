@@ -32,6 +32,10 @@ def register(sub) -> None:
     run.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                      help="flavour of the simulator this command starts")
     run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
+    run.add_argument("--distributed", action="store_true",
+                     help="one `acr agent` process per UAV, the leader link crossing between them over MAVLink "
+                          "(the simulator then runs free at --speedup)")
+    run.add_argument("--speedup", type=float, default=40.0, help="sim seconds per wall second with --distributed")
     run.set_defaults(func=run_command)
 
 
@@ -56,12 +60,14 @@ def free_base_port(count: int) -> int:
 
 
 def start_simulator(config: str, base_port: int, seed: int, autopilot: str,
-                    extra_args: tuple[str, ...] = ()) -> subprocess.Popen:
-    """The simulator as its own process, in lockstep: the bridge meets it only on the wire.
+                    extra_args: tuple[str, ...] = (), speedup: float | None = None) -> subprocess.Popen:
+    """The simulator as its own process, in lockstep unless a speedup is given: the bridge
+    meets it only on the wire.
 
     Its output goes to a temporary file (a pipe nobody reads could fill and stall it).
     """
-    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, "--lockstep",
+    clock = ["--lockstep"] if speedup is None else ["--speedup", str(speedup)]
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, *clock,
            "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot, *extra_args]
     log = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
@@ -99,6 +105,10 @@ def run_command(args: argparse.Namespace) -> int:
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         lockstep = True
     recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
+    if args.distributed:
+        if args.endpoints:
+            raise ConfigError("--distributed starts its own simulator; give no --endpoints")
+        return _run_distributed(args, cfg, policy.scheme, out, recorder)
     mission = None
     t0 = time.monotonic()
     try:
@@ -121,12 +131,14 @@ def run_command(args: argparse.Namespace) -> int:
         if mission is not None:
             mission.close()
         if sim is not None:
-            sim.terminate()
-            try:
-                sim.wait(5)
-            except subprocess.TimeoutExpired:
-                sim.kill()
-    wall = time.monotonic() - t0
+            _stop(sim)
+    _report(result, out, args, time.monotonic() - t0)
+    return 0
+
+
+def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
+    from acr_flight.bridge.mission import write_summary
+
     write_summary(result, out, {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall})
     print(f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, {out}/mission.rrd")
     print(f"{'t':>3} {'support':>8} {'res (p)':>8}  users per agent")
@@ -134,4 +146,53 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")
     for e in result.events:
         print(f"  event: {e}")
-    return 0
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
+    """Start the simulator free-running and one ``acr agent`` per UAV, then score their reports."""
+    import numpy as np
+
+    from acr_flight.bridge.onboard import merge_reports
+
+    m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
+    base = args.base_port or free_base_port(m + k)
+    leader = int(np.random.default_rng(args.seed).integers(m))
+    policy = args.policy or str(POLICY_DIR / f"{scheme}.pt")
+    reports = [out / f"agent_{i}.jsonl" for i in range(m)]
+    t0 = time.monotonic()
+    sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)
+    agents = []
+    try:
+        for i in range(m):
+            agents.append(subprocess.Popen(
+                [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", str(i),
+                 "--endpoint", f"udpin:127.0.0.1:{base + i}", "--policy", policy, "--config", args.config,
+                 "--leader", str(leader), "--report", str(reports[i])],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        failed = []
+        for i, proc in enumerate(agents):
+            _, err = proc.communicate(timeout=120 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup)
+            if proc.returncode != 0:
+                failed.append(f"uav_{i}: {err.strip().splitlines()[-1] if err.strip() else proc.returncode}")
+    except KeyboardInterrupt:
+        print("acr mission: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        for proc in agents:
+            if proc.poll() is None:
+                _stop(proc)
+        _stop(sim)
+    result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
+    recorder.close()
+    result.events.append(f"step 0: leader is uav_{leader}")
+    result.events.extend(f"agent failed: {f}" for f in failed)
+    _report(result, out, args, time.monotonic() - t0)
+    return 1 if failed else 0

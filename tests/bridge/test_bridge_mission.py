@@ -83,3 +83,24 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     assert any(f"uav_{leader} lost" in e for e in result.events)
     assert any("takes over as leader" in e for e in result.events)
     assert all(counts[leader] == 0 for counts in result.users_per_agent[cut_step:])
+
+
+def test_distributed_agents_fly_as_separate_processes(tmp_path):
+    """One `acr agent` process per UAV: embeddings cross process boundaries over the MAVLink mesh."""
+    cfg = load_config(episode__num_steps=4)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", "proposed",
+         "--policy", _policy(tmp_path, "proposed", cfg), "--out", str(out), "--distributed", "--speedup", "30"],
+        capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 4
+    assert all(len(summary["users_per_agent"][t]) == 4 for t in range(4))
+    assert summary["leader_link"]["received"] == 3 * 4 and summary["leader_link"]["missing_at_deadline"] == 0
+    for i in range(4):  # each agent process wrote its own report
+        lines = (out / f"agent_{i}.jsonl").read_text().splitlines()
+        assert len(lines) == 4 + 2  # four steps, the look after the last, the closing record
+    assert "/plots/support_rate" in read_recording(out / "mission.rrd")

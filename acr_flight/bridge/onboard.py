@@ -1,0 +1,302 @@
+"""One UAV's onboard agent (its companion computer), for missions flown as separate processes.
+
+The agent owns its own vehicle's MAVLink link and nothing else. What it knows
+of the fleet it hears: the other agents' ACR_AGENT_STATE over the radio mesh,
+the non-agent UAVs and the users from the ground station's briefings. With that
+it builds the very observation the env builds (``mdp.observe``), runs its part
+of the scheme - the leader's CommNet on the mean of the members' embeddings, or
+a member's DNN - with the embeddings crossing process boundaries as
+ACR_LEADER_EMBEDDING, and flies its action.
+
+Steps are the ground station's decision steps (the simulator's, in sim time).
+The agents form up first: each announces the first step it can fly, and the
+mission starts one step after the latest. A leader that goes silent is replaced
+within the step by the lowest-index agent still heard, which every agent
+computes alike.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acr_flight import mdp
+from acr_flight.bridge import leader_link
+from acr_flight.bridge.estimation import UserMap
+from acr_flight.bridge.mission import command_action, on_waypoints
+from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
+from acr_flight.config import MissionConfig
+from acr_flight.policy import Policy
+
+NO_ACTION = 255
+
+
+class OnboardAgent:
+    def __init__(self, cfg: MissionConfig, policy: Policy, index: int, url: str, *, leader: int | None,
+                 report: Path, state_deadline_s: float = 0.3, leader_deadline_s: float = 0.3):
+        self.cfg, self.policy, self.index = cfg, policy, index
+        self.p = mdp.MdpParams.from_config(cfg)
+        self.scheme = policy.scheme
+        self.leader = None if self.scheme == "comp2" else leader
+        self.users = UserMap(cfg.sim.detection_noise_sigma_m)
+        self.link = VehicleLink(url, cfg, self.users, source_system=200 + index)
+        self.report = Path(report)
+        self.state_deadline_s, self.leader_deadline_s = state_deadline_s, leader_deadline_s
+        self.reassembler = leader_link.Reassembler()
+        self.stats = leader_link.LinkStats()
+        self.waypoint: np.ndarray | None = None
+        self.e_b = self.e_c = 0.0
+        self.returning = False
+        self.events: list[str] = []
+
+    # ------------------------------------------------------------ plumbing
+
+    def pump(self) -> None:
+        self.link.poll()
+
+    def _until(self, cond, what: str, timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > end:
+                raise LinkError(f"uav_{self.index}: timed out waiting for {what}")
+            self.pump()
+            time.sleep(0.002)
+
+    def _write(self, record: dict) -> None:
+        with self.report.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+    def _own_xy(self) -> np.ndarray:
+        return on_waypoints(self.link.position_xy(), self.waypoint, self.cfg)
+
+    def _broadcast_state(self, step: int, ready_step: int = 0, action: int = NO_ACTION) -> None:
+        xy = self._own_xy()
+        flags = mav.ACR_AGENT_RETURNING if self.returning else mav.ACR_AGENT_OPERATING
+        self.link.conn.mav.acr_agent_state_send(
+            step=step, ready_step=ready_step, x_m=float(xy[0]), y_m=float(xy[1]),
+            battery_wh=float(self.link.battery_wh()), e_b_wh=float(self.e_b), e_c_wh=float(self.e_c),
+            target_system=0, target_component=0, sender=self.index,
+            resolution_index=self.link.telemetry.resolution_index, flags=flags, action=action)
+
+    # ------------------------------------------------------------ start
+
+    def form_up(self, timeout_s: float = 120.0) -> int:
+        """Connect, take off, and agree with the other agents on the first step; returns it."""
+        self._until(lambda: self.link.telemetry.sysid is not None and self.link.telemetry.xy is not None,
+                    "heartbeat and position", timeout_s)
+        if self.link.telemetry.fix_type < 3 or self.link.battery_wh() <= 0:
+            raise LinkError(f"uav_{self.index}: preflight failed (fix {self.link.telemetry.fix_type}, "
+                            f"battery {self.link.battery_wh():.1f} Wh usable)")
+        alt = self.cfg.survey_altitude_of(self.index)
+        self.link.arm_and_take_off(alt, pump=self.pump)
+        self._until(lambda: abs(self.link.telemetry.rel_alt_m - alt) < 1.0, "take-off", timeout_s)
+        ready = self.link.telemetry.briefing_step + 1
+        m = self.p.num_agents
+        end = time.monotonic() + timeout_s
+        while True:
+            self._broadcast_state(0, ready_step=ready)
+            self.pump()
+            peers = {i: s for i, s in self.link.peer_states.items() if s.step == 0}
+            if len(peers) + 1 >= m:
+                start = max([ready] + [s.ready_step for s in peers.values()]) + 1
+                if self.link.telemetry.briefing_step < start:
+                    return start
+                raise LinkError(f"uav_{self.index}: formed up too late for step {start}")
+            if time.monotonic() > end:
+                raise LinkError(f"uav_{self.index}: only heard agents {sorted(peers)} while forming up")
+            time.sleep(0.05)
+
+    # ------------------------------------------------------------ one decision step
+
+    def _fleet_picture(self, t: int) -> dict[str, np.ndarray]:
+        """Arrays of one world (B = 1) from own telemetry, peers' states and the briefings."""
+        p, m, k = self.p, self.p.num_agents, self.p.num_non_agents
+        xy = np.zeros((m, 2))
+        res = np.zeros(m, dtype=np.int64)
+        alive = np.zeros(m, dtype=bool)
+        battery = np.zeros(m)
+        for i, s in self.link.peer_states.items():
+            if s.step == t and 0 <= i < m:
+                xy[i] = (s.x_m, s.y_m)
+                res[i] = s.resolution_index
+                alive[i] = bool(s.flags & mav.ACR_AGENT_OPERATING)
+                battery[i] = s.battery_wh
+        i = self.index
+        xy[i], res[i], alive[i] = self._own_xy(), self.link.telemetry.resolution_index, not self.returning
+        battery[i] = self.link.battery_wh()
+        na_xy = np.zeros((k, 2))
+        na_alive = np.zeros(k, dtype=bool)
+        for j, b in self.link.uav_briefing.items():
+            if 0 <= j < k:
+                na_xy[j] = (b.x_m, b.y_m)
+                na_alive[j] = bool(b.alive)
+        return {"agent_xy": xy[None], "res_idx": res[None], "agent_alive": alive[None], "battery_wh": battery[None],
+                "non_agent_xy": na_xy[None], "non_agent_alive": na_alive[None],
+                "user_xy": self.users.positions(p.num_users)[None]}
+
+    def _act(self, t: int, obs: np.ndarray, alive: np.ndarray) -> int:
+        """This agent's part of the scheme, with the leader link over the mesh."""
+        pol, me, lead = self.policy, self.index, self.leader
+        if lead is None:
+            return pol.act_agent(obs)
+        members = [i for i in np.flatnonzero(alive) if i != lead]
+        if me != lead:
+            self.stats.sent += leader_link.send_vector(self.link.conn, pol.message(obs), step=t, sender=me,
+                                                       kind=leader_link.TO_LEADER, target_system=lead + 1)
+            if self.scheme == "proposed":
+                return pol.act_agent(obs)  # members run the DNN
+            got = leader_link.collect([self.link], [self.reassembler], {0: {lead}}, t,
+                                      leader_link.MEAN_FROM_LEADER, self.leader_deadline_s, self.pump)[0]
+            if lead not in got:
+                self.stats.fallbacks += 1
+            return pol.act_agent(obs, got.get(lead))
+        got = leader_link.collect([self.link], [self.reassembler], {0: set(members)}, t,
+                                  leader_link.TO_LEADER, self.leader_deadline_s, self.pump)[0]
+        self.stats.received += len(got)
+        self.stats.missing_at_deadline += len(set(members) - set(got))
+        mean = np.mean(list(got.values()), axis=0) if got else None
+        action = pol.act_agent(obs, mean, leader=True)
+        if self.scheme == "proposed":
+            if mean is not None:
+                leader_link.send_vector(self.link.conn, mean, step=t, sender=me,
+                                        kind=leader_link.MEAN_FROM_LEADER, target_system=0)
+        else:
+            vectors = {**got, me: pol.message(obs, leader=True)}
+            for i in members:
+                others = [v for s, v in vectors.items() if s != i]
+                if others:
+                    leader_link.send_vector(self.link.conn, np.mean(others, axis=0), step=t, sender=me,
+                                            kind=leader_link.MEAN_FROM_LEADER, target_system=i + 1)
+        return action
+
+    def step(self, t: int) -> None:
+        p = self.p
+        if not self.returning and self.link.battery_wh() <= 0:
+            self.returning = True
+            self.events.append(f"step {t}: uav_{self.index} battery at reserve: RTL, masked")
+            self.link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+        self._broadcast_state(t)
+        m = p.num_agents
+        end = time.monotonic() + self.state_deadline_s
+        while sum(s.step >= t for s in self.link.peer_states.values()) < m - 1 and time.monotonic() < end:
+            self.pump()
+            time.sleep(0.001)
+        snap = self._fleet_picture(t)
+        alive = snap["agent_alive"][0]
+        if self.leader is not None and not alive[self.leader] and alive.any():
+            old, self.leader = self.leader, int(np.flatnonzero(alive)[0])
+            self.events.append(f"step {t}: leader uav_{old} out, uav_{self.leader} takes over as leader")
+        holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
+                                              snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
+        record = {"t": t, "uav": self.index, "x_m": float(snap["agent_xy"][0, self.index, 0]),
+                  "y_m": float(snap["agent_xy"][0, self.index, 1]), "res_idx": int(snap["res_idx"][0, self.index]),
+                  "battery_wh": float(self.link.battery_wh()), "alive": bool(alive[self.index]),
+                  "e_b_wh": self.e_b, "e_c_wh": self.e_c, "leader": self.leader,
+                  "peers_heard": [int(i) for i in np.flatnonzero(alive)],
+                  "non_agent_xy": snap["non_agent_xy"][0].tolist(),
+                  "non_agent_alive": snap["non_agent_alive"][0].tolist(), "user_xy": snap["user_xy"][0].tolist()}
+        if not alive[self.index] or t > p.num_steps:
+            self._write({**record, "action": None})
+            return
+        e_b, e_c = np.zeros((1, m)), np.zeros((1, m))  # only an agent's own energy terms are observed
+        e_b[0, self.index], e_c[0, self.index] = self.e_b, self.e_c
+        obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
+                          e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
+        action = self._act(t, obs[0, self.index], alive)
+        start_xy = snap["agent_xy"][0, self.index]
+        self.waypoint = command_action(p, self.cfg, self.link, self.index, start_xy,
+                                       int(snap["res_idx"][0, self.index]), action, self.pump)
+        flown = np.linalg.norm(self.waypoint - start_xy)
+        new_res = np.clip(snap["res_idx"][0, self.index] + p.res_delta[action], 0, p.num_resolutions - 1)
+        eb, ec = mdp.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
+        self.e_b, self.e_c = float(eb[0]), float(ec[0])
+        self._write({**record, "action": int(action)})
+
+    # ------------------------------------------------------------ the whole mission
+
+    def run(self) -> None:
+        self.report.parent.mkdir(parents=True, exist_ok=True)
+        self.report.write_text("")
+        start = self.form_up()
+        for t in range(1, self.p.num_steps + 2):  # T steps, then one look at where the last one ended
+            k = start + t - 1
+            self._until(lambda: self.link.telemetry.briefing_step >= k, f"ground-station step {k}",
+                        30.0 + 4 * self.p.step_s)
+            self.step(t)
+        self._write({"t": "end", "uav": self.index, "events": self.events,
+                     "leader_link": {"sent_chunks": self.stats.sent, "received": self.stats.received,
+                                     "missing_at_deadline": self.stats.missing_at_deadline,
+                                     "fallbacks": self.stats.fallbacks}})
+        if not self.returning:
+            self.link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
+    """Score a distributed mission from its agents' reports, with the env's own ``score_step``.
+
+    Each agent wrote, per step t, its state as the step opened and the action
+    it took; the state at t + 1 is where step t ended. Returns a
+    ``MissionResult`` like the central loop's.
+    """
+    from acr_flight.bridge.mission import MissionResult
+
+    p, m = mdp.MdpParams.from_config(cfg), cfg.fleet.num_agents
+    rows: dict[int, dict[int, dict]] = {}
+    result = MissionResult()
+    link_totals: dict[str, int] = {}
+    for path in report_paths:
+        for line in Path(path).read_text().splitlines():
+            r = json.loads(line)
+            if r["t"] == "end":
+                result.events.extend(r["events"])
+                for key, n in r["leader_link"].items():
+                    link_totals[key] = link_totals.get(key, 0) + n
+            else:
+                rows.setdefault(r["t"], {})[r["uav"]] = r
+    steps = sorted(t for t in rows if t + 1 in rows)
+    for t in steps:
+        before, after = rows[t], rows[t + 1]
+        any_after = next(iter(after.values()))
+
+        def column(rs, key, default):
+            return np.array([[rs[i][key] if i in rs else default for i in range(m)]])
+
+        xy = np.array([[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]])
+        res_idx = column(after, "res_idx", 0)
+        alive = column(after, "alive", False).astype(bool)
+        operating = column(before, "alive", False).astype(bool) & np.array(
+            [[i in before and before[i]["action"] is not None for i in range(m)]])
+        out = mdp.score_step(p, xy, res_idx, alive, operating, column(after, "e_b_wh", 0.0),
+                             column(after, "e_c_wh", 0.0), np.array([any_after["non_agent_xy"]]).reshape(1, -1, 2),
+                             np.array([any_after["non_agent_alive"]], dtype=bool),
+                             np.array([any_after["user_xy"]]))
+        actions = [before[i]["action"] if i in before and before[i]["action"] is not None else 8 for i in range(m)]
+        leader = next((r["leader"] for r in before.values() if r["action"] is not None), None)
+        result.steps = t
+        result.support_rate.append(float(out.support_rate[0]))
+        result.mean_resolution.append(float(out.resolution_p[0][alive[0]].mean()) if alive.any() else 0.0)
+        result.users_per_agent.append(out.users_per_uav[0, :m].tolist())
+        result.users_per_uav.append(out.users_per_uav[0].tolist())
+        result.holder.append(out.holder[0].tolist())
+        result.rewards.append(out.rewards.total[0].tolist())
+        result.actions.append(actions)
+        result.battery_wh.append(column(after, "battery_wh", 0.0)[0].tolist())
+        result.leader.append(leader)
+        if recorder is not None:
+            recorder.log_step(t, xy[0], p.coverage_radius_m[res_idx[0]], alive[0], result.battery_wh[-1],
+                              np.array(any_after["non_agent_xy"]).reshape(-1, 2),
+                              np.array(any_after["non_agent_alive"], dtype=bool),
+                              np.array(any_after["user_xy"]), out.holder[0], float(out.support_rate[0]),
+                              leader, actions)
+    if steps:
+        last = rows[steps[-1] + 1]
+        result.energy_wh = [float(p.battery_wh - last[i]["battery_wh"]) if i in last else float(p.battery_wh)
+                            for i in range(m)]
+    result.leader_link = link_totals
+    return result
