@@ -324,17 +324,18 @@ def _flops_rows(cfg: MissionConfig) -> list[str]:
     return rows
 
 
-def _compare(ours: tuple[float, float], paper: tuple[float, float], unit: str) -> str:
-    """Where our range lies against the paper's, in words."""
+def _compare(ours: tuple[float, float], paper: tuple[float, float], unit: str, mean: float) -> str:
+    """Where our range (and mean) lies against the paper's range, in words."""
     lo, hi = ours
+    where = "inside" if paper[0] <= mean <= paper[1] else ("below" if mean < paper[0] else "above")
     if lo >= paper[0] and hi <= paper[1]:
         return "within the paper's range"
     if hi < paper[0]:
         return f"below it: our highest ({hi:.1f}) is {paper[0] - hi:.1f}{unit} under the paper's lowest"
     if lo > paper[1]:
         return f"above it: our lowest ({lo:.1f}) is {lo - paper[1]:.1f}{unit} over the paper's highest"
-    ends = [w for w, out in (("below", lo < paper[0]), ("above", hi > paper[1])) if out]
-    return f"overlaps it, and reaches {' and '.join(ends)} it"
+    ends = [f"{gap:.1f}{unit} {side}" for gap, side in ((paper[0] - lo, "below"), (hi - paper[1], "above")) if gap > 0]
+    return f"overlaps it, reaching {' and '.join(ends)} it; our mean is {where} it"
 
 
 def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, Any], figures: dict[str, Any]) -> str:
@@ -370,9 +371,9 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
         rw = (s["total_reward_min"], s["total_reward_max"])
         lines.append(
             f"| {name} | {u[0]:.1f}-{u[1]:.1f} (mean {s['users_surveilled_mean']:.1f}) | "
-            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | {_compare(u, PAPER_USERS[name], ' users')} | "
+            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | {_compare(u, PAPER_USERS[name], ' users', s['users_surveilled_mean'])} | "
             f"[{rw[0]:.0f}, {rw[1]:.0f}] (mean {s['total_reward_mean']:.0f}) | "
-            f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | {_compare(rw, PAPER_REWARD[name], '')} |")
+            f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | {_compare(rw, PAPER_REWARD[name], '', s['total_reward_mean'])} |")
     lines += [
         "",
         "The paper does not give its reward's scale. Ours is dominated by r^c = log q * users held "
