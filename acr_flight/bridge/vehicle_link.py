@@ -266,15 +266,14 @@ class VehicleLink:
 
     def goto(self, x_m: float, y_m: float, rel_alt_m: float, speed_mps: float = -1.0, pump=None) -> int:
         """Fly to a map point through the geofence, by whichever backend flies this vehicle."""
+        if self.setpoint_sender is not None:  # it fences what it streams itself
+            return self.setpoint_sender(self.index, x_m, y_m, rel_alt_m)
         if self.fence is not None:
             fenced = self.fence.admit(self.index, x_m, y_m, rel_alt_m,
-                                      "mavsdk offboard" if self.setpoint_sender else
                                       "set_position_target" if self.use_setpoints else "do_reposition")
             if fenced is None:
                 return mav.MAV_RESULT_DENIED
             x_m, y_m, rel_alt_m = fenced
-        if self.setpoint_sender is not None:
-            return self.setpoint_sender(self.index, x_m, y_m, rel_alt_m)
         if self.use_setpoints:
             self.set_position_target(x_m, y_m, rel_alt_m)
             return mav.MAV_RESULT_ACCEPTED

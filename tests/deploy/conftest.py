@@ -1,0 +1,95 @@
+"""Fixtures: a simulator World in this process (so tests read its true state) on free ports,
+and ``acr deploy`` run in-process against it."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+
+import pytest
+import yaml
+
+from acr_flight import cli, mdp
+from acr_flight.commands.mission import free_base_port
+from acr_flight.config import load_config
+from acr_flight.policy import build_nets, save_policy
+from sim import World
+
+REPO = Path(__file__).resolve().parents[2]
+KEY = bytes(range(1, 33))
+
+
+def write_policy(path: Path, scheme: str, cfg) -> Path:
+    """A policy file that fits the config (untrained weights: the wiring is what is tested)."""
+    p = mdp.MdpParams.from_config(cfg)
+    save_policy(path, scheme, build_nets(scheme, mdp.obs_dim(p)), p)
+    return path
+
+
+class SimFleet:
+    """A World, its config file and the URLs the bridge uses for it."""
+
+    def __init__(self, tmp_path: Path, autopilot: str, seed: int, lockstep: bool, speedup: float,
+                 signing_key: bytes | None, **overrides):
+        self.cfg = load_config(**overrides)
+        self.config_path = tmp_path / f"mission-{autopilot}-{seed}.yaml"
+        self.config_path.write_text(yaml.safe_dump(self.cfg.model_dump(mode="json")))
+        m, k = self.cfg.fleet.num_agents, self.cfg.fleet.num_non_agents
+        self.base = free_base_port(m + k)
+        self.world = World(self.cfg, autopilot=autopilot, base_port=self.base, lockstep=lockstep,
+                           speedup=speedup, seed=seed, signing_key=signing_key).start()
+        self.agents = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m)]
+        self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
+        self.mavsdk = [f"udpout://127.0.0.1:{self.world.local_base_port + i}" for i in range(m)]
+        self.autopilot, self.lockstep = autopilot, lockstep
+
+    def deploy(self, out: Path, policy: Path, *extra: str) -> tuple[int, dict, list[dict]]:
+        """``acr deploy`` in this process; returns (exit code, summary.json, setpoints.json)."""
+        briefing = out.parent / f"briefing-{self.base}.json"
+        briefing.write_text(json.dumps({"users": self.world.users_xy.tolist()}))
+        argv = ["deploy", "--briefing", str(briefing), "--config", str(self.config_path), "--endpoints", ",".join(self.agents),
+                "--watch", ",".join(self.watch), "--autopilot", self.autopilot, "--policy", str(policy),
+                "--out", str(out), "--connect-timeout", "5", *(["--sim-lockstep"] if self.lockstep else []),
+                *extra]
+        before = signal.getsignal(signal.SIGTERM)
+        try:
+            rc = cli.main(argv)
+        finally:
+            signal.signal(signal.SIGTERM, before)
+        summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
+        setpoints = json.loads((out / "setpoints.json").read_text()) if (out / "setpoints.json").exists() else []
+        return rc, summary, setpoints
+
+    def vehicle_events(self) -> list[list[str]]:
+        return self.world.call(lambda: [list(v.events) for v in self.world.vehicles])
+
+
+@pytest.fixture
+def sim_fleet(tmp_path):
+    """``sim_fleet(autopilot, seed=0, lockstep=True, speedup=1, signing_key=None, **config overrides)``."""
+    fleets: list[SimFleet] = []
+
+    def start(autopilot: str = "ardupilot", seed: int = 0, lockstep: bool = True, speedup: float = 1.0,
+              signing_key: bytes | None = None, **overrides) -> SimFleet:
+        overrides.setdefault("episode__num_steps", 4)
+        fleets.append(SimFleet(tmp_path, autopilot, seed, lockstep, speedup, signing_key, **overrides))
+        return fleets[-1]
+
+    yield start
+    for f in fleets:
+        f.world.stop()
+
+
+def assert_fenced(setpoints: list[dict], cfg) -> None:
+    """Every setpoint the bridge sent lies in the map, at its own UAV's survey altitude."""
+    assert setpoints, "the bridge sent no setpoints"
+    for s in setpoints:
+        assert 0 <= s["x_m"] <= cfg.map.width_m and 0 <= s["y_m"] <= cfg.map.height_m, s
+        assert s["alt_m"] == pytest.approx(cfg.survey_altitude_of(s["uav"]), abs=0.5), s
+
+
+def assert_no_battery_emptied_in_air(fleet: SimFleet) -> None:
+    """The simulator's own record: no vehicle failed for an empty battery."""
+    for i, events in enumerate(fleet.vehicle_events()):
+        assert "failed: battery" not in events, (i, events)
