@@ -538,14 +538,33 @@ def observe(
     off = dict(zip([name for name, _ in obs_layout(p)], np.cumsum([0] + [wd for _, wd in obs_layout(p)])))
     ax, ay = agent_xy[..., 0].astype(f), agent_xy[..., 1].astype(f)
 
-    def relative(view, dx, dy, d2, mask):
-        """dx / w, dy / h, distance / diagonal into ``view`` (..., >= 3), zeroed where ``mask`` is False."""
-        np.divide(dx, w, out=view[..., 0])
-        np.divide(dy, h, out=view[..., 1])
-        np.sqrt(d2, out=view[..., 2])
-        view[..., 2] *= inv_diag
+    def relative(view, dx, dy, d2, mask, tmp):
+        """dx / w, dy / h, distance / diagonal into ``view`` (..., >= 3), zeroed where ``mask`` is False.
+
+        Each feature is computed contiguously in ``tmp`` and then copied once into its
+        strided column: a ufunc writing strided output directly is several times slower.
+        """
+        for col, (num, den) in enumerate(((dx, w), (dy, h))):
+            np.divide(num, den, out=tmp)
+            if mask is not None:
+                tmp *= mask
+            view[..., col] = tmp
+        np.sqrt(d2, out=tmp)
+        tmp *= inv_diag
         if mask is not None:
-            view[..., :3] *= mask[..., None]
+            tmp *= mask
+        view[..., 2] = tmp
+
+    def entities(dx, dy, alive):
+        """Other agents or non-agents (B, M, J): dx, dy, distance, alive as a contiguous (B, M, J, 4).
+
+        Built apart and copied in as whole rows, because a column of an obs block has an
+        inner run of only J and so runs numpy's slow short-loop path.
+        """
+        block = np.empty(dx.shape + (4,), f)
+        block[..., 3] = alive
+        relative(block, dx, dy, dx * dx + dy * dy, block[..., 3], np.empty_like(dx))
+        return block
 
     np.divide(ax, w, out=obs[..., 0])
     np.divide(ay, h, out=obs[..., 1])
@@ -555,26 +574,25 @@ def observe(
     obs[..., o + 2] = battery_wh / p.battery_wh
     obs[..., off["own_radius"]] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
     o = off["own_resolution_onehot"]
-    np.equal(res_idx[..., None], np.arange(p.num_resolutions), out=obs[..., o: o + p.num_resolutions], casting="unsafe")
+    obs[..., o: o + p.num_resolutions] = (res_idx[..., None] == np.arange(p.num_resolutions)).astype(f)
     if m > 1:
         idx = _others_index(m)
-        alive_o = agent_alive[:, idx]  # (B, M, M-1)
-        view = obs[:, :, off["agents"]: off["agents"] + 4 * (m - 1)].reshape(bsz, m, m - 1, 4)
         dx, dy = ax[:, idx] - ax[..., None], ay[:, idx] - ay[..., None]
-        relative(view, dx, dy, dx * dx + dy * dy, alive_o)
-        view[..., 3] = alive_o
+        block = off["agents"]
+        obs[:, :, block: block + 4 * (m - 1)] = entities(dx, dy, agent_alive[:, idx]).reshape(bsz, m, -1)
     if geometry is None:
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
     view = obs[:, :, off["users"]: off["users"] + 5 * n].reshape(bsz, m, n, 5)
-    relative(view, geometry.dx, geometry.dy, geometry.d2, None)
-    mine = view[..., 3]
-    np.equal(holder[:, None, :], np.arange(m)[:, None], out=mine, casting="unsafe")
-    np.subtract(holder[:, None, :] >= 0, mine, out=view[..., 4])
+    tmp = np.empty_like(geometry.d2)
+    relative(view, geometry.dx, geometry.dy, geometry.d2, None, tmp)
+    np.copyto(tmp, holder[:, None, :] == np.arange(m)[:, None])
+    view[..., 3] = tmp
+    np.subtract(holder[:, None, :] >= 0, tmp, out=tmp)
+    view[..., 4] = tmp
     if k:
-        view = obs[:, :, off["non_agents"]: off["non_agents"] + 4 * k].reshape(bsz, m, k, 4)
         dx = non_agent_xy[:, None, :, 0].astype(f) - ax[..., None]
         dy = non_agent_xy[:, None, :, 1].astype(f) - ay[..., None]
-        relative(view, dx, dy, dx * dx + dy * dy, non_agent_alive[:, None, :])
-        view[..., 3] = non_agent_alive[:, None, :]
+        block = off["non_agents"]
+        obs[:, :, block: block + 4 * k] = entities(dx, dy, non_agent_alive[:, None, :]).reshape(bsz, m, -1)
     obs[~agent_alive] = 0.0
     return obs
