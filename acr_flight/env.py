@@ -72,6 +72,7 @@ class VectorEnv:
                 self.params, np.random.default_rng(self.config.protocol.layout_seed), 1
             )
         self._na_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._na_key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
 
@@ -128,6 +129,23 @@ class VectorEnv:
             self._na_cache = (s.non_agent_xy, s.user_xy, mdp.pairwise_sq_dist(s.non_agent_xy, s.user_xy))
         return self._na_cache[2]
 
+    def _non_agent_key(self, s: State, non_agent_d2: np.ndarray) -> np.ndarray:
+        """The non-agents' allocation key (B, N), redone only for worlds where a non-agent failed.
+
+        Tied to the distance cache it was computed from and to a copy of the alive flags
+        it saw, so a replaced state or a reset row is recomputed.
+        """
+        p, cache = self.params, self._na_key
+        if cache is None or cache[0] is not non_agent_d2 or cache[1].shape != s.non_agent_alive.shape:
+            cache = (non_agent_d2, s.non_agent_alive.copy(), mdp.non_agent_cover_key(p, non_agent_d2, s.non_agent_alive))
+            self._na_key = cache
+            return cache[2]
+        rows = np.flatnonzero((cache[1] != s.non_agent_alive).any(1))
+        if rows.size:
+            cache[1][rows] = s.non_agent_alive[rows]
+            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2[rows], s.non_agent_alive[rows])
+        return cache[2]
+
     # ------------------------------------------------------------ one decision step
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -146,9 +164,11 @@ class VectorEnv:
         if self._walk_sigma > 0:
             s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
                                 0, [p.width_m, p.height_m])
-        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, self._non_agent_d2(s))
+        na_d2 = self._non_agent_d2(s)
+        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, na_d2)
         out = mdp.score_step(p, s.agent_xy, s.res_idx, s.agent_alive, operating, s.e_b, s.e_c,
-                             s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry)
+                             s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry,
+                             self._non_agent_key(s, na_d2) if p.num_non_agents else None)
         s.holder = out.holder
         s.t = s.t + 1
         done = (s.t >= p.num_steps) | ~s.agent_alive.any(1)
@@ -173,7 +193,11 @@ class VectorEnv:
             fresh = self._initial_state(int(done.sum()))
             for f in fields(State):
                 getattr(s, f.name)[done] = getattr(fresh, f.name)
-            self._non_agent_d2(s)[done] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
+            na_d2 = self._non_agent_d2(s)
+            na_d2[done] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
+            if self._na_key is not None and self._na_key[0] is na_d2:
+                self._na_key[1][done] = s.non_agent_alive[done]
+                self._na_key[2][done] = mdp.non_agent_cover_key(p, na_d2[done], s.non_agent_alive[done])
             obs[done] = self.observe(fresh)
         self.last_info = info
         return obs, out.rewards.total, done, info

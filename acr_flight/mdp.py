@@ -237,6 +237,14 @@ def cover_key(
     return key.max(axis=1)
 
 
+def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive: np.ndarray) -> np.ndarray:
+    """``cover_key`` of the non-agent block (B, N), from their distances (B, K, N) to the users."""
+    b, k = non_agent_alive.shape
+    radius = np.full((b, k), p.non_agent_radius_m)
+    q = np.full((b, k), p.non_agent_resolution_p)
+    return cover_key(non_agent_d2, radius, q, non_agent_alive, p.num_agents, p.num_agents + k)
+
+
 def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
     """Decode ``cover_key``: the holding UAV's index per user, or -1."""
     mask = (1 << max(num_uavs - 1, 1).bit_length()) - 1
@@ -457,12 +465,15 @@ def score_step(
     non_agent_alive: np.ndarray,
     user_xy: np.ndarray,
     geometry: UserGeometry | None = None,
+    non_agent_key: np.ndarray | None = None,
 ) -> StepOutcome:
     """Allocate (C1-C3), measure overlap (eq. 11) and reward (eqs. 9-13) a world after its move.
 
     The env calls this on simulated state, the bridge on state heard over MAVLink.
     ``operating`` marks the agents that flew the step (alive at its start).
     ``geometry`` may pass ``user_geometry`` of this state, which ``observe`` then reuses.
+    ``non_agent_key`` may pass ``non_agent_cover_key`` of this state: non-agents neither move
+    nor change resolution, so the env keeps it and redoes only worlds where one failed.
     """
     m, k = p.num_agents, p.num_non_agents
     uav_xy, uav_r, uav_q, uav_alive = uav_arrays(p, agent_xy, res_idx, agent_alive, non_agent_xy, non_agent_alive)
@@ -470,7 +481,9 @@ def score_step(
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
     key = cover_key(geometry.d2, uav_r[:, :m], uav_q[:, :m], agent_alive, 0, m + k)
     if k:
-        np.maximum(key, cover_key(geometry.non_agent_d2, uav_r[:, m:], uav_q[:, m:], non_agent_alive, m, m + k), out=key)
+        if non_agent_key is None:
+            non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
+        np.maximum(key, non_agent_key, out=key)
     holder = holder_from_key(key, m + k)
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, uav_r[:, :m], agent_alive)
