@@ -121,13 +121,15 @@ def scheme_controllers(policies: str | Path, config: MissionConfig, seed: int = 
         policy = load_policy(path, config)
         if policy.scheme != scheme:
             raise EvaluationError(f"{path}: holds a {policy.scheme} policy, not {scheme}")
-        found.append(ActFnController(scheme, policy.act, seed))
+        controller = ActFnController(scheme, policy.act, seed)
+        controller.policy = policy
+        found.append(controller)
     return found, missing
 
 
 def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25, out: str | Path = "evaluation",
              seed: int = 0, training_runs: list[str | Path] | None = None,
-             progress: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+             progress: bool = True, through_mavlink: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run every scheme and baseline under the test protocol; write report.md, the figures,
     results.json (one entry per controller, design.md section 4) and meta.json (the run's
     provenance and timings). Returns (results, meta)."""
@@ -144,12 +146,13 @@ def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the nets see 100 rows a step: extra threads only contend on a shared CPU
     try:
-        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress)
+        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress,
+                         through_mavlink)
     finally:
         torch.set_num_threads(threads)
 
 
-def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress):
+def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress, through_mavlink=False):
     """Roll every controller out, then write the figures, results.json and report.md."""
     from tqdm import tqdm
 
@@ -164,6 +167,8 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
             t0 = time.perf_counter()
             results[c.name] = rollout(c, cfg, episodes, seed, on_step=lambda: bar.update(1))
             seconds[c.name] = round(time.perf_counter() - t0, 2)
+    if through_mavlink:
+        _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress)
     wall = round(time.perf_counter() - t_all, 2)
     _add_summaries(results, cfg)
     meta = {"episodes": episodes, "seed": seed, "config_digest": cfg.digest(), "layout_seed": cfg.protocol.layout_seed,
@@ -178,6 +183,24 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     (out / "report.md").write_text(render_report(results, cfg, meta, figures))
     return results, meta
+
+
+def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -> None:
+    """--through-mavlink: each learned scheme's episodes again, through the simulator and the bridge."""
+    from tqdm import tqdm
+
+    from acr_flight.bridge.protocol import rollout_through_mavlink
+
+    schemes = [c for c in controllers if getattr(c, "policy", None) is not None]
+    with tqdm(total=len(schemes) * episodes, desc="through MAVLink", disable=not progress, dynamic_ncols=True) as bar:
+        for c in schemes:
+            bar.set_postfix_str(c.name)
+            t0 = time.perf_counter()
+            wire = rollout_through_mavlink(cfg, c.policy, episodes, seed, on_episode=lambda: bar.update(1))
+            env_sr, wire_sr = np.asarray(results[c.name]["support_rate"]), np.asarray(wire["support_rate"])
+            wire["support_rate_difference"] = (wire_sr - env_sr).tolist()
+            results[c.name]["through_mavlink"] = wire
+            seconds[f"{c.name} through MAVLink"] = round(time.perf_counter() - t0, 2)
 
 
 def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
@@ -211,6 +234,9 @@ def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, traini
     """The test figure (a-c, d-e), the behaviour figure and the training figure as PNGs."""
     figures = {"users_per_uav": "users_per_uav.png", "resolution_support": "resolution_support.png",
                "behaviour": "behaviour.png"}
+    if any("through_mavlink" in r for r in results.values()):
+        figures["through_mavlink"] = "through_mavlink.png"
+        _plot_through_mavlink(results, out / figures["through_mavlink"])
     _plot_users_per_uav(results, cfg, out / figures["users_per_uav"])
     _plot_resolution_support(results, out / figures["resolution_support"])
     _plot_behaviour(results, cfg, out / figures["behaviour"])
@@ -237,6 +263,22 @@ def _plot_users_per_uav(results, cfg, path):
             ax.set(title=name, xlabel="t")
         ax_row[0].set_ylabel("users surveilled")
     axes[0, len(rows[0]) - 1].legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_through_mavlink(results, path):
+    """Support rate over t for each scheme: the env (solid) against the same episodes flown through MAVLink."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for name, r in results.items():
+        if "through_mavlink" not in r:
+            continue
+        t = np.arange(1, len(r["support_rate"]) + 1)
+        (line,) = ax.plot(t, r["support_rate"], lw=2, label=f"{name} (env)")
+        ax.plot(t, r["through_mavlink"]["support_rate"], ls="--", color=line.get_color(), label=f"{name} (MAVLink)")
+    ax.set(title="Support rate: env vs through MAVLink", xlabel="t", ylabel="users held / N", ylim=(0, 1))
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -398,6 +440,23 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
             f"{s['support_rate_mean']:.3f} | {fmt(f['support_rate_mean'])} | {s['mean_resolution_mean']:.0f} | "
             f"{s['overlap_ok_mean']:.0%} | "
             f"{s['users_surveilled_min']:.1f}-{s['users_surveilled_max']:.1f} | {s['total_reward_mean']:.0f} |")
+    wired = [n for n, r in results.items() if "through_mavlink" in r]
+    if wired:
+        lines += ["", "## Through MAVLink", "",
+                  "The same protocol flown through the simulator and the bridge (lockstep, one fresh simulator "
+                  "per episode, seeded seed + episode). Its malfunction draws and leaders are its own, so the "
+                  "figures differ by chance as well as by what the wire adds (take-off energy, fix "
+                  "quantisation, the leader link); the twin test (tests/bridge) shows that with the same draws "
+                  "and actions the two agree exactly.", "",
+                  "| scheme | support rate, env (mean over t) | through MAVLink | difference | largest per-t difference | "
+                  "mean resolution, env | through MAVLink |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for name in wired:
+            r, w = results[name], results[name]["through_mavlink"]
+            diff = np.asarray(w["support_rate_difference"])
+            lines.append(f"| {name} | {np.mean(r['support_rate']):.3f} | {np.mean(w['support_rate']):.3f} | "
+                         f"{diff.mean():+.3f} | {diff[np.argmax(np.abs(diff))]:+.3f} | "
+                         f"{np.mean(r['mean_resolution']):.0f} | {np.mean(w['mean_resolution']):.0f} |")
+        lines += ["", f"![env vs MAVLink]({figures['through_mavlink']})"]
     lines += ["", "## The baselines", "",
               "- random: uniform actions. hover: action 8 (res- at 720p) every step, so the agents stay "
               "stacked at the map centre at 720p (omega = 1, so J = 0 throughout).",
@@ -430,7 +489,7 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
 def main_args(args) -> int:
     """The ``acr evaluate`` entry point; bad arguments raise EvaluationError, which acr turns into exit 2."""
     results, meta = evaluate(args.config, args.policies, args.episodes, args.out, args.seed, args.training_runs,
-                   progress=not args.no_progress)
+                             progress=not args.no_progress, through_mavlink=args.through_mavlink)
     for w in meta["skipped"]:
         print(f"acr evaluate: warning: {w}")
     print(f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "

@@ -10,7 +10,6 @@ through MAVLink. "Decision overhead" is telemetry snapshot to all commands sent
 
 from __future__ import annotations
 
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -19,7 +18,8 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.commands.mission import POLICY_DIR, free_base_port, start_simulator
+from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
+from acr_flight.commands.mission import POLICY_DIR
 from acr_flight.config import load_config
 from acr_flight.policy import load_policy
 
@@ -44,11 +44,7 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
             result = mission.run(land=False)
         finally:
             mission.close()
-            sim.terminate()
-            try:
-                sim.wait(5)
-            except subprocess.TimeoutExpired:
-                sim.kill()
+            stop_process(sim)
         wall = time.monotonic() - t0
     over = np.array(result.decision_overhead_s) * 1e3
     return {"agents": num_agents, "policy": policy is not None, "p50_ms": np.percentile(over, 50),

@@ -16,6 +16,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--training-runs", nargs="*", default=[], metavar="DIR",
                    help="`acr train` out dirs (or metrics.csv files) for the training figure")
+    p.add_argument("--through-mavlink", action="store_true",
+                   help="also fly every scheme's episodes through the simulator and the MAVLink bridge, "
+                        "and report both and their difference (about 6 s per episode)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     p.set_defaults(func=run)
 

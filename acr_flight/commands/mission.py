@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
-import socket
 import subprocess
 import sys
-import tempfile
 import time
-from contextlib import ExitStack
 from pathlib import Path
 
+from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 POLICY_DIR = Path(__file__).resolve().parents[2] / "policies"
@@ -37,46 +34,6 @@ def register(sub) -> None:
                           "(the simulator then runs free at --speedup)")
     run.add_argument("--speedup", type=float, default=40.0, help="sim seconds per wall second with --distributed")
     run.set_defaults(func=run_command)
-
-
-def free_base_port(count: int) -> int:
-    """A port P with P .. P+count-1 and the simulator's own P+1000 .. P+1000+count-1 all free
-    on 127.0.0.1 (checked by binding each)."""
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + 1000 + count >= 65535:
-            continue
-        try:
-            with ExitStack() as stack:
-                for port in [*range(base, base + count), *range(base + 1000, base + 1000 + count)]:
-                    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-                    sock.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-    raise OSError("no run of free UDP ports found on 127.0.0.1")
-
-
-def start_simulator(config: str, base_port: int, seed: int, autopilot: str,
-                    extra_args: tuple[str, ...] = (), speedup: float | None = None) -> subprocess.Popen:
-    """The simulator as its own process, in lockstep unless a speedup is given: the bridge
-    meets it only on the wire.
-
-    Its output goes to a temporary file (a pipe nobody reads could fill and stall it).
-    """
-    clock = ["--lockstep"] if speedup is None else ["--speedup", str(speedup)]
-    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, *clock,
-           "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot, *extra_args]
-    log = tempfile.TemporaryFile(mode="w+")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    time.sleep(0.3)
-    if proc.poll() is not None:
-        log.seek(0)
-        raise ConfigError(f"the simulator did not start: {log.read().strip()}")
-    return proc
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -131,7 +88,7 @@ def run_command(args: argparse.Namespace) -> int:
         if mission is not None:
             mission.close()
         if sim is not None:
-            _stop(sim)
+            stop_process(sim)
     _report(result, out, args, time.monotonic() - t0)
     return 0
 
@@ -146,14 +103,6 @@ def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
         print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")
     for e in result.events:
         print(f"  event: {e}")
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
 
 
 def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
@@ -188,8 +137,8 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
     finally:
         for proc in agents:
             if proc.poll() is None:
-                _stop(proc)
-        _stop(sim)
+                stop_process(proc)
+        stop_process(sim)
     result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
     recorder.close()
     result.events.append(f"step 0: leader is uav_{leader}")

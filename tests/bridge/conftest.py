@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from acr_flight.commands.mission import free_base_port, start_simulator
+from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
 from acr_flight.config import load_config
 
 
@@ -30,8 +30,4 @@ def sim_world(tmp_path: Path):
 
     yield start
     for p in procs:
-        p.terminate()
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
+        stop_process(p)

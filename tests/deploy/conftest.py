@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from acr_flight import cli, mdp
-from acr_flight.commands.mission import free_base_port
+from acr_flight.bridge.simulator import free_base_port
 from acr_flight.config import load_config
 from acr_flight.policy import build_nets, save_policy
 from sim import World

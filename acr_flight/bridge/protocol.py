@@ -1,0 +1,60 @@
+"""The paper's test protocol flown through MAVLink: each episode a fresh simulator, the bridge, a policy.
+
+``acr evaluate --through-mavlink`` holds these figures beside the env's, so the
+report shows what the wire costs: position fixes, the leader link, take-off
+energy, the simulator's own malfunction draws.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
+from acr_flight.config import MissionConfig
+from acr_flight.policy import Policy
+
+
+def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = "px4"):
+    """One mission on a new lockstep simulator seeded ``seed``; returns its MissionResult."""
+    m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mission.yaml"
+        path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+        base = free_base_port(m + k)
+        sim = start_simulator(str(path), base, seed, autopilot)
+        mission = Mission(cfg, policy, [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
+                          [f"udpin:127.0.0.1:{base + m + j}" for j in range(k)], lockstep=True, seed=seed)
+        try:
+            return mission.run(land=False)
+        finally:
+            mission.close()
+            stop_process(sim)
+
+
+def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0,
+                            on_episode=None) -> dict:
+    """Per-t figures averaged over episodes, in the form of ``acr_flight.evaluate.rollout``'s
+    support_rate / mean_resolution / users_per_uav. A step an episode did not reach (every
+    agent home on its reserve) counts as zero support."""
+    t_max, u = cfg.episode.num_steps, cfg.num_uavs
+    support = np.zeros((episodes, t_max))
+    resolution = np.full((episodes, t_max), np.nan)
+    users = np.zeros((episodes, t_max, u))
+    events = []
+    for e in range(episodes):
+        r = fly_episode(cfg, policy, seed + e)
+        n = r.steps
+        support[e, :n] = r.support_rate
+        resolution[e, :n] = r.mean_resolution
+        users[e, :n] = r.users_per_uav
+        events.append(r.events)
+        if on_episode is not None:
+            on_episode()
+    return {"support_rate": support.mean(0).tolist(),
+            "mean_resolution": np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
+            "users_per_uav": users.mean(0).tolist(), "events": events}
