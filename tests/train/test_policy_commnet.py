@@ -110,4 +110,4 @@ def test_six_dense_layers_relu_on_five_and_xavier():
     w = linears[0].weight.detach().numpy()
     bound = np.sqrt(6 / (D + 64))
     assert np.abs(w).max() <= bound and np.abs(w).max() > 0.9 * bound
-    assert all(float(l.bias.abs().max()) == 0.0 for l in linears)
+    assert all(float(l.bias.detach().abs().max()) == 0.0 for l in linears)
