@@ -17,6 +17,8 @@ from acr_flight.config import MissionConfig
 
 #: Default altitude ceiling above home: the 120 m AGL limit of EU and US small-drone rules.
 MAX_ALT_M = 120.0
+#: Higher than this above home is airborne (GPS altitude noise reaches a few metres on the ground).
+AIRBORNE_M = 5.0
 #: Default floor for any survey setpoint above home.
 MIN_ALT_M = 10.0
 #: Smallest vertical gap between two agents' survey altitudes (design.md section 2 gives 5 m).
@@ -83,6 +85,11 @@ class Geofence:
             self.on_breach(f"geofence: {text}")
 
 
+def altitude_tolerance_m(cfg: MissionConfig) -> float:
+    """How close a reported altitude must be to count as reached: 1 m, or 3 sigma of GPS noise."""
+    return max(1.0, 3.0 * cfg.sim.gps_noise_sigma_m)
+
+
 def config_problems(cfg: MissionConfig, fence: Geofence) -> list[str]:
     """What makes a config unsafe to fly whatever the vehicles say: survey altitudes outside the
     fence's band or closer than ``MIN_VERTICAL_SEPARATION_M`` to each other."""
@@ -102,7 +109,7 @@ def vehicle_problems(links) -> list[str]:
     out = []
     for i, link in enumerate(links):
         tel = link.telemetry
-        if tel.armed or tel.rel_alt_m > 1.0:
+        if tel.armed or tel.rel_alt_m > AIRBORNE_M:
             out.append(f"uav_{i}: already {'armed' if tel.armed else 'airborne'} "
                        f"(mode {link.mode_name() or tel.custom_mode}, {tel.rel_alt_m:.1f} m): "
                        f"land and disarm it first")

@@ -20,7 +20,8 @@ import numpy as np
 from acr_flight import mdp
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
-from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, config_problems, vehicle_problems
+from acr_flight.bridge.failsafe import (FailsafeWatch, Geofence, altitude_tolerance_m, config_problems,
+                                       vehicle_problems)
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
 from acr_flight.policy import Policy
@@ -79,16 +80,20 @@ class Clock:
         stays silent (cut) is waited for one second at most."""
         target = self.now_s() + seconds
         beats = [link.telemetry.heartbeats for link in self.links]
-        if self.lockstep:
-            self.links[0].conn.mav.acr_sim_control_send(advance_to_us=int(round(target * 1e6)), advance_by_us=0,
-                                                        target_system=0)
         start = time.monotonic()
         end = start + (timeout_s if self.lockstep else seconds * 2 + timeout_s)
+        asked = -1.0
+        heard = [l for l in self.links if l.heartbeat_age_s(self.now_s()) <= HEARTBEAT_LOST_S]
         while True:
+            if self.lockstep and time.monotonic() - asked > 0.25:  # every link, again: one may be cut or lossy
+                asked = time.monotonic()
+                for link in self.links:
+                    link.conn.mav.acr_sim_control_send(advance_to_us=int(round(target * 1e6)), advance_by_us=0,
+                                                       target_system=0)
             self.pump()
             reached = self.now_s() >= target - 1e-6
             if reached and (not self.lockstep or all(
-                    link.telemetry.sim_time_s >= target - 1e-6 for link in self.links)
+                    link.telemetry.sim_time_s >= target - 1e-6 for link in heard)
                     or time.monotonic() - start > 1.0):
                 if self.lockstep:  # a burst's messages may arrive in any order: date its heartbeat at its end
                     for link, n in zip(self.links, beats):
@@ -222,7 +227,8 @@ class Mission:
             return
         for i, link in enumerate(self.agents):
             link.arm_and_take_off(self.cfg.survey_altitude_of(i), pump=self.pump)
-        self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < 1.0
+        tol_m = altitude_tolerance_m(self.cfg)
+        self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < tol_m
                                for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
         for i, link in enumerate(self.agents):
             self.failsafes.fly_in(i, link.mode_name())
@@ -376,10 +382,13 @@ class Mission:
             res.decision_overhead_s.append(time.perf_counter() - t_start)
             self.clock.advance(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
-            self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5 or l.telemetry.failed
-                                   or not self._heard_recently(l, self.clock.now_s())
-                                   for i, l in enumerate(self.agents) if alive[i]),
-                       "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
+            try:
+                self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5 or l.telemetry.failed
+                                       or not self._heard_recently(l, self.clock.now_s())
+                                       for i, l in enumerate(self.agents) if alive[i]),
+                           "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
+            except LinkError as e:  # scored where they report (see on_waypoints); the mission goes on
+                self.event(f"step {t}: {e}")
             after = self.snapshot()
             flown = np.linalg.norm(after["agent_xy"] - snap["agent_xy"], axis=-1)
             operating = snap["agent_alive"]

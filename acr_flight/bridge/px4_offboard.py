@@ -20,7 +20,7 @@ import threading
 import time
 
 from acr_flight import geo
-from acr_flight.bridge.failsafe import Geofence
+from acr_flight.bridge.failsafe import Geofence, altitude_tolerance_m
 from acr_flight.bridge.vehicle_link import BRIDGE_SYSID, LinkError, mav
 
 #: MAVSDK's own identity: the bridge's system, the mission-planner component (pymavlink uses 191).
@@ -83,7 +83,9 @@ class Px4Offboard:
         for i, act in enumerate(self.actions):
             self._act(i, "arm", act.arm)
             self._act(i, "takeoff", act.takeoff)
-        mission._wait(lambda: all(abs(l.telemetry.rel_alt_m - mission.cfg.survey_altitude_of(i)) < 1.0
+        tol_m = altitude_tolerance_m(mission.cfg)
+        mission._wait(lambda: all(abs(l.telemetry.rel_alt_m - mission.cfg.survey_altitude_of(i)) < tol_m
+                                  and l.mode_name() != "TAKEOFF"  # PX4 ends its take-off in LOITER
                                   for i, l in enumerate(mission.agents)), "take-off to survey altitude", 120.0)
         self._start_stream()
         for i, link in enumerate(mission.agents):

@@ -275,13 +275,17 @@ class VehicleLink:
                 return mav.MAV_RESULT_DENIED
             x_m, y_m, rel_alt_m = fenced
         if self.use_setpoints:
-            self.set_position_target(x_m, y_m, rel_alt_m)
+            # No ACK exists for a setpoint: each copy is followed by an ACKed request on the same
+            # link, which the vehicle handles after it (so a lockstep sim cannot run ahead of it);
+            # the second copy covers one lost on the way.
+            for _ in range(2):
+                self.set_position_target(x_m, y_m, rel_alt_m)
+                self.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, pump=pump)
             return mav.MAV_RESULT_ACCEPTED
         return self.reposition(x_m, y_m, rel_alt_m, speed_mps=speed_mps, pump=pump)
 
     def set_position_target(self, x_m: float, y_m: float, rel_alt_m: float) -> None:
-        """SET_POSITION_TARGET_GLOBAL_INT (position only): ArduPilot GUIDED flies to it and holds.
-        No ACK exists for it; the mission sees the move in the next telemetry."""
+        """SET_POSITION_TARGET_GLOBAL_INT (position only): ArduPilot GUIDED flies to it and holds."""
         lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
         ignore_all_but_position = 0b110111111000
         self.conn.mav.set_position_target_global_int_send(
