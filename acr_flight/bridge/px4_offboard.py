@@ -97,6 +97,7 @@ class Px4Offboard:
         for i, off in enumerate(self.offboards):
             self._act(i, "offboard start", off.start)
             mission.failsafes.fly_in(i, "OFFBOARD")
+        mission._wait(lambda: all(l.mode_name() == "OFFBOARD" for l in mission.agents), "OFFBOARD engaged", 10.0)
         mission.event("all agents at survey altitude, in OFFBOARD (MAVSDK)")
 
     def goto(self, i: int, x_m: float, y_m: float, rel_alt_m: float) -> int:
