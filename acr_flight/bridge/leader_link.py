@@ -92,3 +92,48 @@ def collect(links, reassemblers, wanted: dict[int, set], step: int, kind: int, d
         if all(set(got[r]) >= wanted[r] for r in wanted) or time.monotonic() >= end:
             return got
         time.sleep(0.0005)
+
+
+# ---------------------------------------------------------------- one decision step of the scheme
+
+
+def member_send(policy, link, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
+    """A member's part before the leader decides: send its embedding h1 to the leader."""
+    stats.sent += send_vector(link.conn, policy.message(obs), step=step, sender=me, kind=TO_LEADER,
+                              target_system=leader_sysid)
+
+
+def leader_act(policy, link, reassembler: Reassembler, obs: np.ndarray, step: int, me: int,
+               members: list[int], member_sysids: dict[int, int], deadline_s: float, pump,
+               stats: LinkStats) -> int:
+    """The leader's part: average the members' embeddings that arrived by the deadline (eq. 15),
+    act on them with the CommNet, and send the mean back - to everyone (proposed), or to each
+    member the mean of the others, the leader's own message included (comp1)."""
+    got = collect([link], [reassembler], {0: set(members)}, step, TO_LEADER, deadline_s, pump)[0]
+    stats.received += len(got)
+    stats.missing_at_deadline += len(set(members) - set(got))
+    mean = np.mean(list(got.values()), axis=0) if got else None
+    action = policy.act_agent(obs, mean, leader=True)
+    if policy.scheme == "proposed":
+        if mean is not None:
+            send_vector(link.conn, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
+        return action
+    vectors = {**got, me: policy.message(obs, leader=True)}
+    for i in members:
+        others = [v for s, v in vectors.items() if s != i]
+        if others:
+            send_vector(link.conn, np.mean(others, axis=0), step=step, sender=me, kind=MEAN_FROM_LEADER,
+                        target_system=member_sysids[i])
+    return action
+
+
+def member_act(policy, link, reassembler: Reassembler, obs: np.ndarray, step: int, leader: int,
+               deadline_s: float, pump, stats: LinkStats) -> int:
+    """A member's action: proposed members run the DNN on their own observation; a comp1 member
+    waits for the leader's mean until the deadline, else falls back to a zero message."""
+    if policy.scheme == "proposed":
+        return policy.act_agent(obs)
+    got = collect([link], [reassembler], {0: {leader}}, step, MEAN_FROM_LEADER, deadline_s, pump)[0]
+    if leader not in got:
+        stats.fallbacks += 1
+    return policy.act_agent(obs, got.get(leader))

@@ -292,50 +292,17 @@ class Mission:
             raise ValueError("a mission needs a policy or fixed actions")
         if self.scheme == "comp2" or leader is None:
             return np.array([pol.act_agent(obs[i]) for i in range(m)])
-        live = [i for i in range(m) if alive[i]]
         t0 = time.monotonic()
-        senders = [i for i in live if i != leader] if self.scheme == "proposed" else live
-        for i in senders:
-            if i == leader:
-                continue
-            self.stats.sent += leader_link.send_vector(
-                self.agents[i].conn, pol.message(obs[i], leader=False), step=t, sender=i,
-                kind=leader_link.TO_LEADER, target_system=self.agents[leader].target)
-        got = leader_link.collect(self.agents, self.reassemblers, {leader: set(senders) - {leader}}, t,
-                                  leader_link.TO_LEADER, self.leader_deadline_s, self.pump)[leader]
-        self.stats.received += len(got)
-        self.stats.missing_at_deadline += len(set(senders) - {leader} - set(got))
-        vectors = dict(got)
-        if self.scheme == "comp1":
-            vectors[leader] = pol.message(obs[leader], leader=True)
+        members = [i for i in range(m) if alive[i] and i != leader]
+        ll, links, dl = leader_link, self.agents, self.leader_deadline_s
+        for i in members:
+            ll.member_send(pol, links[i], obs[i], t, i, links[leader].target, self.stats)
         actions = np.full(m, 8)
-        lead_in = [v for s, v in vectors.items() if s != leader]
-        lead_mean = np.mean(lead_in, axis=0) if lead_in else None
-        actions[leader] = pol.act_agent(obs[leader], lead_mean, leader=True)
-        if self.scheme == "proposed":
-            mean = lead_mean if lead_mean is not None else np.zeros(0, np.float32)
-            leader_link.send_vector(self.agents[leader].conn, mean, step=t, sender=leader,
-                                    kind=leader_link.MEAN_FROM_LEADER, target_system=0)
-            for i in live:
-                if i != leader:
-                    actions[i] = pol.act_agent(obs[i], leader=False)
-        else:  # comp1: each member gets the mean of the others, computed by the leader
-            for i in live:
-                if i == leader:
-                    continue
-                others = [v for s, v in vectors.items() if s != i]
-                if others:
-                    leader_link.send_vector(self.agents[leader].conn, np.mean(others, axis=0), step=t,
-                                            sender=leader, kind=leader_link.MEAN_FROM_LEADER,
-                                            target_system=self.agents[i].target)
-            members = [i for i in live if i != leader]
-            means = leader_link.collect(self.agents, self.reassemblers, {i: {leader} for i in members}, t,
-                                        leader_link.MEAN_FROM_LEADER, self.leader_deadline_s, self.pump)
-            for i in members:
-                mean = means[i].get(leader)
-                if mean is None:
-                    self.stats.fallbacks += 1
-                actions[i] = pol.act_agent(obs[i], mean, leader=False)
+        actions[leader] = ll.leader_act(pol, links[leader], self.reassemblers[leader], obs[leader], t, leader,
+                                        members, {i: links[i].target for i in members}, dl, self.pump, self.stats)
+        for i in members:
+            actions[i] = ll.member_act(pol, links[i], self.reassemblers[i], obs[i], t, leader, dl, self.pump,
+                                       self.stats)
         self.stats.round_trip_s.append(time.monotonic() - t0)
         return actions
 

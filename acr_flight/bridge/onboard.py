@@ -142,35 +142,13 @@ class OnboardAgent:
         pol, me, lead = self.policy, self.index, self.leader
         if lead is None:
             return pol.act_agent(obs)
-        members = [i for i in np.flatnonzero(alive) if i != lead]
         if me != lead:
-            self.stats.sent += leader_link.send_vector(self.link.conn, pol.message(obs), step=t, sender=me,
-                                                       kind=leader_link.TO_LEADER, target_system=lead + 1)
-            if self.scheme == "proposed":
-                return pol.act_agent(obs)  # members run the DNN
-            got = leader_link.collect([self.link], [self.reassembler], {0: {lead}}, t,
-                                      leader_link.MEAN_FROM_LEADER, self.leader_deadline_s, self.pump)[0]
-            if lead not in got:
-                self.stats.fallbacks += 1
-            return pol.act_agent(obs, got.get(lead))
-        got = leader_link.collect([self.link], [self.reassembler], {0: set(members)}, t,
-                                  leader_link.TO_LEADER, self.leader_deadline_s, self.pump)[0]
-        self.stats.received += len(got)
-        self.stats.missing_at_deadline += len(set(members) - set(got))
-        mean = np.mean(list(got.values()), axis=0) if got else None
-        action = pol.act_agent(obs, mean, leader=True)
-        if self.scheme == "proposed":
-            if mean is not None:
-                leader_link.send_vector(self.link.conn, mean, step=t, sender=me,
-                                        kind=leader_link.MEAN_FROM_LEADER, target_system=0)
-        else:
-            vectors = {**got, me: pol.message(obs, leader=True)}
-            for i in members:
-                others = [v for s, v in vectors.items() if s != i]
-                if others:
-                    leader_link.send_vector(self.link.conn, np.mean(others, axis=0), step=t, sender=me,
-                                            kind=leader_link.MEAN_FROM_LEADER, target_system=i + 1)
-        return action
+            leader_link.member_send(pol, self.link, obs, t, me, lead + 1, self.stats)
+            return leader_link.member_act(pol, self.link, self.reassembler, obs, t, lead, self.leader_deadline_s,
+                                          self.pump, self.stats)
+        members = [int(i) for i in np.flatnonzero(alive) if i != lead]
+        return leader_link.leader_act(pol, self.link, self.reassembler, obs, t, me, members,
+                                      {i: i + 1 for i in members}, self.leader_deadline_s, self.pump, self.stats)
 
     def step(self, t: int) -> None:
         p = self.p
