@@ -1,0 +1,115 @@
+"""The bridge's own input: with a signing key it drops unsigned, wrong-key and replayed frames
+(commands' ACKs, telemetry and leader-link messages alike), keys never print, and random or
+mutated frames never break VehicleLink.poll."""
+
+from __future__ import annotations
+
+import random
+import socket
+
+import numpy as np
+
+from acr_flight.bridge.keys import SigningKey, load_signing_key
+from acr_flight.bridge.vehicle_link import VehicleLink
+from acr_flight.commands.mission import free_base_port
+from acr_flight.config import load_config
+from acr_flight.dialect import mavlink_module
+from sim.mavlink_link import signing_timestamp_now
+
+from conftest import KEY
+
+mav = mavlink_module()
+
+
+def _sender(key: bytes | None, sysid: int = 1, link_id: int = 0):
+    enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    if key is not None:
+        enc.signing.secret_key, enc.signing.sign_outgoing = key, True
+        enc.signing.link_id, enc.signing.timestamp = link_id, signing_timestamp_now()
+    return enc
+
+
+def _link(key: bytes | None):
+    port = free_base_port(1)
+    link = VehicleLink(f"udpin:127.0.0.1:{port}", load_config(), signing_key=key, link_id=0)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    return link, sock, ("127.0.0.1", port)
+
+
+def _frames(enc):
+    hb = enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_EMERGENCY).pack(enc)
+    emb = enc.acr_leader_embedding_encode(step=1, values=[1.0] * 32, target_system=0, target_component=0, sender=1,
+                                          layer=1, kind=0, chunk=0, num_chunks=2, count=32).pack(enc)
+    return hb, emb
+
+
+def test_signed_bridge_rejects_unsigned_wrong_key_and_replayed_frames():
+    link, sock, addr = _link(KEY)
+    try:
+        good = _sender(KEY)
+        ok_hb = good.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0,
+                                      mav.MAV_STATE_ACTIVE).pack(good)
+        sock.sendto(ok_hb, addr)
+        for frame in (*_frames(_sender(None)), *_frames(_sender(bytes(32)))):
+            sock.sendto(frame, addr)
+        hb_signed, emb_signed = _frames(_sender(KEY, link_id=5))
+        sock.sendto(hb_signed, addr)
+        sock.sendto(emb_signed, addr)
+        for _ in range(50):
+            link.poll()
+        assert link.telemetry.failed and len(link.embeddings) == 1  # the signed originals pass
+        link.telemetry.failed = False
+        link.embeddings.clear()
+        before = link.rejected_signature
+        sock.sendto(hb_signed, addr)  # replayed
+        sock.sendto(emb_signed, addr)
+        for _ in range(50):
+            link.poll()
+        assert not link.telemetry.failed and link.embeddings == []
+        assert before == 4 and link.rejected_signature == 6  # 2 unsigned + 2 wrong key, then 2 replays
+    finally:
+        sock.close()
+        link.close()
+
+
+def test_keys_come_from_file_or_env_and_never_print(tmp_path, monkeypatch):
+    f = tmp_path / "key"
+    f.write_text(KEY.hex() + "\n")
+    key = load_signing_key(f)
+    assert key.secret == KEY and KEY.hex() not in repr(key) and KEY.hex() not in f"{key}"
+    monkeypatch.setenv("ACR_SIGNING_KEY", KEY.hex())
+    assert load_signing_key(None).secret == KEY
+    assert isinstance(key, SigningKey)
+
+
+def test_fuzzed_frames_never_break_vehicle_link_poll():
+    link, sock, addr = _link(None)
+    rng = random.Random(7)
+    enc = _sender(None)
+    valid = [*_frames(enc),
+             enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0).pack(enc),
+             enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90).pack(enc)]
+    try:
+        for n in range(3000):
+            f = bytearray(rng.choice(valid))
+            if n % 3 == 0:
+                f = bytearray(rng.getrandbits(8) for _ in range(rng.randrange(1, 280)))
+            elif n % 3 == 1:
+                for _ in range(rng.randrange(1, 6)):
+                    f[rng.randrange(len(f))] = rng.getrandbits(8)
+            else:
+                f = f[: rng.randrange(1, len(f))]
+            sock.sendto(bytes(f), addr)
+            if n % 200 == 0:
+                link.poll()
+        link.poll()
+        for _ in range(5):  # a truncated frame can swallow the next datagram's frames; the stream recovers
+            sock.sendto(valid[0], addr)
+            sock.sendto(valid[2], addr)
+        for _ in range(50):
+            link.poll()
+        assert link.telemetry.sysid == 1
+        assert link.position_xy() is not None and np.all(np.isfinite(link.position_xy()))
+    finally:
+        sock.close()
+        link.close()
