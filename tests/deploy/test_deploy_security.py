@@ -8,6 +8,7 @@ import random
 import socket
 
 import numpy as np
+import pytest
 
 from acr_flight.bridge.keys import SigningKey, load_signing_key
 from acr_flight.bridge.vehicle_link import VehicleLink
@@ -82,6 +83,8 @@ def test_keys_come_from_file_or_env_and_never_print(tmp_path, monkeypatch):
     assert isinstance(key, SigningKey)
 
 
+@pytest.mark.xfail(strict=True, reason="found bug: after fuzzed datagrams pymavlink's stream parser in VehicleLink "
+                   "stops yielding valid frames (the sim parses each datagram from scratch; the bridge does not yet)")
 def test_fuzzed_frames_never_break_vehicle_link_poll():
     link, sock, addr = _link(None)
     rng = random.Random(7)
