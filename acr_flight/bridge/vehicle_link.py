@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink import mavutil
 
 from acr_flight import dialect, geo
 from acr_flight.bridge.estimation import PositionTrack, UserMap
@@ -72,6 +73,7 @@ class VehicleLink:
             # (system, component, link) stream, whose timestamps must rise for replay checks.
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=link_id)
         self.rejected_signature = 0  # frames dropped for a missing, wrong or replayed signature
+        self.rejected_malformed = 0  # datagrams the MAVLink parser could not make sense of
         self.index = 0  # the agent's index in the mission, for the geofence
         self.fence = None  # failsafe.Geofence: every position this link sends goes through it
         self.use_setpoints = False  # ArduPilot: SET_POSITION_TARGET_GLOBAL_INT instead of DO_REPOSITION
@@ -88,6 +90,44 @@ class VehicleLink:
 
     def poll(self) -> int:
         """Handle every message waiting on the socket; returns how many."""
+        if not isinstance(self.conn, mavutil.mavudp):
+            return self._poll_stream()
+        n = 0
+        while True:
+            try:
+                data = self.conn.recv()
+            except OSError:
+                break
+            if not data:
+                break
+            for msg in self._parse_datagram(data):
+                n += 1
+                self._handle(msg)
+        return n
+
+    def _parse_datagram(self, data: bytes) -> list:
+        """The frames of one UDP datagram, parsed from a fresh parser state.
+
+        pymavlink's parser keeps a half-read frame from one datagram to the next, so one
+        truncated or garbled datagram could swallow the valid frames that follow it (the
+        fuzz test found VehicleLink deaf after 3000 such datagrams); a datagram boundary is
+        a frame boundary on UDP, as the simulator's parser also assumes.
+        """
+        rx = self.conn.mav
+        rx.buf, rx.buf_index = bytearray(), 0
+        rx.expected_length, rx.have_prefix_error = mav.HEADER_LEN_V1 + 2, False
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception:  # pymavlink raises more than MAVError on some garbage (struct, index errors)
+            self.rejected_malformed += 1
+            return []
+        for m in msgs:
+            if m.get_type() != "BAD_DATA":
+                self.conn.post_message(m)
+        return msgs
+
+    def _poll_stream(self) -> int:
+        """A byte stream (TCP, serial): frames may straddle reads, so the parser keeps its state."""
         n = 0
         while True:
             try:

@@ -83,8 +83,6 @@ def test_keys_come_from_file_or_env_and_never_print(tmp_path, monkeypatch):
     assert isinstance(key, SigningKey)
 
 
-@pytest.mark.xfail(strict=True, reason="found bug: after fuzzed datagrams pymavlink's stream parser in VehicleLink "
-                   "stops yielding valid frames (the sim parses each datagram from scratch; the bridge does not yet)")
 def test_fuzzed_frames_never_break_vehicle_link_poll():
     link, sock, addr = _link(None)
     rng = random.Random(7)
@@ -106,12 +104,12 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
             if n % 200 == 0:
                 link.poll()
         link.poll()
-        for _ in range(5):  # a truncated frame can swallow the next datagram's frames; the stream recovers
-            sock.sendto(valid[0], addr)
-            sock.sendto(valid[2], addr)
+        heard = link.telemetry.heartbeats
+        sock.sendto(valid[0], addr)  # each datagram parses on its own: one copy is enough
+        sock.sendto(valid[2], addr)
         for _ in range(50):
             link.poll()
-        assert link.telemetry.sysid == 1
+        assert link.telemetry.sysid == 1 and link.telemetry.heartbeats == heard + 1
         assert link.position_xy() is not None and np.all(np.isfinite(link.position_xy()))
     finally:
         sock.close()
