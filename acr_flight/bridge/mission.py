@@ -117,6 +117,9 @@ class MissionResult:
     actions: list[list[int]] = field(default_factory=list)
     energy_wh: list[float] = field(default_factory=list)
     battery_wh: list[list[float]] = field(default_factory=list)
+    agent_xy: list[list[list[float]]] = field(default_factory=list)  # per step, per agent, where it ended
+    agent_alive: list[list[bool]] = field(default_factory=list)
+    user_xy: list[list[float]] = field(default_factory=list)  # the users' last known positions
     leader: list[int | None] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     decision_overhead_s: list[float] = field(default_factory=list)
@@ -398,6 +401,9 @@ class Mission:
         res.rewards.append(out.rewards.total[0].tolist())
         res.actions.append([int(a) for a in actions])
         res.battery_wh.append(snap["battery_wh"][0].tolist())
+        res.agent_xy.append(snap["agent_xy"][0].round(2).tolist())
+        res.agent_alive.append(snap["agent_alive"][0].tolist())
+        res.user_xy = snap["user_xy"][0].round(2).tolist()
         res.leader.append(leader)
         for k, l in enumerate(self.watched):
             if not snap["non_agent_alive"][0, k] and f"non_agent_{k} failed" not in " ".join(res.events):

@@ -265,6 +265,9 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
         result.rewards.append(out.rewards.total[0].tolist())
         result.actions.append(actions)
         result.battery_wh.append(column(after, "battery_wh", 0.0)[0].tolist())
+        result.agent_xy.append(xy[0].round(2).tolist())
+        result.agent_alive.append(alive[0].tolist())
+        result.user_xy = np.round(any_after["user_xy"], 2).tolist()
         result.leader.append(leader)
         if recorder is not None:
             recorder.log_step(t, xy[0], p.coverage_radius_m[res_idx[0]], alive[0], result.battery_wh[-1],

@@ -95,9 +95,15 @@ def run_command(args: argparse.Namespace) -> int:
 
 def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
     from acr_flight.bridge.mission import write_summary
+    from acr_flight.plots import plot_mission
 
-    write_summary(result, out, {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall})
-    print(f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, {out}/mission.rrd")
+    extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall}
+    write_summary(result, out, extra)
+    if result.steps:
+        cfg = load_config(args.config)
+        plot_mission({**result.summary(), **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png")
+    print(f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, "
+          f"{out}/mission.rrd, {out}/mission.png")
     print(f"{'t':>3} {'support':>8} {'res (p)':>8}  users per agent")
     for t in range(0, result.steps, max(1, result.steps // 8)):
         print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")

@@ -36,6 +36,8 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 5
+    assert (out / "mission.png").stat().st_size > 10_000
+    assert len(summary["agent_xy"]) == 5 and len(summary["agent_xy"][0]) == 4
     for key in ("support_rate", "mean_resolution", "users_per_agent", "leader"):
         assert len(summary[key]) == 5, key
     assert len(summary["energy_wh"]) == 4 and all(e > 0 for e in summary["energy_wh"])
