@@ -58,22 +58,19 @@ class PositionTrack:
 class UserMap:
     """The users' last known positions, from the ground station's briefing and camera detections."""
 
-    def __init__(self, sigma_m: float):
+    def __init__(self, sigma_m: float, accel_sigma: float = 0.01):
+        """``accel_sigma``: the process noise of a user's motion; users are static by default
+        (design.md), so the tracks lean hard on a still model."""
         self.sigma_m = sigma_m
+        self.accel_sigma = accel_sigma
         self.tracks: dict[int, PositionTrack] = {}
-        self.expected: int | None = None
 
-    def observe(self, user_id: int, xy, t_s: float, num_users: int | None = None) -> None:
-        if num_users is not None:
-            self.expected = num_users
+    def observe(self, user_id: int, xy, t_s: float) -> None:
         tr = self.tracks.get(user_id)
         if tr is None:
-            self.tracks[user_id] = PositionTrack(xy, t_s, self.sigma_m, accel_sigma=0.5)
+            self.tracks[user_id] = PositionTrack(xy, t_s, self.sigma_m, accel_sigma=self.accel_sigma)
         else:
             tr.update(xy, t_s)
-
-    def complete(self, n: int) -> bool:
-        return all(i in self.tracks for i in range(n))
 
     def positions(self, n: int) -> np.ndarray:
         """(N, 2) positions of users 0..n-1; raises if one was never heard of."""

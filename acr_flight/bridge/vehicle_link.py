@@ -151,7 +151,11 @@ class VehicleLink:
         if kind == "ACR_USER_BRIEFING":
             tel.briefing_step = max(tel.briefing_step, msg.step)
             if self.users is not None:
-                self.users.observe(msg.user_id, (msg.x_m, msg.y_m), tel.sim_time_s, msg.num_users)
+                self.users.observe(msg.user_id, (msg.x_m, msg.y_m), tel.sim_time_s)
+            return
+        if kind == "ACR_USER_DETECTION":  # the camera's own sighting refines that user's track
+            if self.users is not None:
+                self.users.observe(msg.user_id, (msg.x_m, msg.y_m), msg.time_boot_ms / 1e3)
             return
         if kind == "ACR_LEADER_EMBEDDING":
             self.embeddings.append(msg)

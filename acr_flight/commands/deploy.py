@@ -148,7 +148,7 @@ class Deployment:
                 self._settle()
                 if self.briefing is not None:
                     for uid, xy in enumerate(self.briefing):
-                        m.users.observe(uid, xy, m.clock.now_s(), len(self.briefing))
+                        m.users.observe(uid, xy, m.clock.now_s())
                     m.event(f"briefing: {len(self.briefing)} users from {self.args.briefing}")
                 m.preflight()
                 self._users_known()
@@ -249,9 +249,7 @@ class Deployment:
         zero = np.zeros((1, p.num_agents))
         obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"], zero, zero,
                           snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
-        leader = np.zeros((1, p.num_agents), bool)
-        if self.scheme != "comp2":
-            leader[0, int(m.rng.integers(p.num_agents))] = True
+        leader = np.array([int(m.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0])  # (B,) index
         actions = self.policy.act(obs.astype(np.float32), snap["agent_alive"], leader)[0]
         targets, res, _ = mdp.apply_actions(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], actions[None])
         would = []
