@@ -17,8 +17,8 @@ proposed scheme is drawn per world at its episode start and stored in the buffer
 Rewards are multiplied by ``reward_scale`` inside the losses only (a positive
 constant: same optimal policy, critic targets near 1 instead of near 500).
 
-Every ``eval_every`` iterations the greedy actor is scored on 25 validation
-episodes (random worlds from seed 10,000 + seed, never the test world): the
+Every ``eval_every`` iterations the greedy actor is scored on ``validation_episodes``
+(default 25) validation episodes (random worlds from seed 10,000 + seed, never the test world): the
 mean support rate over t = 20..T. The shipped ``policy.pt`` is the best-scoring
 actor; the card records its iteration and the final actor's test figures too.
 """
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import json
 import os
 import signal
@@ -67,6 +68,7 @@ class TrainArgs:
     max_grad_norm: float = 10.0
     log_every: int = 100
     eval_every: int = 2000
+    validation_episodes: int = 25  # random worlds per validation (seed 10,000 + seed)
     checkpoint_every: int = 10_000
     threads: int = 1
 
@@ -154,7 +156,8 @@ class Trainer:
     def validate(self):
         """Keep the actor with the best validation support rate (mean over t = 20..T)."""
         policy = Policy(self.args.scheme, self.actor, self.env.obs_dim, self.env.num_agents)
-        sr = rollout_protocol(policy.act, self.config, 25, seed=10_000 + self.args.seed, fixed_layout=False)
+        sr = rollout_protocol(policy.act, self.config, self.args.validation_episodes, seed=10_000 + self.args.seed,
+                              fixed_layout=False)
         score = float(np.mean(sr["support_rate"][19:]))
         self.actor.train()
         if score > self.best["score"]:
@@ -282,6 +285,15 @@ class Trainer:
         self.config_digests = seen + [d for d in self.config_digests if d not in seen]
 
 
+def training_digest(config: MissionConfig) -> str:
+    """Hash of every config value except the ``sim`` section (MAVLink-simulator settings the MDP never reads).
+
+    A card's ``training_config_digest`` stays valid when only simulator settings change.
+    """
+    dump = {k: v for k, v in config.model_dump(mode="json").items() if k != "sim"}
+    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def _same_params(a: mdp.MdpParams | None, b: mdp.MdpParams) -> bool:
     """Whether two configs give the same MDP (a bridge-only setting may differ)."""
     return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name))
@@ -386,6 +398,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "scheme": a.scheme,
         "config": str(config_path),
         "config_digest": cfg.digest(),
+        "training_config_digest": training_digest(cfg),
         "trained_config_digests": trainer.config_digests,
         "obs_layout_version": mdp.OBS_LAYOUT_VERSION,
         "obs_dim": trainer.env.obs_dim,
@@ -398,7 +411,8 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "torch_threads": a.threads,
         "hyperparameters": {k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")},
         "selected_iteration": trainer.best["iteration"],
-        "selection": f"best validation support rate (mean t=20..T, 25 random worlds, seed {10_000 + a.seed}) "
+        "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
+                     f"seed {10_000 + a.seed}) "
                      f"checked every {a.eval_every} iterations and at the end",
         "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
         "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),

@@ -28,6 +28,10 @@ def register(subparsers) -> None:
     p.add_argument("--batch-size", type=int, default=d.batch_size)
     p.add_argument("--buffer-size", type=int, default=d.buffer_size)
     p.add_argument("--learning-starts", type=int, default=d.learning_starts)
+    p.add_argument("--gamma", type=float, default=d.gamma,
+                   help=f"discount of the critic target (default {d.gamma}; the paper gives none)")
+    p.add_argument("--validation-episodes", type=int, default=d.validation_episodes,
+                   help="random validation worlds scored every eval_every iterations to pick the shipped actor")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     p.set_defaults(func=run)
@@ -41,12 +45,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
     if not Path(args.config).is_file():
         raise ConfigError(f"{args.config}: no such mission config")
-    for name in ("iterations", "checkpoint_every", "num_envs", "batch_size", "buffer_size", "threads"):
+    if not 0.0 <= args.gamma <= 1.0:
+        raise ConfigError("--gamma must be in [0, 1]")
+    for name in ("iterations", "checkpoint_every", "num_envs", "batch_size", "buffer_size", "threads",
+                 "validation_episodes"):
         if getattr(args, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} must be at least 1")
     targs = TrainArgs(scheme=args.scheme, iterations=args.iterations, seed=args.seed, num_envs=args.num_envs,
                       batch_size=args.batch_size, buffer_size=args.buffer_size,
-                      learning_starts=args.learning_starts, checkpoint_every=args.checkpoint_every,
+                      learning_starts=args.learning_starts, gamma=args.gamma,
+                      validation_episodes=args.validation_episodes, checkpoint_every=args.checkpoint_every,
                       threads=args.threads)
     try:
         card = train(targs, args.config, args.out, resume=args.resume, progress=not args.no_progress)

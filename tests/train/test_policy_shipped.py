@@ -8,6 +8,7 @@ import pytest
 from acr_flight.config import load_config
 from acr_flight.evaluation_core import random_policy, rollout_protocol
 from acr_flight.policy import load_policy
+from acr_flight.train import training_digest
 from conftest import PAPER, ROOT
 
 CARD_KEYS = {"scheme", "config_digest", "obs_layout_version", "obs_dim", "num_agents", "iterations", "seed",
@@ -22,7 +23,8 @@ def test_shipped_policy_loads_with_its_card(scheme):
     assert policy.scheme == scheme
     card = json.loads((ROOT / "policies" / f"{scheme}.json").read_text())
     assert CARD_KEYS <= set(card)
-    assert card["scheme"] == scheme and card["config_digest"] == load_config(PAPER).digest()
+    # a change to the MAVLink simulator's settings alone (config section sim) leaves the policy valid
+    assert card["scheme"] == scheme and card["training_config_digest"] == training_digest(load_config(PAPER))
     proto = card["test_protocol"]
     assert proto["episodes"] == 25 and len(proto["support_rate"]) == len(proto["mean_resolution"]) == 40
 

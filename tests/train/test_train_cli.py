@@ -78,8 +78,32 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
         ("--scheme", "comp9", "--config", ROOT / "mission_configs/paper.yaml", "--out", tmp_path),
         ("--scheme", "comp1", "--config", tmp_path / "missing.yaml", "--out", tmp_path),
         ("--scheme", "comp1", "--config", ROOT / "mission_configs/paper.yaml", "--out", tmp_path / "x", "--resume"),
+        ("--scheme", "comp1", "--config", ROOT / "mission_configs/paper.yaml", "--out", tmp_path, "--gamma", "1.5"),
     ]
     for case in cases:
         r = acr("train", *case)
         assert r.returncode == 2, (case, r.stderr)
         assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("acr: ")
+
+
+def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path):
+    import argparse
+
+    import acr_flight.train
+    from acr_flight.commands import train as cmd
+
+    seen = []
+
+    def fake_train(targs, config_path, out, resume=False, progress=True):
+        seen.append(targs)
+        return {"iterations": 1, "training_wall_time_s": 0.0, "test_protocol": {"support_rate_mean_t20_40": 0.0}}
+
+    monkeypatch.setattr(acr_flight.train, "train", fake_train)
+    parser = argparse.ArgumentParser()
+    cmd.register(parser.add_subparsers())
+    base = ["train", "--scheme", "proposed", "--config", str(ROOT / "mission_configs/paper.yaml"),
+            "--out", str(tmp_path)]
+    for extra, gamma in (([], 0.95), (["--gamma", "0.99"], 0.99)):
+        args = parser.parse_args(base + extra)
+        assert args.func(args) == 0
+        assert seen[-1].gamma == gamma
