@@ -118,6 +118,13 @@ class BatteryFault(_Strict):
     drop_wh: float = Field(gt=0)
 
 
+class GpsFixLoss(_Strict):
+    """A vehicle's GPS loses its fix at a sim time, for good (at_s 0: it never has one)."""
+
+    vehicle: int = Field(ge=0)
+    at_s: float = Field(ge=0)
+
+
 class SimConfig(_Strict):
     """Settings of the MAVLink simulator that the MDP itself does not use."""
 
@@ -128,9 +135,12 @@ class SimConfig(_Strict):
     max_yaw_rate_dps: float = Field(90.0, gt=0)
     ground_station_sysid: int = Field(250, ge=1, le=255)
     packet_loss_pct: float = Field(0.0, ge=0, le=100)
+    #: Loss on the agents' radio mesh alone (the leader link's relay), on top of packet_loss_pct.
+    mesh_loss_pct: float = Field(0.0, ge=0, le=100)
     latency_ms: float = Field(0.0, ge=0)
     link_cuts: tuple[LinkFault, ...] = ()
     battery_faults: tuple[BatteryFault, ...] = ()
+    gps_fix_losses: tuple[GpsFixLoss, ...] = ()
 
 
 class MissionConfig(_Strict):

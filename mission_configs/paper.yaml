@@ -53,6 +53,8 @@ sim:
   max_yaw_rate_dps: 90.0
   ground_station_sysid: 250
   packet_loss_pct: 0.0
+  mesh_loss_pct: 0.0
   latency_ms: 0.0
   link_cuts: []
   battery_faults: []
+  gps_fix_losses: []

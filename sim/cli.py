@@ -40,11 +40,15 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
     p.add_argument("--packet-loss", type=float, default=None, help="percent of frames lost on every link")
+    p.add_argument("--mesh-loss", type=float, default=None, metavar="PCT",
+                   help="percent of leader-link (agent-to-agent mesh) frames lost, on top of --packet-loss")
     p.add_argument("--latency-ms", type=float, default=None, help="added one-way latency, sim ms")
     p.add_argument("--link-cut", action="append", default=[], metavar="I:T",
                    type=lambda s: _pair(s, 2, "--link-cut"), help="cut vehicle I's link at sim time T s")
     p.add_argument("--battery-fault", action="append", default=[], metavar="I:T:WH",
                    type=lambda s: _pair(s, 3, "--battery-fault"), help="vehicle I loses WH at sim time T s")
+    p.add_argument("--gps-fix-loss", action="append", default=[], metavar="I:T",
+                   type=lambda s: _pair(s, 2, "--gps-fix-loss"), help="vehicle I's GPS loses its fix at sim time T s")
     p.set_defaults(func=run)
 
 
@@ -52,12 +56,16 @@ def _overrides(args) -> dict:
     sim: dict = {}
     if args.packet_loss is not None:
         sim["packet_loss_pct"] = args.packet_loss
+    if args.mesh_loss is not None:
+        sim["mesh_loss_pct"] = args.mesh_loss
     if args.latency_ms is not None:
         sim["latency_ms"] = args.latency_ms
     if args.link_cut:
         sim["link_cuts"] = [{"vehicle": int(i), "at_s": t} for i, t in args.link_cut]
     if args.battery_fault:
         sim["battery_faults"] = [{"vehicle": int(i), "at_s": t, "drop_wh": wh} for i, t, wh in args.battery_fault]
+    if args.gps_fix_loss:
+        sim["gps_fix_losses"] = [{"vehicle": int(i), "at_s": t} for i, t in args.gps_fix_loss]
     return {"sim": sim} if sim else {}
 
 

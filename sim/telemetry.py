@@ -198,9 +198,10 @@ def gps_raw_int(v):
     speed = math.hypot(*v.fleet.vel[v.index, :2])
     cog = int(round(math.degrees(math.atan2(v.fleet.vel[v.index, 0], v.fleet.vel[v.index, 1])) * 100)) % 36000
     acc_mm = int(max(v.world.gps_sigma_m, 0.3) * 1000)
+    fix, satellites = (mav.GPS_FIX_TYPE_3D_FIX, 14) if v.gps_fix else (mav.GPS_FIX_TYPE_NO_FIX, 0)
     return v.link.mav.gps_raw_int_encode(
-        int(v.now_s * 1e6), mav.GPS_FIX_TYPE_3D_FIX, lat, lon, int((v.home_amsl_m + z) * 1000),
-        80, 120, int(speed * 100), cog, 14, int((v.home_amsl_m + z) * 1000), acc_mm, acc_mm, 100, 0, 0,
+        int(v.now_s * 1e6), fix, lat, lon, int((v.home_amsl_m + z) * 1000),
+        80, 120, int(speed * 100), cog, satellites, int((v.home_amsl_m + z) * 1000), acc_mm, acc_mm, 100, 0, 0,
     )
 
 

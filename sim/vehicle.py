@@ -114,6 +114,8 @@ class Vehicle:
         self.setpoint: Setpoint | None = None
         self.failed = ""  # why it failed: "" = healthy, "battery", "malfunction"
         self.silent = False  # a malfunctioning non-agent says nothing at all
+        self.gps_fix = True  # False after a GPS fix-loss fault: GPS_RAW_INT reports no fix, arming refused
+        self.commanded_speed_mps: float | None = None  # DO_CHANGE_SPEED's, kept until changed
         self.now_s = 0.0
         self.events: deque[str] = deque(maxlen=500)
         self.mission = None  # set by the world: sim.mission.Mission
@@ -175,10 +177,15 @@ class Vehicle:
     # ------------------------------------------------------------ targets
 
     def _go(self, x: float, y: float, alt: float, speed_mps: float | None = None) -> None:
+        """A new target at ``speed_mps`` (this leg only), else DO_CHANGE_SPEED's speed, else cruise:
+        PX4 and ArduPilot keep a commanded speed across later setpoints until it is changed."""
         f, i = self.fleet, self.index
         f.target[i] = (x, y, alt)
         f.vel_mode[i] = False
-        f.speed_max[i] = speed_mps if speed_mps and speed_mps > 0 else self.param_si("cruise_mps")
+        if speed_mps and speed_mps > 0:
+            f.speed_max[i] = speed_mps
+        else:
+            f.speed_max[i] = self.commanded_speed_mps or self.param_si("cruise_mps")
         f.climb_max[i] = self.param_si("climb_mps")
         f.descent_max[i] = self.param_si("climb_mps")
 
@@ -223,6 +230,8 @@ class Vehicle:
     def arm(self, force: bool = False) -> int:
         if self.failed or self.fleet.energy_wh[self.index] <= 0:
             return mav.MAV_RESULT_DENIED
+        if not self.gps_fix and not force:
+            return mav.MAV_RESULT_DENIED  # both autopilots refuse to arm in a position mode without a fix
         if self.armed:
             return mav.MAV_RESULT_ACCEPTED
         if not force and self.mode.name not in self.flavour.arm_modes:
@@ -290,8 +299,16 @@ class Vehicle:
         return mav.MAV_RESULT_ACCEPTED
 
     def set_speed(self, speed_mps: float) -> int:
+        """DO_CHANGE_SPEED's param 2: a speed in m/s, -1 no change, -2 back to the default (cruise)."""
+        if speed_mps == -1:
+            return mav.MAV_RESULT_ACCEPTED
+        if speed_mps == -2:
+            self.commanded_speed_mps = None
+            self.fleet.speed_max[self.index] = self.param_si("cruise_mps")
+            return mav.MAV_RESULT_ACCEPTED
         if speed_mps <= 0:
             return mav.MAV_RESULT_DENIED
+        self.commanded_speed_mps = float(speed_mps)
         self.fleet.speed_max[self.index] = speed_mps
         return mav.MAV_RESULT_ACCEPTED
 
@@ -336,6 +353,12 @@ class Vehicle:
         f.vel_mode[i] = False
         self.phase = ""
         self.events.append(f"failed: {why}")
+
+    def lose_gps_fix(self) -> None:
+        """A GPS fault: no fix from now on (the vehicle keeps flying on its estimate)."""
+        if self.gps_fix:
+            self.gps_fix = False
+            self.events.append("gps fix lost")
 
     # ------------------------------------------------------------ per-tick logic
 

@@ -137,7 +137,11 @@ class World:
         self.step_k = 0
         self.dt_us = int(PHYSICS_DT_S * 1e6)
         self._battery_faults = sorted((f.at_s, f.vehicle, f.drop_wh) for f in sim.battery_faults)
+        self._gps_fix_losses = sorted((f.at_s, f.vehicle) for f in sim.gps_fix_losses)
+        self.mesh_loss_pct = sim.mesh_loss_pct
+        self._mesh_rng = random.Random(f"{seed}-mesh")
         self._build(seed)
+        self._apply_due_faults(0.0)
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -153,7 +157,7 @@ class World:
                                    capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh)
         home = np.array([p.width_m / 2, p.height_m / 2])
         cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
-        for c in list(cuts) + [f.vehicle for f in sim.battery_faults]:
+        for c in list(cuts) + [f.vehicle for f in (*sim.battery_faults, *sim.gps_fix_losses)]:
             if not 0 <= c < n:
                 raise SimError(f"fault names vehicle {c}, but the world has vehicles 0..{n - 1}")
         self.vehicles: list[Vehicle] = []
@@ -327,10 +331,7 @@ class World:
         now = self.now_s
         for i in self.fleet.integrate(dt_us / 1e6):
             self.vehicles[i].fail("battery")
-        while self._battery_faults and self._battery_faults[0][0] <= now:
-            _, i, drop = self._battery_faults.pop(0)
-            self.fleet.energy_wh[i] = max(self.fleet.energy_wh[i] - drop, 0.0)
-            self.vehicles[i].events.append(f"battery fault: -{drop} Wh")
+        self._apply_due_faults(now)
         for v in self.vehicles:
             v.now_s = now
             v.link.now_s = now
@@ -340,6 +341,15 @@ class World:
         while self.step_k < step:
             self.step_k += 1
             self._decision_boundary()
+
+    def _apply_due_faults(self, now_s: float) -> None:
+        """Battery and GPS faults whose time has come (those at 0 s before the first report)."""
+        while self._battery_faults and self._battery_faults[0][0] <= now_s:
+            _, i, drop = self._battery_faults.pop(0)
+            self.fleet.energy_wh[i] = max(self.fleet.energy_wh[i] - drop, 0.0)
+            self.vehicles[i].events.append(f"battery fault: -{drop} Wh")
+        while self._gps_fix_losses and self._gps_fix_losses[0][0] <= now_s:
+            self.vehicles[self._gps_fix_losses.pop(0)[1]].lose_gps_fix()
 
     def _decision_boundary(self) -> None:
         """Non-agent malfunctions are drawn once per decision step, as in the env; then a briefing."""
@@ -415,7 +425,11 @@ class World:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
 
     def _route(self, v: Vehicle, msg) -> None:
-        """The telemetry radio mesh: relay agent-to-agent frames (MESH_MESSAGES) between agents' links."""
+        """The telemetry radio mesh: relay agent-to-agent frames (MESH_MESSAGES) between agents' links.
+
+        ``mesh_loss_pct`` drops relayed frames on the mesh alone (each copy to each receiver on
+        its own), so leader-link loss can be studied without also losing commands and telemetry.
+        """
         m = self.num_agents
         if v.index >= m:
             return
@@ -423,5 +437,8 @@ class World:
         targets = [j for j in range(m) if j != v.index] if msg.target_system == 0 else [msg.target_system - 1]
         for j in targets:
             if 0 <= j < m and j != v.index:
+                if self.mesh_loss_pct > 0 and self._mesh_rng.random() * 100.0 < self.mesh_loss_pct:
+                    v.link.stats["mesh_dropped"] += 1
+                    continue
                 self.links[j].send_bytes(data)
                 v.link.stats["relayed"] += 1

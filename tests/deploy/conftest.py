@@ -81,9 +81,11 @@ def sim_fleet(tmp_path):
         f.world.stop()
 
 
-def assert_fenced(setpoints: list[dict], cfg) -> None:
-    """Every setpoint the bridge sent lies in the map, at its own UAV's survey altitude."""
-    assert setpoints, "the bridge sent no setpoints"
+def assert_fenced(setpoints: list[dict], cfg, summary: dict) -> None:
+    """Every setpoint the bridge sent lies in the map, at its own UAV's survey altitude (and there
+    are some, unless the untrained policy chose only camera actions, which GPS noise can tip it to)."""
+    moves = sum(a < 8 for step in summary.get("actions", []) for a in step)
+    assert setpoints or not moves, f"the bridge sent no setpoints for {moves} moves"
     for s in setpoints:
         assert 0 <= s["x_m"] <= cfg.map.width_m and 0 <= s["y_m"] <= cfg.map.height_m, s
         assert s["alt_m"] == pytest.approx(cfg.survey_altitude_of(s["uav"]), abs=0.5), s

@@ -52,7 +52,7 @@ def test_fault_mission_goes_on_inside_the_fence(sim_fleet, tmp_path, autopilot, 
     assert rc == 0, summary.get("error")
     assert summary["steps"] == 4
     assert any(expected in e for e in summary["events"]), summary["events"]
-    assert_fenced(setpoints, fleet.cfg)
+    assert_fenced(setpoints, fleet.cfg, summary)
     assert_no_battery_emptied_in_air(fleet)
     if scenario == "leader_killed":
         assert summary["leader"][0] == LEADER and summary["leader"][-1] != LEADER
@@ -71,7 +71,7 @@ def test_px4_mavsdk_offboard_stream_with_battery_fault_and_gps_noise(sim_fleet, 
     assert rc == 0, summary.get("error")
     assert summary["steps"] == 4 and summary["control"] == "mavsdk"
     assert {s["via"] for s in setpoints} == {"mavsdk offboard"}
-    assert_fenced(setpoints, fleet.cfg)
+    assert_fenced(setpoints, fleet.cfg, summary)
     assert all(n > 100 for n in summary["offboard_streamed"])
     assert any("uav_1 battery at reserve: RTL, masked" in e for e in summary["events"])
     assert not any("vehicle failsafe" in e for e in summary["events"]), summary["events"]

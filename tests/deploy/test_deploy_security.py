@@ -4,6 +4,7 @@ mutated frames never break VehicleLink.poll."""
 
 from __future__ import annotations
 
+import importlib.util
 import random
 import socket
 
@@ -15,9 +16,10 @@ from acr_flight.bridge.vehicle_link import VehicleLink
 from acr_flight.commands.mission import free_base_port
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
+from sim.fuzz import KINDS
 from sim.mavlink_link import signing_timestamp_now
 
-from conftest import KEY
+from conftest import KEY, REPO, write_policy
 
 mav = mavlink_module()
 
@@ -114,3 +116,35 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
     finally:
         sock.close()
         link.close()
+
+
+def _bench_fuzz():
+    spec = importlib.util.spec_from_file_location("bench_fuzz", REPO / "bench" / "fuzz.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("target", ["bridge", "sim"])
+def test_fuzz_sample_of_bench_fuzz_keeps_both_inputs_working(target):
+    """bench/fuzz.py's own harness on 4,000 datagrams (the benchmark sends 100,000)."""
+    fuzz = _bench_fuzz()
+    r = fuzz.fuzz_bridge(4000, seed=3) if target == "bridge" else fuzz.fuzz_sim(4000, seed=3)
+    assert r["sent"] == 4000 and set(r["by_kind"]) == set(KINDS)
+    assert r["kept_working"], r
+    assert r.get("poll_errors", []) == [] and r.get("handler_errors", 0) == 0, r
+
+
+def test_signed_deploy_flies_and_the_key_never_appears_in_logs_recordings_or_summaries(sim_fleet, tmp_path, capsys):
+    fleet = sim_fleet("ardupilot", seed=6, signing_key=KEY, episode__num_steps=3)
+    key_file = tmp_path / "key"
+    key_file.write_text(KEY.hex())
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--signing-key-file", str(key_file))
+    logs = capsys.readouterr()
+    assert rc == 0 and summary["signed"] and summary["steps"] == 3, summary.get("error")
+    outputs = {p.name: p.read_bytes() for p in (tmp_path / "out").iterdir()}
+    assert {"summary.json", "mission.rrd", "setpoints.json"} <= set(outputs)
+    for name, data in {**outputs, "stdout": logs.out.encode(), "stderr": logs.err.encode()}.items():
+        for form in (KEY, KEY.hex().encode(), KEY.hex().upper().encode()):
+            assert form not in data, name

@@ -1,0 +1,144 @@
+"""``acr deploy``'s lifecycle against the simulator's true state: SIGTERM mid-mission sends every
+vehicle home and leaves a readable recording; --dry-run never arms or moves anything; each
+preflight refusal exits 2 with nothing armed; leader-link loss slows the CommNet, not the mission."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from acr_flight.bridge.simulator import free_base_port
+from acr_flight.config import load_config
+from acr_flight.recording import read_recording
+
+from conftest import REPO, write_policy
+
+
+def _armed_or_moved(fleet) -> list[str]:
+    """Agents whose true state is anything but on the ground, disarmed, at home."""
+    out = []
+    for i in range(fleet.cfg.fleet.num_agents):
+        s = fleet.world.snapshot(i)
+        home = fleet.world.vehicles[i].home
+        if s["armed"] or s["alt_m"] > 0.01 or abs(s["x_m"] - home[0]) > 0.01 or abs(s["y_m"] - home[1]) > 0.01:
+            out.append(f"uav_{i}: {s}")
+    return out
+
+
+def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_recording(sim_fleet, tmp_path):
+    fleet = sim_fleet("ardupilot", seed=1, episode__num_steps=30, fleet__non_agent_failure_prob=0.0)
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    out = tmp_path / "out"
+    briefing = tmp_path / "briefing.json"
+    briefing.write_text('{"users": %s}' % fleet.world.users_xy.tolist())
+    cmd = [sys.executable, "-m", "acr_flight.cli", "deploy", "--config", str(fleet.config_path),
+           "--endpoints", ",".join(fleet.agents), "--watch", ",".join(fleet.watch), "--autopilot", "ardupilot",
+           "--policy", str(policy), "--briefing", str(briefing), "--out", str(out), "--sim-lockstep",
+           "--connect-timeout", "5"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    airborne = threading.Event()
+
+    def read():
+        for line in proc.stderr:
+            lines.append(line)
+            if "airborne" in line:
+                airborne.set()
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert airborne.wait(60), "".join(lines)
+        time.sleep(0.2)  # into the first decision step (a lockstep step takes well under a second)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(90) == 130, "".join(lines)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(5)
+    assert json.loads((out / "summary.json").read_text())["steps"] < 30
+    joined = "\n".join(t for row in read_recording(out / "mission.rrd")["/events"] for t in row["TextLog:text"])
+    assert "interrupted by the operator: hold, then RTL" in joined, joined
+    assert "all agents landed" in joined, joined
+    for i, vehicle_events in enumerate(fleet.vehicle_events()[: fleet.cfg.fleet.num_agents]):
+        assert any(e.endswith("-> RTL") for e in vehicle_events), (i, vehicle_events)
+        assert "landed" in vehicle_events and not fleet.world.snapshot(i)["armed"], (i, vehicle_events)
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
+    fleet = sim_fleet(autopilot, seed=2)
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--dry-run",
+                                          *(["--control", "mavlink"] if autopilot == "px4" else []))
+    assert rc == 0, summary.get("error")
+    assert summary["dry_run"] and summary["setpoints_sent"] == 0 and summary["steps"] == 0
+    assert len(summary["would_send"]) >= 2 * fleet.cfg.fleet.num_agents
+    assert {s["via"] for s in setpoints} <= {"dry-run"}
+    assert _armed_or_moved(fleet) == []
+    assert all("armed" not in ev for ev in fleet.vehicle_events())
+
+
+def _airborne_elsewhere(fleet) -> None:
+    """uav_1 is already flying, in a mode another pilot chose."""
+    v = fleet.world.vehicles[1]
+    fleet.world.call(lambda: (v.set_mode("GUIDED"), v.arm(), v.takeoff(10.0)))
+    fleet.world.advance(8.0)
+
+
+REFUSALS = {
+    "vehicle_missing": ({}, None, "no heartbeat and position"),
+    "no_gps_fix": ({"sim__gps_fix_losses": [{"vehicle": 2, "at_s": 0.0}]}, None, "uav_2: no 3D position fix"),
+    "battery_below_reserve": ({"sim__battery_faults": [{"vehicle": 0, "at_s": 0.0, "drop_wh": 100.0}]}, None,
+                              "uav_0: no usable battery above"),
+    "flying_in_another_mode": ({}, _airborne_elsewhere, "uav_1: already armed"),
+    "policy_does_not_fit": ({}, None, "acr:"),
+}
+
+
+@pytest.mark.parametrize("refusal", list(REFUSALS))
+def test_preflight_refusal_exits_2_with_nothing_armed(sim_fleet, tmp_path, capsys, refusal):
+    overrides, setup, expected = REFUSALS[refusal]
+    fleet = sim_fleet("ardupilot", seed=4, **overrides)
+    if setup is not None:
+        setup(fleet)
+    if refusal == "policy_does_not_fit":
+        policy = write_policy(tmp_path / "three.pt", "proposed", load_config(fleet__num_agents=3))
+    else:
+        policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    if refusal == "vehicle_missing":
+        fleet.agents[3] = f"udpin:127.0.0.1:{free_base_port(1)}"  # nothing sends there
+    rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--connect-timeout", "2")
+    err = capsys.readouterr().err
+    assert rc == 2, (summary, err)
+    assert expected in err + summary.get("error", ""), (summary, err)
+    flying = {1} if refusal == "flying_in_another_mode" else set()
+    for i in range(fleet.cfg.fleet.num_agents):
+        assert fleet.world.snapshot(i)["armed"] == (i in flying), (i, fleet.vehicle_events()[i])
+
+
+def test_leader_link_loss_levels_slow_the_commnet_not_the_mission(sim_fleet, tmp_path):
+    """0 / 10 / 30 / 50 % loss on the agents' mesh alone: every mission flies all its steps in
+    bounded time, and more chunks miss the leader's deadline as the loss grows."""
+    missing = {}
+    for loss in (0.0, 10.0, 30.0, 50.0):
+        fleet = sim_fleet("ardupilot", seed=5, episode__num_steps=3, sim__mesh_loss_pct=loss,
+                          fleet__non_agent_failure_prob=0.0)
+        policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+        t0 = time.monotonic()
+        rc, summary, _ = fleet.deploy(tmp_path / f"out-{loss:g}", policy)
+        assert rc == 0 and summary["steps"] == 3, summary.get("error")
+        assert time.monotonic() - t0 < 60
+        missing[loss] = summary["leader_link"]["missing_at_deadline"]
+        dropped = sum(fleet.world.link_stats(i).get("mesh_dropped", 0) for i in range(4))
+        assert (dropped > 0) == (loss > 0), (loss, dropped)
+        fleet.world.stop()
+    assert missing[0.0] == 0 and missing[50.0] > missing[10.0], missing
