@@ -81,7 +81,6 @@ def test_trajectory_invariants(seed, num_envs):
         assert np.all(failed <= ~s.non_agent_alive)  # malfunctions are permanent
         failed = ~s.non_agent_alive
         battery = s.battery_wh.copy()
-        u = env.num_agents
         dead_uavs = np.concatenate([~s.agent_alive, ~s.non_agent_alive], 1)
         held = info["users_per_uav"]
         assert np.all(held[dead_uavs] == 0)  # failed or dead UAVs hold nobody
