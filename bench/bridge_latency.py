@@ -25,7 +25,9 @@ from acr_flight.policy import load_policy
 
 
 def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
-    cfg = load_config(fleet__num_agents=num_agents, episode__num_steps=num_steps)
+    # 16 agents at 5 m apart would climb past the 120 m fence: stack them 4 m apart instead.
+    cfg = load_config(fleet__num_agents=num_agents, episode__num_steps=num_steps,
+                      fleet__altitude_step_m=5.0 if num_agents <= 14 else 4.0)
     policy_path = POLICY_DIR / f"{scheme}.pt"
     policy = load_policy(policy_path, cfg) if num_agents == 4 and policy_path.exists() else None
     with tempfile.TemporaryDirectory() as tmp:
