@@ -38,6 +38,8 @@ _MAX_TICKS_PER_WAKE = 50
 LOCKSTEP_ANNOUNCE_S = 0.5
 
 
+#: The most sim time one ACR_SIM_CONTROL request may advance the world by.
+MAX_LOCKSTEP_ADVANCE_US = 3600 * 1_000_000
 #: Frames an agent sends to other agents over the telemetry radio mesh, relayed by target_system.
 MESH_MESSAGES = frozenset({"ACR_LEADER_EMBEDDING", "ACR_AGENT_STATE"})
 
@@ -420,7 +422,10 @@ class World:
     def _sim_control(self, link: Link, msg) -> None:
         if self.lockstep:
             target = msg.advance_to_us or self.now_us + msg.advance_by_us
-            self._advance_to(max(int(target), self.now_us))
+            # One request moves the world at most an hour: a hostile or corrupt frame asking for
+            # years would otherwise hold the event loop; a client that wants more asks again.
+            target = min(int(target), self.now_us + MAX_LOCKSTEP_ADVANCE_US)
+            self._advance_to(max(target, self.now_us))
         else:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
 

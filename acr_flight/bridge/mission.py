@@ -233,6 +233,11 @@ class Mission:
         tol_m = altitude_tolerance_m(self.cfg)
         self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < tol_m
                                for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
+        # PX4 leaves its TAKEOFF mode for LOITER by itself once up: fly in the mode it settles in.
+        try:
+            self._wait(lambda: all(l.mode_name() != "TAKEOFF" for l in self.agents), "take-off mode to end", 10.0)
+        except LinkError as e:
+            self.event(str(e))
         for i, link in enumerate(self.agents):
             self.failsafes.fly_in(i, link.mode_name())
         self.event("all agents at survey altitude")

@@ -128,3 +128,15 @@ def test_cli_errors_and_clean_stop(base_port_for):
     again = World(base_port=base)  # every socket was closed
     again.close()
     assert mav.MAV_AUTOPILOT_PX4 == 12
+
+
+def test_one_lockstep_request_advances_at_most_an_hour(make_world):
+    """A corrupt or hostile ACR_SIM_CONTROL asking for years must not hold the world."""
+    w = make_world("px4")
+    g = make_world.gcs(w, 0)
+    t = time.perf_counter()
+    g.conn.mav.acr_sim_control_send(2**63, 0, 0)
+    g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=30)
+    assert w.now_us <= 3600 * 1_000_000 + 2_000_000
+    assert time.perf_counter() - t < 30
+    assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mav.MAV_RESULT_ACCEPTED
