@@ -250,22 +250,22 @@ class VehicleLink:
         every link drained and, in lockstep, lets the clock tick).
         """
         p = list(params) + [0.0] * (7 - len(params))
-        for attempt in range(retries + 1):
-            self.acks.pop(cmd, None)
-            self.conn.mav.command_long_send(self.target, 1, cmd, attempt, *p)
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                (pump or self.poll)()
-                if cmd in self.acks:
-                    return self.acks.pop(cmd)
-                time.sleep(0.001)
-        raise LinkError(f"{self.url}: no COMMAND_ACK for command {cmd} after {retries + 1} tries")
+        return self._until_acked(
+            cmd, lambda attempt: self.conn.mav.command_long_send(self.target, 1, cmd, attempt, *p),
+            timeout_s, retries, pump)
 
     def command_int(self, cmd: int, frame: int, params: tuple[float, float, float, float],
                     x: int, y: int, z: float, timeout_s: float = 1.5, retries: int = 3, pump=None) -> int:
-        for _ in range(retries + 1):
+        """COMMAND_INT (positions as degE7 integers, with a frame), retried like ``command``."""
+        return self._until_acked(
+            cmd, lambda _: self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z),
+            timeout_s, retries, pump)
+
+    def _until_acked(self, cmd: int, send, timeout_s: float, retries: int, pump) -> int:
+        """Send (``send(attempt)``) and wait for the COMMAND_ACK, a bounded number of times."""
+        for attempt in range(retries + 1):
             self.acks.pop(cmd, None)
-            self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z)
+            send(attempt)
             deadline = time.monotonic() + timeout_s
             while time.monotonic() < deadline:
                 (pump or self.poll)()
