@@ -305,7 +305,9 @@ def _plot_behaviour(results, cfg, path):
     baselines blue) with their coverage circles, non-agent UAVs (triangles), failed UAVs (red x)."""
     rows = [n for n in results if n not in BASELINES] + ["greedy", "oracle"]
     w, h = cfg.map.width_m, cfg.map.height_m
-    na_r = cfg.camera.base_radius_m * np.sqrt(cfg.camera.resolutions_p[0] / cfg.fleet.non_agent_resolution_p)
+    from acr_flight.mdp import MdpParams
+
+    na_r = MdpParams.from_config(cfg).non_agent_radius_m
     fig, axes = plt.subplots(len(rows), len(SNAPSHOT_TIMES), figsize=(2 * len(SNAPSHOT_TIMES), 2.1 * len(rows)),
                              squeeze=False)
     for i, name in enumerate(rows):
