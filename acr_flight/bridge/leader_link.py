@@ -97,6 +97,12 @@ def collect(links, reassemblers, wanted: dict[int, set], step: int, kind: int, d
 # ---------------------------------------------------------------- one decision step of the scheme
 
 
+def next_leader(alive: np.ndarray) -> int:
+    """The leader after the last one is lost: the lowest-index live agent, a rule every onboard
+    agent computes alike from what it hears, with no election traffic."""
+    return int(np.flatnonzero(alive)[0])
+
+
 def member_send(policy, link, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
     """A member's part before the leader decides: send its embedding h1 to the leader."""
     stats.sent += send_vector(link.conn, policy.message(obs), step=step, sender=me, kind=TO_LEADER,

@@ -50,10 +50,11 @@ def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: M
 
 
 def command_action(p: mdp.MdpParams, cfg: MissionConfig, link: VehicleLink, index: int, xy: np.ndarray,
-                   res_idx: int, action: int, pump) -> np.ndarray:
+                   res_idx: int, action: int, pump) -> tuple[np.ndarray, int, float]:
     """Fly one agent's action: a reposition alpha or beta away (clipped to the map, at the agent's
-    own survey altitude) or a camera resolution command. Returns the agent's new waypoint."""
-    target, new_res, _ = mdp.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
+    own survey altitude) or a camera resolution command. Returns the agent's new waypoint, its
+    resolution index and the distance the MDP says it flies (``mdp.apply_actions``)."""
+    target, new_res, flown = mdp.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
                                            np.array([[action]]))
     if action >= 8:
         if new_res[0, 0] != res_idx:
@@ -62,7 +63,7 @@ def command_action(p: mdp.MdpParams, cfg: MissionConfig, link: VehicleLink, inde
     else:
         link.goto(*target[0, 0], cfg.survey_altitude_of(index),
                   speed_mps=MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps, pump=pump)
-    return target[0, 0]
+    return target[0, 0], int(new_res[0, 0]), float(flown[0, 0])
 
 
 class Clock:
@@ -320,7 +321,7 @@ class Mission:
         for i, link in enumerate(self.agents):
             if snap["agent_alive"][0, i]:
                 try:
-                    targets[i] = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
+                    targets[i], _, _ = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
                                                 int(snap["res_idx"][0, i]), int(actions[i]), self.pump)
                 except LinkError as e:  # retries are bounded: the mission goes on without this command
                     self.event(f"step {self.result.steps + 1}: uav_{i} command dropped ({e})")
@@ -348,7 +349,7 @@ class Mission:
                 self.event(f"step {t}: no agent left")
                 break
             if leader is not None and not alive[leader]:
-                old, leader = leader, int(self.rng.choice(np.flatnonzero(alive)))
+                old, leader = leader, leader_link.next_leader(alive)
                 self.event(f"step {t}: leader uav_{old} out, uav_{leader} takes over as leader")
             obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
                               e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)

@@ -165,7 +165,7 @@ class OnboardAgent:
         snap = self._fleet_picture(t)
         alive = snap["agent_alive"][0]
         if self.leader is not None and not alive[self.leader] and alive.any():
-            old, self.leader = self.leader, int(np.flatnonzero(alive)[0])
+            old, self.leader = self.leader, leader_link.next_leader(alive)
             self.events.append(f"step {t}: leader uav_{old} out, uav_{self.leader} takes over as leader")
         holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
                                               snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
@@ -185,10 +185,8 @@ class OnboardAgent:
                           e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
         action = self._act(t, obs[0, self.index], alive)
         start_xy = snap["agent_xy"][0, self.index]
-        self.waypoint = command_action(p, self.cfg, self.link, self.index, start_xy,
-                                       int(snap["res_idx"][0, self.index]), action, self.pump)
-        flown = np.linalg.norm(self.waypoint - start_xy)
-        new_res = np.clip(snap["res_idx"][0, self.index] + p.res_delta[action], 0, p.num_resolutions - 1)
+        self.waypoint, new_res, flown = command_action(p, self.cfg, self.link, self.index, start_xy,
+                                                       int(snap["res_idx"][0, self.index]), action, self.pump)
         eb, ec = mdp.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
         self.e_b, self.e_c = float(eb[0]), float(ec[0])
         self._write({**record, "action": int(action)})
