@@ -50,8 +50,9 @@ class VectorEnv:
     ``reset()`` returns observations (B, M, D); ``step(actions)`` takes integer
     actions (B, M) and returns ``(obs, rewards (B, M), done (B,), info)``. An
     environment that finishes is reset in the same call: its returned
-    observation starts the next episode and ``info["final_obs"]`` holds the
-    last one. The same seed gives the same trajectories.
+    observation starts the next episode and ``info["final_obs"]`` (done.sum(), M, D)
+    holds the last ones of the finished environments, in index order. The same seed gives
+    the same trajectories.
     """
 
     def __init__(self, config: MissionConfig | str | None = None, num_envs: int = 1, seed: int = 0,
@@ -115,7 +116,7 @@ class VectorEnv:
 
     def observe(self, s: State | None = None, geometry: mdp.UserGeometry | None = None) -> np.ndarray:
         s = self.state if s is None else s
-        return mdp.observe(self.params, s.agent_xy, s.res_idx, s.agent_alive, s.battery_wh, s.e_b, s.e_c,
+        return mdp.observe(self.params, s.t, s.agent_xy, s.res_idx, s.agent_alive, s.battery_wh, s.e_b, s.e_c,
                            s.non_agent_xy, s.non_agent_alive, s.user_xy, s.holder, geometry)
 
     def _non_agent_d2(self, s: State) -> np.ndarray:
@@ -189,7 +190,7 @@ class VectorEnv:
             "done": done,
         }
         if self.autoreset and done.any():
-            info["final_obs"] = obs.copy()
+            info["final_obs"] = obs[done]
             fresh = self._initial_state(int(done.sum()))
             for f in fields(State):
                 getattr(s, f.name)[done] = getattr(fresh, f.name)

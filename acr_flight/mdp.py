@@ -13,13 +13,14 @@ U = M + K UAVs (agents first), N users, I resolutions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from acr_flight.config import MissionConfig
 
 #: Bump when the observation's content or order changes; policy files record it.
-OBS_LAYOUT_VERSION = 1
+OBS_LAYOUT_VERSION = 2
 
 NUM_ACTIONS = 10
 #: Action ids in the paper's order (design.md section 2).
@@ -298,9 +299,35 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
 # ---------------------------------------------------------------- overlap (eq. 11)
 
 
-def _count(flags: np.ndarray, axis: int) -> np.ndarray:
-    """How many of ``flags`` are set along ``axis``, as uint8 (a bool sum casts to int64 and is ~10x slower)."""
-    return flags.view(np.uint8).sum(axis, dtype=np.uint8)
+@lru_cache(maxsize=None)
+def _sorting_network(n: int) -> tuple[tuple[int, int], ...]:
+    """Batcher's odd-even merge sort: compare-exchange pairs (i, j), i < j, that sort any n values."""
+    pairs, p = [], 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return tuple(pairs)
+
+
+def _sort_leading(x: np.ndarray) -> np.ndarray:
+    """Sort ``x`` along its first (short) axis, in place, by a sorting network.
+
+    Each compare-exchange is a min and a max over two whole contiguous slices, which
+    for the ~10 values per lane here runs several times faster than ``np.sort``'s
+    per-lane calls.
+    """
+    lo = np.empty_like(x[0])
+    for i, j in _sorting_network(len(x)):
+        np.minimum(x[i], x[j], out=lo)
+        np.maximum(x[i], x[j], out=x[j])
+        x[i] = lo
+    return x
 
 
 def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray, np.ndarray]:
@@ -309,12 +336,28 @@ def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray
     The sorted end points cut the line into pieces; each piece's count is a direct
     test of its midpoint against every interval, so no labels travel with the sort.
     """
-    s = np.ascontiguousarray(np.sort(np.concatenate([lo, hi]).T, -1).T)  # (2M, B)
+    s = _sort_leading(np.concatenate([lo, hi]))  # (2M, B)
     e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
     mid = 0.5 * (s + e)
-    n = _count((mid[:, None] > lo[None]) & (mid[:, None] < hi[None]), 1)
+    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).view(np.uint8).sum(1, dtype=np.uint8)
     seg = e - s
     return (seg * (n >= 1)).sum(0), (seg * (n >= 2)).sum(0)
+
+
+def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, length) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths of the map edge {across = at, 0 <= along <= length} inside >= 1 and >= 2 circles (M, B).
+
+    Each circle cuts the edge in one chord. Where at most one circle reaches the edge the
+    chord is the answer; only worlds where two or more do need the sorted pieces.
+    """
+    half = np.sqrt(np.maximum(r * r - (at - across) ** 2, 0))
+    lo, hi = np.clip(along - half, 0, length), np.clip(along + half, 0, length)
+    chord = hi - lo
+    ge1, ge2 = chord.sum(0), np.zeros_like(chord[0])
+    many = np.flatnonzero((chord > 0).view(np.uint8).sum(0, dtype=np.uint8) >= 2)
+    if many.size:
+        ge1[many], ge2[many] = _covered_lengths(lo[:, many], hi[:, many], length)
+    return ge1, ge2
 
 
 def overlap_fraction(
@@ -327,9 +370,9 @@ def overlap_fraction(
     made of the arcs of circle m lying inside exactly k-1 other circles, and of
     the map's edges where the count reaches k (with the origin at a map corner
     only the top and right edges contribute). Each circle is cut at its crossings
-    with the others and with the nearer map lines; a piece's count is a direct
-    test of its midpoint against every other circle. Arrays are laid out batch
-    last, so every operation runs over B contiguous values. Worlds where no two
+    with the others and with the nearer map lines, and each piece's count of other
+    circles is a running sum over the sorted cuts. Arrays are laid out batch last,
+    so every operation runs over B contiguous values. Worlds where no two
     live circles overlap have nothing covered twice, so omega = 0 there without
     the arcs. Returns (B,) float32; 0 where no live agent covers anything.
     """
@@ -350,56 +393,79 @@ def overlap_fraction(
 
 
 def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """omega of ``overlap_fraction`` by Green's theorem, for circles (M, B) float32, batch last."""
+    """omega of ``overlap_fraction`` by Green's theorem, for circles (M, B) float32, batch last.
+
+    Circle m's boundary is cut by the arcs where it lies inside another circle (weight 1)
+    and beyond a map line (weight 4), each an angle centre +- a half-width. Every arc adds
+    its weight at its start and removes it at its end, so after sorting the cut points a
+    running sum gives each piece's count, starting from the arcs that run through angle 0.
+    Pieces with count 0 bound {covered by >= 1}, count 1 {covered by >= 2}; any piece
+    beyond the map counts >= 4. Per-pair arrays are (M-1, M, B), cut points (P, M, B).
+    """
     f = np.float32
     m = cx.shape[0]
-    two_pi = f(2 * np.pi)
-    idx = _others_index(m)  # (M, M-1)
-    rm, xm, ym = r[:, None], cx[:, None], cy[:, None]
-    dx, dy, ro = cx[idx] - xm, cy[idx] - ym, r[idx]  # (M, M-1, B) from m to each other m'
+    two_pi, pi = f(2 * np.pi), f(np.pi)
+    idx = _others_index(m).T  # (M-1, M)
+    dx, dy, ro = cx[idx] - cx, cy[idx] - cy, r[idx]  # from circle m to its j-th other circle
     d2 = dx * dx + dy * dy
     d = np.sqrt(d2)
-    live = (rm > 0) & (ro > 0)
-    crosses = (d > np.abs(rm - ro)) & (d < rm + ro) & live
+    live = (r > 0) & (ro > 0)
+    # Circles within 1 cm of touching (outside or inside) are taken to touch exactly: the
+    # area this moves is negligible, and no arc comes within rounding of the whole circle,
+    # where its two ends could meet and turn it into an empty arc.
+    eps = f(0.01)
+    crosses = live & (d > np.abs(r - ro) + eps) & (d < r + ro - eps)
+    coincident = d + np.abs(r - ro) <= eps  # each inside the other: the lower index covers
+    lower = (idx < np.arange(m))[..., None]
+    contained = live & ~crosses & np.where(coincident, lower, d <= ro - r + eps)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # The point of circle m at direction u lies inside m' iff u . (c' - c) > thr.
-        thr = (d2 + rm * rm - ro * ro) / (2 * rm)
-        gamma = np.where(crosses, np.arccos(np.clip(thr / d, -1, 1)), f(0))  # half-width of that arc
-    phi = np.arctan2(dy, dx)
-    coincident = (d2 == 0) & (rm == ro)
-    lower = (idx < np.arange(m)[:, None])[..., None]  # m' < m covers m when coincident
-    contained = live & np.where(coincident, lower, d <= ro - rm)
-    thr = np.where(crosses, thr, np.where(contained, f(-np.inf), f(np.inf))).astype(f)
-    # Crossings with the nearer vertical and horizontal map lines (R < half the map, so a
-    # circle meets at most one of each pair) split arcs into inside and outside pieces.
-    near_x = np.where(cx < w / 2, f(0), w)
-    near_y = np.where(cy < h / 2, f(0), h)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ax = np.arccos(np.clip(np.nan_to_num((near_x - cx) / r), -1, 1))[:, None]
-        ay = np.arcsin(np.clip(np.nan_to_num((near_y - cy) / r), -1, 1))[:, None]
-    br = np.concatenate([phi - gamma, phi + gamma, ax, -ax, ay, np.pi - ay], 1)  # (M, P, B)
-    br += two_pi * (br < 0)
-    br -= two_pi * (br >= two_pi)
-    t0 = np.ascontiguousarray(np.sort(br.transpose(0, 2, 1), -1).transpose(0, 2, 1))
-    t1 = np.concatenate([t0[:, 1:], t0[:, :1] + two_pi], 1)  # the last piece wraps to the first
-    tm = 0.5 * (t0 + t1)
-    ct, st = np.cos(tm), np.sin(tm)
-    count = _count((ct[:, :, None] * dx[:, None] + st[:, :, None] * dy[:, None]) > thr[:, None], 2)
-    mx, my = xm + rm * ct, ym + rm * st
-    in_map = (mx > 0) & (mx < w) & (my > 0) & (my < h)
+        # Circle m's points at phi +- gamma lie on the other circle (law of cosines).
+        cos_gamma = np.clip((d2 + r * r - ro * ro) / (2 * r * d), -1, 1)
+    gamma = np.where(crosses, np.arccos(np.where(crosses, cos_gamma, 0)), f(0))
+    phi = np.where(crosses, np.arctan2(dy, dx), f(0))
+    # Beyond the nearer vertical and horizontal map lines (R < half the map, so a circle
+    # meets at most one of each pair): arcs round 0 or pi, and pi/2 or 3 pi/2.
+    east, north = cx >= w / 2, cy >= h / 2
+    to_line = np.stack([np.where(east, w - cx, cx), np.where(north, h - cy, cy)])  # (2, M, B)
+    ratio = np.divide(to_line, r, out=np.ones_like(to_line), where=r > 0)
+    beta = np.arccos(np.clip(ratio, 0, 1))
+    toward = np.stack([np.where(east, f(0), pi), np.where(north, pi / 2, 3 * pi / 2)])
+    centre, half = np.concatenate([phi, toward]), np.concatenate([gamma, beta])  # (A, M, B) arcs
+    weight = np.array([1] * (m - 1) + [4, 4], np.int8)
+    t = np.concatenate([centre - half, centre + half])  # starts, then ends
+    t += two_pi * (t < 0)  # into [0, 2 pi), with -0.0 made +0.0
+    t -= two_pi * (t >= two_pi)
+    a = len(centre)
+    through_0 = t[:a] > t[a:]  # the arc runs from its start over 2 pi = 0 to its end
+    count0 = (through_0.view(np.uint8) * weight.astype(np.uint8)[:, None, None]).sum(0, dtype=np.uint8)
+    count0 += contained.view(np.uint8).sum(0, dtype=np.uint8)
+    # Sort the cut points with their slot in the low bits (a non-negative float's bits sort
+    # as integers do), so each sorted point still knows its weight.
+    slot_bits = (2 * a - 1).bit_length()
+    key = t.view(np.int32).astype(np.int64)
+    key <<= slot_bits
+    key |= np.arange(2 * a)[:, None, None]
+    _sort_leading(key)
+    step = np.concatenate([weight, -weight])[key & ((1 << slot_bits) - 1)]
+    count = np.cumsum(step, axis=0, dtype=np.int8)
+    count += count0.astype(np.int8)
+    t0 = (key >> slot_bits).astype(np.int32).view(f)
+    dt = np.empty_like(t0)  # piece lengths; the last piece wraps round to the first point
+    np.subtract(t0[1:], t0[:-1], out=dt[:-1])
+    np.subtract(t0[0] + two_pi, t0[-1], out=dt[-1])
     s0, c0 = np.sin(t0), np.cos(t0)
-    ds = np.concatenate([s0[:, 1:], s0[:, :1]], 1) - s0
-    dc = np.concatenate([c0[:, 1:], c0[:, :1]], 1) - c0
-    arc = (0.5 * rm) * (xm * ds - ym * dc + rm * (t1 - t0))
-    arc *= in_map
-
-    # The top (y = h) and right (x = w) edges: chords of each circle, counted the same way.
-    def edge(along, across, at, length):
-        half = np.sqrt(np.maximum(r * r - (at - across) ** 2, 0))
-        return _covered_lengths(np.clip(along - half, 0, length), np.clip(along + half, 0, length), length)
-
-    top = edge(cx, cy, h, w)
-    right = edge(cy, cx, w, h)
+    ds, dc = np.empty_like(s0), np.empty_like(c0)
+    np.subtract(s0[1:], s0[:-1], out=ds[:-1])
+    np.subtract(s0[0], s0[-1], out=ds[-1])
+    np.subtract(c0[1:], c0[:-1], out=dc[:-1])
+    np.subtract(c0[0], c0[-1], out=dc[-1])
+    arc = cx * ds
+    arc -= cy * dc
+    arc += r * dt
+    arc *= 0.5 * r
+    # The top (y = h) and right (x = w) edges, where each circle cuts one chord.
+    top = _edge_lengths(cx, cy, r, h, w)
+    right = _edge_lengths(cy, cx, r, w, h)
     area_ge = [(arc * (count == k - 1)).sum((0, 1)) + 0.5 * h * top[k - 1] + 0.5 * w * right[k - 1] for k in (1, 2)]
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
@@ -497,19 +563,33 @@ def score_step(
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
     """The observation's blocks in order, with their widths. The one description of the layout.
 
-    All features lie in [-1, 1]: positions / map size, distances / map diagonal,
-    energies / their per-step maximum, battery / capacity, radius / R(q_0).
+    Per-entity features are stored feature-major (all users' dx, then all their dy, ...):
+    the same values as entity-major, but each block is one contiguous run per agent, which
+    is what lets ``observe`` write it in one pass. All features lie in [-1, 1]: positions /
+    map size, distances / map diagonal, energies / their per-step maximum, battery /
+    capacity, radius / R(q_0), steps taken / T.
     """
     m, n, k, i = p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions
+    j = m - 1
     return [
         ("own_position", 2),  # p(b_m) / map size
         ("own_energy", 3),  # e^b, e^c of the last step, battery fraction
         ("own_radius", 1),  # R^C_m / R(q_0)
         ("own_resolution_onehot", i),  # q(b_m)
-        ("agents", 4 * (m - 1)),  # per other agent: dx, dy, distance, alive
-        ("users", 5 * n),  # per user: dx, dy, distance, held by me (c_mn), held by another UAV
-        ("non_agents", 4 * k),  # per non-agent UAV: dx, dy, distance, alive
+        ("elapsed", 1),  # t / T: with the battery, what the rest of the episode can afford
+        ("own_index_onehot", m),  # which UAV this is: lets shared parameters split the map
+        ("agents_dx", j), ("agents_dy", j), ("agents_distance", j), ("agents_alive", j),  # the other agents
+        ("users_dx", n), ("users_dy", n), ("users_distance", n),
+        ("users_held_by_me", n),  # c_mn
+        ("users_held_by_other", n),  # held by another UAV (agent or non-agent)
+        ("non_agents_dx", k), ("non_agents_dy", k), ("non_agents_distance", k), ("non_agents_alive", k),
     ]
+
+
+def obs_slices(p: MdpParams) -> dict[str, slice]:
+    """Where each block of ``obs_layout`` lies in the observation vector."""
+    ends = np.cumsum([w for _, w in obs_layout(p)])
+    return {name: slice(int(e - w), int(e)) for (name, w), e in zip(obs_layout(p), ends)}
 
 
 def obs_dim(p: MdpParams) -> int:
@@ -523,6 +603,7 @@ def _others_index(m: int) -> np.ndarray:
 
 def observe(
     p: MdpParams,
+    t: np.ndarray,
     agent_xy: np.ndarray,
     res_idx: np.ndarray,
     agent_alive: np.ndarray,
@@ -537,75 +618,63 @@ def observe(
 ) -> np.ndarray:
     """Build every agent's observation (B, M, D), float32, in the layout of ``obs_layout``.
 
-    Dead or failed entities are masked: their relative terms are zero and their
-    alive bit is 0; a dead agent's whole observation is zero. ``geometry`` may pass
-    ``user_geometry`` of this state. Blocks are written in place (``out=``), so the
-    only large array made is the observation itself.
+    ``t`` (B,) is the number of steps taken so far (0 at the episode's start). Dead or
+    failed entities are masked: their relative terms are zero and their alive bit is 0;
+    a dead agent's whole observation is zero. ``geometry`` may pass ``user_geometry`` of
+    this state. Every block is written once, straight into the observation (``out=``).
     """
     bsz, m = agent_alive.shape
-    k, n = non_agent_xy.shape[1], user_xy.shape[1]
+    k = non_agent_xy.shape[1]
     f = np.float32
-    w, h = f(p.width_m), f(p.height_m)
+    inv_w, inv_h = f(1.0 / p.width_m), f(1.0 / p.height_m)
     inv_diag = f(1.0 / np.hypot(p.width_m, p.height_m))
     obs = np.empty((bsz, m, obs_dim(p)), dtype=f)
-    off = dict(zip([name for name, _ in obs_layout(p)], np.cumsum([0] + [wd for _, wd in obs_layout(p)])))
+    at = obs_slices(p)
     ax, ay = agent_xy[..., 0].astype(f), agent_xy[..., 1].astype(f)
 
-    def relative(view, dx, dy, d2, mask, tmp):
-        """dx / w, dy / h, distance / diagonal into ``view`` (..., >= 3), zeroed where ``mask`` is False.
+    # The short blocks are assembled feature by feature as (F, B, M) stacks, whose rows are
+    # contiguous, and each is copied in with one transposing copy: writing runs of a few
+    # floats per agent straight into the observation is several times slower.
+    own = np.empty((at["own_index_onehot"].stop, bsz, m), f)
+    o = at["own_energy"].start
+    np.multiply(ax, inv_w, out=own[0])
+    np.multiply(ay, inv_h, out=own[1])
+    np.divide(e_b, p.max_step_energy_wh, out=own[o])
+    np.divide(e_c, p.max_camera_energy_wh, out=own[o + 1])
+    np.divide(battery_wh, p.battery_wh, out=own[o + 2])
+    own[at["own_radius"].start] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
+    own[at["own_resolution_onehot"]] = res_idx == np.arange(p.num_resolutions)[:, None, None]
+    own[at["elapsed"].start] = (np.asarray(t, dtype=f) / f(p.num_steps))[:, None]
+    own[at["own_index_onehot"]] = np.eye(m, dtype=f)[:, None, :]
+    obs[..., : len(own)] = own.transpose(1, 2, 0)
 
-        Each feature is computed contiguously in ``tmp`` and then copied once into its
-        strided column: a ufunc writing strided output directly is several times slower.
-        """
-        for col, (num, den) in enumerate(((dx, w), (dy, h))):
-            np.divide(num, den, out=tmp)
-            if mask is not None:
-                tmp *= mask
-            view[..., col] = tmp
-        np.sqrt(d2, out=tmp)
-        tmp *= inv_diag
-        if mask is not None:
-            tmp *= mask
-        view[..., 2] = tmp
+    def entities(name, dx, dy, alive):
+        """Other agents or non-agents, (J, B, M) each: dx / w, dy / h, distance / diagonal and
+        the alive bit, the relative terms zeroed where ``alive`` is False."""
+        block = np.empty((4,) + dx.shape, f)
+        live = block[3]
+        live[...] = alive
+        np.multiply(dx, live * inv_w, out=block[0])
+        np.multiply(dy, live * inv_h, out=block[1])
+        np.multiply(np.sqrt(dx * dx + dy * dy), live * inv_diag, out=block[2])
+        obs[..., at[name + "_dx"].start: at[name + "_alive"].stop] = block.reshape(-1, bsz, m).transpose(1, 2, 0)
 
-    def entities(dx, dy, alive):
-        """Other agents or non-agents (B, M, J): dx, dy, distance, alive as a contiguous (B, M, J, 4).
-
-        Built apart and copied in as whole rows, because a column of an obs block has an
-        inner run of only J and so runs numpy's slow short-loop path.
-        """
-        block = np.empty(dx.shape + (4,), f)
-        block[..., 3] = alive
-        relative(block, dx, dy, dx * dx + dy * dy, block[..., 3], np.empty_like(dx))
-        return block
-
-    np.divide(ax, w, out=obs[..., 0])
-    np.divide(ay, h, out=obs[..., 1])
-    o = off["own_energy"]
-    obs[..., o] = e_b / p.max_step_energy_wh
-    obs[..., o + 1] = e_c / p.max_camera_energy_wh
-    obs[..., o + 2] = battery_wh / p.battery_wh
-    obs[..., off["own_radius"]] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
-    o = off["own_resolution_onehot"]
-    obs[..., o: o + p.num_resolutions] = (res_idx[..., None] == np.arange(p.num_resolutions)).astype(f)
     if m > 1:
-        idx = _others_index(m)
-        dx, dy = ax[:, idx] - ax[..., None], ay[:, idx] - ay[..., None]
-        block = off["agents"]
-        obs[:, :, block: block + 4 * (m - 1)] = entities(dx, dy, agent_alive[:, idx]).reshape(bsz, m, -1)
+        others = _others_index(m).T  # (M-1, M)
+        dx, dy = ax[:, others].transpose(1, 0, 2) - ax, ay[:, others].transpose(1, 0, 2) - ay
+        entities("agents", dx, dy, agent_alive[:, others].transpose(1, 0, 2))
     if geometry is None:
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
-    view = obs[:, :, off["users"]: off["users"] + 5 * n].reshape(bsz, m, n, 5)
-    tmp = np.empty_like(geometry.d2)
-    relative(view, geometry.dx, geometry.dy, geometry.d2, None, tmp)
-    np.copyto(tmp, holder[:, None, :] == np.arange(m)[:, None])
-    view[..., 3] = tmp
-    np.subtract(holder[:, None, :] >= 0, tmp, out=tmp)
-    view[..., 4] = tmp
+    g = geometry
+    np.multiply(g.dx, inv_w, out=obs[..., at["users_dx"]])
+    np.multiply(g.dy, inv_h, out=obs[..., at["users_dy"]])
+    np.multiply(np.sqrt(g.d2), inv_diag, out=obs[..., at["users_distance"]])
+    mine = holder[:, None, :] == np.arange(m)[:, None]
+    obs[..., at["users_held_by_me"]] = mine
+    np.subtract(holder[:, None, :] >= 0, mine, out=obs[..., at["users_held_by_other"]], dtype=f)
     if k:
-        dx = non_agent_xy[:, None, :, 0].astype(f) - ax[..., None]
-        dy = non_agent_xy[:, None, :, 1].astype(f) - ay[..., None]
-        block = off["non_agents"]
-        obs[:, :, block: block + 4 * k] = entities(dx, dy, non_agent_alive[:, None, :]).reshape(bsz, m, -1)
+        dx = non_agent_xy[..., 0].T.astype(f)[:, :, None] - ax
+        dy = non_agent_xy[..., 1].T.astype(f)[:, :, None] - ay
+        entities("non_agents", dx, dy, non_agent_alive.T[:, :, None])
     obs[~agent_alive] = 0.0
     return obs

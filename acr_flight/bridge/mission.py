@@ -351,7 +351,8 @@ class Mission:
             if leader is not None and not alive[leader]:
                 old, leader = leader, leader_link.next_leader(alive)
                 self.event(f"step {t}: leader uav_{old} out, uav_{leader} takes over as leader")
-            obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
+            obs = mdp.observe(p, np.array([t - 1]), snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
+                              snap["battery_wh"],
                               e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
             actions = self.choose_actions(t, obs[0], alive, leader)
             targets = self.send_actions(actions, snap)

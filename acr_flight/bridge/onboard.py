@@ -181,7 +181,8 @@ class OnboardAgent:
             return
         e_b, e_c = np.zeros((1, m)), np.zeros((1, m))  # only an agent's own energy terms are observed
         e_b[0, self.index], e_c[0, self.index] = self.e_b, self.e_c
-        obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
+        obs = mdp.observe(p, np.array([t - 1]), snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
+                          snap["battery_wh"],
                           e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
         action = self._act(t, obs[0, self.index], alive)
         start_xy = snap["agent_xy"][0, self.index]

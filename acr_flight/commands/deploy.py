@@ -247,7 +247,8 @@ class Deployment:
         holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
                                               snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
         zero = np.zeros((1, p.num_agents))
-        obs = mdp.observe(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"], zero, zero,
+        obs = mdp.observe(p, np.zeros(1), snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
+                          zero, zero,
                           snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
         leader = np.array([int(m.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0])  # (B,) index
         actions = self.policy.act(obs.astype(np.float32), snap["agent_alive"], leader)[0]

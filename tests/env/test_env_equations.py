@@ -100,7 +100,7 @@ def test_rewards_eqs_9_10_12_13():
 
 def test_observation_layout_and_masking():
     m, k, n = P.num_agents, P.num_non_agents, P.num_users
-    assert mdp.obs_dim(P) == 2 + 3 + 1 + 3 + 4 * (m - 1) + 5 * n + 4 * k
+    assert mdp.obs_dim(P) == 2 + 3 + 1 + 3 + 1 + m + 4 * (m - 1) + 5 * n + 4 * k
     rng = np.random.default_rng(0)
     agent_xy = rng.random((1, m, 2)) * 2400
     users, na = mdp.sample_layout(P, rng, 1)
@@ -108,19 +108,27 @@ def test_observation_layout_and_masking():
     na_alive = np.array([[True, False, True]])
     holder = np.full((1, n), -1)
     holder[0, :3] = [0, 2, 5]
-    obs = mdp.observe(P, agent_xy, np.array([[0, 1, 2, 0]]), alive, np.full((1, m), 50.0),
+    obs = mdp.observe(P, np.array([10]), agent_xy, np.array([[0, 1, 2, 0]]), alive, np.full((1, m), 50.0),
                       np.full((1, m), 1.0), np.full((1, m), 0.05), na, na_alive, users, holder)
     assert obs.shape == (1, m, mdp.obs_dim(P)) and obs.dtype == np.float32
     assert np.all(np.abs(obs) <= 1.0)
     assert not obs[0, 1].any()  # a dead agent observes nothing
-    off = dict(zip([b for b, _ in mdp.obs_layout(P)], np.cumsum([0] + [w for _, w in mdp.obs_layout(P)])))
-    a0 = obs[0, 0]
+    at = mdp.obs_slices(P)
+    a0, a3 = obs[0, 0], obs[0, 3]
     assert a0[:2] == pytest.approx(agent_xy[0, 0] / 2400)
-    assert a0[off["own_energy"] + 2] == pytest.approx(0.5)
-    others = a0[off["agents"]: off["agents"] + 4 * (m - 1)].reshape(m - 1, 4)
-    assert others[0].tolist() == [0, 0, 0, 0]  # agent 1 is dead: masked
-    assert others[1, :2] == pytest.approx((agent_xy[0, 2] - agent_xy[0, 0]) / 2400, abs=1e-6)
-    u = a0[off["users"]: off["users"] + 5 * n].reshape(n, 5)
-    assert u[0, 3:].tolist() == [1, 0] and u[1, 3:].tolist() == [0, 1] and u[3, 3:].tolist() == [0, 0]
-    h = a0[off["non_agents"]:].reshape(k, 4)
-    assert h[1].tolist() == [0, 0, 0, 0] and h[0, 3] == 1
+    assert a0[at["own_energy"]][2] == pytest.approx(0.5)
+    assert a0[at["elapsed"]] == pytest.approx(10 / 40)
+    assert a0[at["own_index_onehot"]].tolist() == [1, 0, 0, 0] and a3[at["own_index_onehot"]].tolist() == [0, 0, 0, 1]
+    assert a3[at["own_resolution_onehot"]].tolist() == [1, 0, 0]
+    # others of agent 0 are agents 1, 2, 3; agent 1 is dead: masked
+    assert a0[at["agents_alive"]].tolist() == [0, 1, 1]
+    assert a0[at["agents_dx"]][0] == 0 and a0[at["agents_distance"]][0] == 0
+    assert a0[at["agents_dx"]][1] == pytest.approx((agent_xy[0, 2, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
+    assert a0[at["agents_dy"]][1] == pytest.approx((agent_xy[0, 2, 1] - agent_xy[0, 0, 1]) / 2400, abs=1e-6)
+    d = np.hypot(*(users[0, 4] - agent_xy[0, 0]))
+    assert a0[at["users_distance"]][4] == pytest.approx(d / np.hypot(2400, 2400), abs=1e-6)
+    assert a0[at["users_held_by_me"]][:4].tolist() == [1, 0, 0, 0]
+    assert a0[at["users_held_by_other"]][:4].tolist() == [0, 1, 1, 0]
+    assert a0[at["non_agents_alive"]].tolist() == [1, 0, 1]
+    assert a0[at["non_agents_dx"]][1] == 0 and a0[at["non_agents_distance"]][1] == 0
+    assert a0[at["non_agents_dx"]][0] == pytest.approx((na[0, 0, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)

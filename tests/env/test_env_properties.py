@@ -105,3 +105,31 @@ def test_same_seed_same_trajectory():
     a, b, c = run(3), run(3), run(4)
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
     assert not np.array_equal(a[0], c[0])
+
+
+R720, R1080, R2160 = P.coverage_radius_m
+DEGENERATE = {
+    "tangent outside": ([(1200, 1200), (1200 + 2 * R720, 1200)], [R720, R720]),
+    "just apart": ([(1200, 1200), (1200 + 2 * R720 + 0.005, 1200)], [R720, R720]),
+    "just crossing": ([(1200, 1200), (1200 + 2 * R720 - 0.005, 1200)], [R720, R720]),
+    "barely crossing": ([(1200, 1200), (1200 + 2 * R720 - 0.05, 1200)], [R720, R720]),
+    "tangent inside": ([(1200, 1200), (1200 + R720 - R2160, 1200)], [R720, R2160]),
+    "just inside": ([(1200, 1200), (1200 + R720 - R2160 - 0.005, 1200)], [R720, R2160]),
+    "just poking out": ([(1200, 1200), (1200 + R720 - R2160 + 0.005, 1200)], [R720, R2160]),
+    "coincident three": ([(900, 900)] * 3 + [(1300, 1100)], [R1080, R1080, R1080, R720]),
+    "nearly coincident": ([(900, 900), (900.004, 900)], [R1080, R1080]),
+    "on the west and south edges": ([(0, 1200), (1200, 0), (300, 300)], [R720, R1080, R720]),
+    "on the east and north edges": ([(2400, 1200), (1200, 2400), (2100, 2100)], [R720, R2160, R720]),
+    "in the corners": ([(0, 0), (2400, 2400), (0, 2400), (2400, 0), (200, 2300)], [R720, R720, R1080, R2160, R720]),
+    "grazing a map line": ([(R720, 1200), (2400 - R1080 - 1e-6, 1500), (900, 1300)], [R720, R1080, R720]),
+}
+
+
+@pytest.mark.parametrize("case", DEGENERATE)
+def test_omega_degenerate_geometry(case):
+    """Tangencies, coincidences and circles on the map's edges and corners, where arcs shrink to
+    points or cover whole circles: the exact computation must agree with polygons there too."""
+    xy, radius = (np.array(v, dtype=float) for v in DEGENERATE[case])
+    alive = np.ones(len(xy), bool)
+    omega = mdp.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
+    assert omega == pytest.approx(_shapely_omega(xy, radius, alive), abs=2e-3)

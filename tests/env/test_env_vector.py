@@ -20,7 +20,23 @@ def test_shapes_and_autoreset():
     assert "final_obs" in info
     assert np.all(env.state.t == 0)  # reset in the same call
     assert np.allclose(obs[:, :, :2], 0.5)  # new episode: agents back at the map centre
+    assert info["final_obs"].shape == obs.shape  # all three finished together
     assert not np.array_equal(info["final_obs"][:, :, 2:5], obs[:, :, 2:5])
+
+
+def test_final_obs_holds_only_the_finished_worlds():
+    env = VectorEnv(num_envs=3, seed=0, energy__battery_wh=10.0)  # flying empties it in 4 steps, hovering in 5
+    env.reset()
+    fly_in_world_1 = np.array([[8] * 4, [0] * 4, [8] * 4])
+    for _ in range(3):
+        env.step(fly_in_world_1)
+    before = env.state.copy()
+    obs, _, done, info = env.step(fly_in_world_1)
+    assert done.tolist() == [False, True, False]
+    assert info["final_obs"].shape == (1, 4, env.obs_dim)
+    assert not info["final_obs"].any()  # every agent of world 1 is dead: its last observation is all masked
+    assert obs[1, :, :2] == pytest.approx(0.5) and env.state.t[1] == 0  # and world 1 started over
+    assert np.all(env.state.t[[0, 2]] == before.t[[0, 2]] + 1)
 
 
 def test_agents_start_stacked_and_hovering_costs_energy():

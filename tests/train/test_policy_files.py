@@ -19,7 +19,8 @@ def test_roundtrip_is_small_and_acts_like_the_original(tmp_path, paper_config):
     alive, leader = np.ones((3, 4), bool), np.array([0, 1, 2])
     from acr_flight.policy import Policy
 
-    assert (policy.act(obs, alive, leader) == Policy("proposed", nets, 158, 4).act(obs, alive, leader)).all()
+    original = Policy("proposed", nets, mdp.obs_dim(params), 4)
+    assert (policy.act(obs, alive, leader) == original.act(obs, alive, leader)).all()
     # The bridge's one-agent path: leader 0 of env 0 acts on the mean of the others' messages.
     mean = np.mean([policy.message(obs[0, m]) for m in (1, 2, 3)], axis=0)
     assert policy.act_agent(obs[0, 0], mean, leader=True) == policy.act(obs, alive, leader)[0, 0]
@@ -28,13 +29,14 @@ def test_roundtrip_is_small_and_acts_like_the_original(tmp_path, paper_config):
 
 def test_mismatched_layout_names_both(tmp_path, paper_config):
     params = mdp.MdpParams.from_config(load_config(paper_config, fleet__num_agents=3))
+    paper = mdp.MdpParams.from_config(load_config(paper_config))
     path = tmp_path / "three.pt"
     save_policy(path, "comp2", build_nets("comp2", mdp.obs_dim(params)), params)
     with pytest.raises(ConfigError) as e:
         load_policy(path, paper_config)
     msg = str(e.value)
     assert "num_agents=3" in msg and "num_agents=4" in msg
-    assert f"obs_dim={mdp.obs_dim(params)}" in msg and "obs_dim=158" in msg
+    assert f"obs_dim={mdp.obs_dim(params)}" in msg and f"obs_dim={mdp.obs_dim(paper)}" in msg
     assert "obs_layout_version" in msg
 
 

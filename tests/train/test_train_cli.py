@@ -38,7 +38,7 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
             "support_rate"} <= set(rows[0])
     card = json.loads((straight / "policy.json").read_text())
     assert card["scheme"] == "proposed" and card["iterations"] == 300 and card["seed"] == 3
-    assert card["obs_dim"] == 158 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
+    assert card["obs_dim"] == 163 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
     assert len(card["test_protocol"]["support_rate"]) == 40
 
     assert _train(split, "proposed", 150).returncode == 0
