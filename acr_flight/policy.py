@@ -115,17 +115,20 @@ def scheme_forward(nets: nn.ModuleDict, scheme: str, obs: torch.Tensor, alive: t
         h = net.encode(obs)
         return net.head(net.communicate(h, mean_of_others(h, alive) * recv))
     dnn, commnet = nets["dnn"], nets["commnet"]
-    h = dnn.encode(obs)
-    out = dnn.head(dnn.communicate(h))
-    rows = torch.arange(obs.shape[0])
-    is_leader = torch.zeros_like(alive)
-    is_leader[rows, leader] = True
-    senders = alive & ~is_leader
-    s = senders.to(obs.dtype).unsqueeze(-1)
+    b, m = alive.shape
+    rows = torch.arange(b).unsqueeze(1)
+    # Each world's agents in the order leader, then the members; each net runs only on its own rows.
+    order = (leader.unsqueeze(1) + torch.arange(m)) % m  # (B, M) agent index at each position
+    members = order[:, 1:]
+    h = dnn.encode(obs[rows, members])  # the members' embeddings, which they send
+    member_out = dnn.head(dnn.communicate(h))
+    s = alive[rows, members].to(obs.dtype).unsqueeze(-1)
     comm = (h * s).sum(1) / s.sum(1).clamp(min=1.0)  # the leader's mean of the others' embeddings
-    comm = comm * recv[rows, leader]
-    lead_out = commnet.head(commnet.communicate(commnet.encode(obs[rows, leader]), comm))
-    return torch.where(is_leader.unsqueeze(-1), lead_out.unsqueeze(1), out)
+    comm = comm * recv[rows[:, 0], leader]
+    lead_out = commnet.head(commnet.communicate(commnet.encode(obs[rows[:, 0], leader]), comm))
+    out = torch.cat([lead_out.unsqueeze(1), member_out], 1)  # by position
+    back = order.argsort(1).unsqueeze(-1).expand(-1, -1, out.shape[-1])  # position of each agent
+    return out.gather(1, back)
 
 
 def build_nets(scheme: str, obs_dim: int, out_dim: int = mdp.NUM_ACTIONS, hidden: int = HIDDEN) -> nn.ModuleDict:

@@ -140,8 +140,13 @@ class Trainer:
         self.target_critic = build_nets(args.scheme, d)
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critic.load_state_dict(self.critic.state_dict())
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=args.lr)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=args.lr)
+        # Parameter lists are gathered once: walking the modules for them every iteration cost
+        # more than the optimiser itself. The fused Adam (one kernel for all tensors) and the
+        # foreach clipping do the same arithmetic as the per-tensor loops, several times faster.
+        self.params = {k: list(getattr(self, k).parameters())
+                       for k in ("actor", "critic", "target_actor", "target_critic")}
+        self.actor_opt = torch.optim.Adam(self.params["actor"], lr=args.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.params["critic"], lr=args.lr, fused=True)
         self.buffer = ReplayBuffer(args.buffer_size, m, d)
         self.obs = self.env.reset()
         self.alive = np.ones((args.num_envs, m), bool)
@@ -183,7 +188,10 @@ class Trainer:
     def collect(self, eps: float):
         actions = self.select_actions(eps)
         next_obs, reward, done, info = self.env.step(actions)
-        real_next = info["final_obs"] if done.any() else next_obs
+        real_next = next_obs
+        if done.any():
+            real_next = next_obs.copy()
+            real_next[done] = info["final_obs"]
         next_alive = info["alive"]
         self.buffer.add(obs=self.obs, next_obs=real_next, actions=actions, rewards=reward, alive=self.alive,
                         next_alive=next_alive, terminal=(done[:, None] | ~next_alive), leader=self.leader)
@@ -216,7 +224,7 @@ class Trainer:
         critic_loss = (((y - q) ** 2) * mask).sum() / n
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.critic.parameters(), a.max_grad_norm)
+        torch.nn.utils.clip_grad_norm_(self.params["critic"], a.max_grad_norm, foreach=True)
         self.critic_opt.step()
 
         logp = F.log_softmax(scheme_forward(self.actor, a.scheme, b["obs"], b["alive"], b["leader"]), -1)
@@ -225,12 +233,12 @@ class Trainer:
         actor_loss = -(objective * mask).sum() / n
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.actor.parameters(), a.max_grad_norm)
+        torch.nn.utils.clip_grad_norm_(self.params["actor"], a.max_grad_norm, foreach=True)
         self.actor_opt.step()
 
         with torch.no_grad():
-            for net, target in ((self.actor, self.target_actor), (self.critic, self.target_critic)):
-                torch._foreach_lerp_(list(target.parameters()), list(net.parameters()), a.tau)
+            for net in ("actor", "critic"):
+                torch._foreach_lerp_(self.params["target_" + net], self.params[net], a.tau)
         w = self.window
         w["critic"] += critic_loss.detach()
         w["actor"] += actor_loss.detach()
