@@ -126,7 +126,9 @@ def apply_actions(
     np.clip(target[..., 0], 0.0, p.width_m, out=target[..., 0])
     np.clip(target[..., 1], 0.0, p.height_m, out=target[..., 1])
     new_res = np.clip(res_idx + np.where(alive, p.res_delta[actions], 0), 0, p.num_resolutions - 1)
-    flown = np.sqrt(((target - agent_xy) ** 2).sum(-1))
+    step = target - agent_xy
+    step *= step
+    flown = np.sqrt(step[..., 0] + step[..., 1])
     return target, new_res, flown
 
 
@@ -366,10 +368,10 @@ def overlap_fraction(
     """omega = 1 - area(covered by exactly one agent) / area(union), clipped to the map (eq. 11).
 
     Exact, by Green's theorem: the area of {covered by >= k circles} inside the
-    map is 1/2 of the integral of (x dy - y dx) along its boundary, which is
-    made of the arcs of circle m lying inside exactly k-1 other circles, and of
-    the map's edges where the count reaches k (with the origin at a map corner
-    only the top and right edges contribute). Each circle is cut at its crossings
+    map is the integral of x dy along its boundary, which is made of the arcs of
+    circle m lying inside exactly k-1 other circles, and of the map's edges where
+    the count reaches k (with the origin at the south-west corner only the east
+    edge, x = w, contributes). Each circle is cut at its crossings
     with the others and with the nearer map lines, and each piece's count of other
     circles is a running sum over the sorted cuts. Arrays are laid out batch last,
     so every operation runs over B contiguous values. Worlds where no two
@@ -450,23 +452,22 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     count = np.cumsum(step, axis=0, dtype=np.int8)
     count += count0.astype(np.int8)
     t0 = (key >> slot_bits).astype(np.int32).view(f)
-    dt = np.empty_like(t0)  # piece lengths; the last piece wraps round to the first point
-    np.subtract(t0[1:], t0[:-1], out=dt[:-1])
-    np.subtract(t0[0] + two_pi, t0[-1], out=dt[-1])
-    s0, c0 = np.sin(t0), np.cos(t0)
-    ds, dc = np.empty_like(s0), np.empty_like(c0)
-    np.subtract(s0[1:], s0[:-1], out=ds[:-1])
-    np.subtract(s0[0], s0[-1], out=ds[-1])
-    np.subtract(c0[1:], c0[:-1], out=dc[:-1])
-    np.subtract(c0[0], c0[-1], out=dc[-1])
-    arc = cx * ds
-    arc -= cy * dc
-    arc += r * dt
-    arc *= 0.5 * r
-    # The top (y = h) and right (x = w) edges, where each circle cuts one chord.
-    top = _edge_lengths(cx, cy, r, h, w)
+    # Area = integral of x dy round the boundary. On circle m, x = cx + r cos(t) and
+    # dy = r cos(t) dt, so a piece adds r cx d(sin t) + r^2 / 2 d(t + sin t cos t).
+    sin_t = np.sin(t0)
+    g = sin_t * np.cos(t0)
+    g += t0
+    g *= 0.5 * r
+    g += cx * sin_t
+    g *= r
+    arc = np.empty_like(g)  # piece p runs from cut p to cut p + 1; the last wraps round to the first
+    np.subtract(g[1:], g[:-1], out=arc[:-1])
+    np.subtract(g[0], g[-1], out=arc[-1])
+    arc[-1] += np.pi * r * r  # where t has risen by 2 pi
+    # Along the map's edges only x = w adds to the integral (dy = 0 on the top and bottom,
+    # x = 0 on the left), by w times the length of it covered.
     right = _edge_lengths(cy, cx, r, w, h)
-    area_ge = [(arc * (count == k - 1)).sum((0, 1)) + 0.5 * h * top[k - 1] + 0.5 * w * right[k - 1] for k in (1, 2)]
+    area_ge = [(arc * (count == k - 1)).sum((0, 1)) + w * right[k - 1] for k in (1, 2)]
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
     return np.where(ok, np.clip(1 - exactly_one / np.where(ok, union, 1), 0, 1), 0).astype(f)
@@ -542,19 +543,19 @@ def score_step(
     nor change resolution, so the env keeps it and redoes only worlds where one failed.
     """
     m, k = p.num_agents, p.num_non_agents
-    uav_xy, uav_r, uav_q, uav_alive = uav_arrays(p, agent_xy, res_idx, agent_alive, non_agent_xy, non_agent_alive)
+    radius, q = p.coverage_radius_m[res_idx], p.resolutions_p[res_idx]  # the agents'
     if geometry is None:
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
-    key = cover_key(geometry.d2, uav_r[:, :m], uav_q[:, :m], agent_alive, 0, m + k)
+    key = cover_key(geometry.d2, radius, q, agent_alive, 0, m + k)
     if k:
         if non_agent_key is None:
             non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
         np.maximum(key, non_agent_key, out=key)
     holder = holder_from_key(key, m + k)
     counts = held_counts(holder, m + p.num_non_agents)
-    omega = overlap_fraction(p, agent_xy, uav_r[:, :m], agent_alive)
-    rew = rewards(p, e_b, e_c, operating, uav_q[:, :m], counts[:, :m], omega)
-    return StepOutcome(holder, counts, omega, rew, (holder >= 0).mean(1), uav_q[:, :m])
+    omega = overlap_fraction(p, agent_xy, radius, agent_alive)
+    rew = rewards(p, e_b, e_c, operating, q, counts[:, :m], omega)
+    return StepOutcome(holder, counts, omega, rew, (holder >= 0).mean(1), q)
 
 
 # ---------------------------------------------------------------- observation s_m = {p_m, e_m, c_m}
