@@ -322,8 +322,12 @@ def _sort_leading(x: np.ndarray) -> np.ndarray:
 
     Each compare-exchange is a min and a max over two whole contiguous slices, which
     for the ~10 values per lane here runs several times faster than ``np.sort``'s
-    per-lane calls.
+    per-lane calls once there are thousands of lanes; below that, the network's
+    fixed cost of ~100 calls loses and ``np.sort`` does it.
     """
+    if x[0].size < 2048:
+        x[...] = np.sort(x, axis=0)
+        return x
     lo = np.empty_like(x[0])
     for i, j in _sorting_network(len(x)):
         np.minimum(x[i], x[j], out=lo)

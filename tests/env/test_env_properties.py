@@ -133,3 +133,18 @@ def test_omega_degenerate_geometry(case):
     alive = np.ones(len(xy), bool)
     omega = mdp.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
     assert omega == pytest.approx(_shapely_omega(xy, radius, alive), abs=2e-3)
+
+
+def test_omega_of_a_large_batch_equals_omega_world_by_world():
+    """Large batches sort their cut points with a sorting network, small ones with np.sort:
+    the two must give the very same omega."""
+    rng = np.random.default_rng(7)
+    b = 1024
+    xy = np.clip(1200 + np.round(rng.normal(0, 500, (b, 4, 2)) / 236) * 236, 0, 2400)
+    radius = P.coverage_radius_m[rng.integers(0, 3, (b, 4))]
+    alive = rng.random((b, 4)) > 0.1
+    whole = mdp.overlap_fraction(P, xy, radius, alive)
+    parts = np.concatenate([mdp.overlap_fraction(P, xy[i:i + 16], radius[i:i + 16], alive[i:i + 16])
+                            for i in range(0, b, 16)])
+    assert (whole > 0).mean() > 0.5
+    np.testing.assert_array_equal(whole, parts)
