@@ -2,7 +2,12 @@
 
 One iteration = one VectorEnv step of num_envs worlds + one critic/actor update
 + one soft target update (acr_flight.train). Run: python bench/train_speed.py
-[--iterations 2000] [--threads 1] [--scheme proposed comp1 comp2].
+[--iterations 2000] [--rounds 5] [--threads 1 2] [--scheme proposed comp1 comp2].
+
+The schemes are timed interleaved, --iterations / --rounds at a time each, so a
+drift in this shared host's speed hits them alike; each row gives the median
+round and the fastest (the host's speed when nothing else is running on it).
+Target (issue 3): 100,000 iterations in at most 10 minutes.
 """
 
 from __future__ import annotations
@@ -10,6 +15,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
 import torch
 
 from acr_flight.config import load_config
@@ -18,24 +24,31 @@ from acr_flight.train import TrainArgs, Trainer
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--iterations", type=int, default=2000)
+    ap.add_argument("--iterations", type=int, default=2000, help="per scheme, over all rounds")
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--scheme", nargs="+", default=["proposed", "comp1", "comp2"])
     ap.add_argument("--config", default="mission_configs/paper.yaml")
     a = ap.parse_args()
     cfg = load_config(a.config)
+    per_round = max(a.iterations // a.rounds, 1)
     for threads in a.threads:
         torch.set_num_threads(threads)
-        for scheme in a.scheme:
-            trainer = Trainer(TrainArgs(scheme=scheme, learning_starts=100, threads=threads), cfg)
+        trainers = {s: Trainer(TrainArgs(scheme=s, learning_starts=100, threads=threads), cfg) for s in a.scheme}
+        for trainer in trainers.values():
             for _ in range(200):  # fill the buffer past learning_starts, warm the allocator
                 trainer.step()
-            t0 = time.perf_counter()
-            for _ in range(a.iterations):
-                trainer.step()
-            dt = (time.perf_counter() - t0) / a.iterations
-            print(f"{scheme:9} threads={threads}  {1 / dt:7.1f} it/s  {dt * 1e3:6.2f} ms/it  "
-                  f"100,000 iterations: {1e5 * dt / 60:5.1f} min", flush=True)
+        seconds = {s: [] for s in trainers}
+        for _ in range(a.rounds):
+            for s, trainer in trainers.items():
+                t0 = time.perf_counter()
+                for _ in range(per_round):
+                    trainer.step()
+                seconds[s].append((time.perf_counter() - t0) / per_round)
+        for s, dts in seconds.items():
+            med, best = float(np.median(dts)), min(dts)
+            print(f"{s:9} threads={threads}  {med * 1e3:6.2f} ms/it median ({best * 1e3:5.2f} fastest round)  "
+                  f"100,000 iterations: {1e5 * med / 60:5.1f} min ({1e5 * best / 60:4.1f})", flush=True)
 
 
 if __name__ == "__main__":
