@@ -626,7 +626,7 @@ def observe(
     ``t`` (B,) is the number of steps taken so far (0 at the episode's start). Dead or
     failed entities are masked: their relative terms are zero and their alive bit is 0;
     a dead agent's whole observation is zero. ``geometry`` may pass ``user_geometry`` of
-    this state. Every block is written once, straight into the observation (``out=``).
+    this state. Every block is written into the observation exactly once.
     """
     bsz, m = agent_alive.shape
     k = non_agent_xy.shape[1]

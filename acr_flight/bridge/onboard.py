@@ -106,7 +106,9 @@ class OnboardAgent:
                     return start
                 raise LinkError(f"uav_{self.index}: formed up too late for step {start}")
             if time.monotonic() > end:
-                raise LinkError(f"uav_{self.index}: only heard agents {sorted(peers)} while forming up")
+                later = {i: s.step for i, s in sorted(self.link.peer_states.items()) if s.step != 0}
+                raise LinkError(f"uav_{self.index}: only heard agents {sorted(peers)} while forming up"
+                                + (f" (and these already flying, at steps {later})" if later else ""))
             time.sleep(0.05)
 
     # ------------------------------------------------------------ one decision step
