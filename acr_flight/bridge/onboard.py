@@ -84,7 +84,12 @@ class OnboardAgent:
     # ------------------------------------------------------------ start
 
     def form_up(self, timeout_s: float = 120.0) -> int:
-        """Connect, take off, and agree with the other agents on the first step; returns it."""
+        """Connect, take off, and agree with the other agents on the first step; returns it.
+
+        The first step is one after the latest agent's ready step. An agent that has heard
+        everyone goes on announcing its ready step until that first step comes, so a peer
+        that missed its first announcements (datagrams do get lost) still hears it in time.
+        """
         self._until(lambda: self.link.telemetry.sysid is not None and self.link.telemetry.xy is not None,
                     "heartbeat and position", timeout_s)
         if self.link.telemetry.fix_type < 3 or self.link.battery_wh() <= 0:
@@ -96,16 +101,21 @@ class OnboardAgent:
         ready = self.link.telemetry.briefing_step + 1
         m = self.p.num_agents
         end = time.monotonic() + timeout_s
+        start = None
         while True:
             self._broadcast_state(0, ready_step=ready)
             self.pump()
             peers = {i: s for i, s in self.link.peer_states.items() if s.step == 0}
-            if len(peers) + 1 >= m:
+            if start is None and len(peers) + 1 >= m:
                 start = max([ready] + [s.ready_step for s in peers.values()]) + 1
-                if self.link.telemetry.briefing_step < start:
-                    return start
-                raise LinkError(f"uav_{self.index}: formed up too late for step {start}")
+                if self.link.telemetry.briefing_step >= start:
+                    raise LinkError(f"uav_{self.index}: formed up too late for step {start}")
+                end = time.monotonic() + 30.0 + 4 * self.p.step_s  # as long as run() waits for a step
+            if start is not None and self.link.telemetry.briefing_step >= start:
+                return start
             if time.monotonic() > end:
+                if start is not None:
+                    raise LinkError(f"uav_{self.index}: timed out waiting for ground-station step {start}")
                 later = {i: s.step for i, s in sorted(self.link.peer_states.items()) if s.step != 0}
                 raise LinkError(f"uav_{self.index}: only heard agents {sorted(peers)} while forming up"
                                 + (f" (and these already flying, at steps {later})" if later else ""))
