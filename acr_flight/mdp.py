@@ -633,8 +633,8 @@ def observe(
     f = np.float32
     inv_w, inv_h = f(1.0 / p.width_m), f(1.0 / p.height_m)
     inv_diag = f(1.0 / np.hypot(p.width_m, p.height_m))
-    obs = np.empty((bsz, m, obs_dim(p)), dtype=f)
     at = obs_slices(p)
+    obs = np.empty((bsz, m, max(s.stop for s in at.values())), dtype=f)  # obs_dim, from the same layout
     ax, ay = agent_xy[..., 0].astype(f), agent_xy[..., 1].astype(f)
 
     # The short blocks are assembled feature by feature as (F, B, M) stacks, whose rows are
