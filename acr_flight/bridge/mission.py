@@ -195,14 +195,15 @@ class Mission:
     # ------------------------------------------------------------ start and end
 
     def connect(self, timeout_s: float = 15.0) -> None:
-        """Wait for every vehicle's heartbeat, position and battery report."""
+        """Wait for every vehicle's heartbeat and position, and every agent's GPS fix report."""
         end = time.monotonic() + timeout_s
         while True:
             if self.clock.lockstep:
                 self.clock.links[0].conn.mav.acr_sim_control_send(0, 200_000, 0)  # 0.2 s: let them talk
             time.sleep(0.02)
             self.pump()
-            missing = [l.url for l in self.links if l.telemetry.sysid is None or l.telemetry.xy is None]
+            missing = [l.url for l in self.links if l.telemetry.sysid is None or l.telemetry.xy is None
+                       or (l in self.agents and l.telemetry.fix_type is None)]
             if not missing:
                 return
             if time.monotonic() > end:
@@ -212,7 +213,7 @@ class Mission:
         """Refuse to fly, before arming anything, when a vehicle is not ready."""
         problems = []
         for i, link in enumerate(self.agents):
-            if link.telemetry.fix_type < 3:
+            if (link.telemetry.fix_type or 0) < 3:
                 problems.append(f"uav_{i}: no 3D position fix (fix_type {link.telemetry.fix_type})")
             if link.battery_wh() <= 0.0:
                 problems.append(f"uav_{i}: no usable battery above the {self.cfg.energy.reserve_wh} Wh reserve")

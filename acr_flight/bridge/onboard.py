@@ -90,8 +90,9 @@ class OnboardAgent:
         everyone goes on announcing its ready step until that first step comes, so a peer
         that missed its first announcements (datagrams do get lost) still hears it in time.
         """
-        self._until(lambda: self.link.telemetry.sysid is not None and self.link.telemetry.xy is not None,
-                    "heartbeat and position", timeout_s)
+        tel = self.link.telemetry
+        self._until(lambda: tel.sysid is not None and tel.xy is not None and tel.fix_type is not None,
+                    "heartbeat, position and GPS fix report", timeout_s)
         if self.link.telemetry.fix_type < 3 or self.link.battery_wh() <= 0:
             raise LinkError(f"uav_{self.index}: preflight failed (fix {self.link.telemetry.fix_type}, "
                             f"battery {self.link.battery_wh():.1f} Wh usable)")

@@ -41,7 +41,7 @@ class Telemetry:
     sim_time_s: float = 0.0
     xy: PositionTrack | None = None
     rel_alt_m: float = 0.0
-    fix_type: int = 0
+    fix_type: int | None = None  # GPS_RAW_INT's, None until one is heard
     battery_remaining_pct: float | None = None
     energy_consumed_wh: float | None = None
     resolution_index: int = 0
