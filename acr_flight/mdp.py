@@ -13,8 +13,6 @@ U = M + K UAVs (agents first), N users, I resolutions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
-
 import numpy as np
 
 from acr_flight.config import MissionConfig
@@ -301,48 +299,13 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
 # ---------------------------------------------------------------- overlap (eq. 11)
 
 
-@lru_cache(maxsize=None)
-def _sorting_network(n: int) -> tuple[tuple[int, int], ...]:
-    """Batcher's odd-even merge sort: compare-exchange pairs (i, j), i < j, that sort any n values."""
-    pairs, p = [], 1
-    while p < n:
-        k = p
-        while k >= 1:
-            for j in range(k % p, n - k, 2 * k):
-                for i in range(min(k, n - j - k)):
-                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
-                        pairs.append((i + j, i + j + k))
-            k //= 2
-        p *= 2
-    return tuple(pairs)
-
-
-def _sort_leading(x: np.ndarray) -> np.ndarray:
-    """Sort ``x`` along its first (short) axis, in place, by a sorting network.
-
-    Each compare-exchange is a min and a max over two whole contiguous slices, which
-    for the ~10 values per lane here runs several times faster than ``np.sort``'s
-    per-lane calls once there are thousands of lanes; below that, the network's
-    fixed cost of ~100 calls loses and ``np.sort`` does it.
-    """
-    if x[0].size < 2048:
-        x[...] = np.sort(x, axis=0)
-        return x
-    lo = np.empty_like(x[0])
-    for i, j in _sorting_network(len(x)):
-        np.minimum(x[i], x[j], out=lo)
-        np.maximum(x[i], x[j], out=x[j])
-        x[i] = lo
-    return x
-
-
 def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray, np.ndarray]:
     """Lengths of [0, length] covered by >= 1 and >= 2 of the intervals [lo, hi], all (M, B).
 
     The sorted end points cut the line into pieces; each piece's count is a direct
     test of its midpoint against every interval, so no labels travel with the sort.
     """
-    s = _sort_leading(np.concatenate([lo, hi]))  # (2M, B)
+    s = np.sort(np.concatenate([lo, hi]), axis=0)  # (2M, B)
     e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
     mid = 0.5 * (s + e)
     n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).view(np.uint8).sum(1, dtype=np.uint8)
@@ -362,7 +325,7 @@ def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, leng
     ge1, ge2 = chord.sum(0), np.zeros_like(chord[0])
     many = np.flatnonzero((chord > 0).view(np.uint8).sum(0, dtype=np.uint8) >= 2)
     if many.size:
-        ge1[many], ge2[many] = _covered_lengths(lo[:, many], hi[:, many], length)
+        ge1[many], ge2[many] = _covered_lengths(lo.take(many, 1), hi.take(many, 1), length)
     return ge1, ge2
 
 
@@ -393,8 +356,8 @@ def overlap_fraction(
         return _overlap_exact(f(p.width_m), f(p.height_m), cx, cy, r)
     omega = np.zeros(cx.shape[1], f)
     rows = np.flatnonzero(overlaps)
-    if rows.size:
-        omega[rows] = _overlap_exact(f(p.width_m), f(p.height_m), cx[:, rows], cy[:, rows], r[:, rows])
+    if rows.size:  # take, not cx[:, rows], which would come back column-major
+        omega[rows] = _overlap_exact(f(p.width_m), f(p.height_m), *(v.take(rows, 1) for v in (cx, cy, r)))
     return omega
 
 
@@ -403,13 +366,15 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
 
     Circle m's boundary is cut by the arcs where it lies inside another circle (weight 1)
     and beyond a map line (weight 4), each an angle centre +- a half-width. Every arc adds
-    its weight at its start and removes it at its end, so after sorting the cut points a
-    running sum gives each piece's count, starting from the arcs that run through angle 0.
-    Pieces with count 0 bound {covered by >= 1}, count 1 {covered by >= 2}; any piece
-    beyond the map counts >= 4. Per-pair arrays are (M-1, M, B), cut points (P, M, B).
+    its weight at its start and removes it at its end, so the count of the piece just
+    before a cut point is the count at angle 0 plus the weights of the cut points before
+    it. Pieces with count 0 bound {covered by >= 1}, count 1 {covered by >= 2}; any piece
+    beyond the map counts >= 4. Per-pair arrays are (M-1, M, B), cut points (C, M, B).
     """
     f = np.float32
-    m = cx.shape[0]
+    m, bsz = cx.shape
+    j = m - 1
+    a = j + 2  # arcs per circle: one per other circle, then the vertical and the horizontal map line
     two_pi, pi = f(2 * np.pi), f(np.pi)
     idx = _others_index(m).T  # (M-1, M)
     dx, dy, ro = cx[idx] - cx, cy[idx] - cy, r[idx]  # from circle m to its j-th other circle
@@ -424,54 +389,67 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     coincident = d + np.abs(r - ro) <= eps  # each inside the other: the lower index covers
     lower = (idx < np.arange(m))[..., None]
     contained = live & ~crosses & np.where(coincident, lower, d <= ro - r + eps)
+    centre, half = np.empty((2, a, m, bsz), f)
     with np.errstate(divide="ignore", invalid="ignore"):
-        # Circle m's points at phi +- gamma lie on the other circle (law of cosines).
+        # Circle m's points at phi +- gamma lie on the other circle (law of cosines). Where
+        # the circles do not cross, the arc has no width and where it lies does not matter.
         cos_gamma = np.clip((d2 + r * r - ro * ro) / (2 * r * d), -1, 1)
-    gamma = np.where(crosses, np.arccos(np.where(crosses, cos_gamma, 0)), f(0))
-    phi = np.where(crosses, np.arctan2(dy, dx), f(0))
+    np.arccos(np.where(crosses, cos_gamma, 1), out=half[:j])
+    np.arctan2(dy, dx, out=centre[:j])
     # Beyond the nearer vertical and horizontal map lines (R < half the map, so a circle
     # meets at most one of each pair): arcs round 0 or pi, and pi/2 or 3 pi/2.
     east, north = cx >= w / 2, cy >= h / 2
-    to_line = np.stack([np.where(east, w - cx, cx), np.where(north, h - cy, cy)])  # (2, M, B)
-    ratio = np.divide(to_line, r, out=np.ones_like(to_line), where=r > 0)
-    beta = np.arccos(np.clip(ratio, 0, 1))
-    toward = np.stack([np.where(east, f(0), pi), np.where(north, pi / 2, 3 * pi / 2)])
-    centre, half = np.concatenate([phi, toward]), np.concatenate([gamma, beta])  # (A, M, B) arcs
-    weight = np.array([1] * (m - 1) + [4, 4], np.int8)
-    t = np.concatenate([centre - half, centre + half])  # starts, then ends
+    for line, (near_far, to_line, toward) in enumerate(
+        ((east, np.where(east, w - cx, cx), (0, pi)), (north, np.where(north, h - cy, cy), (pi / 2, 3 * pi / 2)))
+    ):
+        ratio = np.divide(to_line, r, out=np.ones_like(to_line), where=r > 0)
+        np.arccos(np.clip(ratio, 0, 1, out=ratio), out=half[j + line])
+        np.copyto(centre[j + line], np.where(near_far, f(toward[0]), f(toward[1])))
+    weight = np.array([1] * j + [4, 4], np.int8)
+    t = np.empty((2 * a, m, bsz), f)  # starts, then ends
+    np.subtract(centre, half, out=t[:a])
+    np.add(centre, half, out=t[a:])
     t += two_pi * (t < 0)  # into [0, 2 pi), with -0.0 made +0.0
     t -= two_pi * (t >= two_pi)
-    a = len(centre)
     through_0 = t[:a] > t[a:]  # the arc runs from its start over 2 pi = 0 to its end
-    count0 = (through_0.view(np.uint8) * weight.astype(np.uint8)[:, None, None]).sum(0, dtype=np.uint8)
-    count0 += contained.view(np.uint8).sum(0, dtype=np.uint8)
-    # Sort the cut points with their slot in the low bits (a non-negative float's bits sort
-    # as integers do), so each sorted point still knows its weight.
+    count0 = (through_0.view(np.int8) * weight[:, None, None]).sum(0, dtype=np.int8)
+    count0 += contained.view(np.int8).sum(0, dtype=np.int8)
+    # Order the cut points by angle, then slot: an int32 key of the angle quantized to
+    # ~1e-7 rad (finer than float32 holds it near 2 pi) with the slot in the low bits.
+    # Pieces between points of equal key have no length, so any strict order among them
+    # gives the same area.
     slot_bits = (2 * a - 1).bit_length()
-    key = t.view(np.int32).astype(np.int64)
+    key = np.multiply(t, f(2 ** (30 - slot_bits) / (2 * np.pi))).astype(np.int32)
     key <<= slot_bits
-    key |= np.arange(2 * a)[:, None, None]
-    _sort_leading(key)
-    step = np.concatenate([weight, -weight])[key & ((1 << slot_bits) - 1)]
-    count = np.cumsum(step, axis=0, dtype=np.int8)
-    count += count0.astype(np.int8)
-    t0 = (key >> slot_bits).astype(np.int32).view(f)
+    key |= np.arange(2 * a, dtype=np.int32)[:, None, None]
+    earlier = (key[:, None] < key[None]).view(np.int8)  # (C, C, M, B): cut c' comes before cut c
+    before = earlier[:j].sum(0, dtype=np.int8)  # count just before each cut
+    before -= earlier[a:a + j].sum(0, dtype=np.int8)
+    lines = earlier[j:a].sum(0, dtype=np.int8)
+    lines -= earlier[a + j:].sum(0, dtype=np.int8)
+    lines <<= 2
+    before += lines
+    before += count0
+    after = before + np.concatenate([weight, -weight])[:, None, None]
     # Area = integral of x dy round the boundary. On circle m, x = cx + r cos(t) and
-    # dy = r cos(t) dt, so a piece adds r cx d(sin t) + r^2 / 2 d(t + sin t cos t).
-    sin_t = np.sin(t0)
-    g = sin_t * np.cos(t0)
-    g += t0
+    # dy = r cos(t) dt, so G(t) = r cx sin t + r^2 / 2 (t + sin t cos t) is its integral from 0.
+    # Over the pieces in order that is the sum over cut points of G(t) times (whether the piece
+    # before it counts - whether the piece after it does), plus pi r^2 = G(2 pi) if the piece
+    # through angle 0 counts.
+    sin_t = np.sin(t)
+    g = sin_t * np.cos(t)
+    g += t
     g *= 0.5 * r
     g += cx * sin_t
     g *= r
-    arc = np.empty_like(g)  # piece p runs from cut p to cut p + 1; the last wraps round to the first
-    np.subtract(g[1:], g[:-1], out=arc[:-1])
-    np.subtract(g[0], g[-1], out=arc[-1])
-    arc[-1] += np.pi * r * r  # where t has risen by 2 pi
+    whole = pi * r * r
     # Along the map's edges only x = w adds to the integral (dy = 0 on the top and bottom,
     # x = 0 on the left), by w times the length of it covered.
     right = _edge_lengths(cy, cx, r, w, h)
-    area_ge = [(arc * (count == k - 1)).sum((0, 1)) + w * right[k - 1] for k in (1, 2)]
+    area_ge = []
+    for k in (1, 2):
+        ends = (before == k - 1).view(np.int8) - (after == k - 1).view(np.int8)
+        area_ge.append((g * ends).sum((0, 1)) + (whole * (count0 == k - 1)).sum(0) + w * right[k - 1])
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
     return np.where(ok, np.clip(1 - exactly_one / np.where(ok, union, 1), 0, 1), 0).astype(f)

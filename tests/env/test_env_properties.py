@@ -136,8 +136,8 @@ def test_omega_degenerate_geometry(case):
 
 
 def test_omega_of_a_large_batch_equals_omega_world_by_world():
-    """Large batches sort their cut points with a sorting network, small ones with np.sort:
-    the two must give the very same omega."""
+    """A world's omega must not depend on the other worlds in its batch (which of them take
+    the exact path, how many reach the east edge together)."""
     rng = np.random.default_rng(7)
     b = 1024
     xy = np.clip(1200 + np.round(rng.normal(0, 500, (b, 4, 2)) / 236) * 236, 0, 2400)
