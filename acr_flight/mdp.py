@@ -12,7 +12,10 @@ U = M + K UAVs (agents first), N users, I resolutions.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
+from types import MappingProxyType
 import numpy as np
 
 from acr_flight.config import MissionConfig
@@ -119,11 +122,14 @@ def apply_actions(
     Returns the new positions (B, M, 2), resolution indices (B, M) and the
     distance flown (B, M). Dead agents stay where they fell.
     """
-    live = alive[..., None]
-    target = agent_xy + np.where(live, p.move_m[actions], 0.0)
-    np.clip(target[..., 0], 0.0, p.width_m, out=target[..., 0])
-    np.clip(target[..., 1], 0.0, p.height_m, out=target[..., 1])
-    new_res = np.clip(res_idx + np.where(alive, p.res_delta[actions], 0), 0, p.num_resolutions - 1)
+    target = np.take(p.move_m, actions, axis=0)
+    target *= alive[..., None]
+    target += agent_xy
+    np.clip(target, 0.0, (p.width_m, p.height_m), out=target)
+    new_res = np.take(p.res_delta, actions)
+    new_res *= alive
+    new_res += res_idx
+    np.clip(new_res, 0, p.num_resolutions - 1, out=new_res)
     step = target - agent_xy
     step *= step
     flown = np.sqrt(step[..., 0] + step[..., 1])
@@ -349,7 +355,7 @@ def overlap_fraction(
     cx = np.ascontiguousarray(xy[..., 0].T, dtype=f)  # (M, B)
     cy = np.ascontiguousarray(xy[..., 1].T, dtype=f)
     r = np.ascontiguousarray(np.where(alive, radius, 0.0).T, dtype=f)
-    i, j = np.triu_indices(cx.shape[0], 1)
+    i, j = _pairs(cx.shape[0])
     gap_x, gap_y, reach = cx[i] - cx[j], cy[i] - cy[j], r[i] + r[j]
     overlaps = ((gap_x * gap_x + gap_y * gap_y < reach * reach) & (r[i] > 0) & (r[j] > 0)).any(0)
     if overlaps.all():
@@ -544,6 +550,12 @@ def score_step(
 
 
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
+    """The observation's blocks in order, with their widths: see ``_obs_layout``."""
+    return list(_obs_layout(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions))
+
+
+@lru_cache(maxsize=None)
+def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
     """The observation's blocks in order, with their widths. The one description of the layout.
 
     Per-entity features are stored feature-major (all users' dx, then all their dy, ...):
@@ -552,9 +564,8 @@ def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
     map size, distances / map diagonal, energies / their per-step maximum, battery /
     capacity, radius / R(q_0), steps taken / T.
     """
-    m, n, k, i = p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions
     j = m - 1
-    return [
+    return (
         ("own_position", 2),  # p(b_m) / map size
         ("own_energy", 3),  # e^b, e^c of the last step, battery fraction
         ("own_radius", 1),  # R^C_m / R(q_0)
@@ -566,22 +577,37 @@ def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
         ("users_held_by_me", n),  # c_mn
         ("users_held_by_other", n),  # held by another UAV (agent or non-agent)
         ("non_agents_dx", k), ("non_agents_dy", k), ("non_agents_distance", k), ("non_agents_alive", k),
-    ]
+    )
 
 
-def obs_slices(p: MdpParams) -> dict[str, slice]:
-    """Where each block of ``obs_layout`` lies in the observation vector."""
-    ends = np.cumsum([w for _, w in obs_layout(p)])
-    return {name: slice(int(e - w), int(e)) for (name, w), e in zip(obs_layout(p), ends)}
+def obs_slices(p: MdpParams) -> Mapping[str, slice]:
+    """Where each block of ``obs_layout`` lies in the observation vector (built once per shape)."""
+    return _obs_slices(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions)
+
+
+@lru_cache(maxsize=None)
+def _obs_slices(m: int, n: int, k: int, i: int) -> Mapping[str, slice]:
+    layout = _obs_layout(m, n, k, i)
+    ends = np.cumsum([w for _, w in layout])
+    return MappingProxyType({name: slice(int(e - w), int(e)) for (name, w), e in zip(layout, ends)})
 
 
 def obs_dim(p: MdpParams) -> int:
     return sum(w for _, w in obs_layout(p))
 
 
+@lru_cache(maxsize=None)
 def _others_index(m: int) -> np.ndarray:
-    """(M, M-1) indices of the other agents, in index order."""
-    return np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.int64).reshape(m, m - 1)
+    """(M, M-1) indices of the other agents, in index order (read-only, built once per M)."""
+    others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.int64).reshape(m, m - 1)
+    others.flags.writeable = False
+    return others
+
+
+@lru_cache(maxsize=None)
+def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each unordered pair of M agents once, as index arrays (i < j), built once per M."""
+    return np.triu_indices(m, 1)
 
 
 def observe(
