@@ -152,8 +152,8 @@ def step_energy_wh(
     e^c = camera power of the current resolution, which scales with R(q).
     """
     hours = p.step_s / 3600.0
-    e_b = np.where(operating, flight_power_w(p, distance_m / p.step_s) * hours, 0.0)
-    e_c = np.where(operating, p.camera_power_w[res_idx] * hours, 0.0)
+    e_b = flight_power_w(p, distance_m / p.step_s) * hours * operating
+    e_c = p.camera_power_w[res_idx] * hours * operating
     return e_b, e_c
 
 
@@ -235,7 +235,8 @@ def cover_key(
     0 where none covers the user.
     """
     ib = max(num_uavs - 1, 1).bit_length()
-    r2 = np.where(alive, np.square(radius, dtype=np.float32), np.float32(-1.0))
+    r2 = np.square(radius, dtype=np.float32) * alive
+    r2 -= ~alive  # -1 for the dead: no d2 is below it
     base = (np.rint(q).astype(np.int64) << (31 + ib)) - (first + np.arange(d2.shape[1]))
     key = d2.view(np.int32).astype(np.int64)
     key <<= ib
@@ -255,7 +256,10 @@ def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive:
 def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
     """Decode ``cover_key``: the holding UAV's index per user, or -1."""
     mask = (1 << max(num_uavs - 1, 1).bit_length()) - 1
-    return np.where(key > 0, -key & mask, -1)
+    holder = np.negative(key)
+    holder &= mask
+    holder -= key == 0  # nobody covers the user: -1
+    return holder
 
 
 def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
@@ -354,7 +358,7 @@ def overlap_fraction(
     f = np.float32
     cx = np.ascontiguousarray(xy[..., 0].T, dtype=f)  # (M, B)
     cy = np.ascontiguousarray(xy[..., 1].T, dtype=f)
-    r = np.ascontiguousarray(np.where(alive, radius, 0.0).T, dtype=f)
+    r = np.ascontiguousarray((radius * alive).T, dtype=f)
     i, j = _pairs(cx.shape[0])
     gap_x, gap_y, reach = cx[i] - cx[j], cy[i] - cy[j], r[i] + r[j]
     overlaps = ((gap_x * gap_x + gap_y * gap_y < reach * reach) & (r[i] > 0) & (r[j] > 0)).any(0)
@@ -394,23 +398,26 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     crosses = live & (d > np.abs(r - ro) + eps) & (d < r + ro - eps)
     coincident = d + np.abs(r - ro) <= eps  # each inside the other: the lower index covers
     lower = (idx < np.arange(m))[..., None]
-    contained = live & ~crosses & np.where(coincident, lower, d <= ro - r + eps)
+    contained = live & ~crosses & ((coincident & lower) | (~coincident & (d <= ro - r + eps)))
     centre, half = np.empty((2, a, m, bsz), f)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # Circle m's points at phi +- gamma lie on the other circle (law of cosines). Where
-        # the circles do not cross, the arc has no width and where it lies does not matter.
-        cos_gamma = np.clip((d2 + r * r - ro * ro) / (2 * r * d), -1, 1)
-    np.arccos(np.where(crosses, cos_gamma, 1), out=half[:j])
+    # Circle m's points at phi +- gamma lie on the other circle (law of cosines). Where
+    # the circles do not cross, cos gamma is made 1: the arc has no width, and where it lies
+    # does not matter. (Selections here are arithmetic with the masks: np.where branches on
+    # every element, and on masks this random it runs ~20x slower.)
+    cos_gamma = (d2 + r * r - ro * ro) / (2 * r * d + ~crosses)
+    cos_gamma *= crosses
+    cos_gamma += ~crosses
+    np.arccos(np.clip(cos_gamma, -1, 1, out=cos_gamma), out=half[:j])
     np.arctan2(dy, dx, out=centre[:j])
     # Beyond the nearer vertical and horizontal map lines (R < half the map, so a circle
     # meets at most one of each pair): arcs round 0 or pi, and pi/2 or 3 pi/2.
-    east, north = cx >= w / 2, cy >= h / 2
-    for line, (near_far, to_line, toward) in enumerate(
-        ((east, np.where(east, w - cx, cx), (0, pi)), (north, np.where(north, h - cy, cy), (pi / 2, 3 * pi / 2)))
-    ):
+    for line, (c, size, toward) in enumerate(((cx, w, (0, pi)), (cy, h, (pi / 2, 3 * pi / 2)))):
+        upper = c >= size / 2  # the east or north line is the nearer
+        to_line = np.minimum(c, size - c)
         ratio = np.divide(to_line, r, out=np.ones_like(to_line), where=r > 0)
         np.arccos(np.clip(ratio, 0, 1, out=ratio), out=half[j + line])
-        np.copyto(centre[j + line], np.where(near_far, f(toward[0]), f(toward[1])))
+        np.multiply(upper, f(toward[0]), out=centre[j + line])
+        centre[j + line] += ~upper * f(toward[1])
     weight = np.array([1] * j + [4, 4], np.int8)
     t = np.empty((2 * a, m, bsz), f)  # starts, then ends
     np.subtract(centre, half, out=t[:a])
@@ -458,7 +465,7 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
         area_ge.append((g * ends).sum((0, 1)) + (whole * (count0 == k - 1)).sum(0) + w * right[k - 1])
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
-    return np.where(ok, np.clip(1 - exactly_one / np.where(ok, union, 1), 0, 1), 0).astype(f)
+    return (np.clip(1 - exactly_one / (union + ~ok), 0, 1) * ok).astype(f)
 
 
 # ---------------------------------------------------------------- rewards (eqs. 9, 10, 12, 13)
@@ -488,8 +495,8 @@ def rewards(
     """
     r_e = -p.rho_e1 * (e_b + e_c) - p.rho_e2 * operating
     r_c = p.rho_c * np.log(agent_q) * agent_held
-    r_u = np.where(omega < p.overlap_threshold, p.rho_u * agent_held.sum(1) / p.num_users, 0.0)
-    total = np.where(operating, r_e + r_c + r_u[:, None], 0.0)
+    r_u = p.rho_u * agent_held.sum(1) / p.num_users * (omega < p.overlap_threshold)
+    total = (r_e + r_c + r_u[:, None]) * operating
     return Rewards(r_e * operating, r_c * operating, r_u, total)
 
 
