@@ -190,16 +190,17 @@ class VectorEnv:
             "done": done,
         }
         if self.autoreset and done.any():
-            info["final_obs"] = obs[done]
-            fresh = self._initial_state(int(done.sum()))
+            rows = np.flatnonzero(done)  # indexed by position: each boolean mask would be scanned again
+            info["final_obs"] = obs[rows]
+            fresh = self._initial_state(len(rows))
             for f in fields(State):
-                getattr(s, f.name)[done] = getattr(fresh, f.name)
+                getattr(s, f.name)[rows] = getattr(fresh, f.name)
             na_d2 = self._non_agent_d2(s)
-            na_d2[done] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
+            na_d2[rows] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
             if self._na_key is not None and self._na_key[0] is na_d2:
-                self._na_key[1][done] = s.non_agent_alive[done]
-                self._na_key[2][done] = mdp.non_agent_cover_key(p, na_d2[done], s.non_agent_alive[done])
-            obs[done] = self.observe(fresh)
+                self._na_key[1][rows] = fresh.non_agent_alive
+                self._na_key[2][rows] = mdp.non_agent_cover_key(p, na_d2[rows], fresh.non_agent_alive)
+            obs[rows] = self.observe(fresh)
         self.last_info = info
         return obs, out.rewards.total, done, info
 

@@ -668,11 +668,14 @@ def observe(
         """Other agents or non-agents, (J, B, M) each: dx / w, dy / h, distance / diagonal and
         the alive bit, the relative terms zeroed where ``alive`` is False."""
         block = np.empty((4,) + dx.shape, f)
-        live = block[3]
-        live[...] = alive
-        np.multiply(dx, live * inv_w, out=block[0])
-        np.multiply(dy, live * inv_h, out=block[1])
-        np.multiply(np.sqrt(dx * dx + dy * dy), live * inv_diag, out=block[2])
+        np.multiply(dx, inv_w, out=block[0])
+        np.multiply(dy, inv_h, out=block[1])
+        d2 = dx * dx
+        d2 += dy * dy
+        np.sqrt(d2, out=block[2])
+        block[2] *= inv_diag
+        block[3] = alive
+        block[:3] *= block[3]
         obs[..., at[name + "_dx"].start: at[name + "_alive"].stop] = block.reshape(-1, bsz, m).transpose(1, 2, 0)
 
     if m > 1:
