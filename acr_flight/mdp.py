@@ -550,7 +550,7 @@ def score_step(
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, radius, agent_alive)
     rew = rewards(p, e_b, e_c, operating, q, counts[:, :m], omega)
-    return StepOutcome(holder, counts, omega, rew, (holder >= 0).mean(1), q)
+    return StepOutcome(holder, counts, omega, rew, counts.sum(1) / p.num_users, q)
 
 
 # ---------------------------------------------------------------- observation s_m = {p_m, e_m, c_m}
@@ -661,7 +661,9 @@ def observe(
     own[at["own_radius"].start] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
     own[at["own_resolution_onehot"]] = res_idx == np.arange(p.num_resolutions)[:, None, None]
     own[at["elapsed"].start] = (np.asarray(t, dtype=f) / f(p.num_steps))[:, None]
-    own[at["own_index_onehot"]] = np.eye(m, dtype=f)[:, None, :]
+    index_onehot = own[at["own_index_onehot"]]  # (M, B, M): row i is 1 for agent i
+    index_onehot[...] = 0
+    index_onehot[np.arange(m), :, np.arange(m)] = 1
     obs[..., : len(own)] = own.transpose(1, 2, 0)
 
     def entities(name, dx, dy, alive):
