@@ -125,7 +125,8 @@ def apply_actions(
     target = np.take(p.move_m, actions, axis=0)
     target *= alive[..., None]
     target += agent_xy
-    np.clip(target, 0.0, (p.width_m, p.height_m), out=target)
+    np.clip(target[..., 0], 0.0, p.width_m, out=target[..., 0])  # one call per axis: a (2,) bound would
+    np.clip(target[..., 1], 0.0, p.height_m, out=target[..., 1])  # run an inner loop of two per agent
     new_res = np.take(p.res_delta, actions)
     new_res *= alive
     new_res += res_idx
@@ -696,6 +697,6 @@ def observe(
     if k:
         dx = non_agent_xy[..., 0].T.astype(f)[:, :, None] - ax
         dy = non_agent_xy[..., 1].T.astype(f)[:, :, None] - ay
-        entities("non_agents", dx, dy, non_agent_alive.T[:, :, None])
+        entities("non_agents", dx, dy, np.ascontiguousarray(non_agent_alive.T)[:, :, None])
     obs[~agent_alive] = 0.0
     return obs
