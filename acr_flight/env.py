@@ -74,12 +74,13 @@ class VectorEnv:
             )
         self._na_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._na_key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.state = self._initial_state(num_envs)
+        self.state, _ = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------ episode start
 
-    def _initial_state(self, b: int) -> State:
+    def _initial_state(self, b: int) -> tuple[State, mdp.UserGeometry]:
+        """B fresh worlds, allocated, with their user geometry (which their first observation reuses)."""
         p = self.params
         m, k = p.num_agents, p.num_non_agents
         if self._fixed_layout is None:
@@ -101,15 +102,16 @@ class VectorEnv:
             user_xy=users,
             holder=np.full((b, p.num_users), -1, dtype=np.int64),
         )
-        state.holder = mdp.allocate(*self._uavs(state), state.user_xy)
-        return state
+        geometry = mdp.user_geometry(state.agent_xy, state.non_agent_xy, state.user_xy)
+        state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry)
+        return state, geometry
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.state = self._initial_state(self.num_envs)
+        self.state, geometry = self._initial_state(self.num_envs)
         self.last_info = {}
-        return self.observe()
+        return self.observe(geometry=geometry)
 
     def _uavs(self, s: State):
         return mdp.uav_arrays(self.params, s.agent_xy, s.res_idx, s.agent_alive, s.non_agent_xy, s.non_agent_alive)
@@ -192,15 +194,15 @@ class VectorEnv:
         if self.autoreset and done.any():
             rows = np.flatnonzero(done)  # indexed by position: each boolean mask would be scanned again
             info["final_obs"] = obs[rows]
-            fresh = self._initial_state(len(rows))
+            fresh, fresh_geometry = self._initial_state(len(rows))
             for f in fields(State):
                 getattr(s, f.name)[rows] = getattr(fresh, f.name)
             na_d2 = self._non_agent_d2(s)
-            na_d2[rows] = mdp.pairwise_sq_dist(fresh.non_agent_xy, fresh.user_xy)
+            na_d2[rows] = fresh_geometry.non_agent_d2
             if self._na_key is not None and self._na_key[0] is na_d2:
                 self._na_key[1][rows] = fresh.non_agent_alive
                 self._na_key[2][rows] = mdp.non_agent_cover_key(p, na_d2[rows], fresh.non_agent_alive)
-            obs[rows] = self.observe(fresh)
+            obs[rows] = self.observe(fresh, fresh_geometry)
         self.last_info = info
         return obs, out.rewards.total, done, info
 

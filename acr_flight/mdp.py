@@ -224,6 +224,28 @@ def allocate(
     return holder_from_key(cover_key(d2, uav_radius, uav_q, uav_alive, 0, u), u)
 
 
+def allocate_fleet(
+    p: MdpParams,
+    res_idx: np.ndarray,
+    agent_alive: np.ndarray,
+    non_agent_alive: np.ndarray,
+    geometry: "UserGeometry",
+    non_agent_key: np.ndarray | None = None,
+) -> np.ndarray:
+    """``allocate`` for a state whose ``user_geometry`` is known: holder (B, N).
+
+    ``non_agent_key`` may pass ``non_agent_cover_key`` of this state (the env keeps it:
+    non-agents neither move nor change resolution).
+    """
+    m, k = p.num_agents, p.num_non_agents
+    key = cover_key(geometry.d2, p.coverage_radius_m[res_idx], p.resolutions_p[res_idx], agent_alive, 0, m + k)
+    if k:
+        if non_agent_key is None:
+            non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
+        np.maximum(key, non_agent_key, out=key)
+    return holder_from_key(key, m + k)
+
+
 def cover_key(
     d2: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray, first: int, num_uavs: int
 ) -> np.ndarray:
@@ -538,16 +560,11 @@ def score_step(
     ``non_agent_key`` may pass ``non_agent_cover_key`` of this state: non-agents neither move
     nor change resolution, so the env keeps it and redoes only worlds where one failed.
     """
-    m, k = p.num_agents, p.num_non_agents
+    m = p.num_agents
     radius, q = p.coverage_radius_m[res_idx], p.resolutions_p[res_idx]  # the agents'
     if geometry is None:
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
-    key = cover_key(geometry.d2, radius, q, agent_alive, 0, m + k)
-    if k:
-        if non_agent_key is None:
-            non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
-        np.maximum(key, non_agent_key, out=key)
-    holder = holder_from_key(key, m + k)
+    holder = allocate_fleet(p, res_idx, agent_alive, non_agent_alive, geometry, non_agent_key)
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, radius, agent_alive)
     rew = rewards(p, e_b, e_c, operating, q, counts[:, :m], omega)
