@@ -712,8 +712,9 @@ def observe(
     obs[..., at["users_held_by_me"]] = mine
     np.subtract(holder[:, None, :] >= 0, mine, out=obs[..., at["users_held_by_other"]], dtype=f)
     if k:
-        dx = non_agent_xy[..., 0].T.astype(f)[:, :, None] - ax
-        dy = non_agent_xy[..., 1].T.astype(f)[:, :, None] - ay
+        nx, ny = (np.ascontiguousarray(non_agent_xy[..., i].T, dtype=f) for i in (0, 1))  # (K, B)
+        dx = nx[:, :, None] - ax
+        dy = ny[:, :, None] - ay
         entities("non_agents", dx, dy, np.ascontiguousarray(non_agent_alive.T)[:, :, None])
     obs[~agent_alive] = 0.0
     return obs
