@@ -13,17 +13,9 @@ B = 4096 and >= 1.5x VMAS simple_spread.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
-
-
-def _rate(step, agents_per_step: int, seconds: float) -> float:
-    n, start = 0, time.perf_counter()
-    while (elapsed := time.perf_counter() - start) < seconds:
-        step()
-        n += 1
-    return n * agents_per_step / elapsed
+from _interleave import time_interleaved
 
 
 def acr(num_envs: int):
@@ -68,8 +60,8 @@ def mpe2_simple_spread():
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=3.0, help="time per environment, over all rounds")
-    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
+    ap.add_argument("--seconds", type=float, default=5.0, help="time per environment, over all rounds")
+    ap.add_argument("--rounds", type=int, default=10, help="interleaved rounds")
     args = ap.parse_args()
     vmas_name = "VMAS simple_spread (4 agents, 1024 envs, 1 thread)"
     envs = {f"acr VectorEnv B={b}": acr(b) for b in (1, 64, 1024, 4096)}
@@ -77,10 +69,8 @@ def main() -> None:
     envs["PettingZoo MPE simple_spread (mpe2, 4 agents)"] = mpe2_simple_spread()
     for step, _ in envs.values():
         step()  # warm up caches and lazy imports
-    rates: dict[str, list[float]] = {name: [] for name in envs}
-    for _ in range(args.rounds):
-        for name, (step, agents) in envs.items():
-            rates[name].append(_rate(step, agents, args.seconds / args.rounds))
+    per_step = time_interleaved({name: step for name, (step, _) in envs.items()}, args.rounds, seconds=args.seconds)
+    rates = {name: [agents / dt for dt in per_step[name]] for name, (_, agents) in envs.items()}
     median = {name: float(np.median(r)) for name, r in rates.items()}
     vmas_rate = median[vmas_name]
     print(f"{'environment':55s} {'agent-steps/s':>14s} {'x VMAS':>8s}  (median of {args.rounds} interleaved rounds)")
@@ -88,7 +78,7 @@ def main() -> None:
         print(f"{name:55s} {rate:14,.0f} {rate / vmas_rate:8.2f}")
     b4096 = median["acr VectorEnv B=4096"]
     ratios = np.array(rates["acr VectorEnv B=4096"]) / np.array(rates[vmas_name])
-    print(f"\nB=4096 / VMAS per round: {', '.join(f'{x:.2f}' for x in ratios)}")
+    print(f"\nB=4096 / VMAS per round: {', '.join(f'{x:.2f}' for x in ratios)} (median {np.median(ratios):.2f})")
     print(f"target B=4096 >= 1,000,000: {'met' if b4096 >= 1e6 else 'NOT met'} ({b4096:,.0f})")
     print(f"target B=4096 >= 1.5x VMAS: {'met' if b4096 >= 1.5 * vmas_rate else 'NOT met'} "
           f"({b4096 / vmas_rate:.2f}x)")

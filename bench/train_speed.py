@@ -13,10 +13,10 @@ Target (issue 3): 100,000 iterations in at most 10 minutes.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import torch
+from _interleave import time_interleaved
 
 from acr_flight.config import load_config
 from acr_flight.train import TrainArgs, Trainer
@@ -38,13 +38,7 @@ def main() -> None:
         for trainer in trainers.values():
             for _ in range(200):  # fill the buffer past learning_starts, warm the allocator
                 trainer.step()
-        seconds = {s: [] for s in trainers}
-        for _ in range(a.rounds):
-            for s, trainer in trainers.items():
-                t0 = time.perf_counter()
-                for _ in range(per_round):
-                    trainer.step()
-                seconds[s].append((time.perf_counter() - t0) / per_round)
+        seconds = time_interleaved({s: t.step for s, t in trainers.items()}, a.rounds, calls=per_round)
         for s, dts in seconds.items():
             med, best = float(np.median(dts)), min(dts)
             print(f"{s:9} threads={threads}  {med * 1e3:6.2f} ms/it median ({best * 1e3:5.2f} fastest round)  "
