@@ -20,7 +20,9 @@ constant: same optimal policy, critic targets near 1 instead of near 500).
 Every ``eval_every`` iterations the greedy actor is scored on ``validation_episodes``
 (default 25) validation episodes (random worlds from seed 10,000 + seed, never the test world): the
 mean support rate over t = 20..T. The shipped ``policy.pt`` is the best-scoring
-actor; the card records its iteration and the final actor's test figures too.
+actor; the card records its iteration, the final actor's test figures, its support rate
+on as many held-out random worlds (seed 20,000 + seed, which no selection sees) and the
+git commit it was trained at.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import hashlib
 import json
 import os
 import signal
+import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -391,8 +394,25 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
     return finish(trainer, config_path, out)
 
 
+def source_commit() -> str | None:
+    """The git commit this package runs from (``+dirty`` if tracked files differ from it), or None."""
+    here = Path(__file__).resolve().parent
+
+    def git(*cmd: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *cmd], cwd=here, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit is None:
+        return None
+    return commit + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+
+
 def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
-    """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol figures."""
+    """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol and held-out figures."""
     a, cfg = trainer.args, trainer.config
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
     final_sr = rollout_protocol(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
@@ -402,6 +422,8 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
     figures = rollout_protocol(policy.act, cfg, episodes=25, seed=a.seed)
     sr = figures["support_rate"]
+    heldout_seed = 20_000 + a.seed  # random worlds no selection ever saw (validation uses 10,000 + seed)
+    heldout = rollout_protocol(policy.act, cfg, a.validation_episodes, seed=heldout_seed, fixed_layout=False)
     card = {
         "scheme": a.scheme,
         "config": str(config_path),
@@ -423,6 +445,11 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
                      f"seed {10_000 + a.seed}) "
                      f"checked every {a.eval_every} iterations and at the end",
         "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
+        "heldout_validation_support_rate_mean_t20_40": {
+            "worlds": a.validation_episodes, "seed": heldout_seed,
+            "value": round(float(np.mean(heldout["support_rate"][19:])), 4),
+            "note": "random worlds used by no run's selection, never the test world"},
+        "trained_at_commit": source_commit(),
         "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
         "target_update": f"soft, tau={a.tau} every iteration",
         "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",

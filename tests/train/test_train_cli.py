@@ -40,6 +40,9 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     assert card["scheme"] == "proposed" and card["iterations"] == 300 and card["seed"] == 3
     assert card["obs_dim"] == 163 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
     assert len(card["test_protocol"]["support_rate"]) == 40
+    heldout = card["heldout_validation_support_rate_mean_t20_40"]
+    assert heldout["seed"] == 20_003 and 0 <= heldout["value"] <= 1
+    assert card["trained_at_commit"] is None or len(card["trained_at_commit"].split("+")[0]) >= 7
 
     assert _train(split, "proposed", 150).returncode == 0
     r = _train(split, "proposed", 300, "--resume")
