@@ -709,9 +709,10 @@ def observe(
     np.multiply(g.dx, inv_w, out=obs[..., at["users_dx"]])
     np.multiply(g.dy, inv_h, out=obs[..., at["users_dy"]])
     np.multiply(np.sqrt(g.d2), inv_diag, out=obs[..., at["users_distance"]])
-    mine = holder[:, None, :] == np.arange(m)[:, None]
+    held_by = holder.astype(np.int8)[:, None, :]  # U < 128
+    mine = held_by == np.arange(m, dtype=np.int8)[:, None]
     obs[..., at["users_held_by_me"]] = mine
-    np.subtract(holder[:, None, :] >= 0, mine, out=obs[..., at["users_held_by_other"]], dtype=f)
+    np.subtract((holder >= 0)[:, None, :], mine, out=obs[..., at["users_held_by_other"]], dtype=f)
     if k:
         nx, ny = (np.ascontiguousarray(non_agent_xy[..., i].T, dtype=f) for i in (0, 1))  # (K, B)
         dx = nx[:, :, None] - ax
