@@ -709,8 +709,9 @@ def observe(
     np.multiply(g.dx, inv_w, out=obs[..., at["users_dx"]])
     np.multiply(g.dy, inv_h, out=obs[..., at["users_dy"]])
     np.multiply(np.sqrt(g.d2), inv_diag, out=obs[..., at["users_distance"]])
-    held_by = holder.astype(np.int8)[:, None, :]  # U < 128
-    mine = held_by == np.arange(m, dtype=np.int8)[:, None]
+    small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
+    held_by = holder.astype(small)[:, None, :]
+    mine = held_by == np.arange(m, dtype=small)[:, None]
     obs[..., at["users_held_by_me"]] = mine
     np.subtract((holder >= 0)[:, None, :], mine, out=obs[..., at["users_held_by_other"]], dtype=f)
     if k:
