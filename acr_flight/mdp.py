@@ -449,8 +449,12 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     t += two_pi * (t < 0)  # into [0, 2 pi), with -0.0 made +0.0
     t -= two_pi * (t >= two_pi)
     through_0 = t[:a] > t[a:]  # the arc runs from its start over 2 pi = 0 to its end
-    count0 = (through_0.view(np.int8) * weight[:, None, None]).sum(0, dtype=np.int8)
-    count0 += contained.view(np.int8).sum(0, dtype=np.int8)
+    # A piece's count is at most M - 1 (each other circle once, by its arc or by containing it) + 8
+    # (both lines). Only counts 0 and 1 are asked for, so int8's wrap-around is harmless until a
+    # count can reach 256, past 248 circles.
+    cnt = np.int8 if m + 7 < 256 else np.int16
+    count0 = (through_0.view(np.int8) * weight[:, None, None]).sum(0, dtype=cnt)
+    count0 += contained.view(np.int8).sum(0, dtype=cnt)
     # Order the cut points by angle, then slot: an int32 key of the angle quantized to
     # ~1e-7 rad (finer than float32 holds it near 2 pi) with the slot in the low bits.
     # Pieces between points of equal key have no length, so any strict order among them
@@ -460,10 +464,10 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     key <<= slot_bits
     key |= np.arange(2 * a, dtype=np.int32)[:, None, None]
     earlier = (key[:, None] < key[None]).view(np.int8)  # (C, C, M, B): cut c' comes before cut c
-    before = earlier[:j].sum(0, dtype=np.int8)  # count just before each cut
-    before -= earlier[a:a + j].sum(0, dtype=np.int8)
-    lines = earlier[j:a].sum(0, dtype=np.int8)
-    lines -= earlier[a + j:].sum(0, dtype=np.int8)
+    before = earlier[:j].sum(0, dtype=cnt)  # count just before each cut
+    before -= earlier[a:a + j].sum(0, dtype=cnt)
+    lines = earlier[j:a].sum(0, dtype=cnt)
+    lines -= earlier[a + j:].sum(0, dtype=cnt)
     lines <<= 2
     before += lines
     before += count0
