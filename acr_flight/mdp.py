@@ -342,7 +342,7 @@ def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray
     s = np.sort(np.concatenate([lo, hi]), axis=0)  # (2M, B)
     e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
     mid = 0.5 * (s + e)
-    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).view(np.uint8).sum(1, dtype=np.uint8)
+    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).sum(1, dtype=np.int16)
     seg = e - s
     return (seg * (n >= 1)).sum(0), (seg * (n >= 2)).sum(0)
 
@@ -357,7 +357,7 @@ def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, leng
     lo, hi = np.clip(along - half, 0, length), np.clip(along + half, 0, length)
     chord = hi - lo
     ge1, ge2 = chord.sum(0), np.zeros_like(chord[0])
-    many = np.flatnonzero((chord > 0).view(np.uint8).sum(0, dtype=np.uint8) >= 2)
+    many = np.flatnonzero((chord > 0).sum(0, dtype=np.int16) >= 2)
     if many.size:
         ge1[many], ge2[many] = _covered_lengths(lo.take(many, 1), hi.take(many, 1), length)
     return ge1, ge2

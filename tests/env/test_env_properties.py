@@ -152,9 +152,11 @@ def test_omega_of_a_large_batch_equals_omega_world_by_world():
 
 
 @pytest.mark.parametrize("n", [2, 248, 257])
-def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n):
+@pytest.mark.parametrize("spot", [(1200.0, 1200.0), (2400.0, 1200.0)], ids=["centre", "east edge"])
+def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n, spot):
     """n circles on one spot cover every point of their union at least twice: omega = 1. Past 248
-    circles a piece's count of the others can reach 256, where an int8 count would wrap onto 0."""
-    xy = np.full((1, n, 2), 1200.0)
+    circles a piece's count of the others can reach 256, where an 8-bit count would wrap onto 0
+    (on the east edge, the count of chords too)."""
+    xy = np.broadcast_to(np.array(spot), (1, n, 2))
     omega = mdp.overlap_fraction(P, xy, np.full((1, n), R720), np.ones((1, n), bool))[0]
     assert omega == pytest.approx(1.0, abs=1e-5)
