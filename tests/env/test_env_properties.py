@@ -150,7 +150,6 @@ def test_omega_of_a_large_batch_equals_omega_world_by_world():
     np.testing.assert_array_equal(whole, parts)
 
 
-
 @pytest.mark.parametrize("n", [2, 248, 257])
 @pytest.mark.parametrize("spot", [(1200.0, 1200.0), (2400.0, 1200.0)], ids=["centre", "east edge"])
 def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n, spot):
