@@ -74,13 +74,14 @@ class VectorEnv:
             )
         self._na_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._na_key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.state, _ = self._initial_state(num_envs)
+        self.state, _, _ = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------ episode start
 
-    def _initial_state(self, b: int) -> tuple[State, mdp.UserGeometry]:
-        """B fresh worlds, allocated, with their user geometry (which their first observation reuses)."""
+    def _initial_state(self, b: int) -> tuple[State, mdp.UserGeometry, np.ndarray | None]:
+        """B fresh worlds, allocated, with their user geometry (which their first observation reuses)
+        and their non-agents' allocation key (None without non-agents), which the env's cache keeps."""
         p = self.params
         m, k = p.num_agents, p.num_non_agents
         if self._fixed_layout is None:
@@ -103,13 +104,15 @@ class VectorEnv:
             holder=np.full((b, p.num_users), -1, dtype=np.int64),
         )
         geometry = mdp.user_geometry(state.agent_xy, state.non_agent_xy, state.user_xy)
-        state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry)
-        return state, geometry
+        non_agent_key = mdp.non_agent_cover_key(p, geometry.non_agent_d2, state.non_agent_alive) if k else None
+        state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry,
+                                          non_agent_key)
+        return state, geometry, non_agent_key
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.state, geometry = self._initial_state(self.num_envs)
+        self.state, geometry, _ = self._initial_state(self.num_envs)
         self.last_info = {}
         return self.observe(geometry=geometry)
 
@@ -194,14 +197,14 @@ class VectorEnv:
         if self.autoreset and done.any():
             rows = np.flatnonzero(done)  # indexed by position: each boolean mask would be scanned again
             info["final_obs"] = obs[rows]
-            fresh, fresh_geometry = self._initial_state(len(rows))
+            fresh, fresh_geometry, fresh_key = self._initial_state(len(rows))
             for f in fields(State):
                 getattr(s, f.name)[rows] = getattr(fresh, f.name)
             na_d2 = self._non_agent_d2(s)
             na_d2[rows] = fresh_geometry.non_agent_d2
             if self._na_key is not None and self._na_key[0] is na_d2:
                 self._na_key[1][rows] = fresh.non_agent_alive
-                self._na_key[2][rows] = mdp.non_agent_cover_key(p, na_d2[rows], fresh.non_agent_alive)
+                self._na_key[2][rows] = fresh_key
             obs[rows] = self.observe(fresh, fresh_geometry)
         self.last_info = info
         return obs, out.rewards.total, done, info
