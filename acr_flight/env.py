@@ -125,14 +125,14 @@ class VectorEnv:
                            s.non_agent_xy, s.non_agent_alive, s.user_xy, s.holder, geometry)
 
     def _non_agent_d2(self, s: State) -> np.ndarray:
-        """Non-agent-to-user squared distances (B, K, N), kept while neither moves.
+        """Non-agent-to-user squared distances (K, B, N), kept while neither moves.
 
         Both are static within an episode unless users walk; the cache is tied to the
         very arrays it was computed from, so a replaced state (e.g. a restored
         checkpoint) recomputes it, and autoreset refreshes the rows it redraws.
         """
         if self._na_cache is None or self._na_cache[0] is not s.non_agent_xy or self._na_cache[1] is not s.user_xy:
-            self._na_cache = (s.non_agent_xy, s.user_xy, mdp.pairwise_sq_dist(s.non_agent_xy, s.user_xy))
+            self._na_cache = (s.non_agent_xy, s.user_xy, mdp.uav_major_sq_dist(s.non_agent_xy, s.user_xy))
         return self._na_cache[2]
 
     def _non_agent_key(self, s: State, non_agent_d2: np.ndarray) -> np.ndarray:
@@ -149,7 +149,7 @@ class VectorEnv:
         rows = np.flatnonzero((cache[1] != s.non_agent_alive).any(1))
         if rows.size:
             cache[1][rows] = s.non_agent_alive[rows]
-            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2[rows], s.non_agent_alive[rows])
+            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2[:, rows], s.non_agent_alive[rows])
         return cache[2]
 
     # ------------------------------------------------------------ one decision step
@@ -201,7 +201,7 @@ class VectorEnv:
             for f in fields(State):
                 getattr(s, f.name)[rows] = getattr(fresh, f.name)
             na_d2 = self._non_agent_d2(s)
-            na_d2[rows] = fresh_geometry.non_agent_d2
+            na_d2[:, rows] = fresh_geometry.non_agent_d2
             if self._na_key is not None and self._na_key[0] is na_d2:
                 self._na_key[1][rows] = fresh.non_agent_alive
                 self._na_key[2][rows] = fresh_key

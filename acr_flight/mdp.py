@@ -211,18 +211,14 @@ def allocate(
     uav_q: np.ndarray,
     uav_alive: np.ndarray,
     user_xy: np.ndarray,
-    d2: np.ndarray | None = None,
 ) -> np.ndarray:
     """Assign each user to at most one live UAV that covers it (C1-C3).
 
     Among the covering UAVs the highest resolution wins (C2); ties go to the
     nearest, then to the lower index. Returns ``holder`` (B, N): the UAV index, or -1.
-    ``d2`` may pass ``pairwise_sq_dist(uav_xy, user_xy)`` when the caller has it.
     """
     u = uav_q.shape[1]
-    if d2 is None:
-        d2 = pairwise_sq_dist(uav_xy, user_xy)
-    return holder_from_key(cover_key(d2, uav_radius, uav_q, uav_alive, 0, u), u)
+    return holder_from_key(cover_key(uav_major_sq_dist(uav_xy, user_xy), uav_radius, uav_q, uav_alive, 0, u), u)
 
 
 def allocate_fleet(
@@ -252,25 +248,26 @@ def cover_key(
 ) -> np.ndarray:
     """Each user's best covering UAV among UAVs ``first ..`` of a fleet of ``num_uavs``, as an int64 key.
 
-    ``d2`` (B, Ub, N) float32; ``radius``, ``q``, ``alive`` (B, Ub). The key packs the
+    ``d2`` (Ub, B, N) float32, UAV-major as ``uav_major_sq_dist``; ``radius``, ``q``, ``alive``
+    (B, Ub). The key packs the
     resolution (whole pixels, C2), then the float32 bits of d2 inverted (for d2 >= 0 their
     integer order is the float order: nearest), then the index inverted, so a max over
     UAVs replaces an argmax and keys of separate blocks combine by ``np.maximum``.
     0 where none covers the user.
     """
     ib = max(num_uavs - 1, 1).bit_length()
-    r2 = np.square(radius, dtype=np.float32) * alive
-    r2 -= ~alive  # -1 for the dead: no d2 is below it
-    base = (np.rint(q).astype(np.int64) << (31 + ib)) - (first + np.arange(d2.shape[1]))
+    r2 = np.square(radius.T, dtype=np.float32) * alive.T
+    r2 -= ~alive.T  # -1 for the dead: no d2 is below it
+    base = (np.rint(q.T).astype(np.int64) << (31 + ib)) - (first + np.arange(d2.shape[0]))[:, None]
     key = d2.view(np.int32).astype(np.int64)
     key <<= ib
     np.subtract(base[..., None], key, out=key)
     key *= d2 <= r2[..., None]
-    return key.max(axis=1)
+    return key.max(axis=0)
 
 
 def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive: np.ndarray) -> np.ndarray:
-    """``cover_key`` of the non-agent block (B, N), from their distances (B, K, N) to the users."""
+    """``cover_key`` of the non-agent block (B, N), from their distances (K, B, N) to the users."""
     b, k = non_agent_alive.shape
     radius = np.full((b, k), p.non_agent_radius_m)
     q = np.full((b, k), p.non_agent_resolution_p)
@@ -293,13 +290,34 @@ def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
     return dx * dx + dy * dy
 
 
+def uav_major_offsets(uav_xy: np.ndarray, user_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B, A, 2), (B, N, 2) -> user minus UAV, dx and dy (A, B, N) float32.
+
+    UAV-major: each UAV's offsets to the users of all worlds are one contiguous (B, N)
+    slab. Then only the UAV's own coordinate is broadcast along the users (in (B, A, N) both
+    operands would be, at twice the cost), and a reduction over UAVs runs over whole slabs.
+    """
+    f = np.float32
+    user_x, user_y = (np.ascontiguousarray(user_xy[..., i], dtype=f) for i in (0, 1))
+    uav_x, uav_y = (np.ascontiguousarray(uav_xy[..., i].T, dtype=f)[..., None] for i in (0, 1))
+    return user_x - uav_x, user_y - uav_y
+
+
+def uav_major_sq_dist(uav_xy: np.ndarray, user_xy: np.ndarray) -> np.ndarray:
+    """Squared distances (A, B, N) float32, UAV-major as ``uav_major_offsets``."""
+    dx, dy = uav_major_offsets(uav_xy, user_xy)
+    dx *= dx
+    dx += dy * dy
+    return dx
+
+
 @dataclass
 class UserGeometry:
     """Agent-to-user offsets of one state, computed once and shared by allocation and observation.
 
-    ``dx``, ``dy`` (B, M, N) float32 are user minus agent; ``d2`` = dx^2 + dy^2.
-    ``non_agent_d2`` (B, K, N) depends only on the static non-agents and users, so the env
-    keeps it across steps.
+    ``dx``, ``dy`` (M, B, N) float32 are user minus agent, UAV-major (``uav_major_offsets``);
+    ``d2`` = dx^2 + dy^2. ``non_agent_d2`` (K, B, N) depends only on the static non-agents and
+    users, so the env keeps it across steps.
     """
 
     dx: np.ndarray
@@ -311,15 +329,12 @@ class UserGeometry:
 def user_geometry(
     agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray, non_agent_d2: np.ndarray | None = None
 ) -> UserGeometry:
-    """Offsets from every agent to every user, float32, as ``pairwise_sq_dist`` and ``observe`` use them."""
-    f = np.float32
-    ux, uy = user_xy[:, None, :, 0].astype(f), user_xy[:, None, :, 1].astype(f)
-    dx = ux - agent_xy[..., 0, None].astype(f)
-    dy = uy - agent_xy[..., 1, None].astype(f)
+    """Offsets from every agent to every user, as ``cover_key`` and ``observe`` use them."""
+    dx, dy = uav_major_offsets(agent_xy, user_xy)
     d2 = np.multiply(dx, dx)
     d2 += dy * dy
     if non_agent_d2 is None:
-        non_agent_d2 = pairwise_sq_dist(non_agent_xy, user_xy)
+        non_agent_d2 = uav_major_sq_dist(non_agent_xy, user_xy)
     return UserGeometry(dx, dy, d2, non_agent_d2)
 
 
@@ -710,14 +725,17 @@ def observe(
     if geometry is None:
         geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
     g = geometry
-    np.multiply(g.dx, inv_w, out=obs[..., at["users_dx"]])
-    np.multiply(g.dy, inv_h, out=obs[..., at["users_dy"]])
-    np.multiply(np.sqrt(g.d2), inv_diag, out=obs[..., at["users_distance"]])
+    # The users' blocks are written through an (M, B, D) view, in the geometry's UAV-major
+    # order: numpy then walks the sources in order (presented batch-first it jumps between
+    # agents' slabs, at twice the cost).
+    by_agent = obs.transpose(1, 0, 2)
+    np.multiply(g.dx, inv_w, out=by_agent[..., at["users_dx"]])
+    np.multiply(g.dy, inv_h, out=by_agent[..., at["users_dy"]])
+    np.multiply(np.sqrt(g.d2), inv_diag, out=by_agent[..., at["users_distance"]])
     small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
-    held_by = holder.astype(small)[:, None, :]
-    mine = held_by == np.arange(m, dtype=small)[:, None]
-    obs[..., at["users_held_by_me"]] = mine
-    np.subtract((holder >= 0)[:, None, :], mine, out=obs[..., at["users_held_by_other"]], dtype=f)
+    mine = holder.astype(small) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
+    by_agent[..., at["users_held_by_me"]] = mine
+    np.subtract(holder >= 0, mine, out=by_agent[..., at["users_held_by_other"]], dtype=f)
     if k:
         nx, ny = (np.ascontiguousarray(non_agent_xy[..., i].T, dtype=f) for i in (0, 1))  # (K, B)
         dx = nx[:, :, None] - ax
