@@ -483,7 +483,7 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     before -= earlier[a:a + j].sum(0, dtype=cnt)
     lines = earlier[j:a].sum(0, dtype=cnt)
     lines -= earlier[a + j:].sum(0, dtype=cnt)
-    lines <<= 2
+    lines *= 4  # not <<= 2: numpy shifts int8 without SIMD, ~15x slower than a multiply
     before += lines
     before += count0
     after = before + np.concatenate([weight, -weight])[:, None, None]
