@@ -734,8 +734,10 @@ def observe(
     np.multiply(np.sqrt(g.d2), inv_diag, out=by_agent[..., at["users_distance"]])
     small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
     mine = holder.astype(small) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
-    by_agent[..., at["users_held_by_me"]] = mine
-    np.subtract(holder >= 0, mine, out=by_agent[..., at["users_held_by_other"]], dtype=f)
+    # Flags are cast from int8 views: numpy casts int8 to float into a strided target ~1.5x
+    # faster than bool. Held by another = held by someone, and not by me.
+    by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
+    by_agent[..., at["users_held_by_other"]] = ((holder >= 0) ^ mine).view(np.int8)
     if k:
         nx, ny = (np.ascontiguousarray(non_agent_xy[..., i].T, dtype=f) for i in (0, 1))  # (K, B)
         dx = nx[:, :, None] - ax
