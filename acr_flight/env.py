@@ -146,10 +146,11 @@ class VectorEnv:
             cache = (non_agent_d2, s.non_agent_alive.copy(), mdp.non_agent_cover_key(p, non_agent_d2, s.non_agent_alive))
             self._na_key = cache
             return cache[2]
-        rows = np.flatnonzero((cache[1] != s.non_agent_alive).any(1))
-        if rows.size:
+        changed = np.flatnonzero(cache[1] != s.non_agent_alive)  # flat: ``any(1)`` over K would loop per world
+        if changed.size:
+            rows = np.unique(changed // p.num_non_agents)
             cache[1][rows] = s.non_agent_alive[rows]
-            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2[:, rows], s.non_agent_alive[rows])
+            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2.take(rows, 1), s.non_agent_alive[rows])
         return cache[2]
 
     # ------------------------------------------------------------ one decision step
