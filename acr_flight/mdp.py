@@ -42,6 +42,9 @@ class MdpParams:
     step_s: float
     cruise_speed_mps: float
     resolutions_p: np.ndarray  # (I,)
+    resolution_rank: np.ndarray  # (I,) rank of each among all the fleet's resolutions, from 1 (C2)
+    non_agent_rank: int
+    num_ranks: int  # distinct resolutions in the fleet, agents' and non-agents'
     coverage_radius_m: np.ndarray  # (I,) R(q)
     camera_power_w: np.ndarray  # (I,)
     hover_power_w: float
@@ -70,6 +73,7 @@ class MdpParams:
         q = np.asarray(cfg.camera.resolutions_p, dtype=np.float64)
         q0, r0 = q[0], cfg.camera.base_radius_m
         na_q = float(cfg.fleet.non_agent_resolution_p)
+        levels = np.unique(np.append(q, na_q))
         return cls(
             width_m=cfg.map.width_m,
             height_m=cfg.map.height_m,
@@ -80,6 +84,9 @@ class MdpParams:
             step_s=cfg.episode.step_s,
             cruise_speed_mps=cfg.fleet.cruise_speed_mps,
             resolutions_p=q,
+            resolution_rank=np.searchsorted(levels, q) + 1,
+            non_agent_rank=int(np.searchsorted(levels, na_q)) + 1,
+            num_ranks=len(levels),
             coverage_radius_m=np.asarray(cfg.coverage_radius_m),
             camera_power_w=np.asarray(cfg.camera_power_w),
             hover_power_w=cfg.energy.hover_power_w,
@@ -218,7 +225,10 @@ def allocate(
     nearest, then to the lower index. Returns ``holder`` (B, N): the UAV index, or -1.
     """
     u = uav_q.shape[1]
-    return holder_from_key(cover_key(uav_major_sq_dist(uav_xy, user_xy), uav_radius, uav_q, uav_alive, 0, u), u)
+    levels, rank = np.unique(uav_q, return_inverse=True)
+    key = cover_key(uav_major_sq_dist(uav_xy, user_xy), uav_radius, rank.reshape(uav_q.shape) + 1, uav_alive,
+                    0, u, len(levels))
+    return holder_from_key(key, u)
 
 
 def allocate_fleet(
@@ -235,7 +245,8 @@ def allocate_fleet(
     non-agents neither move nor change resolution).
     """
     m, k = p.num_agents, p.num_non_agents
-    key = cover_key(geometry.d2, p.coverage_radius_m[res_idx], p.resolutions_p[res_idx], agent_alive, 0, m + k)
+    key = cover_key(geometry.d2, p.coverage_radius_m[res_idx], p.resolution_rank[res_idx], agent_alive, 0, m + k,
+                    p.num_ranks)
     if k:
         if non_agent_key is None:
             non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
@@ -244,41 +255,48 @@ def allocate_fleet(
 
 
 def cover_key(
-    d2: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray, first: int, num_uavs: int
+    d2: np.ndarray, radius: np.ndarray, rank: np.ndarray, alive: np.ndarray, first: int, num_uavs: int,
+    num_ranks: int,
 ) -> np.ndarray:
-    """Each user's best covering UAV among UAVs ``first ..`` of a fleet of ``num_uavs``, as an int64 key.
+    """Each user's best covering UAV among UAVs ``first ..`` of a fleet of ``num_uavs``, as an int32 key.
 
-    ``d2`` (Ub, B, N) float32, UAV-major as ``uav_major_sq_dist``; ``radius``, ``q``, ``alive``
-    (B, Ub). The key packs the
-    resolution (whole pixels, C2), then the float32 bits of d2 inverted (for d2 >= 0 their
-    integer order is the float order: nearest), then the index inverted, so a max over
-    UAVs replaces an argmax and keys of separate blocks combine by ``np.maximum``.
-    0 where none covers the user.
+    ``d2`` (Ub, B, N) float32, UAV-major as ``uav_major_sq_dist``; ``radius``, ``rank``, ``alive``
+    (B, Ub), ``rank`` the resolution's rank among the fleet's ``num_ranks``, from 1. From the
+    top the key packs the rank (C2), then the float32 bits of d2 inverted (for d2 >= 0 their
+    integer order is the float order: nearest), then the index inverted, so a max over UAVs
+    replaces an argmax and keys of separate blocks combine by ``np.maximum``. 0 where none
+    covers the user. To fit 31 bits d2 loses its lowest bits, as many as the rank and the
+    index take (5 for the paper's fleet): squared distances within 2^-18 of each other
+    (~1 mm at 500 m) count as equal, and go to the lower index. int32 rather than int64
+    halves the memory every pass over (U, B, N) moves.
     """
-    ib = max(num_uavs - 1, 1).bit_length()
+    ib, rb = _index_bits(num_uavs), num_ranks.bit_length()
     r2 = np.square(radius.T, dtype=np.float32) * alive.T
     r2 -= ~alive.T  # -1 for the dead: no d2 is below it
-    base = (np.rint(q.T).astype(np.int64) << (31 + ib)) - (first + np.arange(d2.shape[0]))[:, None]
-    key = d2.view(np.int32).astype(np.int64)
+    base = (rank.T.astype(np.int32) << (31 - rb)) - (first + np.arange(d2.shape[0], dtype=np.int32))[:, None]
+    key = d2.view(np.int32) >> (ib + rb)
     key <<= ib
     np.subtract(base[..., None], key, out=key)
     key *= d2 <= r2[..., None]
     return key.max(axis=0)
 
 
+def _index_bits(num_uavs: int) -> int:
+    return max(num_uavs - 1, 1).bit_length()
+
+
 def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive: np.ndarray) -> np.ndarray:
     """``cover_key`` of the non-agent block (B, N), from their distances (K, B, N) to the users."""
     b, k = non_agent_alive.shape
     radius = np.full((b, k), p.non_agent_radius_m)
-    q = np.full((b, k), p.non_agent_resolution_p)
-    return cover_key(non_agent_d2, radius, q, non_agent_alive, p.num_agents, p.num_agents + k)
+    rank = np.full((b, k), p.non_agent_rank)
+    return cover_key(non_agent_d2, radius, rank, non_agent_alive, p.num_agents, p.num_agents + k, p.num_ranks)
 
 
 def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
-    """Decode ``cover_key``: the holding UAV's index per user, or -1."""
-    mask = (1 << max(num_uavs - 1, 1).bit_length()) - 1
-    holder = np.negative(key)
-    holder &= mask
+    """Decode ``cover_key``: the holding UAV's index per user (int64), or -1."""
+    holder = np.negative(key, dtype=np.int64)
+    holder &= (1 << _index_bits(num_uavs)) - 1
     holder -= key == 0  # nobody covers the user: -1
     return holder
 

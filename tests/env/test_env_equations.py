@@ -58,6 +58,21 @@ def test_allocation_c1_c3():
     assert mdp.held_counts(holder, 4).tolist() == [[2, 1, 0, 1]]
 
 
+def test_allocation_nearest_to_the_key_resolution():
+    """In a fleet of the paper's size (7 UAVs, 3 resolutions: the key drops 5 bits of d^2),
+    UAV 1 is 400 m from the user, UAV 0 (same resolution) 400 m + gap: 1 cm farther or nearer
+    decides; 0.3 mm farther lies within the key's quantum (d^2 in one bucket of 0.5 m^2 at
+    160,000 m^2), a tie, which goes to the lower index."""
+    radius = np.array([[500.0, 500.0, 408.0, 289.0, 500.0, 500.0, 500.0]])
+    q = np.array([[720.0, 720.0, 1080.0, 2160.0, 720.0, 720.0, 720.0]])
+    alive = np.array([[True, True, False, False, False, False, False]])
+    users = np.array([[[1200.0, 1200.0]]])
+    for gap_m, holder in ((0.01, 1), (-0.01, 0), (0.0003, 0)):
+        uav_xy = np.zeros((1, 7, 2))
+        uav_xy[0, :2] = [[1200.0 - 400.0 - gap_m, 1200.0], [1200.0, 1600.0]]
+        assert mdp.allocate(uav_xy, radius, q, alive, users).tolist() == [[holder]], gap_m
+
+
 def _lens(r, d):
     return 2 * r * r * math.acos(d / (2 * r)) - d / 2 * math.sqrt(4 * r * r - d * d)
 
