@@ -72,7 +72,7 @@ class VectorEnv:
             self._fixed_layout = mdp.sample_layout(
                 self.params, np.random.default_rng(self.config.protocol.layout_seed), 1
             )
-        self._na_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._fixed: tuple[np.ndarray, np.ndarray, mdp.FixedGeometry] | None = None
         self._na_key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.state, _, _ = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
@@ -104,7 +104,7 @@ class VectorEnv:
             holder=np.full((b, p.num_users), -1, dtype=np.int64),
         )
         geometry = mdp.user_geometry(state.agent_xy, state.non_agent_xy, state.user_xy)
-        non_agent_key = mdp.non_agent_cover_key(p, geometry.non_agent_d2, state.non_agent_alive) if k else None
+        non_agent_key = mdp.non_agent_cover_key(p, geometry.fixed.non_agent_d2, state.non_agent_alive) if k else None
         state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry,
                                           non_agent_key)
         return state, geometry, non_agent_key
@@ -124,16 +124,16 @@ class VectorEnv:
         return mdp.observe(self.params, s.t, s.agent_xy, s.res_idx, s.agent_alive, s.battery_wh, s.e_b, s.e_c,
                            s.non_agent_xy, s.non_agent_alive, s.user_xy, s.holder, geometry)
 
-    def _non_agent_d2(self, s: State) -> np.ndarray:
-        """Non-agent-to-user squared distances (K, B, N), kept while neither moves.
+    def _fixed_geometry(self, s: State) -> mdp.FixedGeometry:
+        """``mdp.fixed_geometry`` of the state, kept while neither users nor non-agents move.
 
         Both are static within an episode unless users walk; the cache is tied to the
         very arrays it was computed from, so a replaced state (e.g. a restored
         checkpoint) recomputes it, and autoreset refreshes the rows it redraws.
         """
-        if self._na_cache is None or self._na_cache[0] is not s.non_agent_xy or self._na_cache[1] is not s.user_xy:
-            self._na_cache = (s.non_agent_xy, s.user_xy, mdp.uav_major_sq_dist(s.non_agent_xy, s.user_xy))
-        return self._na_cache[2]
+        if self._fixed is None or self._fixed[0] is not s.non_agent_xy or self._fixed[1] is not s.user_xy:
+            self._fixed = (s.non_agent_xy, s.user_xy, mdp.fixed_geometry(s.non_agent_xy, s.user_xy))
+        return self._fixed[2]
 
     def _non_agent_key(self, s: State, non_agent_d2: np.ndarray) -> np.ndarray:
         """The non-agents' allocation key (B, N), redone only for worlds where a non-agent failed.
@@ -171,11 +171,11 @@ class VectorEnv:
         if self._walk_sigma > 0:
             s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
                                 0, [p.width_m, p.height_m])
-        na_d2 = self._non_agent_d2(s)
-        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, na_d2)
+        fixed = self._fixed_geometry(s)
+        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, fixed)
         out = mdp.score_step(p, s.agent_xy, s.res_idx, s.agent_alive, operating, s.e_b, s.e_c,
                              s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry,
-                             self._non_agent_key(s, na_d2) if p.num_non_agents else None)
+                             self._non_agent_key(s, fixed.non_agent_d2) if p.num_non_agents else None)
         s.holder = out.holder
         s.t = s.t + 1
         done = (s.t >= p.num_steps) | ~s.agent_alive.any(1)
@@ -201,9 +201,9 @@ class VectorEnv:
             fresh, fresh_geometry, fresh_key = self._initial_state(len(rows))
             for f in fields(State):
                 getattr(s, f.name)[rows] = getattr(fresh, f.name)
-            na_d2 = self._non_agent_d2(s)
-            na_d2[:, rows] = fresh_geometry.non_agent_d2
-            if self._na_key is not None and self._na_key[0] is na_d2:
+            fixed = self._fixed_geometry(s)
+            fixed.put_rows(rows, fresh_geometry.fixed)
+            if self._na_key is not None and self._na_key[0] is fixed.non_agent_d2:
                 self._na_key[1][rows] = fresh.non_agent_alive
                 self._na_key[2][rows] = fresh_key
             obs[rows] = self.observe(fresh, fresh_geometry)

@@ -226,7 +226,7 @@ def allocate(
     """
     u = uav_q.shape[1]
     levels, rank = np.unique(uav_q, return_inverse=True)
-    key = cover_key(uav_major_sq_dist(uav_xy, user_xy), uav_radius, rank.reshape(uav_q.shape) + 1, uav_alive,
+    key = cover_key(uav_major_sq_dist(uav_xy, *user_coordinates(user_xy)), uav_radius, rank.reshape(uav_q.shape) + 1, uav_alive,
                     0, u, len(levels))
     return holder_from_key(key, u)
 
@@ -249,7 +249,7 @@ def allocate_fleet(
                     p.num_ranks)
     if k:
         if non_agent_key is None:
-            non_agent_key = non_agent_cover_key(p, geometry.non_agent_d2, non_agent_alive)
+            non_agent_key = non_agent_cover_key(p, geometry.fixed.non_agent_d2, non_agent_alive)
         np.maximum(key, non_agent_key, out=key)
     return holder_from_key(key, m + k)
 
@@ -308,25 +308,49 @@ def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
     return dx * dx + dy * dy
 
 
-def uav_major_offsets(uav_xy: np.ndarray, user_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(B, A, 2), (B, N, 2) -> user minus UAV, dx and dy (A, B, N) float32.
+def uav_major_offsets(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B, A, 2) UAVs and the users' coordinates (B, N) float32 -> user minus UAV, dx and dy (A, B, N) float32.
 
     UAV-major: each UAV's offsets to the users of all worlds are one contiguous (B, N)
     slab. Then only the UAV's own coordinate is broadcast along the users (in (B, A, N) both
     operands would be, at twice the cost), and a reduction over UAVs runs over whole slabs.
     """
-    f = np.float32
-    user_x, user_y = (np.ascontiguousarray(user_xy[..., i], dtype=f) for i in (0, 1))
-    uav_x, uav_y = (np.ascontiguousarray(uav_xy[..., i].T, dtype=f)[..., None] for i in (0, 1))
+    uav_x, uav_y = (np.ascontiguousarray(uav_xy[..., i].T, dtype=np.float32)[..., None] for i in (0, 1))
     return user_x - uav_x, user_y - uav_y
 
 
-def uav_major_sq_dist(uav_xy: np.ndarray, user_xy: np.ndarray) -> np.ndarray:
-    """Squared distances (A, B, N) float32, UAV-major as ``uav_major_offsets``."""
-    dx, dy = uav_major_offsets(uav_xy, user_xy)
+def user_coordinates(user_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(B, N, 2) -> x and y (B, N), contiguous float32, as ``uav_major_offsets`` takes them."""
+    return tuple(np.ascontiguousarray(user_xy[..., i], dtype=np.float32) for i in (0, 1))
+
+
+def uav_major_sq_dist(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray) -> np.ndarray:
+    """Squared distances (A, B, N) float32, UAV-major, arguments as ``uav_major_offsets``."""
+    dx, dy = uav_major_offsets(uav_xy, user_x, user_y)
     dx *= dx
     dx += dy * dy
     return dx
+
+
+@dataclass
+class FixedGeometry:
+    """What depends only on the users and the non-agents, which stay put within an episode
+    unless users walk, so the env keeps it across steps: the users' float32 coordinates
+    ``user_x``, ``user_y`` (B, N) and the non-agents' squared distances ``non_agent_d2`` (K, B, N)."""
+
+    user_x: np.ndarray
+    user_y: np.ndarray
+    non_agent_d2: np.ndarray
+
+    def put_rows(self, rows: np.ndarray, fresh: "FixedGeometry") -> None:
+        """Write ``fresh``, the geometry of worlds ``rows``, into those rows."""
+        self.user_x[rows], self.user_y[rows] = fresh.user_x, fresh.user_y
+        self.non_agent_d2[:, rows] = fresh.non_agent_d2
+
+
+def fixed_geometry(non_agent_xy: np.ndarray, user_xy: np.ndarray) -> FixedGeometry:
+    user_x, user_y = user_coordinates(user_xy)
+    return FixedGeometry(user_x, user_y, uav_major_sq_dist(non_agent_xy, user_x, user_y))
 
 
 @dataclass
@@ -334,26 +358,28 @@ class UserGeometry:
     """Agent-to-user offsets of one state, computed once and shared by allocation and observation.
 
     ``dx``, ``dy`` (M, B, N) float32 are user minus agent, UAV-major (``uav_major_offsets``);
-    ``d2`` = dx^2 + dy^2. ``non_agent_d2`` (K, B, N) depends only on the static non-agents and
-    users, so the env keeps it across steps.
+    ``d2`` = dx^2 + dy^2; ``fixed`` is the state's ``fixed_geometry``.
     """
 
     dx: np.ndarray
     dy: np.ndarray
     d2: np.ndarray
-    non_agent_d2: np.ndarray
+    fixed: FixedGeometry
 
 
 def user_geometry(
-    agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray, non_agent_d2: np.ndarray | None = None
+    agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray, fixed: FixedGeometry | None = None
 ) -> UserGeometry:
-    """Offsets from every agent to every user, as ``cover_key`` and ``observe`` use them."""
-    dx, dy = uav_major_offsets(agent_xy, user_xy)
+    """Offsets from every agent to every user, as ``cover_key`` and ``observe`` use them.
+
+    ``fixed`` may pass ``fixed_geometry(non_agent_xy, user_xy)`` when the caller keeps it.
+    """
+    if fixed is None:
+        fixed = fixed_geometry(non_agent_xy, user_xy)
+    dx, dy = uav_major_offsets(agent_xy, fixed.user_x, fixed.user_y)
     d2 = np.multiply(dx, dx)
     d2 += dy * dy
-    if non_agent_d2 is None:
-        non_agent_d2 = uav_major_sq_dist(non_agent_xy, user_xy)
-    return UserGeometry(dx, dy, d2, non_agent_d2)
+    return UserGeometry(dx, dy, d2, fixed)
 
 
 def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
