@@ -161,16 +161,18 @@ def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n, spot):
     assert omega == pytest.approx(1.0, abs=1e-5)
 
 
-def test_cached_non_agent_keys_allocate_as_from_scratch_across_failures_and_resets():
-    """The env keeps the non-agents' distances and allocation key between steps, patching worlds
-    where a non-agent failed or that auto-reset; every step's holders must equal allocate() run
-    from scratch on the state."""
+def test_cached_geometry_and_keys_agree_with_from_scratch_across_failures_and_resets():
+    """The env keeps the fixed geometry (users' coordinates, non-agents' distances) and the
+    non-agents' allocation key between steps, patching worlds where a non-agent failed or that
+    auto-reset; every step's holders must equal allocate() run from scratch on the state, and
+    its observations observe() from scratch."""
     env = VectorEnv(num_envs=32, seed=4, fleet__non_agent_failure_prob=0.2, episode__num_steps=6)
     env.reset()
     rng = np.random.default_rng(4)
     resets = 0
     for _ in range(20):
-        _, _, done, _ = env.step(rng.integers(0, 10, (32, env.num_agents)))
+        obs, _, done, _ = env.step(rng.integers(0, 10, (32, env.num_agents)))
         resets += int(done.sum())
         np.testing.assert_array_equal(env.state.holder, mdp.allocate(*env._uavs(env.state), env.state.user_xy))
+        np.testing.assert_array_equal(obs, env.observe())
     assert resets > 0 and (~env.state.non_agent_alive).any()
