@@ -178,7 +178,7 @@ class VectorEnv:
                              self._non_agent_key(s, fixed.non_agent_d2) if p.num_non_agents else None)
         s.holder = out.holder
         s.t = s.t + 1
-        done = (s.t >= p.num_steps) | ~s.agent_alive.any(1)
+        done = (s.t >= p.num_steps) | (mdp.row_sum(s.agent_alive, np.intp) == 0)
         obs = self.observe(s, geometry)
         info = {
             "t": s.t.copy(),

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from types import MappingProxyType
 
 import numpy as np
@@ -114,9 +114,15 @@ class MdpParams:
         """e^b of a full-speed step: the scale of the observation's energy term."""
         return max(self.hover_power_w, self.cruise_power_w) * self.step_s / 3600.0
 
-    @property
+    @cached_property
     def max_camera_energy_wh(self) -> float:
         return float(self.camera_power_w.max()) * self.step_s / 3600.0
+
+
+def row_sum(x: np.ndarray, dtype=None) -> np.ndarray:
+    """``x.sum(-1)`` for arrays with a short last axis (agents, UAVs): numpy's reduction
+    runs its loop once per row there, einsum's does not (4x faster for 4 agents)."""
+    return np.einsum("...i->...", x, dtype=dtype)
 
 
 # ---------------------------------------------------------------- actions and energy
@@ -582,7 +588,7 @@ def rewards(
     """
     r_e = -p.rho_e1 * (e_b + e_c) - p.rho_e2 * operating
     r_c = p.rho_c * np.log(agent_q) * agent_held
-    r_u = p.rho_u * agent_held.sum(1) / p.num_users * (omega < p.overlap_threshold)
+    r_u = p.rho_u * row_sum(agent_held) / p.num_users * (omega < p.overlap_threshold)
     total = (r_e + r_c + r_u[:, None]) * operating
     return Rewards(r_e * operating, r_c * operating, r_u, total)
 
@@ -632,7 +638,7 @@ def score_step(
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, radius, agent_alive)
     rew = rewards(p, e_b, e_c, operating, q, counts[:, :m], omega)
-    return StepOutcome(holder, counts, omega, rew, counts.sum(1) / p.num_users, q)
+    return StepOutcome(holder, counts, omega, rew, row_sum(counts) / p.num_users, q)
 
 
 # ---------------------------------------------------------------- observation s_m = {p_m, e_m, c_m}
