@@ -301,10 +301,10 @@ def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive:
 
 def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
     """Decode ``cover_key``: the holding UAV's index per user (int64), or -1."""
-    holder = np.negative(key, dtype=np.int64)
+    holder = np.negative(key)
     holder &= (1 << _index_bits(num_uavs)) - 1
     holder -= key == 0  # nobody covers the user: -1
-    return holder
+    return holder.astype(np.int64)  # widened last: the key's int32 passes are the cheaper ones
 
 
 def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
