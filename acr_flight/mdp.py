@@ -398,34 +398,31 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
 # ---------------------------------------------------------------- overlap (eq. 11)
 
 
-def _covered_lengths(lo: np.ndarray, hi: np.ndarray, length) -> tuple[np.ndarray, np.ndarray]:
-    """Lengths of [0, length] covered by >= 1 and >= 2 of the intervals [lo, hi], all (M, B).
+def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, length) -> list[np.ndarray]:
+    """Lengths of the map edge {across = at, 0 <= along <= length} inside >= 1 and >= 2 circles (B,),
+    for circles (M, B).
 
-    The sorted end points cut the line into pieces; each piece's count is a direct
-    test of its midpoint against every interval, so no labels travel with the sort.
+    Each circle cuts the edge in one chord [lo, hi]. Walking along the edge, the count of chords
+    rises at each lo and falls at each hi, so the length covered >= k is the sum over these end
+    points of ``along`` times (whether the count just before reaches k - whether the count just
+    after does). Ordered by value, ties by slot, the count just after an end point is the number
+    of lo minus the number of hi at or before it: one comparison of all pairs, no sort. Tied end
+    points share their value, so their order among themselves does not change the sum.
     """
-    s = np.sort(np.concatenate([lo, hi]), axis=0)  # (2M, B)
-    e = np.concatenate([s[1:], np.full((1, s.shape[1]), length, s.dtype)])
-    mid = 0.5 * (s + e)
-    n = ((mid[:, None] > lo[None]) & (mid[:, None] < hi[None])).sum(1, dtype=np.int16)
-    seg = e - s
-    return (seg * (n >= 1)).sum(0), (seg * (n >= 2)).sum(0)
-
-
-def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, length) -> tuple[np.ndarray, np.ndarray]:
-    """Lengths of the map edge {across = at, 0 <= along <= length} inside >= 1 and >= 2 circles (M, B).
-
-    Each circle cuts the edge in one chord. Where at most one circle reaches the edge the
-    chord is the answer; only worlds where two or more do need the sorted pieces.
-    """
-    half = np.sqrt(np.maximum(r * r - (at - across) ** 2, 0))
-    lo, hi = np.clip(along - half, 0, length), np.clip(along + half, 0, length)
-    chord = hi - lo
-    ge1, ge2 = chord.sum(0), np.zeros_like(chord[0])
-    many = np.flatnonzero((chord > 0).sum(0, dtype=np.int16) >= 2)
-    if many.size:
-        ge1[many], ge2[many] = _covered_lengths(lo.take(many, 1), hi.take(many, 1), length)
-    return ge1, ge2
+    m = r.shape[0]
+    half = np.sqrt(np.maximum(r * r - (at - across) ** 2, 0))  # 0 where the circle does not reach the edge
+    ends = np.concatenate([along - half, along + half])  # (2M, B): the lo, then the hi
+    np.clip(ends, 0, length, out=ends)
+    slot_bits = (2 * m - 1).bit_length()
+    key = np.multiply(ends, 2 ** (30 - slot_bits) / length).astype(np.int32)  # to ~1e-7 of the edge
+    key <<= slot_bits
+    key |= np.arange(2 * m, dtype=np.int32)[:, None]
+    upto = (key[:, None] <= key[None]).view(np.int8)  # (2M, 2M, B): end point e' at or before e
+    cnt = np.int8 if m < 127 else np.int16
+    after = upto[:m].sum(0, dtype=cnt)
+    after -= upto[m:].sum(0, dtype=cnt)
+    before = after - np.repeat(np.array([1, -1], cnt), m)[:, None]
+    return [(ends * ((before >= k).view(np.int8) - (after >= k).view(np.int8))).sum(0) for k in (1, 2)]
 
 
 def overlap_fraction(
