@@ -73,15 +73,14 @@ class VectorEnv:
                 self.params, np.random.default_rng(self.config.protocol.layout_seed), 1
             )
         self._fixed: tuple[np.ndarray, np.ndarray, mdp.FixedGeometry] | None = None
-        self._na_key: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self.state, _, _ = self._initial_state(num_envs)
+        self.state, _ = self._initial_state(num_envs)
         self.last_info: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------ episode start
 
-    def _initial_state(self, b: int) -> tuple[State, mdp.UserGeometry, np.ndarray | None]:
-        """B fresh worlds, allocated, with their user geometry (which their first observation reuses)
-        and their non-agents' allocation key (None without non-agents), which the env's cache keeps."""
+    def _initial_state(self, b: int) -> tuple[State, mdp.UserGeometry]:
+        """B fresh worlds, allocated, with their user geometry (which their first observation reuses,
+        and whose fixed part the env's cache keeps)."""
         p = self.params
         m, k = p.num_agents, p.num_non_agents
         if self._fixed_layout is None:
@@ -103,16 +102,14 @@ class VectorEnv:
             user_xy=users,
             holder=np.full((b, p.num_users), -1, dtype=np.int64),
         )
-        geometry = mdp.user_geometry(state.agent_xy, state.non_agent_xy, state.user_xy)
-        non_agent_key = mdp.non_agent_cover_key(p, geometry.fixed.non_agent_d2, state.non_agent_alive) if k else None
-        state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry,
-                                          non_agent_key)
-        return state, geometry, non_agent_key
+        geometry = mdp.user_geometry(p, state.agent_xy, state.non_agent_xy, state.user_xy)
+        state.holder = mdp.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry)
+        return state, geometry
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.state, geometry, _ = self._initial_state(self.num_envs)
+        self.state, geometry = self._initial_state(self.num_envs)
         self.last_info = {}
         return self.observe(geometry=geometry)
 
@@ -132,26 +129,8 @@ class VectorEnv:
         checkpoint) recomputes it, and autoreset refreshes the rows it redraws.
         """
         if self._fixed is None or self._fixed[0] is not s.non_agent_xy or self._fixed[1] is not s.user_xy:
-            self._fixed = (s.non_agent_xy, s.user_xy, mdp.fixed_geometry(s.non_agent_xy, s.user_xy))
+            self._fixed = (s.non_agent_xy, s.user_xy, mdp.fixed_geometry(self.params, s.non_agent_xy, s.user_xy))
         return self._fixed[2]
-
-    def _non_agent_key(self, s: State, non_agent_d2: np.ndarray) -> np.ndarray:
-        """The non-agents' allocation key (B, N), redone only for worlds where a non-agent failed.
-
-        Tied to the distance cache it was computed from and to a copy of the alive flags
-        it saw, so a replaced state or a reset row is recomputed.
-        """
-        p, cache = self.params, self._na_key
-        if cache is None or cache[0] is not non_agent_d2 or cache[1].shape != s.non_agent_alive.shape:
-            cache = (non_agent_d2, s.non_agent_alive.copy(), mdp.non_agent_cover_key(p, non_agent_d2, s.non_agent_alive))
-            self._na_key = cache
-            return cache[2]
-        changed = np.flatnonzero(cache[1] != s.non_agent_alive)  # flat: ``any(1)`` over K would loop per world
-        if changed.size:
-            rows = np.unique(changed // p.num_non_agents)
-            cache[1][rows] = s.non_agent_alive[rows]
-            cache[2][rows] = mdp.non_agent_cover_key(p, non_agent_d2.take(rows, 1), s.non_agent_alive[rows])
-        return cache[2]
 
     # ------------------------------------------------------------ one decision step
 
@@ -172,10 +151,9 @@ class VectorEnv:
             s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
                                 0, [p.width_m, p.height_m])
         fixed = self._fixed_geometry(s)
-        geometry = mdp.user_geometry(s.agent_xy, s.non_agent_xy, s.user_xy, fixed)
+        geometry = mdp.user_geometry(p, s.agent_xy, s.non_agent_xy, s.user_xy, fixed)
         out = mdp.score_step(p, s.agent_xy, s.res_idx, s.agent_alive, operating, s.e_b, s.e_c,
-                             s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry,
-                             self._non_agent_key(s, fixed.non_agent_d2) if p.num_non_agents else None)
+                             s.non_agent_xy, s.non_agent_alive, s.user_xy, geometry)
         s.holder = out.holder
         s.t = s.t + 1
         done = (s.t >= p.num_steps) | (mdp.row_sum(s.agent_alive, np.intp) == 0)
@@ -198,14 +176,10 @@ class VectorEnv:
         if self.autoreset and done.any():
             rows = np.flatnonzero(done)  # indexed by position: each boolean mask would be scanned again
             info["final_obs"] = obs[rows]
-            fresh, fresh_geometry, fresh_key = self._initial_state(len(rows))
+            fresh, fresh_geometry = self._initial_state(len(rows))
             for f in fields(State):
                 getattr(s, f.name)[rows] = getattr(fresh, f.name)
-            fixed = self._fixed_geometry(s)
-            fixed.put_rows(rows, fresh_geometry.fixed)
-            if self._na_key is not None and self._na_key[0] is fixed.non_agent_d2:
-                self._na_key[1][rows] = fresh.non_agent_alive
-                self._na_key[2][rows] = fresh_key
+            self._fixed_geometry(s).put_rows(rows, fresh_geometry.fixed)
             obs[rows] = self.observe(fresh, fresh_geometry)
         self.last_info = info
         return obs, out.rewards.total, done, info

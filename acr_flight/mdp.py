@@ -232,9 +232,9 @@ def allocate(
     """
     u = uav_q.shape[1]
     levels, rank = np.unique(uav_q, return_inverse=True)
-    key = cover_key(uav_major_sq_dist(uav_xy, *user_coordinates(user_xy)), uav_radius, rank.reshape(uav_q.shape) + 1, uav_alive,
-                    0, u, len(levels))
-    return holder_from_key(key, u)
+    keys = cover_keys(uav_major_sq_dist(uav_xy, *user_coordinates(user_xy)), uav_radius, rank.reshape(uav_q.shape) + 1,
+                      uav_alive, 0, u, len(levels))
+    return holder_from_key(keys.max(axis=0), u)
 
 
 def allocate_fleet(
@@ -243,35 +243,33 @@ def allocate_fleet(
     agent_alive: np.ndarray,
     non_agent_alive: np.ndarray,
     geometry: "UserGeometry",
-    non_agent_key: np.ndarray | None = None,
 ) -> np.ndarray:
     """``allocate`` for a state whose ``user_geometry`` is known: holder (B, N).
 
-    ``non_agent_key`` may pass ``non_agent_cover_key`` of this state (the env keeps it:
-    non-agents neither move nor change resolution).
+    The non-agents' keys come with the geometry (they neither move nor change resolution);
+    a failed non-agent's are masked out here.
     """
     m, k = p.num_agents, p.num_non_agents
-    key = cover_key(geometry.d2, p.coverage_radius_m[res_idx], p.resolution_rank[res_idx], agent_alive, 0, m + k,
-                    p.num_ranks)
+    key = cover_keys(geometry.d2, p.coverage_radius_m[res_idx], p.resolution_rank[res_idx], agent_alive, 0, m + k,
+                     p.num_ranks).max(axis=0)
     if k:
-        if non_agent_key is None:
-            non_agent_key = non_agent_cover_key(p, geometry.fixed.non_agent_d2, non_agent_alive)
-        np.maximum(key, non_agent_key, out=key)
+        live = -non_agent_alive.T.astype(np.int32)  # (K, B): every bit set where alive, none where failed
+        np.maximum(key, np.bitwise_and(geometry.fixed.non_agent_keys, live[..., None]).max(axis=0), out=key)
     return holder_from_key(key, m + k)
 
 
-def cover_key(
+def cover_keys(
     d2: np.ndarray, radius: np.ndarray, rank: np.ndarray, alive: np.ndarray, first: int, num_uavs: int,
     num_ranks: int,
 ) -> np.ndarray:
-    """Each user's best covering UAV among UAVs ``first ..`` of a fleet of ``num_uavs``, as an int32 key.
+    """How well each of UAVs ``first ..`` of a fleet of ``num_uavs`` would hold each user, as int32 keys (Ub, B, N).
 
     ``d2`` (Ub, B, N) float32, UAV-major as ``uav_major_sq_dist``; ``radius``, ``rank``, ``alive``
     (B, Ub), ``rank`` the resolution's rank among the fleet's ``num_ranks``, from 1. From the
     top the key packs the rank (C2), then the float32 bits of d2 inverted (for d2 >= 0 their
-    integer order is the float order: nearest), then the index inverted, so a max over UAVs
-    replaces an argmax and keys of separate blocks combine by ``np.maximum``. 0 where none
-    covers the user. To fit 31 bits d2 loses its lowest bits, as many as the rank and the
+    integer order is the float order: nearest), then the index inverted, so the max over UAVs
+    is the holder's key (``holder_from_key``) and keys of separate blocks combine by
+    ``np.maximum``. 0 where the UAV does not cover the user (or is dead). To fit 31 bits d2 loses its lowest bits, as many as the rank and the
     index take (5 for the paper's fleet): squared distances within 2^-18 of each other
     (~1 mm at 500 m) count as equal, and go to the lower index. int32 rather than int64
     halves the memory every pass over (U, B, N) moves.
@@ -284,23 +282,22 @@ def cover_key(
     key <<= ib
     np.subtract(base[..., None], key, out=key)
     key *= d2 <= r2[..., None]
-    return key.max(axis=0)
+    return key
 
 
 def _index_bits(num_uavs: int) -> int:
     return max(num_uavs - 1, 1).bit_length()
 
 
-def non_agent_cover_key(p: MdpParams, non_agent_d2: np.ndarray, non_agent_alive: np.ndarray) -> np.ndarray:
-    """``cover_key`` of the non-agent block (B, N), from their distances (K, B, N) to the users."""
-    b, k = non_agent_alive.shape
-    radius = np.full((b, k), p.non_agent_radius_m)
-    rank = np.full((b, k), p.non_agent_rank)
-    return cover_key(non_agent_d2, radius, rank, non_agent_alive, p.num_agents, p.num_agents + k, p.num_ranks)
+def non_agent_cover_keys(p: MdpParams, non_agent_d2: np.ndarray) -> np.ndarray:
+    """``cover_keys`` of the non-agents (K, B, N) as if all were alive, from their distances (K, B, N) to the users."""
+    k, b = non_agent_d2.shape[:2]
+    radius, rank = np.full((b, k), p.non_agent_radius_m), np.full((b, k), p.non_agent_rank)
+    return cover_keys(non_agent_d2, radius, rank, np.ones((b, k), bool), p.num_agents, p.num_agents + k, p.num_ranks)
 
 
 def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
-    """Decode ``cover_key``: the holding UAV's index per user (int64), or -1."""
+    """Decode the max over UAVs of ``cover_keys``: the holding UAV's index per user (int64), or -1."""
     holder = np.negative(key)
     holder &= (1 << _index_bits(num_uavs)) - 1
     holder -= key == 0  # nobody covers the user: -1
@@ -342,21 +339,21 @@ def uav_major_sq_dist(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray
 class FixedGeometry:
     """What depends only on the users and the non-agents, which stay put within an episode
     unless users walk, so the env keeps it across steps: the users' float32 coordinates
-    ``user_x``, ``user_y`` (B, N) and the non-agents' squared distances ``non_agent_d2`` (K, B, N)."""
+    ``user_x``, ``user_y`` (B, N) and the non-agents' ``non_agent_cover_keys`` (K, B, N)."""
 
     user_x: np.ndarray
     user_y: np.ndarray
-    non_agent_d2: np.ndarray
+    non_agent_keys: np.ndarray
 
     def put_rows(self, rows: np.ndarray, fresh: "FixedGeometry") -> None:
         """Write ``fresh``, the geometry of worlds ``rows``, into those rows."""
         self.user_x[rows], self.user_y[rows] = fresh.user_x, fresh.user_y
-        self.non_agent_d2[:, rows] = fresh.non_agent_d2
+        self.non_agent_keys[:, rows] = fresh.non_agent_keys
 
 
-def fixed_geometry(non_agent_xy: np.ndarray, user_xy: np.ndarray) -> FixedGeometry:
+def fixed_geometry(p: MdpParams, non_agent_xy: np.ndarray, user_xy: np.ndarray) -> FixedGeometry:
     user_x, user_y = user_coordinates(user_xy)
-    return FixedGeometry(user_x, user_y, uav_major_sq_dist(non_agent_xy, user_x, user_y))
+    return FixedGeometry(user_x, user_y, non_agent_cover_keys(p, uav_major_sq_dist(non_agent_xy, user_x, user_y)))
 
 
 @dataclass
@@ -374,14 +371,15 @@ class UserGeometry:
 
 
 def user_geometry(
-    agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray, fixed: FixedGeometry | None = None
+    p: MdpParams, agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray,
+    fixed: FixedGeometry | None = None,
 ) -> UserGeometry:
-    """Offsets from every agent to every user, as ``cover_key`` and ``observe`` use them.
+    """Offsets from every agent to every user, as ``cover_keys`` and ``observe`` use them.
 
-    ``fixed`` may pass ``fixed_geometry(non_agent_xy, user_xy)`` when the caller keeps it.
+    ``fixed`` may pass ``fixed_geometry(p, non_agent_xy, user_xy)`` when the caller keeps it.
     """
     if fixed is None:
-        fixed = fixed_geometry(non_agent_xy, user_xy)
+        fixed = fixed_geometry(p, non_agent_xy, user_xy)
     dx, dy = uav_major_offsets(agent_xy, fixed.user_x, fixed.user_y)
     d2 = np.multiply(dx, dx)
     d2 += dy * dy
@@ -617,21 +615,18 @@ def score_step(
     non_agent_alive: np.ndarray,
     user_xy: np.ndarray,
     geometry: UserGeometry | None = None,
-    non_agent_key: np.ndarray | None = None,
 ) -> StepOutcome:
     """Allocate (C1-C3), measure overlap (eq. 11) and reward (eqs. 9-13) a world after its move.
 
     The env calls this on simulated state, the bridge on state heard over MAVLink.
     ``operating`` marks the agents that flew the step (alive at its start).
     ``geometry`` may pass ``user_geometry`` of this state, which ``observe`` then reuses.
-    ``non_agent_key`` may pass ``non_agent_cover_key`` of this state: non-agents neither move
-    nor change resolution, so the env keeps it and redoes only worlds where one failed.
     """
     m = p.num_agents
     radius, q = p.coverage_radius_m[res_idx], p.resolutions_p[res_idx]  # the agents'
     if geometry is None:
-        geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
-    holder = allocate_fleet(p, res_idx, agent_alive, non_agent_alive, geometry, non_agent_key)
+        geometry = user_geometry(p, agent_xy, non_agent_xy, user_xy)
+    holder = allocate_fleet(p, res_idx, agent_alive, non_agent_alive, geometry)
     counts = held_counts(holder, m + p.num_non_agents)
     omega = overlap_fraction(p, agent_xy, radius, agent_alive)
     rew = rewards(p, e_b, e_c, operating, q, counts[:, :m], omega)
@@ -770,7 +765,7 @@ def observe(
         dx, dy = ax[:, others].transpose(1, 0, 2) - ax, ay[:, others].transpose(1, 0, 2) - ay
         entities("agents", dx, dy, agent_alive[:, others].transpose(1, 0, 2))
     if geometry is None:
-        geometry = user_geometry(agent_xy, non_agent_xy, user_xy)
+        geometry = user_geometry(p, agent_xy, non_agent_xy, user_xy)
     g = geometry
     # The users' blocks are written through an (M, B, D) view, in the geometry's UAV-major
     # order: numpy then walks the sources in order (presented batch-first it jumps between

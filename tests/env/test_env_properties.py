@@ -162,9 +162,9 @@ def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n, spot):
 
 
 def test_cached_geometry_and_keys_agree_with_from_scratch_across_failures_and_resets():
-    """The env keeps the fixed geometry (users' coordinates, non-agents' distances) and the
-    non-agents' allocation key between steps, patching worlds where a non-agent failed or that
-    auto-reset; every step's holders must equal allocate() run from scratch on the state, and
+    """The env keeps the fixed geometry (users' coordinates, non-agents' allocation keys) between
+    steps and patches the worlds that auto-reset, and allocation masks the keys of failed
+    non-agents; every step's holders must equal allocate() run from scratch on the state, and
     its observations observe() from scratch."""
     env = VectorEnv(num_envs=32, seed=4, fleet__non_agent_failure_prob=0.2, episode__num_steps=6)
     env.reset()
