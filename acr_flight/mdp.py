@@ -495,13 +495,13 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     np.arctan2(dy, dx, out=centre[:j])
     # Beyond the nearer vertical and horizontal map lines (R < half the map, so a circle
     # meets at most one of each pair): arcs round 0 or pi, and pi/2 or 3 pi/2.
-    for line, (c, size, toward) in enumerate(((cx, w, (0, pi)), (cy, h, (pi / 2, 3 * pi / 2)))):
-        upper = c >= size / 2  # the east or north line is the nearer
-        to_line = np.minimum(c, size - c)
-        ratio = np.divide(to_line, r, out=np.ones_like(to_line), where=r > 0)
-        np.arccos(np.clip(ratio, 0, 1, out=ratio), out=half[j + line])
-        np.multiply(upper, f(toward[0]), out=centre[j + line])
-        centre[j + line] += ~upper * f(toward[1])
+    c, size = np.stack([cx, cy]), np.array([w, h], f)[:, None, None]  # the vertical line, then the horizontal
+    upper = c >= size / 2  # the east or north line is the nearer
+    ratio = np.minimum(c, size - c)
+    ratio /= np.maximum(r, f(1e-30))  # a dead circle (r = 0): clipped to 1 below, an arc of no width
+    np.arccos(np.clip(ratio, 0, 1, out=ratio), out=half[j:])
+    np.multiply(upper, np.array([0, pi / 2], f)[:, None, None], out=centre[j:])  # east 0, north pi / 2,
+    centre[j:] += ~upper * np.array([pi, 3 * pi / 2], f)[:, None, None]  # else west pi, south 3 pi / 2
     weight = np.array([1] * j + [4, 4], np.int8)
     t = np.empty((2 * a, m, bsz), f)  # starts, then ends
     np.subtract(centre, half, out=t[:a])
