@@ -493,6 +493,7 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     cos_gamma += ~crosses
     np.arccos(np.clip(cos_gamma, -1, 1, out=cos_gamma), out=half[:j])
     np.arctan2(dy, dx, out=centre[:j])
+    centre[:j] += two_pi * (centre[:j] < 0)  # into [0, 2 pi) like the lines': starts in [-pi, 2 pi), ends in [0, 3 pi)
     # Beyond the nearer vertical and horizontal map lines (R < half the map, so a circle
     # meets at most one of each pair): arcs round 0 or pi, and pi/2 or 3 pi/2.
     c, size = np.stack([cx, cy]), np.array([w, h], f)[:, None, None]  # the vertical line, then the horizontal
@@ -506,8 +507,8 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     t = np.empty((2 * a, m, bsz), f)  # starts, then ends
     np.subtract(centre, half, out=t[:a])
     np.add(centre, half, out=t[a:])
-    t += two_pi * (t < 0)  # into [0, 2 pi), with -0.0 made +0.0
-    t -= two_pi * (t >= two_pi)
+    t[:a] += two_pi * (t[:a] < 0)  # into [0, 2 pi), with -0.0 made +0.0
+    t[a:] -= two_pi * (t[a:] >= two_pi)
     through_0 = t[:a] > t[a:]  # the arc runs from its start over 2 pi = 0 to its end
     # A piece's count is at most M - 1 (each other circle once, by its arc or by containing it) + 8
     # (both lines). Only counts 0 and 1 are asked for, so int8's wrap-around is harmless until a
