@@ -269,10 +269,10 @@ def cover_keys(
     top the key packs the rank (C2), then the float32 bits of d2 inverted (for d2 >= 0 their
     integer order is the float order: nearest), then the index inverted, so the max over UAVs
     is the holder's key (``holder_from_key``) and keys of separate blocks combine by
-    ``np.maximum``. 0 where the UAV does not cover the user (or is dead). To fit 31 bits d2 loses its lowest bits, as many as the rank and the
-    index take (5 for the paper's fleet): squared distances within 2^-18 of each other
-    (~1 mm at 500 m) count as equal, and go to the lower index. int32 rather than int64
-    halves the memory every pass over (U, B, N) moves.
+    ``np.maximum``. 0 where the UAV does not cover the user (or is dead). To fit 31 bits d2
+    loses its lowest bits, as many as the rank and the index take (5 for the paper's fleet):
+    squared distances within 2^-18 of each other (~1 mm at 500 m) count as equal, and go to
+    the lower index. int32 rather than int64 halves the memory every pass over (U, B, N) moves.
     """
     ib, rb = _index_bits(num_uavs), num_ranks.bit_length()
     r2 = np.square(radius.T, dtype=np.float32) * alive.T
