@@ -782,9 +782,8 @@ def observe(
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
     by_agent[..., at["users_held_by_other"]] = ((holder >= 0) ^ mine).view(np.int8)
     if k:
-        nx, ny = (np.ascontiguousarray(non_agent_xy[..., i].T, dtype=f) for i in (0, 1))  # (K, B)
-        dx = nx[:, :, None] - ax
-        dy = ny[:, :, None] - ay
-        entities("non_agents", dx, dy, np.ascontiguousarray(non_agent_alive.T)[:, :, None])
+        # Repeated once per agent, (K, B, M): broadcast along the 4 agents, numpy would loop per world.
+        nx, ny = (np.repeat(non_agent_xy[..., i].T.astype(f), m, axis=1).reshape(k, bsz, m) for i in (0, 1))
+        entities("non_agents", nx - ax, ny - ay, np.repeat(non_agent_alive.T, m, axis=1).reshape(k, bsz, m))
     obs[~agent_alive] = 0.0
     return obs
