@@ -59,17 +59,17 @@ class MdpParams:
     rho_c: float
     rho_u: float
     overlap_threshold: float
-    move_m: np.ndarray = field(repr=False)  # (10, 2) displacement per action
-    res_delta: np.ndarray = field(repr=False)  # (10,) resolution index change per action
+    move_m: np.ndarray = field(repr=False)  # (11, 2) displacement per action, then a dead agent's: none
+    res_delta: np.ndarray = field(repr=False)  # (11,) resolution index change per action, then a dead agent's
 
     @classmethod
     def from_config(cls, cfg: MissionConfig) -> "MdpParams":
         a, b = cfg.actions.alpha_m, cfg.actions.beta_m
         move = np.array(
-            [[a, 0], [-a, 0], [0, a], [0, -a], [b, b], [b, -b], [-b, b], [-b, -b], [0, 0], [0, 0]],
+            [[a, 0], [-a, 0], [0, a], [0, -a], [b, b], [b, -b], [-b, b], [-b, -b], [0, 0], [0, 0], [0, 0]],
             dtype=np.float64,
         )
-        res_delta = np.array([0] * 8 + [-1, 1], dtype=np.int64)
+        res_delta = np.array([0] * 8 + [-1, 1, 0], dtype=np.int64)
         q = np.asarray(cfg.camera.resolutions_p, dtype=np.float64)
         q0, r0 = q[0], cfg.camera.base_radius_m
         na_q = float(cfg.fleet.non_agent_resolution_p)
@@ -136,13 +136,12 @@ def apply_actions(
     Returns the new positions (B, M, 2), resolution indices (B, M) and the
     distance flown (B, M). Dead agents stay where they fell.
     """
-    target = np.take(p.move_m, actions, axis=0)
-    target *= alive[..., None]
+    row = np.where(alive, actions, NUM_ACTIONS)  # the dead take the tables' last row: stay as they are
+    target = np.take(p.move_m, row, axis=0)
     target += agent_xy
     np.clip(target[..., 0], 0.0, p.width_m, out=target[..., 0])  # one call per axis: a (2,) bound would
     np.clip(target[..., 1], 0.0, p.height_m, out=target[..., 1])  # run an inner loop of two per agent
-    new_res = np.take(p.res_delta, actions)
-    new_res *= alive
+    new_res = np.take(p.res_delta, row)
     new_res += res_idx
     np.clip(new_res, 0, p.num_resolutions - 1, out=new_res)
     step = target - agent_xy
