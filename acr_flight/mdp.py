@@ -351,6 +351,7 @@ class FixedGeometry:
 
 
 def fixed_geometry(p: MdpParams, non_agent_xy: np.ndarray, user_xy: np.ndarray) -> FixedGeometry:
+    """The ``FixedGeometry`` of worlds with non-agents (B, K, 2) and users (B, N, 2)."""
     user_x, user_y = user_coordinates(user_xy)
     return FixedGeometry(user_x, user_y, non_agent_cover_keys(p, uav_major_sq_dist(non_agent_xy, user_x, user_y)))
 
@@ -781,7 +782,8 @@ def observe(
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
     by_agent[..., at["users_held_by_other"]] = ((holder >= 0) ^ mine).view(np.int8)
     if k:
-        # Repeated once per agent, (K, B, M): broadcast along the 4 agents, numpy would loop per world.
+        # Repeated once per agent, (K, B, M): broadcast along the short agents axis, numpy would run
+        # its loop once per world.
         nx, ny = (np.repeat(non_agent_xy[..., i].T.astype(f), m, axis=1).reshape(k, bsz, m) for i in (0, 1))
         entities("non_agents", nx - ax, ny - ay, np.repeat(non_agent_alive.T, m, axis=1).reshape(k, bsz, m))
     obs[~agent_alive] = 0.0
