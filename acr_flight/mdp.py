@@ -585,7 +585,9 @@ def rewards(
     r_e = -p.rho_e1 * (e_b + e_c) - p.rho_e2 * operating
     r_c = p.rho_c * np.log(agent_q) * agent_held
     r_u = p.rho_u * row_sum(agent_held) / p.num_users * (omega < p.overlap_threshold)
-    total = (r_e + r_c + r_u[:, None]) * operating
+    total = r_e + r_c
+    total += np.repeat(r_u, r_e.shape[1]).reshape(r_e.shape)  # repeated, not broadcast along the few agents
+    total *= operating
     return Rewards(r_e * operating, r_c * operating, r_u, total)
 
 
@@ -741,7 +743,7 @@ def observe(
     np.divide(battery_wh, p.battery_wh, out=own[o + 2])
     own[at["own_radius"].start] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
     own[at["own_resolution_onehot"]] = res_idx == np.arange(p.num_resolutions)[:, None, None]
-    own[at["elapsed"].start] = (np.asarray(t, dtype=f) / f(p.num_steps))[:, None]
+    own[at["elapsed"].start] = np.repeat(np.asarray(t, dtype=f) / f(p.num_steps), m).reshape(bsz, m)  # per agent
     index_onehot = own[at["own_index_onehot"]]  # (M, B, M): row i is 1 for agent i
     index_onehot[...] = 0
     index_onehot[np.arange(m), :, np.arange(m)] = 1
