@@ -95,7 +95,7 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", "proposed",
-         "--policy", _policy(tmp_path, "proposed", cfg), "--out", str(out), "--distributed", "--speedup", "30"],
+         "--policy", _policy(tmp_path, "proposed", cfg), "--out", str(out), "--distributed", "--speedup", "10"],
         capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
