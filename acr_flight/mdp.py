@@ -119,6 +119,12 @@ class MdpParams:
         return float(self.camera_power_w.max()) * self.step_s / 3600.0
 
 
+def per_agent(x: np.ndarray, m: int) -> np.ndarray:
+    """``x`` (...) repeated along a new last axis of the M agents, (..., M), contiguous. Broadcasting
+    along so short an axis instead makes numpy run its loop once per world."""
+    return np.repeat(x[..., None], m, axis=-1)
+
+
 def row_sum(x: np.ndarray, dtype=None) -> np.ndarray:
     """``x.sum(-1)`` for arrays with a short last axis (agents, UAVs): numpy's reduction
     runs its loop once per row there, einsum's does not (4x faster for 4 agents)."""
@@ -304,10 +310,8 @@ def holder_from_key(key: np.ndarray, num_uavs: int) -> np.ndarray:
 
 
 def pairwise_sq_dist(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
-    """(B, A, 2), (B, C, 2) -> squared distances (B, A, C), float32."""
-    dx = a_xy[..., 0, None].astype(np.float32) - b_xy[:, None, :, 0].astype(np.float32)
-    dy = a_xy[..., 1, None].astype(np.float32) - b_xy[:, None, :, 1].astype(np.float32)
-    return dx * dx + dy * dy
+    """(B, A, 2), (B, C, 2) -> squared distances (B, A, C), float32 (a view of ``uav_major_sq_dist``'s)."""
+    return uav_major_sq_dist(a_xy, *user_coordinates(b_xy)).transpose(1, 0, 2)
 
 
 def uav_major_offsets(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -328,10 +332,13 @@ def user_coordinates(user_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def uav_major_sq_dist(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray) -> np.ndarray:
     """Squared distances (A, B, N) float32, UAV-major, arguments as ``uav_major_offsets``."""
-    dx, dy = uav_major_offsets(uav_xy, user_x, user_y)
-    dx *= dx
-    dx += dy * dy
-    return dx
+    return _squared_norm(*uav_major_offsets(uav_xy, user_x, user_y))
+
+
+def _squared_norm(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    d2 = np.multiply(dx, dx)
+    d2 += dy * dy
+    return d2
 
 
 @dataclass
@@ -381,9 +388,7 @@ def user_geometry(
     if fixed is None:
         fixed = fixed_geometry(p, non_agent_xy, user_xy)
     dx, dy = uav_major_offsets(agent_xy, fixed.user_x, fixed.user_y)
-    d2 = np.multiply(dx, dx)
-    d2 += dy * dy
-    return UserGeometry(dx, dy, d2, fixed)
+    return UserGeometry(dx, dy, _squared_norm(dx, dy), fixed)
 
 
 def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
@@ -586,7 +591,7 @@ def rewards(
     r_c = p.rho_c * np.log(agent_q) * agent_held
     r_u = p.rho_u * row_sum(agent_held) / p.num_users * (omega < p.overlap_threshold)
     total = r_e + r_c
-    total += np.repeat(r_u, r_e.shape[1]).reshape(r_e.shape)  # repeated, not broadcast along the few agents
+    total += per_agent(r_u, r_e.shape[1])
     total *= operating
     return Rewards(r_e * operating, r_c * operating, r_u, total)
 
@@ -696,8 +701,11 @@ def _others_index(m: int) -> np.ndarray:
 
 @lru_cache(maxsize=None)
 def _pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each unordered pair of M agents once, as index arrays (i < j), built once per M."""
-    return np.triu_indices(m, 1)
+    """Each unordered pair of M agents once, as index arrays (i < j) (read-only, built once per M)."""
+    pairs = np.triu_indices(m, 1)
+    for index in pairs:
+        index.flags.writeable = False
+    return pairs
 
 
 def observe(
@@ -743,7 +751,7 @@ def observe(
     np.divide(battery_wh, p.battery_wh, out=own[o + 2])
     own[at["own_radius"].start] = (p.coverage_radius_m / p.coverage_radius_m[0])[res_idx]
     own[at["own_resolution_onehot"]] = res_idx == np.arange(p.num_resolutions)[:, None, None]
-    own[at["elapsed"].start] = np.repeat(np.asarray(t, dtype=f) / f(p.num_steps), m).reshape(bsz, m)  # per agent
+    own[at["elapsed"].start] = per_agent(np.asarray(t, dtype=f) / f(p.num_steps), m)
     index_onehot = own[at["own_index_onehot"]]  # (M, B, M): row i is 1 for agent i
     index_onehot[...] = 0
     index_onehot[np.arange(m), :, np.arange(m)] = 1
@@ -784,9 +792,7 @@ def observe(
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
     by_agent[..., at["users_held_by_other"]] = ((holder >= 0) ^ mine).view(np.int8)
     if k:
-        # Repeated once per agent, (K, B, M): broadcast along the short agents axis, numpy would run
-        # its loop once per world.
-        nx, ny = (np.repeat(non_agent_xy[..., i].T.astype(f), m, axis=1).reshape(k, bsz, m) for i in (0, 1))
-        entities("non_agents", nx - ax, ny - ay, np.repeat(non_agent_alive.T, m, axis=1).reshape(k, bsz, m))
+        nx, ny = (per_agent(non_agent_xy[..., i].T.astype(f), m) for i in (0, 1))  # (K, B, M)
+        entities("non_agents", nx - ax, ny - ay, per_agent(non_agent_alive.T, m))
     obs[~agent_alive] = 0.0
     return obs
