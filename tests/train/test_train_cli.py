@@ -42,7 +42,11 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     assert len(card["test_protocol"]["support_rate"]) == 40
     heldout = card["heldout_validation_support_rate_mean_t20_40"]
     assert heldout["seed"] == 20_003 and 0 <= heldout["value"] <= 1
-    assert card["trained_at_commit"] is None or len(card["trained_at_commit"].split("+")[0]) >= 7
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+    if head.returncode == 0:  # a git checkout (CI's is one): the card names its commit
+        assert card["trained_at_commit"].split("+")[0] == head.stdout.strip()
+    else:
+        assert card["trained_at_commit"] is None
 
     assert _train(split, "proposed", 150).returncode == 0
     r = _train(split, "proposed", 300, "--resume")
