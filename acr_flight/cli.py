@@ -21,31 +21,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _registrars():
-    """Each module exposes ``register(subparsers)``; import lazily so ``acr --help`` stays fast."""
+    """Each module exposes ``register(subparsers)`` and imports what it runs only when it runs,
+    so ``acr --help`` stays fast."""
     from importlib import import_module
 
-    out = []
-    for name in _COMMAND_MODULES:
-        try:
-            mod = import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name == name:
-                continue
-            raise
-        out.append(mod.register)
-    return out
+    return [import_module(name).register for name in _COMMAND_MODULES]
 
 
 _COMMAND_MODULES = (
     "acr_flight.commands.train",
     "acr_flight.commands.evaluate",
     "acr_flight.commands.flops",
-    "sim.cli",
+    "acr_sim.cli",
     "acr_flight.commands.mission",
     "acr_flight.commands.agent",
     "acr_flight.commands.replay",
     "acr_flight.commands.deploy",
-    "acr_flight.commands.bench",
 )
 
 

@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from acr_flight import resources
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-PAPER_CONFIG = Path(__file__).resolve().parent.parent / "mission_configs" / "paper.yaml"
+PAPER_CONFIG = resources.paper_config()
 
 
 class ConfigError(ValueError):

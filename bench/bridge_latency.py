@@ -18,17 +18,17 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
-from acr_flight.commands.mission import POLICY_DIR
+from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.resources import shipped_policy
 from acr_flight.config import load_config
-from acr_flight.policy import load_policy
+from acr_flight.learn.policy import load_policy
 
 
 def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
     # 16 agents at 5 m apart would climb past the 120 m fence: stack them 4 m apart instead.
     cfg = load_config(fleet__num_agents=num_agents, episode__num_steps=num_steps,
                       fleet__altitude_step_m=5.0 if num_agents <= 14 else 4.0)
-    policy_path = POLICY_DIR / f"{scheme}.pt"
+    policy_path = shipped_policy(scheme)
     policy = load_policy(policy_path, cfg) if num_agents == 4 and policy_path.exists() else None
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mission.yaml"

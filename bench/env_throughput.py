@@ -19,7 +19,7 @@ from _interleave import time_interleaved
 
 
 def acr(num_envs: int):
-    from acr_flight.env import VectorEnv
+    from acr_flight.model.env import VectorEnv
 
     env = VectorEnv(num_envs=num_envs, seed=0)
     env.reset()

@@ -10,10 +10,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from acr_flight import mdp
+from acr_flight import model
 from acr_flight.config import load_config
-from acr_flight.evaluate import evaluate
-from acr_flight.policy import SCHEMES, build_nets, save_policy
+from acr_flight.evaluation.evaluate import evaluate
+from acr_flight.learn.networks import SCHEMES, build_nets
+from acr_flight.learn.policy import save_policy
 
 
 def main() -> None:
@@ -25,10 +26,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         pol = Path(args.policies)
         if not all((pol / f"{s}.pt").is_file() for s in SCHEMES):
-            pol, p = Path(tmp) / "untrained", mdp.MdpParams.from_config(cfg)
+            pol, p = Path(tmp) / "untrained", model.MdpParams.from_config(cfg)
             pol.mkdir()
             for s in SCHEMES:
-                save_policy(pol / f"{s}.pt", s, build_nets(s, mdp.obs_dim(p)), p)
+                save_policy(pol / f"{s}.pt", s, build_nets(s, model.obs_dim(p)), p)
         t0 = time.perf_counter()
         _, meta = evaluate(cfg, pol, args.episodes, Path(tmp) / "out", progress=False)
         total = time.perf_counter() - t0

@@ -4,7 +4,7 @@
 
 - the bridge: VehicleLink.poll on a udpin link, then a valid HEARTBEAT and COMMAND_ACK must
   still be heard;
-- the simulator: one vehicle of an in-process World (PX4 flavour, real-time clock, so a random
+- the simulator: one vehicle of an in-process Simulator (PX4 flavour, real-time clock, so a random
   ACR_SIM_CONTROL only asks the time), then the vehicle must still ACK a command and the world's
   thread must still run.
 
@@ -23,11 +23,11 @@ from collections import Counter
 
 import numpy as np
 
-from acr_flight.bridge.simulator import free_base_port
+from acr_flight.launch import free_base_port
 from acr_flight.bridge.vehicle_link import VehicleLink
 from acr_flight.config import load_config
-from sim import World
-from sim.fuzz import datagrams, mav
+from acr_sim import Simulator
+from acr_sim.fuzz import datagrams, mav
 
 #: Datagrams sent between two drains, so the loopback socket buffer never overflows.
 BATCH = 100
@@ -86,10 +86,10 @@ def fuzz_bridge(count: int, seed: int = 0) -> dict:
 
 
 def fuzz_sim(count: int, seed: int = 0, autopilot: str = "px4") -> dict:
-    """``count`` fuzzed datagrams into vehicle 0 of a World; then it must still ACK a command."""
+    """``count`` fuzzed datagrams into vehicle 0 of a Simulator; then it must still ACK a command."""
     cfg = load_config(episode__num_steps=3)
     base = free_base_port(cfg.fleet.num_agents + cfg.fleet.num_non_agents)
-    world = World(cfg, autopilot=autopilot, base_port=base, seed=seed).start()
+    world = Simulator(cfg, autopilot=autopilot, base_port=base, seed=seed).start()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.05)

@@ -21,7 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from acr_flight.config import load_config  # noqa: E402
-from sim import World  # noqa: E402
+from acr_sim import Simulator  # noqa: E402
 
 _ALL_CORES = set(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else set()
 
@@ -58,7 +58,7 @@ def measure(n: int, seconds: float) -> tuple[float, float]:
     drain = mp.Process(target=_drain, args=(list(range(base, base + n)), ready, stop, counts))
     drain.start()
     ready.wait(10)
-    world = World(cfg, base_port=base, speedup=10_000.0)
+    world = Simulator(cfg, base_port=base, speedup=10_000.0)
     world.start()
     time.sleep(0.5)
     t0, s0 = time.monotonic(), world.now_s

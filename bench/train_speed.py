@@ -19,7 +19,7 @@ import torch
 from _interleave import time_interleaved
 
 from acr_flight.config import load_config
-from acr_flight.train import TrainArgs, Trainer
+from acr_flight.learn.algorithm1 import TrainArgs, Trainer
 
 
 def main() -> None:

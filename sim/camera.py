@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from sim.flavour import mav
+from acr_sim.flavour import mav
 
 _CAM_FLAGS = mav.CAMERA_CAP_FLAGS_CAPTURE_VIDEO | mav.CAMERA_CAP_FLAGS_HAS_BASIC_ZOOM | mav.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
 

@@ -9,7 +9,7 @@ import threading
 import time
 
 from acr_flight.config import PAPER_CONFIG, load_config
-from sim.mavlink_link import SimError, parse_signing_key
+from acr_sim.mavlink_link import SimError, parse_signing_key
 
 
 def _pair(text: str, n: int, what: str) -> tuple[float, ...]:
@@ -75,12 +75,12 @@ def _terminate(*_) -> None:
 
 
 def run(args) -> int:
-    from sim.world import World
+    from acr_sim.simulator import Simulator
 
     try:
         key = parse_signing_key(args.signing_key) if args.signing_key else None
         cfg = load_config(args.config, **_overrides(args))
-        world = World(cfg, autopilot=args.autopilot, base_port=args.base_port,
+        world = Simulator(cfg, autopilot=args.autopilot, base_port=args.base_port,
                       local_base_port=args.local_base_port, lockstep=args.lockstep,
                       speedup=args.speedup, seed=args.seed, signing_key=key)
     except SimError as e:

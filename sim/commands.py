@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 
 from acr_flight.geo import geodetic_to_map
-from sim import camera
-from sim.flavour import Nav, mav
-from sim.mission import _ABSOLUTE_FRAMES, _RELATIVE_FRAMES
+from acr_sim import camera
+from acr_sim.flavour import Nav, mav
+from acr_sim.mission import _ABSOLUTE_FRAMES, _RELATIVE_FRAMES
 
 _FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces arming/disarming
 
@@ -98,7 +98,7 @@ _REQUESTABLE = {
 
 
 def _request_message(v, msg_id: int) -> int:
-    from sim.telemetry import BY_ID, emit
+    from acr_sim.telemetry import BY_ID, emit
 
     if msg_id in _REQUESTABLE:
         v.link.send(_REQUESTABLE[msg_id](v))
@@ -110,7 +110,7 @@ def _request_message(v, msg_id: int) -> int:
 
 
 def _message_interval(v, c: Cmd, set_it: bool) -> int:
-    from sim.telemetry import BY_ID
+    from acr_sim.telemetry import BY_ID
 
     name = BY_ID.get(_int(c.p[0]))
     if name is None:

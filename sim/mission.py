@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass
 
 from acr_flight.geo import geodetic_to_map
-from sim import camera
-from sim.flavour import Nav, mav
+from acr_sim import camera
+from acr_sim.flavour import Nav, mav
 
 _RELATIVE_FRAMES = {
     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 
 from acr_flight.geo import geodetic_to_map
-from sim.flavour import mav
-from sim.mission import _ABSOLUTE_FRAMES, _RELATIVE_FRAMES
+from acr_sim.flavour import mav
+from acr_sim.mission import _ABSOLUTE_FRAMES, _RELATIVE_FRAMES
 
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111000

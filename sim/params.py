@@ -6,8 +6,8 @@ C-cast encodings. Unknown names get no answer, as on both autopilots.
 
 from __future__ import annotations
 
-from sim import camera
-from sim.flavour import Flavour, mav
+from acr_sim import camera
+from acr_sim.flavour import Flavour, mav
 
 
 def defaults(flavour: Flavour, cfg, sysid: int, takeoff_alt_m: float) -> dict[str, float]:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from sim import camera
-from sim.flavour import Nav, mav
+from acr_sim import camera
+from acr_sim.flavour import Nav, mav
 
 #: Default stream rates, Hz (PX4-like; positions at 10 Hz).
 DEFAULT_RATES_HZ = {

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from acr_flight.geo import map_to_geodetic
-from acr_flight.mdp import MdpParams, flight_power_w
-from sim.flavour import Flavour, Mode, Nav, mav
+from acr_flight.model import MdpParams, flight_power_w
+from acr_sim.flavour import Flavour, Mode, Nav, mav
 
 FALL_SPEED_MPS = 10.0
 #: A vehicle within this height of the ground counts as landed.

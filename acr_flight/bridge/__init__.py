@@ -2,6 +2,6 @@
 
 ``vehicle_link`` hears and commands one vehicle; ``estimation`` smooths what it
 hears (filterpy Kalman filters); ``leader_link`` carries the CommNet mean over
-custom messages; ``mission`` runs the decision loop with ``acr_flight.mdp``'s
+custom messages; ``mission`` runs the decision loop with ``acr_flight.model``'s
 own observation, allocation and reward code.
 """

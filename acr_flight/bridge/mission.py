@@ -1,9 +1,9 @@
 """A surveillance mission flown through MAVLink: the env's decision loop, fed by telemetry.
 
-Each decision step: telemetry snapshot -> ``mdp.observe`` (the env's own code)
+Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code)
 -> policy, with the leader link over MAVLink -> a reposition alpha or beta away
 (clipped to the map) or a camera resolution command -> wait one step of sim
-time -> ``mdp.score_step`` on what the vehicles then report. The bridge never
+time -> ``model.score_step`` on what the vehicles then report. The bridge never
 touches the simulator: it hears and commands vehicles only over the wire, so
 the same loop flies real PX4 or ArduPilot vehicles.
 """
@@ -17,15 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from acr_flight import mdp
+from acr_flight import model
+from acr_flight.model import Energy, World
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.failsafe import (FailsafeWatch, Geofence, altitude_tolerance_m, config_problems,
                                        vehicle_problems)
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
-from acr_flight.policy import Policy
-from acr_flight.recording import MissionRecorder
+from acr_flight.learn.policy import Policy
+from acr_flight.replay.recording import MissionRecorder
 
 #: A vehicle silent for this long in sim time is lost.
 HEARTBEAT_LOST_S = 3.0
@@ -49,12 +50,12 @@ def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: M
     return np.where(on[..., None], waypoint_xy, measured_xy)
 
 
-def command_action(p: mdp.MdpParams, cfg: MissionConfig, link: VehicleLink, index: int, xy: np.ndarray,
+def command_action(p: model.MdpParams, cfg: MissionConfig, link: VehicleLink, index: int, xy: np.ndarray,
                    res_idx: int, action: int, pump) -> tuple[np.ndarray, int, float]:
     """Fly one agent's action: a reposition alpha or beta away (clipped to the map, at the agent's
     own survey altitude) or a camera resolution command. Returns the agent's new waypoint, its
-    resolution index and the distance the MDP says it flies (``mdp.apply_actions``)."""
-    target, new_res, flown = mdp.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
+    resolution index and the distance the MDP says it flies (``model.apply_actions``)."""
+    target, new_res, flown = model.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
                                            np.array([[action]]))
     if action >= 8:
         if new_res[0, 0] != res_idx:
@@ -126,6 +127,26 @@ class MissionResult:
     decision_overhead_s: list[float] = field(default_factory=list)
     leader_link: dict = field(default_factory=dict)
 
+    def record(self, world: World, out: model.StepOutcome, actions, leader: int | None,
+               recorder: MissionRecorder | None = None) -> None:
+        """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``)."""
+        m, alive = len(actions), world.agent_alive[0]
+        self.steps = int(world.t[0])
+        self.support_rate.append(float(out.support_rate[0]))
+        self.mean_resolution.append(float(out.resolution_p[0][alive].mean()) if alive.any() else 0.0)
+        self.users_per_agent.append(out.users_per_uav[0, :m].tolist())
+        self.users_per_uav.append(out.users_per_uav[0].tolist())
+        self.holder.append(out.holder[0].tolist())
+        self.rewards.append(out.rewards.total[0].tolist())
+        self.actions.append([int(a) for a in actions])
+        self.battery_wh.append(world.battery_wh[0].tolist())
+        self.agent_xy.append(world.agent_xy[0].round(2).tolist())
+        self.agent_alive.append(alive.tolist())
+        self.user_xy = world.user_xy[0].round(2).tolist()
+        self.leader.append(leader)
+        if recorder is not None:
+            recorder.log_step(self.steps, world, float(out.support_rate[0]), leader, actions)
+
     def summary(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
@@ -141,7 +162,7 @@ class Mission:
         """``control``: a backend that takes off and flies the agents instead of pymavlink
         (``px4_offboard.Px4Offboard``); ``fence`` defaults to the map and altitude limits."""
         self.cfg, self.policy = cfg, policy
-        self.p = mdp.MdpParams.from_config(cfg)
+        self.p = model.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
@@ -263,9 +284,10 @@ class Mission:
 
     # ------------------------------------------------------------ the decision loop
 
-    def snapshot(self) -> dict[str, np.ndarray]:
-        """What the MDP needs, as arrays of one world (B = 1), from the latest telemetry
-        (agents on their waypoints, see ``on_waypoints``)."""
+    def snapshot(self, t: int, energy: Energy, holder: np.ndarray | None = None) -> World:
+        """The world as the latest telemetry has it (B = 1; agents on their waypoints, see
+        ``on_waypoints``), after ``t`` steps whose last cost ``energy``; ``holder`` is the
+        allocation to carry (None: nobody held yet)."""
         p = self.p
         now = self.clock.now_s()
         for i, link in enumerate(self.agents):
@@ -273,21 +295,20 @@ class Mission:
                 self.lost[i] = True
                 self.event(f"step {self.result.steps}: uav_{i} lost (no heartbeat), masked")
         measured = on_waypoints(np.stack([l.position_xy() for l in self.agents]), self.waypoint_xy, self.cfg)
-        agent_xy = measured[None]
-        alive = np.array([not l.telemetry.failed and not self.lost[i] and not self.returning[i]
-                          for i, l in enumerate(self.agents)])[None]
-        non_xy = (np.stack([l.position_xy() for l in self.watched]) if self.watched
-                  else np.zeros((0, 2)))[None]
-        non_alive = np.array([self._heard_recently(l, now) for l in self.watched], dtype=bool)[None]
-        return {
-            "agent_xy": agent_xy,
-            "res_idx": np.array([[l.telemetry.resolution_index for l in self.agents]]),
-            "agent_alive": alive,
-            "battery_wh": np.array([[l.battery_wh() for l in self.agents]]),
-            "non_agent_xy": non_xy,
-            "non_agent_alive": non_alive,
-            "user_xy": self.users.positions(p.num_users)[None],
-        }
+        alive = [not l.telemetry.failed and not self.lost[i] and not self.returning[i] for i, l in enumerate(self.agents)]
+        non_xy = np.stack([l.position_xy() for l in self.watched]) if self.watched else np.zeros((0, 2))
+        return World(
+            t=np.array([t]),
+            agent_xy=measured[None],
+            res_idx=np.array([[l.telemetry.resolution_index for l in self.agents]]),
+            battery_wh=np.array([[l.battery_wh() for l in self.agents]]),
+            agent_alive=np.array([alive]),
+            energy=energy,
+            non_agent_xy=non_xy[None],
+            non_agent_alive=np.array([[self._heard_recently(l, now) for l in self.watched]], dtype=bool).reshape(1, -1),
+            user_xy=self.users.positions(p.num_users)[None],
+            holder=np.full((1, p.num_users), -1) if holder is None else holder,
+        )
 
     def _heard_recently(self, link: VehicleLink, now_s: float) -> bool:
         return link.heartbeat_age_s(now_s) <= HEARTBEAT_LOST_S
@@ -316,14 +337,14 @@ class Mission:
         self.stats.round_trip_s.append(time.monotonic() - t0)
         return actions
 
-    def send_actions(self, actions: np.ndarray, snap: dict[str, np.ndarray]) -> np.ndarray:
+    def send_actions(self, actions: np.ndarray, snap: World) -> np.ndarray:
         """Fly every live agent's action; returns the waypoints (M, 2)."""
-        targets = snap["agent_xy"][0].copy()
+        targets = snap.agent_xy[0].copy()
         for i, link in enumerate(self.agents):
-            if snap["agent_alive"][0, i]:
+            if snap.agent_alive[0, i]:
                 try:
-                    targets[i], _, _ = command_action(self.p, self.cfg, link, i, snap["agent_xy"][0, i],
-                                                int(snap["res_idx"][0, i]), int(actions[i]), self.pump)
+                    targets[i], _, _ = command_action(self.p, self.cfg, link, i, snap.agent_xy[0, i],
+                                                      int(snap.res_idx[0, i]), int(actions[i]), self.pump)
                 except LinkError as e:  # retries are bounded: the mission goes on without this command
                     self.event(f"step {self.result.steps + 1}: uav_{i} command dropped ({e})")
         return targets
@@ -332,11 +353,10 @@ class Mission:
         p, res = self.p, self.result
         m = p.num_agents
         leader = None if self.scheme == "comp2" else int(self.rng.integers(m))
-        snap = self.snapshot()
-        self.waypoint_xy = snap["agent_xy"][0].copy()
-        e_b = e_c = np.zeros((1, m))
-        holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                                              snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
+        snap = self.snapshot(0, Energy.zeros(1, m))
+        self.waypoint_xy = snap.agent_xy[0].copy()
+        holder = model.allocate_world(p, snap)
+        energy = snap.energy
         if leader is not None:
             self.event(f"step 0: leader is uav_{leader}")
         for t in range(1, p.num_steps + 1):
@@ -344,18 +364,15 @@ class Mission:
             self.pump()
             self._battery_failsafe(t)
             self.failsafes.observe(self.agents, t, self.event)
-            snap = self.snapshot()
-            alive = snap["agent_alive"][0]
+            snap = self.snapshot(t - 1, energy, holder)
+            alive = snap.agent_alive[0]
             if not alive.any():
                 self.event(f"step {t}: no agent left")
                 break
             if leader is not None and not alive[leader]:
                 old, leader = leader, leader_link.next_leader(alive)
                 self.event(f"step {t}: leader uav_{old} out, uav_{leader} takes over as leader")
-            obs = mdp.observe(p, np.array([t - 1]), snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                              snap["battery_wh"],
-                              e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
-            actions = self.choose_actions(t, obs[0], alive, leader)
+            actions = self.choose_actions(t, model.observe(p, snap)[0], alive, leader)
             targets = self.send_actions(actions, snap)
             res.decision_overhead_s.append(time.perf_counter() - t_start)
             self.clock.advance(p.step_s)
@@ -367,14 +384,12 @@ class Mission:
                            "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
             except LinkError as e:  # scored where they report (see on_waypoints); the mission goes on
                 self.event(f"step {t}: {e}")
-            after = self.snapshot()
-            flown = np.linalg.norm(after["agent_xy"] - snap["agent_xy"], axis=-1)
-            operating = snap["agent_alive"]
-            e_b, e_c = mdp.step_energy_wh(p, flown, after["res_idx"], operating)
-            out = mdp.score_step(p, after["agent_xy"], after["res_idx"], after["agent_alive"], operating, e_b, e_c,
-                                 after["non_agent_xy"], after["non_agent_alive"], after["user_xy"])
-            holder = out.holder
-            self._record(t, actions, after, out, leader)
+            after = self.snapshot(t, energy)
+            flown = np.linalg.norm(after.agent_xy - snap.agent_xy, axis=-1)
+            after.energy = energy = Energy(*model.step_energy_wh(p, flown, after.res_idx, snap.agent_alive))
+            out = model.score_step(p, after, snap.agent_alive)
+            after.holder = holder = out.holder
+            self._record(after, out, actions, leader)
         res.energy_wh = [float(p.battery_wh - l.battery_wh()) for l in self.agents]
         res.leader_link = {"sent_chunks": self.stats.sent, "received": self.stats.received,
                            "missing_at_deadline": self.stats.missing_at_deadline, "fallbacks": self.stats.fallbacks,
@@ -397,30 +412,11 @@ class Mission:
                 except LinkError as e:
                     self.event(f"step {t}: uav_{i} RTL not acknowledged ({e})")
 
-    def _record(self, t, actions, snap, out: mdp.StepOutcome, leader) -> None:
-        res, m = self.result, self.p.num_agents
-        res.steps = t
-        res.support_rate.append(float(out.support_rate[0]))
-        res.mean_resolution.append(float(out.resolution_p[0][snap["agent_alive"][0]].mean())
-                                   if snap["agent_alive"][0].any() else 0.0)
-        res.users_per_agent.append(out.users_per_uav[0, :m].tolist())
-        res.users_per_uav.append(out.users_per_uav[0].tolist())
-        res.holder.append(out.holder[0].tolist())
-        res.rewards.append(out.rewards.total[0].tolist())
-        res.actions.append([int(a) for a in actions])
-        res.battery_wh.append(snap["battery_wh"][0].tolist())
-        res.agent_xy.append(snap["agent_xy"][0].round(2).tolist())
-        res.agent_alive.append(snap["agent_alive"][0].tolist())
-        res.user_xy = snap["user_xy"][0].round(2).tolist()
-        res.leader.append(leader)
+    def _record(self, world: World, out: model.StepOutcome, actions, leader) -> None:
+        self.result.record(world, out, actions, leader, self.recorder)
         for k, l in enumerate(self.watched):
-            if not snap["non_agent_alive"][0, k] and f"non_agent_{k} failed" not in " ".join(res.events):
-                self.event(f"step {t}: non_agent_{k} failed (heartbeat lost)")
-        if self.recorder is not None:
-            radius = self.p.coverage_radius_m[snap["res_idx"][0]]
-            self.recorder.log_step(t, snap["agent_xy"][0], radius, snap["agent_alive"][0], snap["battery_wh"][0],
-                                   snap["non_agent_xy"][0], snap["non_agent_alive"][0], snap["user_xy"][0],
-                                   out.holder[0], float(out.support_rate[0]), leader, actions)
+            if not world.non_agent_alive[0, k] and f"non_agent_{k} failed" not in " ".join(self.result.events):
+                self.event(f"step {int(world.t[0])}: non_agent_{k} failed (heartbeat lost)")
 
     def run(self, land: bool = True) -> MissionResult:
         """Connect, preflight, take off, fly every decision step, and (by default) come home."""

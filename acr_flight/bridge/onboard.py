@@ -3,7 +3,7 @@
 The agent owns its own vehicle's MAVLink link and nothing else. What it knows
 of the fleet it hears: the other agents' ACR_AGENT_STATE over the radio mesh,
 the non-agent UAVs and the users from the ground station's briefings. With that
-it builds the very observation the env builds (``mdp.observe``), runs its part
+it builds the very observation the env builds (``model.observe``), runs its part
 of the scheme - the leader's CommNet on the mean of the members' embeddings, or
 a member's DNN - with the embeddings crossing process boundaries as
 ACR_LEADER_EMBEDDING, and flies its action.
@@ -23,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from acr_flight import mdp
+from acr_flight import model
+from acr_flight.model import Energy, World
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.mission import command_action, on_waypoints
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
-from acr_flight.policy import Policy
+from acr_flight.learn.policy import Policy
 
 NO_ACTION = 255
 
@@ -38,7 +39,7 @@ class OnboardAgent:
     def __init__(self, cfg: MissionConfig, policy: Policy, index: int, url: str, *, leader: int | None,
                  report: Path, state_deadline_s: float = 0.3, leader_deadline_s: float = 0.3):
         self.cfg, self.policy, self.index = cfg, policy, index
-        self.p = mdp.MdpParams.from_config(cfg)
+        self.p = model.MdpParams.from_config(cfg)
         self.scheme = policy.scheme
         self.leader = None if self.scheme == "comp2" else leader
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
@@ -124,8 +125,9 @@ class OnboardAgent:
 
     # ------------------------------------------------------------ one decision step
 
-    def _fleet_picture(self, t: int) -> dict[str, np.ndarray]:
-        """Arrays of one world (B = 1) from own telemetry, peers' states and the briefings."""
+    def _fleet_picture(self, t: int) -> World:
+        """The world (B = 1) after ``t - 1`` steps, from own telemetry, peers' states and the
+        briefings. Only this agent's own energy terms are observed; others' are left at zero."""
         p, m, k = self.p, self.p.num_agents, self.p.num_non_agents
         xy = np.zeros((m, 2))
         res = np.zeros(m, dtype=np.int64)
@@ -140,15 +142,19 @@ class OnboardAgent:
         i = self.index
         xy[i], res[i], alive[i] = self._own_xy(), self.link.telemetry.resolution_index, not self.returning
         battery[i] = self.link.battery_wh()
+        energy = Energy.zeros(1, m)
+        energy.flight_wh[0, i], energy.camera_wh[0, i] = self.e_b, self.e_c
         na_xy = np.zeros((k, 2))
         na_alive = np.zeros(k, dtype=bool)
         for j, b in self.link.uav_briefing.items():
             if 0 <= j < k:
                 na_xy[j] = (b.x_m, b.y_m)
                 na_alive[j] = bool(b.alive)
-        return {"agent_xy": xy[None], "res_idx": res[None], "agent_alive": alive[None], "battery_wh": battery[None],
-                "non_agent_xy": na_xy[None], "non_agent_alive": na_alive[None],
-                "user_xy": self.users.positions(p.num_users)[None]}
+        world = World(t=np.array([t - 1]), agent_xy=xy[None], res_idx=res[None], battery_wh=battery[None],
+                      agent_alive=alive[None], energy=energy, non_agent_xy=na_xy[None], non_agent_alive=na_alive[None],
+                      user_xy=self.users.positions(p.num_users)[None], holder=np.zeros((1, p.num_users), np.int64))
+        world.holder = model.allocate_world(p, world)
+        return world
 
     def _act(self, t: int, obs: np.ndarray, alive: np.ndarray) -> int:
         """This agent's part of the scheme, with the leader link over the mesh."""
@@ -176,32 +182,26 @@ class OnboardAgent:
             self.pump()
             time.sleep(0.001)
         snap = self._fleet_picture(t)
-        alive = snap["agent_alive"][0]
+        alive = snap.agent_alive[0]
         if self.leader is not None and not alive[self.leader] and alive.any():
             old, self.leader = self.leader, leader_link.next_leader(alive)
             self.events.append(f"step {t}: leader uav_{old} out, uav_{self.leader} takes over as leader")
-        holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                                              snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
-        record = {"t": t, "uav": self.index, "x_m": float(snap["agent_xy"][0, self.index, 0]),
-                  "y_m": float(snap["agent_xy"][0, self.index, 1]), "res_idx": int(snap["res_idx"][0, self.index]),
+        me = self.index
+        record = {"t": t, "uav": me, "x_m": float(snap.agent_xy[0, me, 0]),
+                  "y_m": float(snap.agent_xy[0, me, 1]), "res_idx": int(snap.res_idx[0, me]),
                   "battery_wh": float(self.link.battery_wh()), "alive": bool(alive[self.index]),
                   "e_b_wh": self.e_b, "e_c_wh": self.e_c, "leader": self.leader,
                   "peers_heard": [int(i) for i in np.flatnonzero(alive)],
-                  "non_agent_xy": snap["non_agent_xy"][0].tolist(),
-                  "non_agent_alive": snap["non_agent_alive"][0].tolist(), "user_xy": snap["user_xy"][0].tolist()}
+                  "non_agent_xy": snap.non_agent_xy[0].tolist(),
+                  "non_agent_alive": snap.non_agent_alive[0].tolist(), "user_xy": snap.user_xy[0].tolist()}
         if not alive[self.index] or t > p.num_steps:
             self._write({**record, "action": None})
             return
-        e_b, e_c = np.zeros((1, m)), np.zeros((1, m))  # only an agent's own energy terms are observed
-        e_b[0, self.index], e_c[0, self.index] = self.e_b, self.e_c
-        obs = mdp.observe(p, np.array([t - 1]), snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                          snap["battery_wh"],
-                          e_b, e_c, snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
-        action = self._act(t, obs[0, self.index], alive)
-        start_xy = snap["agent_xy"][0, self.index]
-        self.waypoint, new_res, flown = command_action(p, self.cfg, self.link, self.index, start_xy,
-                                                       int(snap["res_idx"][0, self.index]), action, self.pump)
-        eb, ec = mdp.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
+        obs = model.observe(p, snap)
+        action = self._act(t, obs[0, me], alive)
+        self.waypoint, new_res, flown = command_action(p, self.cfg, self.link, me, snap.agent_xy[0, me],
+                                                       int(snap.res_idx[0, me]), action, self.pump)
+        eb, ec = model.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
         self.e_b, self.e_c = float(eb[0]), float(ec[0])
         self._write({**record, "action": int(action)})
 
@@ -236,7 +236,7 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
     """
     from acr_flight.bridge.mission import MissionResult
 
-    p, m = mdp.MdpParams.from_config(cfg), cfg.fleet.num_agents
+    p, m = model.MdpParams.from_config(cfg), cfg.fleet.num_agents
     rows: dict[int, dict[int, dict]] = {}
     result = MissionResult()
     link_totals: dict[str, int] = {}
@@ -257,36 +257,25 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
         def column(rs, key, default):
             return np.array([[rs[i][key] if i in rs else default for i in range(m)]])
 
-        xy = np.array([[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]])
-        res_idx = column(after, "res_idx", 0)
-        alive = column(after, "alive", False).astype(bool)
+        world = World(
+            t=np.array([t]),
+            agent_xy=np.array([[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]]),
+            res_idx=column(after, "res_idx", 0),
+            battery_wh=column(after, "battery_wh", 0.0),
+            agent_alive=column(after, "alive", False).astype(bool),
+            energy=Energy(column(after, "e_b_wh", 0.0), column(after, "e_c_wh", 0.0)),
+            non_agent_xy=np.array([any_after["non_agent_xy"]]).reshape(1, -1, 2),
+            non_agent_alive=np.array([any_after["non_agent_alive"]], dtype=bool).reshape(1, -1),
+            user_xy=np.array([any_after["user_xy"]]),
+            holder=np.zeros((1, p.num_users), np.int64),
+        )
         operating = column(before, "alive", False).astype(bool) & np.array(
             [[i in before and before[i]["action"] is not None for i in range(m)]])
-        out = mdp.score_step(p, xy, res_idx, alive, operating, column(after, "e_b_wh", 0.0),
-                             column(after, "e_c_wh", 0.0), np.array([any_after["non_agent_xy"]]).reshape(1, -1, 2),
-                             np.array([any_after["non_agent_alive"]], dtype=bool),
-                             np.array([any_after["user_xy"]]))
+        out = model.score_step(p, world, operating)
+        world.holder = out.holder
         actions = [before[i]["action"] if i in before and before[i]["action"] is not None else 8 for i in range(m)]
         leader = next((r["leader"] for r in before.values() if r["action"] is not None), None)
-        result.steps = t
-        result.support_rate.append(float(out.support_rate[0]))
-        result.mean_resolution.append(float(out.resolution_p[0][alive[0]].mean()) if alive.any() else 0.0)
-        result.users_per_agent.append(out.users_per_uav[0, :m].tolist())
-        result.users_per_uav.append(out.users_per_uav[0].tolist())
-        result.holder.append(out.holder[0].tolist())
-        result.rewards.append(out.rewards.total[0].tolist())
-        result.actions.append(actions)
-        result.battery_wh.append(column(after, "battery_wh", 0.0)[0].tolist())
-        result.agent_xy.append(xy[0].round(2).tolist())
-        result.agent_alive.append(alive[0].tolist())
-        result.user_xy = np.round(any_after["user_xy"], 2).tolist()
-        result.leader.append(leader)
-        if recorder is not None:
-            recorder.log_step(t, xy[0], p.coverage_radius_m[res_idx[0]], alive[0], result.battery_wh[-1],
-                              np.array(any_after["non_agent_xy"]).reshape(-1, 2),
-                              np.array(any_after["non_agent_alive"], dtype=bool),
-                              np.array(any_after["user_xy"]), out.holder[0], float(out.support_rate[0]),
-                              leader, actions)
+        result.record(world, out, actions, leader, recorder)
     if steps:
         last = rows[steps[-1] + 1]
         result.energy_wh = [float(p.battery_wh - last[i]["battery_wh"]) if i in last else float(p.battery_wh)

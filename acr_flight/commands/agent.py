@@ -23,7 +23,7 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.vehicle_link import LinkError
-    from acr_flight.policy import load_policy
+    from acr_flight.learn.policy import load_policy
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:

@@ -78,7 +78,7 @@ def _terminate(*_) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.bridge.keys import load_signing_key
-    from acr_flight.policy import load_policy
+    from acr_flight.learn.policy import load_policy
 
     cfg = load_config(args.config)
     key = load_signing_key(args.signing_key_file)
@@ -116,8 +116,8 @@ class Deployment:
 
     def __init__(self, cfg, policy, scheme, args, agents, watch, key, control, mavsdk_urls, briefing):
         from acr_flight.bridge.mission import Mission
-        from acr_flight.mdp import MdpParams
-        from acr_flight.recording import MissionRecorder
+        from acr_flight.model import MdpParams
+        from acr_flight.replay.recording import MissionRecorder
 
         self.cfg, self.policy, self.scheme, self.args = cfg, policy, scheme, args
         self.control, self.mavsdk_urls, self.briefing = control, mavsdk_urls, briefing
@@ -240,19 +240,15 @@ class Deployment:
         and logged as the commands it would send."""
         import numpy as np
 
-        from acr_flight import mdp
+        from acr_flight import model
 
         m, p = self.mission, self.mission.p
-        snap = m.snapshot()
-        holder = mdp.allocate(*mdp.uav_arrays(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"],
-                                              snap["non_agent_xy"], snap["non_agent_alive"]), snap["user_xy"])
-        zero = np.zeros((1, p.num_agents))
-        obs = mdp.observe(p, np.zeros(1), snap["agent_xy"], snap["res_idx"], snap["agent_alive"], snap["battery_wh"],
-                          zero, zero,
-                          snap["non_agent_xy"], snap["non_agent_alive"], snap["user_xy"], holder)
+        snap = m.snapshot(0, model.Energy.zeros(1, p.num_agents))
+        snap.holder = model.allocate_world(p, snap)
+        obs = model.observe(p, snap)
         leader = np.array([int(m.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0])  # (B,) index
-        actions = self.policy.act(obs.astype(np.float32), snap["agent_alive"], leader)[0]
-        targets, res, _ = mdp.apply_actions(p, snap["agent_xy"], snap["res_idx"], snap["agent_alive"], actions[None])
+        actions = self.policy.act(obs, snap.agent_alive, leader)[0]
+        targets, res, _ = model.apply_actions(p, snap.agent_xy, snap.res_idx, snap.agent_alive, actions[None])
         would = []
         for i in range(p.num_agents):
             alt = self.cfg.survey_altitude_of(i)

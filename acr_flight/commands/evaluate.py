@@ -24,6 +24,6 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from acr_flight.evaluate import main_args
+    from acr_flight.evaluation.evaluate import main_args
 
     return main_args(args)

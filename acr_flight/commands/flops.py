@@ -14,11 +14,12 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from acr_flight import flops, mdp
+    from acr_flight import model
+    from acr_flight.learn import flops
     from acr_flight.config import load_config
 
-    params = mdp.MdpParams.from_config(load_config(args.config))
-    table = flops.flops_table(mdp.obs_dim(params), params.num_agents)
+    params = model.MdpParams.from_config(load_config(args.config))
+    table = flops.flops_table(model.obs_dim(params), params.num_agents)
     if args.json:
         print(json.dumps({**table, "paper": flops.PAPER}))
         return 0

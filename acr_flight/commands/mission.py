@@ -8,10 +8,10 @@ import sys
 import time
 from pathlib import Path
 
-from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight import resources
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
-POLICY_DIR = Path(__file__).resolve().parents[2] / "policies"
 
 
 def register(sub) -> None:
@@ -39,12 +39,12 @@ def register(sub) -> None:
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.bridge.mission import Mission, write_summary
     from acr_flight.bridge.vehicle_link import LinkError
-    from acr_flight.mdp import MdpParams
-    from acr_flight.policy import load_policy
-    from acr_flight.recording import MissionRecorder
+    from acr_flight.model import MdpParams
+    from acr_flight.learn.policy import load_policy
+    from acr_flight.replay.recording import MissionRecorder
 
     cfg = load_config(args.config)
-    policy = load_policy(args.policy or POLICY_DIR / f"{args.scheme}.pt", cfg)
+    policy = load_policy(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     out = Path(args.out)
@@ -95,7 +95,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
     from acr_flight.bridge.mission import write_summary
-    from acr_flight.plots import plot_mission
+    from acr_flight.replay.mission_png import plot_mission
 
     extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall}
     write_summary(result, out, extra)
@@ -120,7 +120,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base = args.base_port or free_base_port(m + k)
     leader = int(np.random.default_rng(args.seed).integers(m))
-    policy = args.policy or str(POLICY_DIR / f"{scheme}.pt")
+    policy = args.policy or str(resources.shipped_policy(scheme))
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
     sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)

@@ -10,8 +10,8 @@ from acr_flight.config import ConfigError
 
 
 def register(subparsers) -> None:
-    from acr_flight.policy import SCHEMES
-    from acr_flight.train import TrainArgs
+    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.learn.algorithm1 import TrainArgs
 
     d = TrainArgs()
     p = subparsers.add_parser("train", help="train a scheme's CommNet/DNN actor-critic (paper Algorithm 1)",
@@ -38,8 +38,9 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from acr_flight.policy import SCHEMES
-    from acr_flight.train import TrainArgs, train
+    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.learn.algorithm1 import TrainArgs
+    from acr_flight.learn.run import train
 
     if args.scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.config import load_config
 
 

@@ -8,18 +8,19 @@ import numpy as np
 import pytest
 import yaml
 
-from acr_flight import mdp
+from acr_flight import model
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
-from acr_flight.policy import build_nets, save_policy
-from acr_flight.recording import read_recording
+from acr_flight.learn.networks import build_nets
+from acr_flight.learn.policy import save_policy
+from acr_flight.replay.recording import read_recording
 
 
 def _policy(tmp_path, scheme: str, cfg) -> str:
     """A policy file for the config (untrained weights: the wiring is what is tested here)."""
-    p = mdp.MdpParams.from_config(cfg)
+    p = model.MdpParams.from_config(cfg)
     path = tmp_path / f"{scheme}.pt"
-    save_policy(path, scheme, build_nets(scheme, mdp.obs_dim(p)), p)
+    save_policy(path, scheme, build_nets(scheme, model.obs_dim(p)), p)
     return str(path)
 
 
@@ -70,7 +71,7 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
     cfg, _, agents, watch = sim_world(seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6,
                                       fleet__non_agent_failure_prob=0.0)
-    from acr_flight.policy import load_policy
+    from acr_flight.learn.policy import load_policy
 
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed)

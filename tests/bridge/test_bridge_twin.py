@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.env import VectorEnv
-from acr_flight.policy import load_policy
-from acr_flight.commands.mission import POLICY_DIR
+from acr_flight.model.env import VectorEnv
+from acr_flight.learn.policy import load_policy
+from acr_flight.resources import shipped_policy
 
 STEPS = 8
 
@@ -42,7 +42,7 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
 
 def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
     cfg, _, agents, watch = sim_world(seed=2, episode__num_steps=4)
-    policy = load_policy(POLICY_DIR / "proposed.pt", cfg) if (POLICY_DIR / "proposed.pt").exists() else None
+    policy = load_policy(shipped_policy("proposed"), cfg) if (shipped_policy("proposed")).exists() else None
     if policy is None:
         pytest.skip("policies/proposed.pt is not trained yet")
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5)

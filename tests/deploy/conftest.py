@@ -1,4 +1,4 @@
-"""Fixtures: a simulator World in this process (so tests read its true state) on free ports,
+"""Fixtures: a simulator Simulator in this process (so tests read its true state) on free ports,
 and ``acr deploy`` run in-process against it."""
 
 from __future__ import annotations
@@ -10,25 +10,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from acr_flight import cli, mdp
-from acr_flight.bridge.simulator import free_base_port
+from acr_flight import cli
+from acr_flight.launch import free_base_port
 from acr_flight.config import load_config
-from acr_flight.policy import build_nets, save_policy
-from sim import World
-
-REPO = Path(__file__).resolve().parents[2]
-KEY = bytes(range(1, 33))
-
-
-def write_policy(path: Path, scheme: str, cfg) -> Path:
-    """A policy file that fits the config (untrained weights: the wiring is what is tested)."""
-    p = mdp.MdpParams.from_config(cfg)
-    save_policy(path, scheme, build_nets(scheme, mdp.obs_dim(p)), p)
-    return path
-
+from acr_sim import Simulator
 
 class SimFleet:
-    """A World, its config file and the URLs the bridge uses for it."""
+    """A Simulator, its config file and the URLs the bridge uses for it."""
 
     def __init__(self, tmp_path: Path, autopilot: str, seed: int, lockstep: bool, speedup: float,
                  signing_key: bytes | None, **overrides):
@@ -37,7 +25,7 @@ class SimFleet:
         self.config_path.write_text(yaml.safe_dump(self.cfg.model_dump(mode="json")))
         m, k = self.cfg.fleet.num_agents, self.cfg.fleet.num_non_agents
         self.base = free_base_port(m + k)
-        self.world = World(self.cfg, autopilot=autopilot, base_port=self.base, lockstep=lockstep,
+        self.world = Simulator(self.cfg, autopilot=autopilot, base_port=self.base, lockstep=lockstep,
                            speedup=speedup, seed=seed, signing_key=signing_key).start()
         self.agents = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m)]
         self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
@@ -79,16 +67,6 @@ def sim_fleet(tmp_path):
     yield start
     for f in fleets:
         f.world.stop()
-
-
-def assert_fenced(setpoints: list[dict], cfg, summary: dict) -> None:
-    """Every setpoint the bridge sent lies in the map, at its own UAV's survey altitude (and there
-    are some, unless the untrained policy chose only camera actions, which GPS noise can tip it to)."""
-    moves = sum(a < 8 for step in summary.get("actions", []) for a in step)
-    assert setpoints or not moves, f"the bridge sent no setpoints for {moves} moves"
-    for s in setpoints:
-        assert 0 <= s["x_m"] <= cfg.map.width_m and 0 <= s["y_m"] <= cfg.map.height_m, s
-        assert s["alt_m"] == pytest.approx(cfg.survey_altitude_of(s["uav"]), abs=0.5), s
 
 
 def assert_no_battery_emptied_in_air(fleet: SimFleet) -> None:

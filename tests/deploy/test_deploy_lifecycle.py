@@ -14,11 +14,12 @@ import time
 
 import pytest
 
-from acr_flight.bridge.simulator import free_base_port
+from acr_flight.launch import free_base_port
 from acr_flight.config import load_config
-from acr_flight.recording import read_recording
+from acr_flight.replay.recording import read_recording
 
-from conftest import REPO, write_policy
+from helpers import ROOT
+from helpers import write_policy
 
 
 def _armed_or_moved(fleet) -> list[str]:
@@ -42,7 +43,7 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
            "--endpoints", ",".join(fleet.agents), "--watch", ",".join(fleet.watch), "--autopilot", "ardupilot",
            "--policy", str(policy), "--briefing", str(briefing), "--out", str(out), "--sim-lockstep",
            "--connect-timeout", "5"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO,
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=ROOT,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     lines: list[str] = []
     airborne = threading.Event()

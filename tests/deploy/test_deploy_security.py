@@ -16,10 +16,11 @@ from acr_flight.bridge.vehicle_link import VehicleLink
 from acr_flight.commands.mission import free_base_port
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
-from sim.fuzz import KINDS
-from sim.mavlink_link import signing_timestamp_now
+from acr_sim.fuzz import KINDS
+from acr_sim.mavlink_link import signing_timestamp_now
 
-from conftest import KEY, REPO, write_policy
+from helpers import KEY, write_policy
+from helpers import ROOT
 
 mav = mavlink_module()
 
@@ -119,7 +120,7 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
 
 
 def _bench_fuzz():
-    spec = importlib.util.spec_from_file_location("bench_fuzz", REPO / "bench" / "fuzz.py")
+    spec = importlib.util.spec_from_file_location("bench_fuzz", ROOT / "bench" / "fuzz.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -10,10 +10,10 @@ import time
 import pytest
 
 from acr_flight.dialect import mavlink_module
-from sim.mavlink_link import signing_timestamp_now
-from sim.telemetry import gps_raw_int
+from acr_sim.mavlink_link import signing_timestamp_now
+from acr_sim.telemetry import gps_raw_int
 
-from conftest import KEY
+from helpers import KEY
 
 mav = mavlink_module()
 

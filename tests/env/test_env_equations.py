@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from acr_flight import mdp
+from acr_flight import model
 from acr_flight.config import load_config
 
-P = mdp.MdpParams.from_config(load_config())
+P = model.MdpParams.from_config(load_config())
 
 
 def test_action_table_and_clipping():
@@ -16,29 +16,29 @@ def test_action_table_and_clipping():
     res = np.array([[0, 2]])
     alive = np.array([[True, True]])
     for a, (dx, dy) in enumerate([(333, 0), (-333, 0), (0, 333), (0, -333), (236, 236), (236, -236), (-236, 236), (-236, -236)]):
-        new, new_res, flown = mdp.apply_actions(P, xy, res, alive, np.array([[a, a]]))
+        new, new_res, flown = model.apply_actions(P, xy, res, alive, np.array([[a, a]]))
         assert new[0, 0] == pytest.approx([1200 + dx, 1200 + dy])
         assert flown[0, 0] == pytest.approx(math.hypot(dx, dy))
         assert 0 <= new[0, 1, 0] <= 2400 and 0 <= new[0, 1, 1] <= 2400
-    _, new_res, flown = mdp.apply_actions(P, xy, res, alive, np.array([[9, 9]]))
+    _, new_res, flown = model.apply_actions(P, xy, res, alive, np.array([[9, 9]]))
     assert new_res.tolist() == [[1, 2]] and flown.tolist() == [[0, 0]]  # clipped at 2160p
-    _, new_res, _ = mdp.apply_actions(P, xy, res, alive, np.array([[8, 8]]))
+    _, new_res, _ = model.apply_actions(P, xy, res, alive, np.array([[8, 8]]))
     assert new_res.tolist() == [[0, 1]]  # clipped at 720p
-    new, _, flown = mdp.apply_actions(P, xy, res, alive, np.array([[0, 2]]))
+    new, _, flown = model.apply_actions(P, xy, res, alive, np.array([[0, 2]]))
     assert new[0, 1].tolist() == [10.0, 2400.0] and flown[0, 1] == pytest.approx(10.0)
     dead = np.array([[False, True]])
-    new, _, _ = mdp.apply_actions(P, xy, res, dead, np.array([[0, 0]]))
+    new, _, _ = model.apply_actions(P, xy, res, dead, np.array([[0, 0]]))
     assert new[0, 0].tolist() == [1200.0, 1200.0]
 
 
 def test_energy_eqs_4_5():
     # Hover one minute: 128.89 W * 60 s = 2.14817 Wh; full-speed minute: 170.32 / 60 Wh.
     dist = np.array([[0.0, P.cruise_speed_mps * 60, P.cruise_speed_mps * 30]])
-    e_b, e_c = mdp.step_energy_wh(P, dist, np.array([[0, 2, 1]]), np.array([[True, True, True]]))
+    e_b, e_c = model.step_energy_wh(P, dist, np.array([[0, 2, 1]]), np.array([[True, True, True]]))
     assert e_b[0] == pytest.approx([128.89 / 60, 170.32 / 60, (128.89 + 170.32) / 2 / 60])
     # Camera: 5 W * R(q)/R(720): 5/60 Wh at 720p, 5*sqrt(720/2160)/60 at 2160p.
     assert e_c[0] == pytest.approx([5 / 60, 5 * math.sqrt(1 / 3) / 60, 5 * math.sqrt(720 / 1080) / 60])
-    e_b, e_c = mdp.step_energy_wh(P, dist, np.array([[0, 0, 0]]), np.array([[False, True, False]]))
+    e_b, e_c = model.step_energy_wh(P, dist, np.array([[0, 0, 0]]), np.array([[False, True, False]]))
     assert e_b[0, 0] == 0 and e_c[0, 2] == 0
 
 
@@ -53,9 +53,9 @@ def test_allocation_c1_c3():
                        [1450.0, 1200.0],   # 0 and 3 both at d=492, same q: tie -> lower index 0
                        [1500.0, 1000.0],   # 0 (d=500) and 3 (d=400): same q -> nearest, 3
                        [100.0, 100.0]]])   # nobody
-    holder = mdp.allocate(uav_xy, radius, q, alive, users)
+    holder = model.allocate(uav_xy, radius, q, alive, users)
     assert holder.tolist() == [[1, 0, 0, 3, -1]]
-    assert mdp.held_counts(holder, 4).tolist() == [[2, 1, 0, 1]]
+    assert model.held_counts(holder, 4).tolist() == [[2, 1, 0, 1]]
 
 
 def test_allocation_nearest_to_the_key_resolution():
@@ -70,7 +70,7 @@ def test_allocation_nearest_to_the_key_resolution():
     for gap_m, holder in ((0.01, 1), (-0.01, 0), (0.0003, 0)):
         uav_xy = np.zeros((1, 7, 2))
         uav_xy[0, :2] = [[1200.0 - 400.0 - gap_m, 1200.0], [1200.0, 1600.0]]
-        assert mdp.allocate(uav_xy, radius, q, alive, users).tolist() == [[holder]], gap_m
+        assert model.allocate(uav_xy, radius, q, alive, users).tolist() == [[holder]], gap_m
 
 
 def _lens(r, d):
@@ -80,17 +80,17 @@ def _lens(r, d):
 def test_overlap_eq_11_hand_cases():
     r = np.array([[500.0, 500.0]])
     alive = np.array([[True, True]])
-    same = mdp.overlap_fraction(P, np.array([[[1200.0, 1200.0], [1200.0, 1200.0]]]), r, alive)
-    apart = mdp.overlap_fraction(P, np.array([[[600.0, 1200.0], [1700.0, 1200.0]]]), r, alive)
-    lens = mdp.overlap_fraction(P, np.array([[[900.0, 1200.0], [1400.0, 1200.0]]]), r, alive)
+    same = model.overlap_fraction(P, np.array([[[1200.0, 1200.0], [1200.0, 1200.0]]]), r, alive)
+    apart = model.overlap_fraction(P, np.array([[[600.0, 1200.0], [1700.0, 1200.0]]]), r, alive)
+    lens = model.overlap_fraction(P, np.array([[[900.0, 1200.0], [1400.0, 1200.0]]]), r, alive)
     L = _lens(500.0, 500.0)
     union = 2 * math.pi * 500 ** 2 - L
     assert same[0] == pytest.approx(1.0)
     assert apart[0] == pytest.approx(0.0, abs=1e-6)
     assert lens[0] == pytest.approx(L / union, abs=1e-4)  # 1 - (union - L) / union
     # A lone circle in a corner: clipped to a quarter, still no overlap; none alive: 0.
-    one = mdp.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[True, False]]))
-    none = mdp.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[False, False]]))
+    one = model.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[True, False]]))
+    none = model.overlap_fraction(P, np.array([[[0.0, 0.0], [0.0, 0.0]]]), r, np.array([[False, False]]))
     assert one[0] == pytest.approx(0.0, abs=1e-6) and none[0] == 0.0
 
 
@@ -100,35 +100,38 @@ def test_rewards_eqs_9_10_12_13():
     operating = np.array([[True, True]])
     q = np.array([[720.0, 2160.0]])
     held = np.array([[3, 2]])
-    p2 = mdp.MdpParams.from_config(load_config(fleet__num_agents=2))
-    low = mdp.rewards(p2, e_b, e_c, operating, q, held, np.array([0.2]))
+    p2 = model.MdpParams.from_config(load_config(fleet__num_agents=2))
+    low = model.rewards(p2, e_b, e_c, operating, q, held, np.array([0.2]))
     r_u = 3.0 * 5 / 25
     assert low.energy[0] == pytest.approx([-(2.1) - 1, -(2.55) - 1])
     assert low.surveillance[0] == pytest.approx([math.log(720) * 3, math.log(2160) * 2])
     assert low.utilization[0] == pytest.approx(r_u)
     assert low.total[0] == pytest.approx(low.energy[0] + low.surveillance[0] + r_u)
-    high = mdp.rewards(p2, e_b, e_c, operating, q, held, np.array([0.5]))  # omega >= threshold
+    high = model.rewards(p2, e_b, e_c, operating, q, held, np.array([0.5]))  # omega >= threshold
     assert high.utilization[0] == 0.0
-    dead = mdp.rewards(p2, e_b * 0, e_c * 0, np.array([[True, False]]), q, np.array([[3, 0]]), np.array([0.2]))
+    dead = model.rewards(p2, e_b * 0, e_c * 0, np.array([[True, False]]), q, np.array([[3, 0]]), np.array([0.2]))
     assert dead.total[0, 1] == 0.0
 
 
 def test_observation_layout_and_masking():
     m, k, n = P.num_agents, P.num_non_agents, P.num_users
-    assert mdp.obs_dim(P) == 2 + 3 + 1 + 3 + 1 + m + 4 * (m - 1) + 5 * n + 4 * k
+    assert model.obs_dim(P) == 2 + 3 + 1 + 3 + 1 + m + 4 * (m - 1) + 5 * n + 4 * k
     rng = np.random.default_rng(0)
     agent_xy = rng.random((1, m, 2)) * 2400
-    users, na = mdp.sample_layout(P, rng, 1)
+    users, na = model.sample_layout(P, rng, 1)
     alive = np.array([[True, False, True, True]])
     na_alive = np.array([[True, False, True]])
     holder = np.full((1, n), -1)
     holder[0, :3] = [0, 2, 5]
-    obs = mdp.observe(P, np.array([10]), agent_xy, np.array([[0, 1, 2, 0]]), alive, np.full((1, m), 50.0),
-                      np.full((1, m), 1.0), np.full((1, m), 0.05), na, na_alive, users, holder)
-    assert obs.shape == (1, m, mdp.obs_dim(P)) and obs.dtype == np.float32
+    world = model.World(t=np.array([10]), agent_xy=agent_xy, res_idx=np.array([[0, 1, 2, 0]]), agent_alive=alive,
+                        battery_wh=np.full((1, m), 50.0),
+                        energy=model.Energy(np.full((1, m), 1.0), np.full((1, m), 0.05)), non_agent_xy=na,
+                        non_agent_alive=na_alive, user_xy=users, holder=holder)
+    obs = model.observe(P, world)
+    assert obs.shape == (1, m, model.obs_dim(P)) and obs.dtype == np.float32
     assert np.all(np.abs(obs) <= 1.0)
     assert not obs[0, 1].any()  # a dead agent observes nothing
-    at = mdp.obs_slices(P)
+    at = model.obs_slices(P)
     a0, a3 = obs[0, 0], obs[0, 3]
     assert a0[:2] == pytest.approx(agent_xy[0, 0] / 2400)
     assert a0[at["own_energy"]][2] == pytest.approx(0.5)

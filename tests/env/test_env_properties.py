@@ -7,11 +7,11 @@ from hypothesis import strategies as st
 from shapely.geometry import Point, box
 from shapely.ops import unary_union
 
-from acr_flight import mdp
+from acr_flight import model
 from acr_flight.config import load_config
-from acr_flight.env import VectorEnv
+from acr_flight.model.env import VectorEnv
 
-P = mdp.MdpParams.from_config(load_config())
+P = model.MdpParams.from_config(load_config())
 coord = st.floats(0, 2400, allow_nan=False)
 res = st.integers(0, 2)
 
@@ -36,7 +36,7 @@ def test_omega_matches_exact_polygons(circles, snap):
         xy = np.clip(1200 + np.round((xy - 1200) / snap) * snap, 0, 2400)
     radius = P.coverage_radius_m[[c[2] for c in circles]]
     alive = np.array([c[3] for c in circles])
-    omega = mdp.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
+    omega = model.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
     assert omega == pytest.approx(_shapely_omega(xy, radius, alive), abs=0.01)
 
 
@@ -50,7 +50,7 @@ def test_allocation_rules(seed):
     radius, q = P.coverage_radius_m[ridx], P.resolutions_p[ridx]
     alive = rng.random((b, u)) > 0.3
     users = rng.random((b, n, 2)) * 2400
-    holder = mdp.allocate(xy, radius, q, alive, users)
+    holder = model.allocate(xy, radius, q, alive, users)
     d = np.linalg.norm(xy[:, :, None] - users[:, None], axis=-1)
     covers = (d <= radius[..., None] + 1e-6) & alive[..., None]
     for bi in range(b):
@@ -131,7 +131,7 @@ def test_omega_degenerate_geometry(case):
     points or cover whole circles: the exact computation must agree with polygons there too."""
     xy, radius = (np.array(v, dtype=float) for v in DEGENERATE[case])
     alive = np.ones(len(xy), bool)
-    omega = mdp.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
+    omega = model.overlap_fraction(P, xy[None], radius[None], alive[None])[0]
     assert omega == pytest.approx(_shapely_omega(xy, radius, alive), abs=2e-3)
 
 
@@ -143,8 +143,8 @@ def test_omega_of_a_large_batch_equals_omega_world_by_world():
     xy = np.clip(1200 + np.round(rng.normal(0, 500, (b, 4, 2)) / 236) * 236, 0, 2400)
     radius = P.coverage_radius_m[rng.integers(0, 3, (b, 4))]
     alive = rng.random((b, 4)) > 0.1
-    whole = mdp.overlap_fraction(P, xy, radius, alive)
-    parts = np.concatenate([mdp.overlap_fraction(P, xy[i:i + 16], radius[i:i + 16], alive[i:i + 16])
+    whole = model.overlap_fraction(P, xy, radius, alive)
+    parts = np.concatenate([model.overlap_fraction(P, xy[i:i + 16], radius[i:i + 16], alive[i:i + 16])
                             for i in range(0, b, 16)])
     assert (whole > 0).mean() > 0.5
     np.testing.assert_array_equal(whole, parts)
@@ -157,7 +157,7 @@ def test_omega_of_coincident_circles_is_one_at_any_fleet_size(n, spot):
     circles a piece's count of the others can reach 256, where an 8-bit count would wrap onto 0
     (on the east edge, the count of chords too)."""
     xy = np.broadcast_to(np.array(spot), (1, n, 2))
-    omega = mdp.overlap_fraction(P, xy, np.full((1, n), R720), np.ones((1, n), bool))[0]
+    omega = model.overlap_fraction(P, xy, np.full((1, n), R720), np.ones((1, n), bool))[0]
     assert omega == pytest.approx(1.0, abs=1e-5)
 
 
@@ -173,6 +173,6 @@ def test_cached_geometry_and_keys_agree_with_from_scratch_across_failures_and_re
     for _ in range(20):
         obs, _, done, _ = env.step(rng.integers(0, 10, (32, env.num_agents)))
         resets += int(done.sum())
-        np.testing.assert_array_equal(env.state.holder, mdp.allocate(*env._uavs(env.state), env.state.user_xy))
+        np.testing.assert_array_equal(env.state.holder, model.allocate_world(env.params, env.state))
         np.testing.assert_array_equal(obs, env.observe())
     assert resets > 0 and (~env.state.non_agent_alive).any()

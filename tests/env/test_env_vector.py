@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from acr_flight import mdp
-from acr_flight.env import VectorEnv, parallel_env
+from acr_flight import model
+from acr_flight.model.env import VectorEnv, parallel_env
 
 
 def test_shapes_and_autoreset():
     env = VectorEnv(num_envs=3, seed=0)
     obs = env.reset()
-    assert obs.shape == (3, 4, mdp.obs_dim(env.params)) and obs.dtype == np.float32
+    assert obs.shape == (3, 4, model.obs_dim(env.params)) and obs.dtype == np.float32
     hover = np.full((3, 4), 8)
     for t in range(1, 41):
         obs, rew, done, info = env.step(hover)

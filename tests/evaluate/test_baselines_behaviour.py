@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from acr_flight import baselines as bl
-from acr_flight.env import VectorEnv
+from acr_flight.evaluation import baselines as bl
+from acr_flight.model.env import VectorEnv
 
 
 def run(controller, env, steps):

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from acr_flight import baselines as bl
-from acr_flight import mdp
-from acr_flight.env import VectorEnv
+from acr_flight.evaluation import baselines as bl
+from acr_flight.evaluation.protocol import step_objective
+from acr_flight import model
+from acr_flight.model.env import VectorEnv
 
 
 def realised_objective(env: VectorEnv, state, actions: np.ndarray) -> np.ndarray:
@@ -15,7 +16,7 @@ def realised_objective(env: VectorEnv, state, actions: np.ndarray) -> np.ndarray
     trial.state = type(state)(**{k: np.repeat(getattr(state, k), n, 0) for k in state.__dataclass_fields__})
     _, _, _, info = trial.step(actions)
     m = env.params.num_agents
-    return bl.step_objective(env.params, info["resolution_p"], info["users_per_uav"][:, :m], info["omega"])
+    return step_objective(env.params, info["resolution_p"], info["users_per_uav"][:, :m], info["omega"])
 
 
 def states_along(env: VectorEnv, steps: int, rng: np.random.Generator):
@@ -23,7 +24,7 @@ def states_along(env: VectorEnv, steps: int, rng: np.random.Generator):
     env.reset()
     yield env.state.copy()
     for _ in range(steps):
-        env.step(rng.integers(0, mdp.NUM_ACTIONS, (1, env.params.num_agents)))
+        env.step(rng.integers(0, model.NUM_ACTIONS, (1, env.params.num_agents)))
         yield env.state.copy()
 
 
@@ -42,7 +43,7 @@ def test_oracle_matches_brute_force_on_two_agents(seed):
 
 
 def test_decomposed_keys_agree_with_allocate():
-    """surveillance_of(max key) is sum log q * held under mdp.allocate, on random worlds."""
+    """surveillance_of(max key) is sum log q * held under model.allocate, on random worlds."""
     env = VectorEnv(num_envs=64, seed=3, autoreset=False, users__num_users=40)
     p, rng = env.params, np.random.default_rng(3)
     s = env.state
@@ -53,8 +54,8 @@ def test_decomposed_keys_agree_with_allocate():
     keys = bl.coverage_keys(p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx],
                             s.agent_alive, s.user_xy)
     got = bl.surveillance_of(keys.max(1), bl.non_agent_keys(p, s))
-    holder = mdp.allocate(*env._uavs(s), s.user_xy)
-    held = mdp.held_counts(holder, p.num_agents + p.num_non_agents)[:, : p.num_agents]
+    holder = model.allocate_world(p, s)
+    held = model.held_counts(holder, p.num_agents + p.num_non_agents)[:, : p.num_agents]
     want = (np.log(p.resolutions_p[s.res_idx]) * held).sum(1)
     np.testing.assert_allclose(got, want, atol=1e-9)
 
@@ -64,7 +65,7 @@ def test_oracle_at_least_greedy_at_least_random_on_a_fixed_state():
                     fleet__non_agent_failure_prob=0.0)
     env.reset()
     env.state.agent_xy[0] = [[700, 700], [1700, 700], [700, 1700], [1700, 1700]]
-    env.state.holder = mdp.allocate(*env._uavs(env.state), env.state.user_xy)
+    env.state.holder = model.allocate_world(env.params, env.state)
     state = env.state.copy()
     j = {}
     for c in (bl.OracleController(), bl.GreedyController()):

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acr_flight import baselines as bl
-from acr_flight import mdp
+from acr_flight import model
 from acr_flight.config import load_config
-from acr_flight.evaluate import BASELINES, evaluate, rollout
-from acr_flight.evaluation_core import hover_policy, random_policy, rollout_protocol
-from acr_flight.policy import SCHEMES, build_nets, save_policy
+from acr_flight.evaluation.baselines import BASELINES
+from acr_flight.evaluation.evaluate import evaluate
+from acr_flight.learn.networks import SCHEMES, build_nets
+from acr_flight.learn.policy import save_policy
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "mission_configs" / "paper.yaml"
@@ -23,10 +23,10 @@ FIGURES = ("users_per_uav.png", "resolution_support.png", "behaviour.png")
 
 
 def untrained_policies(folder: Path, cfg) -> Path:
-    p = mdp.MdpParams.from_config(cfg)
+    p = model.MdpParams.from_config(cfg)
     folder.mkdir(parents=True, exist_ok=True)
     for scheme in SCHEMES:
-        save_policy(folder / f"{scheme}.pt", scheme, build_nets(scheme, mdp.obs_dim(p)), p)
+        save_policy(folder / f"{scheme}.pt", scheme, build_nets(scheme, model.obs_dim(p)), p)
     return folder
 
 
@@ -55,16 +55,6 @@ def test_missing_policy_is_skipped_with_a_warning(tmp_path):
     data = json.loads((tmp_path / "out" / "results.json").read_text())
     assert "comp1" not in data and "proposed" in data
     assert "comp1: no" in (tmp_path / "out" / "report.md").read_text()
-
-
-@pytest.mark.parametrize("make", [lambda: (bl.hover_controller(), hover_policy), lambda: (bl.random_controller(4), random_policy(4))])
-def test_rollout_agrees_with_evaluation_core(make):
-    """Our rollout and the training card's rollout_protocol give the same figures."""
-    controller, act = make()
-    ours = rollout(controller, None, episodes=3, seed=4)
-    theirs = rollout_protocol(act, None, episodes=3, seed=4)
-    for k in ("support_rate", "mean_resolution", "users_per_uav"):
-        np.testing.assert_allclose(ours[k], theirs[k], atol=1e-4)
 
 
 def acr(*args):

@@ -2,44 +2,22 @@
 
 from __future__ import annotations
 
-import random
-import socket
 import time
 
 import pytest
+from acr_sim import Simulator
 
 from acr_flight.config import load_config
 from acr_flight.dialect import connect, mavlink_module
-from sim import World
-from sim.world import LOCAL_PORT_OFFSET
+from acr_flight.launch import free_base_port
 
 mav = mavlink_module()
-
-
-def free_base_port(n: int) -> int:
-    """A base P with P..P+n-1 and the sim's local ports P+1000..P+1000+n all free."""
-    for _ in range(200):
-        base = random.randrange(20000, 50000)
-        ports = list(range(base, base + n)) + list(range(base + LOCAL_PORT_OFFSET, base + LOCAL_PORT_OFFSET + n))
-        socks = []
-        try:
-            for p in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free port range")
 
 
 class Gcs:
     """A pymavlink ground station on vehicle i's port (udpin), with lockstep helpers."""
 
-    def __init__(self, world: World, i: int = 0, sysid: int = 255, **kw):
+    def __init__(self, world: Simulator, i: int = 0, sysid: int = 255, **kw):
         self.world = world
         self.i = i
         self.conn = connect(f"udpin:127.0.0.1:{world.base_port + i}", source_system=sysid, source_component=190, **kw)
@@ -112,19 +90,19 @@ def base_port_for():
 @pytest.fixture
 def make_world():
     """``make_world(autopilot=..., lockstep=True, seed=0, signing_key=None, **cfg_overrides)``."""
-    worlds: list[World] = []
+    worlds: list[Simulator] = []
     gcss: list[Gcs] = []
 
     def start(autopilot: str = "px4", lockstep: bool = True, seed: int = 0, signing_key=None,
-              speedup: float = 1.0, **overrides) -> World:
+              speedup: float = 1.0, **overrides) -> Simulator:
         cfg = load_config(**overrides)
         base = free_base_port(cfg.num_uavs)
-        w = World(cfg, autopilot=autopilot, base_port=base, lockstep=lockstep, seed=seed,
+        w = Simulator(cfg, autopilot=autopilot, base_port=base, lockstep=lockstep, seed=seed,
                   signing_key=signing_key, speedup=speedup)
         worlds.append(w)
         return w.start()
 
-    def gcs(world: World, i: int = 0, **kw) -> Gcs:
+    def gcs(world: Simulator, i: int = 0, **kw) -> Gcs:
         g = Gcs(world, i, **kw)
         gcss.append(g)
         return g

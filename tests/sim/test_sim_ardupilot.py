@@ -14,7 +14,7 @@ import pytest
 from pymavlink import mavutil
 
 from acr_flight.geo import map_to_geodetic
-from sim.flavour import mav
+from acr_sim.flavour import mav
 
 
 @pytest.fixture

@@ -1,5 +1,5 @@
 """MAVSDK-Python 4.x (ctypes binding) flies the PX4 flavour. MAVSDK trusts COMMAND_ACK, so every
-step is checked against the vehicle's true state through the World API."""
+step is checked against the vehicle's true state through the Simulator API."""
 
 from __future__ import annotations
 

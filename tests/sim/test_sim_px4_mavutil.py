@@ -10,8 +10,8 @@ import pytest
 from pymavlink import mavutil
 
 from acr_flight.geo import map_to_geodetic
-from acr_flight.mdp import MdpParams, flight_power_w
-from sim.flavour import mav
+from acr_flight.model import MdpParams, flight_power_w
+from acr_sim.flavour import mav
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import socket
 import time
 
 from acr_flight.dialect import mavlink_module
-from sim.mavlink_link import signing_timestamp_now
+from acr_sim.mavlink_link import signing_timestamp_now
 
 mav = mavlink_module()
 KEY = bytes(range(32))

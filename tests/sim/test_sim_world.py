@@ -12,9 +12,9 @@ import numpy as np
 
 from acr_flight.config import load_config
 from acr_flight.dialect import connect
-from acr_flight.mdp import MdpParams, draw_failures, sample_layout
-from sim import World
-from sim.flavour import mav
+from acr_flight.model import MdpParams, draw_failures, sample_layout
+from acr_sim import Simulator
+from acr_sim.flavour import mav
 
 
 def test_world_draws_follow_the_env_order(make_world):
@@ -125,7 +125,7 @@ def test_cli_errors_and_clean_stop(base_port_for):
         assert proc.wait(10) == 0
     finally:
         proc.kill()
-    again = World(base_port=base)  # every socket was closed
+    again = Simulator(base_port=base)  # every socket was closed
     again.close()
     assert mav.MAV_AUTOPILOT_PX4 == 12
 

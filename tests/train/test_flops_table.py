@@ -2,9 +2,9 @@
 
 import json
 
-from acr_flight import flops
-from acr_flight.policy import PolicyNet
-from conftest import acr
+from acr_flight.learn import flops
+from acr_flight.learn.networks import PolicyNet
+from helpers import acr
 
 
 def test_json_keys_and_scheme_sums():

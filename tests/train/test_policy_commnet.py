@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from acr_flight.policy import EMBED_DIM, PolicyNet, build_nets, mean_of_others, scheme_forward
+from acr_flight.learn.networks import EMBED_DIM, PolicyNet, build_nets, mean_of_others, scheme_forward
 
 D, M, B = 158, 4, 5
 

@@ -9,7 +9,7 @@ import time
 
 import torch
 
-from conftest import ROOT, acr
+from helpers import ROOT, acr
 
 SMALL = ["--num-envs", "2", "--batch-size", "16", "--buffer-size", "4000", "--learning-starts", "50",
          "--no-progress"]
@@ -96,7 +96,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
 def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path):
     import argparse
 
-    import acr_flight.train
+    import acr_flight.learn.run
     from acr_flight.commands import train as cmd
 
     seen = []
@@ -105,7 +105,7 @@ def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path
         seen.append(targs)
         return {"iterations": 1, "training_wall_time_s": 0.0, "test_protocol": {"support_rate_mean_t20_40": 0.0}}
 
-    monkeypatch.setattr(acr_flight.train, "train", fake_train)
+    monkeypatch.setattr(acr_flight.learn.run, "train", fake_train)
     parser = argparse.ArgumentParser()
     cmd.register(parser.add_subparsers())
     base = ["train", "--scheme", "proposed", "--config", str(ROOT / "mission_configs/paper.yaml"),

@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from acr_flight.train import ReplayBuffer, TrainArgs, critic_target, epsilon_at
+from acr_flight.learn.algorithm1 import ReplayBuffer, TrainArgs, critic_target, epsilon_at
 
 
 def test_critic_target_hand_case():
@@ -38,13 +38,13 @@ def test_replay_buffer_ring_and_sample():
 
 
 def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
-    from acr_flight import mdp
+    from acr_flight import model
     from acr_flight.config import load_config
-    from acr_flight.train import _same_params
+    from acr_flight.learn.run import _same_params
 
-    from conftest import PAPER
+    from helpers import PAPER
 
-    base = mdp.MdpParams.from_config(load_config(PAPER))
-    assert _same_params(base, mdp.MdpParams.from_config(load_config(PAPER, energy__reserve_wh=5.0)))
-    assert not _same_params(base, mdp.MdpParams.from_config(load_config(PAPER, users__num_users=20)))
+    base = model.MdpParams.from_config(load_config(PAPER))
+    assert _same_params(base, model.MdpParams.from_config(load_config(PAPER, energy__reserve_wh=5.0)))
+    assert not _same_params(base, model.MdpParams.from_config(load_config(PAPER, users__num_users=20)))
     assert not _same_params(None, base)

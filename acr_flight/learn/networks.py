@@ -1,4 +1,4 @@
-"""The CommNet and DNN policies of section III-C, the three schemes, and policy files.
+"""The CommNet and DNN networks of section III-C and how the three schemes run them.
 
 Both networks are six dense layers, ReLU on the first five, Xavier init (section IV-B):
 
@@ -17,39 +17,30 @@ the mean of the other agents' DNN embeddings h1, the others run the DNN;
 ``comp1`` - every agent runs the CommNet on the mean of the others' CommNet
 messages; ``comp2`` - every agent runs the DNN. One set of parameters per
 network type, shared by every agent that runs it.
-
-The bridge calls, per UAV: ``load_policy(path, cfg)``, ``policy.message(obs)``
-to get what it sends, and ``policy.act_agent(obs, mean, leader=...)`` with the
-mean it received (or ``net.encode / net.communicate / net.head`` directly).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
-import numpy as np
 import torch
 from torch import nn
 
-from acr_flight import mdp
-from acr_flight.config import ConfigError, load_config
+from acr_flight.model import NUM_ACTIONS
 
 SCHEMES = ("proposed", "comp1", "comp2")
+
+
 HIDDEN = 64
+
+
 #: Size of the message h1 a UAV sends to the leader (or to everyone, in comp1).
 EMBED_DIM = HIDDEN
-POLICY_FORMAT = "acr-policy/1"
 
-
-class PolicyMismatch(ConfigError):
-    """A policy file that does not fit the mission config it is loaded for."""
 
 
 class PolicyNet(nn.Module):
     """The DNN (``communicates=False``) or CommNet (``True``) network, in three pieces."""
 
-    def __init__(self, obs_dim: int, out_dim: int = mdp.NUM_ACTIONS, communicates: bool = False,
+    def __init__(self, obs_dim: int, out_dim: int = NUM_ACTIONS, communicates: bool = False,
                  hidden: int = HIDDEN):
         super().__init__()
         self.communicates = communicates
@@ -131,7 +122,7 @@ def scheme_forward(nets: nn.ModuleDict, scheme: str, obs: torch.Tensor, alive: t
     return out.gather(1, back)
 
 
-def build_nets(scheme: str, obs_dim: int, out_dim: int = mdp.NUM_ACTIONS, hidden: int = HIDDEN) -> nn.ModuleDict:
+def build_nets(scheme: str, obs_dim: int, out_dim: int = NUM_ACTIONS, hidden: int = HIDDEN) -> nn.ModuleDict:
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
@@ -142,96 +133,3 @@ def build_nets(scheme: str, obs_dim: int, out_dim: int = mdp.NUM_ACTIONS, hidden
         nets["commnet"] = PolicyNet(obs_dim, out_dim, communicates=True, hidden=hidden)
     return nn.ModuleDict(nets)
 
-
-class Policy:
-    """A trained actor: the nets of one scheme plus what it was trained on."""
-
-    def __init__(self, scheme: str, nets: nn.ModuleDict, obs_dim: int, num_agents: int,
-                 meta: dict[str, Any] | None = None):
-        self.scheme = scheme
-        self.nets = nets.eval()
-        self.obs_dim = obs_dim
-        self.num_agents = num_agents
-        self.meta = dict(meta or {})
-
-    # ---------------------------------------------------------- batched, for env rollouts
-
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, alive: np.ndarray, leader: np.ndarray) -> np.ndarray:
-        """Greedy actions (B, M) from observations (B, M, D): argmax of the softmax (section III-C)."""
-        logits = scheme_forward(self.nets, self.scheme, torch.as_tensor(obs), torch.as_tensor(alive),
-                                torch.as_tensor(leader))
-        return logits.argmax(-1).numpy()
-
-    # ---------------------------------------------------------- one agent, for the bridge
-
-    def _net_for(self, leader: bool) -> PolicyNet:
-        if self.scheme == "comp1" or (self.scheme == "proposed" and leader):
-            return self.nets["commnet"]
-        return self.nets["dnn"]
-
-    @torch.no_grad()
-    def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
-        """The embedding h1 (EMBED_DIM floats) this agent sends: DNN h1 for a proposed-scheme
-        member, CommNet h1 in comp1. comp2 agents send nothing but this still returns h1."""
-        return self._net_for(leader).encode(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-
-    @torch.no_grad()
-    def act_agent(self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False) -> int:
-        """One agent's greedy action from its observation (D,) and the mean it received (EMBED_DIM,).
-
-        ``mean_message`` None means no live sender (a zero message). Members of
-        the proposed scheme and comp2 agents ignore it.
-        """
-        net = self._net_for(leader)
-        h = net.encode(torch.as_tensor(obs, dtype=torch.float32))
-        comm = None
-        if net.communicates:
-            comm = torch.zeros_like(h) if mean_message is None else torch.as_tensor(mean_message, dtype=torch.float32)
-        return int(net.head(net.communicate(h, comm)).argmax(-1))
-
-
-# ---------------------------------------------------------------- policy files
-
-
-def save_policy(path: str | Path, scheme: str, nets: nn.ModuleDict, params: mdp.MdpParams,
-                meta: dict[str, Any] | None = None) -> None:
-    """Write the actor's float32 state_dicts and its layout (kilobytes; no optimizer state)."""
-    blob = {
-        "format": POLICY_FORMAT,
-        "scheme": scheme,
-        "obs_layout_version": mdp.OBS_LAYOUT_VERSION,
-        "obs_dim": mdp.obs_dim(params),
-        "num_agents": params.num_agents,
-        "num_actions": mdp.NUM_ACTIONS,
-        "hidden": nets[next(iter(nets))].hidden_layer.in_features,
-        "state_dicts": {k: {n: t.detach().float().clone() for n, t in v.state_dict().items()} for k, v in nets.items()},
-        "meta": dict(meta or {}),
-    }
-    tmp = Path(str(path) + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
-
-
-def load_policy(path: str | Path, config=None) -> Policy:
-    """Load a policy file; with a config, refuse one trained on another layout or fleet size."""
-    path = Path(path)
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise PolicyMismatch(f"{path}: no such policy file") from None
-    except Exception as e:
-        raise PolicyMismatch(f"{path}: not a policy file ({e.__class__.__name__})") from None
-    if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
-        raise PolicyMismatch(f"{path}: not an {POLICY_FORMAT} policy file")
-    if config is not None:
-        p = mdp.MdpParams.from_config(load_config(config))
-        want = {"obs_layout_version": mdp.OBS_LAYOUT_VERSION, "obs_dim": mdp.obs_dim(p), "num_agents": p.num_agents}
-        have = {k: blob[k] for k in want}
-        if have != want:
-            fmt = lambda d: ", ".join(f"{k}={v}" for k, v in d.items())  # noqa: E731
-            raise PolicyMismatch(f"{path}: policy trained for {fmt(have)} but the config needs {fmt(want)}")
-    nets = build_nets(blob["scheme"], blob["obs_dim"], blob["num_actions"], blob["hidden"])
-    for k, sd in blob["state_dicts"].items():
-        nets[k].load_state_dict(sd)
-    return Policy(blob["scheme"], nets, blob["obs_dim"], blob["num_agents"], blob["meta"])

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from acr_flight.policy import PolicyNet
+from acr_flight.learn.networks import PolicyNet
 
 #: Table III of the paper.
 PAPER = {"commnet": 222_521, "dnn": 181_369, "proposed": 766_628, "comp1": 890_084, "comp2": 725_476}

@@ -14,9 +14,9 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.bridge.simulator import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.config import MissionConfig
-from acr_flight.policy import Policy
+from acr_flight.learn.policy import Policy
 
 
 def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = "px4"):

@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from acr_flight.config import MissionConfig, load_config
-from acr_flight.mdp import MdpParams, draw_failures, sample_layout
-from sim import commands, offboard
-from sim.flavour import FLAVOURS, mav
-from sim.mavlink_link import Link, SimError, parse_signing_key, signing_timestamp_now
-from sim.mission import Mission
-from sim.params import Params, defaults
-from sim.telemetry import DEFAULT_RATES_HZ, Streams, emit
-from sim.vehicle import Fleet, Vehicle
+from acr_flight.model import MdpParams, draw_failures, sample_layout
+from acr_sim import commands, offboard
+from acr_sim.flavour import FLAVOURS, mav
+from acr_sim.mavlink_link import Link, SimError, parse_signing_key, signing_timestamp_now
+from acr_sim.mission import Mission
+from acr_sim.params import Params, defaults
+from acr_sim.telemetry import DEFAULT_RATES_HZ, Streams, emit
+from acr_sim.vehicle import Fleet, Vehicle
 
 PHYSICS_DT_S = 0.1
 #: Default offset of the vehicles' own (local) ports above the base port.
@@ -90,7 +90,7 @@ _DISPATCH = {
 }
 
 
-class World:
+class Simulator:
     """Vehicle i (system id i + 1, component 1) sends to 127.0.0.1:(base_port + i) from its
     own socket 127.0.0.1:(local_base_port + i); the ground station (system id
     cfg.sim.ground_station_sysid, component 190) speaks on every agent's link."""
@@ -222,7 +222,7 @@ class World:
 
     # ------------------------------------------------------------ running
 
-    def start(self) -> "World":
+    def start(self) -> "Simulator":
         """Run the event loop in a background thread."""
         if self._thread is None:
             self._wall0 = time.monotonic()
@@ -246,7 +246,7 @@ class World:
         for link in getattr(self, "links", []):
             link.close()
 
-    def __enter__(self) -> "World":
+    def __enter__(self) -> "Simulator":
         return self.start()
 
     def __exit__(self, *exc) -> None:

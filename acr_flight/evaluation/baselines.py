@@ -1,91 +1,51 @@
 """Baselines for the paper's test protocol: random, hover, greedy and the one-step oracle.
 
-Every controller follows one small protocol, ``Controller``: ``reset(env)`` at
-the start of the 25 test episodes and ``act(obs, env) -> actions (B, M)`` each
-step. Baselines with full knowledge read ``env.state``; the learned schemes and
-the simple baselines of ``evaluation_core`` (random, hover) plug in through
-``ActFnController``, which feeds them ``(obs, alive, leader)``.
-
-The per-step objective (``step_objective``) is the surveillance part of the
-reward under the overlap constraint:
-
-    J = sum_m log q_m * |users held by m|   if omega < omega_th (eqs. 10, 11), else 0
+Each is a ``protocol.Controller``; greedy and the oracle read the full state
+(``env.state``), and the oracle maximises the protocol's per-step objective J
+(``protocol.step_objective``) exactly, one step at a time.
 
 Greedy and the oracle score candidate moves by the allocation rule C1-C3 in a
 decomposed form (``coverage_keys``): each UAV has a key per user,
 q - d^2 / KEY_SCALE where it covers the user and -inf elsewhere; the highest
-key holds the user. This is ``mdp.allocate``'s ordering, written so that the
+key holds the user. This is ``model.allocate``'s ordering, written so that the
 keys of every agent's candidates can be combined by a maximum without
 re-running the allocation for every joint action.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
-
 import numpy as np
 
-from acr_flight import mdp
-from acr_flight.env import VectorEnv
-from acr_flight.evaluation_core import hover_policy, random_policy
+from acr_flight import model
+from acr_flight.evaluation.protocol import ActFnController, Controller, hover_policy, random_policy
+from acr_flight.model.env import VectorEnv
+from acr_flight.model.geometry import others_index
 
 #: Actions 0-7 move; 8 and 9 change the resolution only.
 MOVE_ACTIONS = 8
-
-
-class Controller(Protocol):
-    """What the evaluation runs: one decision per agent and environment, batched."""
-
-    name: str
-
-    def reset(self, env: VectorEnv) -> None: ...
-
-    def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray: ...
-
-
-class ActFnController:
-    """An ``act(obs, alive, leader)`` function (a ``Policy.act`` or an evaluation_core baseline)
-    as a Controller. The leader of the proposed scheme is drawn uniformly per episode
-    (design.md section 2) from ``seed``, as ``evaluation_core.rollout_protocol`` does."""
-
-    def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-                 seed: int = 0):
-        self.name, self.act_fn, self.seed = name, act_fn, seed
-        self.leader = np.zeros(0, dtype=np.int64)
-
-    def reset(self, env: VectorEnv) -> None:
-        self.leader = np.random.default_rng(self.seed).integers(0, env.num_agents, env.num_envs)
-
-    def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
-        return np.asarray(self.act_fn(obs, env.state.agent_alive, self.leader), dtype=np.int64)
+BASELINES = ("random", "hover", "greedy", "oracle")
 
 
 # ---------------------------------------------------------------- the objective and its pieces
 
 
-def step_objective(p: mdp.MdpParams, agent_q: np.ndarray, agent_held: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """J per environment (B,): sum over agents of log q times users held, 0 when omega >= omega_th."""
-    surveillance = (np.log(agent_q) * agent_held).sum(-1)
-    return np.where(omega < p.overlap_threshold, surveillance, 0.0)
-
-
-def key_scale(p: mdp.MdpParams) -> float:
+def key_scale(p: model.MdpParams) -> float:
     """Divides d^2 so that d^2 / KEY_SCALE < 1/2 for any covered user: the resolution term
     dominates (C2), nearness breaks ties, and ceil(key) recovers q."""
     r = max(float(p.coverage_radius_m.max()), p.non_agent_radius_m)
     return 2.0 * r * r + 1.0
 
 
-def coverage_keys(p: mdp.MdpParams, xy: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray,
+def coverage_keys(p: model.MdpParams, xy: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray,
                   user_xy: np.ndarray) -> np.ndarray:
     """Keys (B, C, N) of C UAVs (or candidate UAV states) for every user: q - d^2 / scale
     where the UAV is alive and covers the user (C1), -inf elsewhere."""
-    d2 = mdp.pairwise_sq_dist(xy, user_xy)
+    d2 = model.pairwise_sq_dist(xy, user_xy)
     covers = (d2 <= (radius * radius)[..., None]) & alive[..., None]
     return np.where(covers, q[..., None] - d2 / key_scale(p), -np.inf)
 
 
-def non_agent_keys(p: mdp.MdpParams, s) -> np.ndarray:
+def non_agent_keys(p: model.MdpParams, s) -> np.ndarray:
     """The best non-agent key per user (B, N): what an agent must beat to hold the user."""
     b, k = s.non_agent_xy.shape[:2]
     if k == 0:
@@ -95,17 +55,17 @@ def non_agent_keys(p: mdp.MdpParams, s) -> np.ndarray:
     return keys.max(1)
 
 
-def candidates(p: mdp.MdpParams, s) -> tuple[np.ndarray, np.ndarray]:
+def candidates(p: model.MdpParams, s) -> tuple[np.ndarray, np.ndarray]:
     """Every agent's position (B, M, A, 2) and resolution index (B, M, A) after each action a."""
     b, m = s.res_idx.shape
-    a = mdp.NUM_ACTIONS
+    a = model.NUM_ACTIONS
     rep = lambda x: np.repeat(x, a, axis=1)  # noqa: E731  (B, M*A, ...)
     acts = np.broadcast_to(np.tile(np.arange(a), m), (b, m * a))
-    xy, res, _ = mdp.apply_actions(p, rep(s.agent_xy), rep(s.res_idx), rep(s.agent_alive), acts)
+    xy, res, _ = model.apply_actions(p, rep(s.agent_xy), rep(s.res_idx), rep(s.agent_alive), acts)
     return xy.reshape(b, m, a, 2), res.reshape(b, m, a)
 
 
-def candidate_keys(p: mdp.MdpParams, s, cand_xy: np.ndarray, cand_res: np.ndarray) -> np.ndarray:
+def candidate_keys(p: model.MdpParams, s, cand_xy: np.ndarray, cand_res: np.ndarray) -> np.ndarray:
     """Keys (B, M, A, N) of every agent's candidate states."""
     b, m, a = cand_res.shape
     keys = coverage_keys(p, cand_xy.reshape(b, m * a, 2), p.coverage_radius_m[cand_res].reshape(b, m * a),
@@ -126,12 +86,12 @@ def surveillance_of(best_agent_key: np.ndarray, na_key: np.ndarray) -> np.ndarra
 
 
 def random_controller(seed: int = 0) -> ActFnController:
-    """Uniform random actions (evaluation_core.random_policy)."""
+    """Uniform random actions (protocol.random_policy)."""
     return ActFnController("random", random_policy(seed), seed)
 
 
 def hover_controller() -> ActFnController:
-    """Stay at the start (the map centre) at 720p for the whole episode (evaluation_core.hover_policy)."""
+    """Stay at the start (the map centre) at 720p for the whole episode (protocol.hover_policy)."""
     return ActFnController("hover", hover_policy)
 
 
@@ -164,7 +124,7 @@ class GreedyController:
         keys = candidate_keys(p, s, cand_xy, cand_res)  # (B, M, A, N)
         now = coverage_keys(p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx],
                             s.agent_alive, s.user_xy)  # (B, M, N)
-        others = now[:, mdp._others_index(m)].max(2, initial=-np.inf)  # (B, M, N) best other agent
+        others = now[:, others_index(m)].max(2, initial=-np.inf)  # (B, M, N) best other agent
         rival = np.maximum(others, non_agent_keys(p, s)[:, None, :])
         wins = keys > rival[:, :, None, :]
         r_c = np.log(p.resolutions_p[cand_res]) * wins.sum(-1)  # (B, M, A)
@@ -179,12 +139,12 @@ class GreedyController:
         return np.where(has_target, d_target.argmin(-1), best_r_c)
 
     @staticmethod
-    def _targets(p: mdp.MdpParams, s, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _targets(p: model.MdpParams, s, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The claimed target (B, M, 2) of each ``free`` agent and whether it has one (B, M)."""
         b, m = s.res_idx.shape
         step_wh = (p.cruise_power_w * p.step_s / 3600.0) + p.max_camera_energy_wh
         reach = np.floor(s.battery_wh / step_wh) * p.move_m[0, 0]  # (B, M)
-        d_user = np.sqrt(mdp.pairwise_sq_dist(s.agent_xy, s.user_xy))  # (B, M, N)
+        d_user = np.sqrt(model.pairwise_sq_dist(s.agent_xy, s.user_xy))  # (B, M, N)
         uncovered = s.holder < 0
         target_xy = s.agent_xy.copy()
         has = np.zeros((b, m), dtype=bool)
@@ -204,7 +164,7 @@ class OracleController:
     action (all 10^M of them) that maximises the per-step objective J of the world it leads
     to, with the non-agent UAVs as they are at the decision. This is exact, not a bound: J of
     every joint action is evaluated (the allocation by the decomposed keys, exact; omega by
-    ``mdp.overlap_fraction``, exact), and the best is taken. It is myopic (one step, no look-
+    ``model.overlap_fraction``, exact), and the best is taken. It is myopic (one step, no look-
     ahead over battery or failures), so it is an upper bound on J for the state it acts in,
     not on another controller's J along that controller's own trajectory, nor on the episode
     return. The realised J differs from the planned one only if a non-agent fails in that
@@ -233,7 +193,7 @@ class OracleController:
     def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
         p, s = env.params, env.state
         b, m = s.res_idx.shape
-        a = mdp.NUM_ACTIONS
+        a = model.NUM_ACTIONS
         joint = np.stack(np.unravel_index(np.arange(a ** m), (a,) * m), -1)  # (A^M, M) actions per agent
         moves = (joint < MOVE_ACTIONS).sum(-1)
         cand_xy, cand_res = candidates(p, s)
@@ -274,7 +234,7 @@ class OracleController:
             xy = cand_xy[env_i, np.arange(m), ag]  # (E, C, M, 2)
             r = p.coverage_radius_m[cand_res[env_i, np.arange(m), ag]]
             alive = np.broadcast_to(s.agent_alive[env_i[:, 0, 0]][:, None, :], ag.shape)
-            om = mdp.overlap_fraction(p, xy.reshape(-1, m, 2), r.reshape(-1, m), alive.reshape(-1, m))
+            om = model.overlap_fraction(p, xy.reshape(-1, m, 2), r.reshape(-1, m), alive.reshape(-1, m))
             om = om.reshape(cols.shape)
             omega[todo, start:stop] = om
             feasible = om < p.overlap_threshold

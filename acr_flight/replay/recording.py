@@ -15,7 +15,7 @@ from typing import Iterable
 import numpy as np
 import rerun as rr
 
-from acr_flight.mdp import ACTION_NAMES, MdpParams
+from acr_flight.model import ACTION_NAMES, MdpParams, World
 
 #: One colour per UAV index (agents first); unheld users are grey, failed UAVs red.
 PALETTE = np.array(
@@ -46,24 +46,15 @@ class MissionRecorder:
         self.rec.log("map/bounds", rr.LineStrips2D([[[0, 0], [w, 0], [w, h], [0, h], [0, 0]]],
                                                    colors=[[80, 80, 80]]), static=True)
 
-    def log_step(
-        self,
-        t: int,
-        agent_xy: np.ndarray,
-        agent_radius_m: np.ndarray,
-        agent_alive: np.ndarray,
-        battery_wh: np.ndarray,
-        non_agent_xy: np.ndarray,
-        non_agent_alive: np.ndarray,
-        user_xy: np.ndarray,
-        holder: np.ndarray,
-        support_rate: float,
-        leader: int | None = None,
-        actions: Iterable[int] | None = None,
-    ) -> None:
-        """Log one decision step (arrays for one world: (M, 2), (M,), ..., (N,))."""
+    def log_step(self, t: int, world: World, support_rate: float, leader: int | None = None,
+                 actions: Iterable[int] | None = None) -> None:
+        """Log one decision step of a world of one (B = 1), as it ended."""
         rec, p = self.rec, self.p
         m = p.num_agents
+        agent_xy, agent_alive, battery_wh = world.agent_xy[0], world.agent_alive[0], world.battery_wh[0]
+        non_agent_xy, non_agent_alive = world.non_agent_xy[0], world.non_agent_alive[0]
+        user_xy, holder = world.user_xy[0], world.holder[0]
+        agent_radius_m = p.coverage_radius_m[world.res_idx[0]]
         rec.set_time("sim_time", duration=float(t) * p.step_s)
         rec.set_time("step", sequence=int(t))
         colours = np.where((holder >= 0)[:, None], uav_colour(np.maximum(holder, 0)), UNHELD)

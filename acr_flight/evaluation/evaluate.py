@@ -1,0 +1,161 @@
+"""``acr evaluate``: the paper's section IV in one run, beside baselines and a one-step oracle.
+
+Every controller (the three learned schemes, random, hover, greedy, oracle) runs the
+test protocol (``protocol.rollout``): 25 episodes on one fixed world. ``evaluate(...)``
+runs them all and writes report.md (``report``), the figures (``figures``) and
+results.json (design.md section 4).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from acr_flight.config import ConfigError, MissionConfig, load_config
+from acr_flight.evaluation.baselines import baseline_controllers
+from acr_flight.evaluation.figures import SNAPSHOT_TIMES, write_figures
+from acr_flight.evaluation.protocol import ActFnController, Controller, rollout
+from acr_flight.evaluation.report import render_report
+from acr_flight.learn.networks import SCHEMES
+from acr_flight.learn.policy import load_policy
+
+class EvaluationError(ConfigError):
+    """Arguments the evaluation cannot run with; like a bad config, the CLI exits 2 with the message."""
+
+
+
+def scheme_controllers(policies: str | Path, config: MissionConfig, seed: int = 0) -> tuple[list[Controller], list[str]]:
+    """The learned schemes whose ``<scheme>.pt`` is in ``policies``, and a warning per missing one."""
+    root = Path(policies)
+    if not root.is_dir():
+        raise EvaluationError(f"--policies {root}: not a directory (expected proposed.pt, comp1.pt, comp2.pt)")
+    found, missing = [], []
+    for scheme in SCHEMES:
+        path = root / f"{scheme}.pt"
+        if not path.is_file():
+            missing.append(f"{scheme}: no {path}; scheme skipped")
+            continue
+        policy = load_policy(path, config)
+        if policy.scheme != scheme:
+            raise EvaluationError(f"{path}: holds a {policy.scheme} policy, not {scheme}")
+        controller = ActFnController(scheme, policy.act, seed)
+        controller.policy = policy
+        found.append(controller)
+    return found, missing
+
+
+def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25, out: str | Path = "evaluation",
+             seed: int = 0, training_runs: list[str | Path] | None = None,
+             progress: bool = True, through_mavlink: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run every scheme and baseline under the test protocol; write report.md, the figures,
+    results.json (one entry per controller, design.md section 4) and meta.json (the run's
+    provenance and timings). Returns (results, meta)."""
+    from acr_flight.learn.policy import PolicyMismatch
+
+    if episodes < 1:
+        raise EvaluationError(f"--episodes must be at least 1, got {episodes}")
+    cfg = load_config(config, protocol__fixed_layout=True)
+    try:
+        schemes, warns = scheme_controllers(policies, cfg, seed)
+    except PolicyMismatch as e:
+        raise EvaluationError(str(e)) from None
+    controllers = schemes + baseline_controllers(seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the nets see 100 rows a step: extra threads only contend on a shared CPU
+    try:
+        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress,
+                         through_mavlink)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress, through_mavlink=False):
+    """Roll every controller out, then write the figures, results.json and report.md."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {}
+    seconds: dict[str, float] = {}
+    t_all = time.perf_counter()
+    with tqdm(total=len(controllers) * cfg.episode.num_steps, desc="acr evaluate", disable=not progress,
+              dynamic_ncols=True, mininterval=0.5) as bar:
+        for c in controllers:
+            bar.set_postfix_str(c.name)
+            t0 = time.perf_counter()
+            results[c.name] = rollout(c, cfg, episodes, seed, on_step=lambda: bar.update(1))
+            seconds[c.name] = round(time.perf_counter() - t0, 2)
+    if through_mavlink:
+        _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress)
+    wall = round(time.perf_counter() - t_all, 2)
+    _add_summaries(results, cfg)
+    meta = {"episodes": episodes, "seed": seed, "config_digest": cfg.digest(), "layout_seed": cfg.protocol.layout_seed,
+            "num_agents": cfg.fleet.num_agents, "num_non_agents": cfg.fleet.num_non_agents,
+            "num_users": cfg.users.num_users, "num_steps": cfg.episode.num_steps, "wall_time_s": wall,
+            "seconds_per_controller": seconds, "skipped": warns}
+    figures = write_figures(results, cfg, out, training_runs)
+    for name, r in results.items():
+        r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
+            "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]}
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    (out / "report.md").write_text(render_report(results, cfg, meta, figures))
+    return results, meta
+
+
+def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -> None:
+    """--through-mavlink: each learned scheme's episodes again, through the simulator and the bridge."""
+    from tqdm import tqdm
+
+    from acr_flight.evaluation.through_mavlink import rollout_through_mavlink
+
+    schemes = [c for c in controllers if getattr(c, "policy", None) is not None]
+    with tqdm(total=len(schemes) * episodes, desc="through MAVLink", disable=not progress, dynamic_ncols=True) as bar:
+        for c in schemes:
+            bar.set_postfix_str(c.name)
+            t0 = time.perf_counter()
+            wire = rollout_through_mavlink(cfg, c.policy, episodes, seed, on_episode=lambda: bar.update(1))
+            env_sr, wire_sr = np.asarray(results[c.name]["support_rate"]), np.asarray(wire["support_rate"])
+            wire["support_rate_difference"] = (wire_sr - env_sr).tolist()
+            results[c.name]["through_mavlink"] = wire
+            seconds[f"{c.name} through MAVLink"] = round(time.perf_counter() - t0, 2)
+
+
+def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
+    """Scalars per controller, and each as a fraction of the oracle."""
+    for r in results.values():
+        r["summary"] = {
+            "objective_per_episode": float(np.mean(r["objective_sum"])),
+            "support_rate_mean": float(np.mean(r["support_rate"])),
+            "overlap_ok_mean": float(np.mean(r["overlap_ok"])),
+            "mean_resolution_mean": float(np.mean(r["mean_resolution"])),
+            "users_surveilled_min": float(np.min(r["users_surveilled"])),
+            "users_surveilled_max": float(np.max(r["users_surveilled"])),
+            "users_surveilled_mean": float(np.mean(r["users_surveilled"])),
+            "total_reward_mean": float(np.mean(r["total_reward"])),
+            "total_reward_min": float(np.min(r["total_reward"])),
+            "total_reward_max": float(np.max(r["total_reward"])),
+        }
+    oracle = results["oracle"]["summary"]
+    for r in results.values():
+        s = r["summary"]
+        by_metric = {k: (s[k] / oracle[k] if oracle[k] else None)
+                     for k in ("objective_per_episode", "support_rate_mean", "mean_resolution_mean")}
+        r["fraction_of_oracle"] = by_metric["objective_per_episode"]
+        r["fraction_of_oracle_by_metric"] = by_metric
+
+
+def main_args(args) -> int:
+    """The ``acr evaluate`` entry point; bad arguments raise EvaluationError, which acr turns into exit 2."""
+    results, meta = evaluate(args.config, args.policies, args.episodes, args.out, args.seed, args.training_runs,
+                             progress=not args.no_progress, through_mavlink=args.through_mavlink)
+    for w in meta["skipped"]:
+        print(f"acr evaluate: warning: {w}")
+    print(f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
+          f"wrote {Path(args.out) / 'report.md'}, results.json and figures")
+    return 0
+

@@ -1,0 +1,3 @@
+"""Learning the policies: the CommNet / DNN networks and schemes (``networks``), trained actors and
+their files (``policy``), Algorithm 1 (``algorithm1``), training runs with cards (``run``),
+training curves (``curves``) and FLOPs (``flops``). Everything here needs torch."""

@@ -1,0 +1,199 @@
+"""A training run: Algorithm 1 (``algorithm1``) to N iterations with metrics, checkpoints and a policy card.
+
+``train(args, config, out)`` writes ``out/metrics.csv``, ``checkpoint.pt`` (resumable,
+atomic), the training curves, and the shipped ``policy.pt`` with its card
+``policy.json``: the test-protocol figures, the held-out figure and the commit it was
+trained at. SIGINT finishes the current iteration, checkpoints and stops.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from acr_flight import model
+from acr_flight.config import ConfigError, MissionConfig, load_config
+from acr_flight.evaluation.protocol import rollout
+from acr_flight.learn.algorithm1 import TrainArgs, Trainer
+from acr_flight.learn.networks import build_nets
+from acr_flight.learn.policy import Policy, save_policy
+
+METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
+
+
+
+def training_digest(config: MissionConfig) -> str:
+    """Hash of every config value except the ``sim`` section (MAVLink-simulator settings the MDP never reads).
+
+    A card's ``training_config_digest`` stays valid when only simulator settings change.
+    """
+    dump = {k: v for k, v in config.model_dump(mode="json").items() if k != "sim"}
+    return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
+    """Whether two configs give the same MDP (a bridge-only setting may differ)."""
+    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name))
+                                 for f in dataclasses.fields(b))
+
+
+def save_checkpoint(trainer: Trainer, path: Path):
+    """Atomic: a killed write never leaves a half checkpoint behind."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(trainer.state_dict(), tmp)
+    os.replace(tmp, path)
+
+
+def _metrics_writer(path: Path, m: int, resume_at: int | None):
+    """Open metrics.csv; on resume keep only rows up to the checkpoint's iteration."""
+    header = METRICS[:2] + [f"episode_reward_agent{i}" for i in range(m)] + METRICS[2:] + ["episodes"]
+    rows = []
+    if resume_at is not None and path.exists():
+        with path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["iteration"]) <= resume_at]
+    f = path.open("w", newline="")
+    writer = csv.DictWriter(f, fieldnames=header)
+    writer.writeheader()
+    writer.writerows(rows)
+    return f, writer
+
+
+def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+    """Run Algorithm 1 to ``args.iterations`` in ``out``; returns the policy card.
+
+    SIGINT finishes the current iteration, checkpoints and raises KeyboardInterrupt.
+    """
+    from tqdm import tqdm
+
+    from acr_flight.learn.curves import plot_training
+
+    out = Path(out)
+    ckpt = out / "checkpoint.pt"
+    if resume and not ckpt.exists():
+        raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
+    config = load_config(config_path)
+    torch.set_num_threads(args.threads)
+    trainer = Trainer(args, config)
+    if resume:
+        st = torch.load(ckpt, map_location="cpu", weights_only=False)
+        same_mdp = st["config_digest"] == config.digest() or _same_params(st.get("mdp_params"), trainer.env.params)
+        if not same_mdp or st["args"]["scheme"] != args.scheme:
+            raise ConfigError(f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
+                              f"not {args.scheme} / {config.digest()}")
+        trainer.args = args = TrainArgs(**{**st["args"], "iterations": args.iterations,
+                                           "checkpoint_every": args.checkpoint_every, "threads": args.threads})
+        trainer.load_state_dict(st)
+    out.mkdir(parents=True, exist_ok=True)
+    f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
+
+    stop = {"now": False}
+    previous = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
+    bar = tqdm(total=args.iterations, initial=trainer.iteration, disable=not progress, mininterval=1.0,
+               dynamic_ncols=True, desc=args.scheme)
+    try:
+        t0 = time.perf_counter()
+        while trainer.iteration < args.iterations and not stop["now"]:
+            trainer.step()
+            if trainer.iteration % args.log_every == 0:
+                row = trainer.flush_window()
+                writer.writerow(row)
+                bar.set_postfix(reward=f"{row['episode_reward_total']:.0f}", loss=f"{row['critic_loss']:.3f}",
+                                eps=f"{row['epsilon']:.3f}", support=f"{row['support_rate']:.2f}", refresh=False)
+                bar.update(args.log_every)
+            if trainer.iteration % args.eval_every == 0:
+                trainer.validate()
+            if trainer.iteration % args.checkpoint_every == 0:
+                trainer.train_seconds += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                f.flush()
+                save_checkpoint(trainer, ckpt)
+        trainer.train_seconds += time.perf_counter() - t0
+        f.flush()
+        save_checkpoint(trainer, ckpt)
+    finally:
+        bar.close()
+        f.close()
+        signal.signal(signal.SIGINT, previous)
+    if stop["now"]:
+        raise KeyboardInterrupt
+    plot_training(out / "metrics.csv", out, title=args.scheme)
+    return finish(trainer, config_path, out)
+
+
+def source_commit() -> str | None:
+    """The git commit this package runs from (``+dirty`` if tracked files differ from it), or None."""
+    here = Path(__file__).resolve().parent
+
+    def git(*cmd: str) -> str | None:
+        try:
+            done = subprocess.run(["git", *cmd], cwd=here, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit is None:
+        return None
+    return commit + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+
+
+def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
+    """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol and held-out figures."""
+    a, cfg = trainer.args, trainer.config
+    final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
+    final_sr = rollout(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
+    trainer.validate()
+    shipped = build_nets(a.scheme, trainer.env.obs_dim)
+    shipped.load_state_dict(trainer.best["actor"])
+    policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
+    figures = rollout(policy.act, cfg, episodes=25, seed=a.seed)
+    sr = figures["support_rate"]
+    heldout_seed = 20_000 + a.seed  # random worlds no selection ever saw (validation uses 10,000 + seed)
+    heldout = rollout(policy.act, cfg, a.validation_episodes, seed=heldout_seed, fixed_layout=False)
+    card = {
+        "scheme": a.scheme,
+        "config": str(config_path),
+        "config_digest": cfg.digest(),
+        "training_config_digest": training_digest(cfg),
+        "trained_config_digests": trainer.config_digests,
+        "obs_layout_version": model.OBS_LAYOUT_VERSION,
+        "obs_dim": trainer.env.obs_dim,
+        "num_agents": trainer.env.num_agents,
+        "iterations": trainer.iteration,
+        "iteration_definition": "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size "
+                                "env transitions + one soft target update (tau)",
+        "seed": a.seed,
+        "training_wall_time_s": round(trainer.train_seconds, 1),
+        "torch_threads": a.threads,
+        "hyperparameters": {k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")},
+        "selected_iteration": trainer.best["iteration"],
+        "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
+                     f"seed {10_000 + a.seed}) "
+                     f"checked every {a.eval_every} iterations and at the end",
+        "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
+        "heldout_validation_support_rate_mean_t20_40": {
+            "worlds": a.validation_episodes, "seed": heldout_seed,
+            "value": round(float(np.mean(heldout["support_rate"][19:])), 4),
+            "note": "random worlds used by no run's selection, never the test world"},
+        "trained_at_commit": source_commit(),
+        "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
+        "target_update": f"soft, tau={a.tau} every iteration",
+        "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",
+        "test_protocol": {"episodes": 25, "seed": a.seed, "fixed_layout": True,
+                          "layout_seed": cfg.protocol.layout_seed, **figures,
+                          "support_rate_mean_t20_40": float(np.mean(sr[19:]))},
+    }
+    save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})
+    (out / "policy.json").write_text(json.dumps(card, indent=1))
+    return card
+

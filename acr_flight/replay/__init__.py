@@ -1,0 +1,1 @@
+"""Missions to look at: rerun recordings (``recording``) and ``mission.png`` (``mission_png``)."""

@@ -1,0 +1,1 @@
+"""The shipped mission configs, installed as package data (``acr_flight.resources``)."""

@@ -1,0 +1,1 @@
+"""The shipped trained policies and their cards, installed as package data (``acr_flight.resources``)."""

@@ -1,0 +1,46 @@
+"""What several test folders share: paths, the CLI run as a user runs it, policy files, assertions.
+
+Imported as ``helpers`` (pytest puts ``tests/`` on the path, see pyproject); fixtures stay
+in each folder's ``conftest.py``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from acr_flight import model
+from acr_flight.learn.networks import build_nets
+from acr_flight.learn.policy import save_policy
+from acr_flight.resources import paper_config
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = str(paper_config())
+#: A MAVLink 2 signing key for tests.
+KEY = bytes(range(1, 33))
+
+
+def acr(*args, timeout=120):
+    """Run the ``acr`` CLI in a fresh interpreter, as a user would."""
+    return subprocess.run([sys.executable, "-m", "acr_flight.cli", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def write_policy(path: Path, scheme: str, cfg) -> Path:
+    """A policy file that fits the config (untrained weights: the wiring is what is tested)."""
+    p = model.MdpParams.from_config(cfg)
+    save_policy(path, scheme, build_nets(scheme, model.obs_dim(p)), p)
+    return path
+
+
+def assert_fenced(setpoints: list[dict], cfg, summary: dict) -> None:
+    """Every setpoint the bridge sent lies in the map, at its own UAV's survey altitude (and there
+    are some, unless the untrained policy chose only camera actions, which GPS noise can tip it to)."""
+    moves = sum(a < 8 for step in summary.get("actions", []) for a in step)
+    assert setpoints or not moves, f"the bridge sent no setpoints for {moves} moves"
+    for s in setpoints:
+        assert 0 <= s["x_m"] <= cfg.map.width_m and 0 <= s["y_m"] <= cfg.map.height_m, s
+        assert s["alt_m"] == pytest.approx(cfg.survey_altitude_of(s["uav"]), abs=0.5), s
