@@ -15,8 +15,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from acr_flight import resources
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from acr_flight import resources
 
 PAPER_CONFIG = resources.paper_config()
 
@@ -157,12 +158,11 @@ class MissionConfig(_Strict):
     sim: SimConfig = SimConfig()
 
     @model_validator(mode="after")
-    def _map_holds_a_move(self) -> "MissionConfig":
+    def _map_holds_a_move(self) -> MissionConfig:
         move = max(self.actions.alpha_m, self.actions.beta_m)
         if min(self.map.width_m, self.map.height_m) < move:
             raise ValueError(
-                f"map.width_m/height_m ({self.map.width_m} x {self.map.height_m} m) is smaller "
-                f"than one move ({move} m)"
+                f"map.width_m/height_m ({self.map.width_m} x {self.map.height_m} m) is smaller than one move ({move} m)"
             )
         if 2 * self.camera.base_radius_m >= min(self.map.width_m, self.map.height_m):
             raise ValueError(

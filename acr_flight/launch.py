@@ -33,19 +33,40 @@ def free_base_port(count: int) -> int:
     raise OSError("no run of free UDP ports found on 127.0.0.1")
 
 
-def start_simulator(config: str, base_port: int, seed: int, autopilot: str,
-                    extra_args: tuple[str, ...] = (), speedup: float | None = None) -> subprocess.Popen:
+def start_simulator(
+    config: str,
+    base_port: int,
+    seed: int,
+    autopilot: str,
+    extra_args: tuple[str, ...] = (),
+    speedup: float | None = None,
+) -> subprocess.Popen:
     """The simulator as its own process, in lockstep unless a speedup is given: the bridge
     meets it only on the wire.
 
     Its output goes to a temporary file (a pipe nobody reads could fill and stall it).
     """
     clock = ["--lockstep"] if speedup is None else ["--speedup", str(speedup)]
-    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--config", config, *clock,
-           "--base-port", str(base_port), "--seed", str(seed), "--autopilot", autopilot, *extra_args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "acr_flight.cli",
+        "sim",
+        "--config",
+        config,
+        *clock,
+        "--base-port",
+        str(base_port),
+        "--seed",
+        str(seed),
+        "--autopilot",
+        autopilot,
+        *extra_args,
+    ]
     log = tempfile.TemporaryFile(mode="w+")
-    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc = subprocess.Popen(
+        cmd, stdout=log, stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
+    )
     time.sleep(0.3)
     if proc.poll() is not None:
         log.seek(0)

@@ -11,8 +11,9 @@ import time
 from collections.abc import Callable
 
 
-def time_interleaved(tasks: dict[str, Callable[[], object]], rounds: int, *,
-                     seconds: float | None = None, calls: int | None = None) -> dict[str, list[float]]:
+def time_interleaved(
+    tasks: dict[str, Callable[[], object]], rounds: int, *, seconds: float | None = None, calls: int | None = None
+) -> dict[str, list[float]]:
     """Seconds per call of each task in each round: every round calls each task in turn,
     for ``seconds`` (over all rounds) or ``calls`` times (per round)."""
     if (seconds is None) == (calls is None):

@@ -18,16 +18,19 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.launch import free_base_port, start_simulator, stop_process
-from acr_flight.resources import shipped_policy
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.learn.policy import load_policy
+from acr_flight.resources import shipped_policy
 
 
 def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
     # 16 agents at 5 m apart would climb past the 120 m fence: stack them 4 m apart instead.
-    cfg = load_config(fleet__num_agents=num_agents, episode__num_steps=num_steps,
-                      fleet__altitude_step_m=5.0 if num_agents <= 14 else 4.0)
+    cfg = load_config(
+        fleet__num_agents=num_agents,
+        episode__num_steps=num_steps,
+        fleet__altitude_step_m=5.0 if num_agents <= 14 else 4.0,
+    )
     policy_path = shipped_policy(scheme)
     policy = load_policy(policy_path, cfg) if num_agents == 4 and policy_path.exists() else None
     with tempfile.TemporaryDirectory() as tmp:
@@ -39,9 +42,15 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
         t0 = time.monotonic()
         rng = np.random.default_rng(0)
         fixed = None if policy else rng.integers(0, 10, (num_steps, m)).tolist()
-        mission = Mission(cfg, policy, [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
-                          [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)], lockstep=True,
-                          scheme=None if policy else "comp2", fixed_actions=fixed)
+        mission = Mission(
+            cfg,
+            policy,
+            [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
+            [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)],
+            lockstep=True,
+            scheme=None if policy else "comp2",
+            fixed_actions=fixed,
+        )
         try:
             result = mission.run(land=False)
         finally:
@@ -49,17 +58,29 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
             stop_process(sim)
         wall = time.monotonic() - t0
     over = np.array(result.decision_overhead_s) * 1e3
-    return {"agents": num_agents, "policy": policy is not None, "p50_ms": np.percentile(over, 50),
-            "p99_ms": np.percentile(over, 99), "rtt": result.leader_link, "wall_s": wall, "steps": result.steps}
+    return {
+        "agents": num_agents,
+        "policy": policy is not None,
+        "p50_ms": np.percentile(over, 50),
+        "p99_ms": np.percentile(over, 99),
+        "rtt": result.leader_link,
+        "wall_s": wall,
+        "steps": result.steps,
+    }
 
 
 def main() -> None:
     rows = [fly(4, 40), fly(16, 10)]
-    print(f"{'UAV agents':>10} {'policy':>7} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} {'leader RTT p50 ms':>18} {'wall s':>8}")
+    print(
+        f"{'UAV agents':>10} {'policy':>7} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} "
+        f"{'leader RTT p50 ms':>18} {'wall s':>8}"
+    )
     for r in rows:
         rtt = r["rtt"].get("round_trip_p50_s")
-        print(f"{r['agents']:10d} {str(r['policy']):>7} {r['steps']:6d} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} "
-              f"{(rtt or 0) * 1e3:18.2f} {r['wall_s']:8.1f}")
+        print(
+            f"{r['agents']:10d} {str(r['policy']):>7} {r['steps']:6d} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} "
+            f"{(rtt or 0) * 1e3:18.2f} {r['wall_s']:8.1f}"
+        )
     print(f"\ntarget p99 <= 20 ms at 4 UAVs: {'met' if rows[0]['p99_ms'] <= 20 else 'NOT met'}")
     print(f"target 40-step paper mission <= 60 s wall: {'met' if rows[0]['wall_s'] <= 60 else 'NOT met'}")
 

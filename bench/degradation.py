@@ -37,9 +37,25 @@ def mission(tmp: Path, name: str, seed: int, steps: int, **sim) -> dict:
     path = tmp / f"{name}-{seed}.yaml"
     path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     out = tmp / f"{name}-{seed}"
-    proc = subprocess.run([sys.executable, "-m", "acr_flight.cli", "mission", "run", str(path), "--scheme",
-                           "proposed", "--out", str(out), "--seed", str(seed)],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "acr_flight.cli",
+            "mission",
+            "run",
+            str(path),
+            "--scheme",
+            "proposed",
+            "--out",
+            str(out),
+            "--seed",
+            str(seed),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     if proc.returncode != 0:
         raise RuntimeError(f"{name} seed {seed}: exit {proc.returncode}\n{proc.stderr[-2000:]}")
     return json.loads((out / "summary.json").read_text())
@@ -48,8 +64,10 @@ def mission(tmp: Path, name: str, seed: int, steps: int, **sim) -> dict:
 def row(label: str, summaries: list[dict]) -> str:
     per_seed = [float(np.mean(s["support_rate"])) for s in summaries]
     missing = [s.get("leader_link", {}).get("missing_at_deadline", 0) for s in summaries]
-    return (f"{label:<22} support {np.mean(per_seed):.3f}  (seeds {min(per_seed):.3f}..{max(per_seed):.3f})  "
-            f"leader-link chunks missing at deadline {sum(missing)}")
+    return (
+        f"{label:<22} support {np.mean(per_seed):.3f}  (seeds {min(per_seed):.3f}..{max(per_seed):.3f})  "
+        f"leader-link chunks missing at deadline {sum(missing)}"
+    )
 
 
 def main() -> int:

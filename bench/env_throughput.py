@@ -38,8 +38,7 @@ def vmas_simple_spread():
     import vmas
 
     torch.set_num_threads(1)
-    env = vmas.make_env("simple_spread", num_envs=1024, device="cpu", continuous_actions=False,
-                        n_agents=4, seed=0)
+    env = vmas.make_env("simple_spread", num_envs=1024, device="cpu", continuous_actions=False, n_agents=4, seed=0)
     env.reset()
     acts = [torch.randint(0, 5, (1024, 1)) for _ in range(4)]
     return lambda: env.step(acts), 1024 * 4
@@ -80,8 +79,7 @@ def main() -> None:
     ratios = np.array(rates["acr VectorEnv B=4096"]) / np.array(rates[vmas_name])
     print(f"\nB=4096 / VMAS per round: {', '.join(f'{x:.2f}' for x in ratios)} (median {np.median(ratios):.2f})")
     print(f"target B=4096 >= 1,000,000: {'met' if b4096 >= 1e6 else 'NOT met'} ({b4096:,.0f})")
-    print(f"target B=4096 >= 1.5x VMAS: {'met' if b4096 >= 1.5 * vmas_rate else 'NOT met'} "
-          f"({b4096 / vmas_rate:.2f}x)")
+    print(f"target B=4096 >= 1.5x VMAS: {'met' if b4096 >= 1.5 * vmas_rate else 'NOT met'} ({b4096 / vmas_rate:.2f}x)")
 
 
 if __name__ == "__main__":

@@ -33,9 +33,19 @@ def main() -> None:
         t0 = time.perf_counter()
         _, meta = evaluate(cfg, pol, args.episodes, Path(tmp) / "out", progress=False)
         total = time.perf_counter() - t0
-    print(json.dumps({"episodes": args.episodes, "policies": str(pol), "rollouts_s": meta["wall_time_s"],
-                      "with_figures_and_report_s": round(total, 2), "budget_s": 300,
-                      "seconds_per_controller": meta["seconds_per_controller"]}, indent=1))
+    print(
+        json.dumps(
+            {
+                "episodes": args.episodes,
+                "policies": str(pol),
+                "rollouts_s": meta["wall_time_s"],
+                "with_figures_and_report_s": round(total, 2),
+                "budget_s": 300,
+                "seconds_per_controller": meta["seconds_per_controller"],
+            },
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -23,9 +23,9 @@ from collections import Counter
 
 import numpy as np
 
-from acr_flight.launch import free_base_port
 from acr_flight.bridge.vehicle_link import VehicleLink
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port
 from acr_sim import Simulator
 from acr_sim.fuzz import datagrams, mav
 
@@ -35,15 +35,34 @@ BATCH = 100
 
 def _valid_frames(enc) -> list[bytes]:
     """Frames both inputs expect: telemetry, a leader-link chunk, and commands."""
-    return [bytes(m.pack(enc)) for m in (
-        enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_ACTIVE),
-        enc.acr_leader_embedding_encode(1, [1.0] * 32, 0, 0, 1, 1, 0, 0, 2, 32),
-        enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0),
-        enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90),
-        enc.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
-        enc.set_position_target_global_int_encode(0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
-                                                  375000000, 1270000000, 50.0, 0, 0, 0, 0, 0, 0, 0, 0),
-    )]
+    return [
+        bytes(m.pack(enc))
+        for m in (
+            enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_ACTIVE),
+            enc.acr_leader_embedding_encode(1, [1.0] * 32, 0, 0, 1, 1, 0, 0, 2, 32),
+            enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0),
+            enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90),
+            enc.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+            enc.set_position_target_global_int_encode(
+                0,
+                1,
+                1,
+                mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                0b110111111000,
+                375000000,
+                1270000000,
+                50.0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ),
+        )
+    ]
 
 
 def fuzz_bridge(count: int, seed: int = 0) -> dict:
@@ -66,20 +85,33 @@ def fuzz_bridge(count: int, seed: int = 0) -> dict:
         handled += link.poll()
         heard = link.telemetry.heartbeats
         sock.sendto(_valid_frames(enc)[0], ("127.0.0.1", port))
-        sock.sendto(bytes(enc.command_ack_encode(mav.MAV_CMD_NAV_LAND, mav.MAV_RESULT_IN_PROGRESS, 0, 0, 0, 0)
-                          .pack(enc)), ("127.0.0.1", port))
+        sock.sendto(
+            bytes(enc.command_ack_encode(mav.MAV_CMD_NAV_LAND, mav.MAV_RESULT_IN_PROGRESS, 0, 0, 0, 0).pack(enc)),
+            ("127.0.0.1", port),
+        )
         deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline and not (link.telemetry.heartbeats > heard
-                                                    and mav.MAV_CMD_NAV_LAND in link.acks):
+        while time.monotonic() < deadline and not (
+            link.telemetry.heartbeats > heard and mav.MAV_CMD_NAV_LAND in link.acks
+        ):
             link.poll()
             time.sleep(0.001)
         xy = link.position_xy()
-        working = (link.telemetry.heartbeats > heard and link.acks.get(mav.MAV_CMD_NAV_LAND)
-                   == mav.MAV_RESULT_IN_PROGRESS and not poll_errors and xy is not None
-                   and bool(np.all(np.isfinite(xy))))
-        return {"sent": sum(sent.values()), "by_kind": dict(sent), "messages_handled": handled,
-                "rejected_malformed": link.rejected_malformed, "poll_errors": poll_errors,
-                "kept_working": working, "wall_s": time.monotonic() - t0}
+        working = (
+            link.telemetry.heartbeats > heard
+            and link.acks.get(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_IN_PROGRESS
+            and not poll_errors
+            and xy is not None
+            and bool(np.all(np.isfinite(xy)))
+        )
+        return {
+            "sent": sum(sent.values()),
+            "by_kind": dict(sent),
+            "messages_handled": handled,
+            "rejected_malformed": link.rejected_malformed,
+            "poll_errors": poll_errors,
+            "kept_working": working,
+            "wall_s": time.monotonic() - t0,
+        }
     finally:
         sock.close()
         link.close()
@@ -108,10 +140,16 @@ def fuzz_sim(count: int, seed: int = 0, autopilot: str = "px4") -> dict:
         state = world.snapshot(0)
         finite = all(math.isfinite(state[k]) for k in ("x_m", "y_m", "alt_m", "energy_wh"))
         alive = world._thread is not None and world._thread.is_alive()
-        return {"sent": sum(sent.values()), "by_kind": dict(sent), "accepted_frames": stats.get("rx_frames", 0),
-                "rejected_bad": stats.get("rx_bad", 0), "handler_errors": stats.get("handler_errors", 0),
-                "vehicle_state": {k: state[k] for k in ("mode", "armed", "failed")},
-                "kept_working": acked and alive and finite, "wall_s": time.monotonic() - t0}
+        return {
+            "sent": sum(sent.values()),
+            "by_kind": dict(sent),
+            "accepted_frames": stats.get("rx_frames", 0),
+            "rejected_bad": stats.get("rx_bad", 0),
+            "handler_errors": stats.get("handler_errors", 0),
+            "vehicle_state": {k: state[k] for k in ("mode", "armed", "failed")},
+            "kept_working": acked and alive and finite,
+            "wall_s": time.monotonic() - t0,
+        }
     finally:
         sock.close()
         world.stop()
@@ -120,20 +158,26 @@ def fuzz_sim(count: int, seed: int = 0, autopilot: str = "px4") -> dict:
 def _acks(world, sock, target, enc, tries: int = 20) -> bool:
     """Whether the vehicle still answers REQUEST_MESSAGE(HEARTBEAT) with an ACCEPTED COMMAND_ACK."""
     rx = mav.MAVLink(None)
-    req = bytes(enc.command_long_encode(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_HEARTBEAT,
-                                        0, 0, 0, 0, 0, 0).pack(enc))
+    req = bytes(
+        enc.command_long_encode(
+            1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_HEARTBEAT, 0, 0, 0, 0, 0, 0
+        ).pack(enc)
+    )
     for _ in range(tries):
         sock.sendto(req, target)
         deadline = time.monotonic() + 0.2
         while time.monotonic() < deadline:
             try:
                 data = sock.recv(65535)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
             for m in rx.parse_buffer(data) or []:
-                if (m.get_type() == "COMMAND_ACK" and m.command == mav.MAV_CMD_REQUEST_MESSAGE
-                        and m.result == mav.MAV_RESULT_ACCEPTED):
+                if (
+                    m.get_type() == "COMMAND_ACK"
+                    and m.command == mav.MAV_CMD_REQUEST_MESSAGE
+                    and m.result == mav.MAV_RESULT_ACCEPTED
+                ):
                     return True
     return False
 

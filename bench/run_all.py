@@ -16,8 +16,11 @@ HERE = Path(__file__).resolve().parent
 
 def main() -> int:
     wanted = set(sys.argv[1:])
-    scripts = [p for p in sorted(HERE.glob("*.py")) if p.name != Path(__file__).name
-               and not p.name.startswith("_") and (not wanted or p.stem in wanted)]
+    scripts = [
+        p
+        for p in sorted(HERE.glob("*.py"))
+        if p.name != Path(__file__).name and not p.name.startswith("_") and (not wanted or p.stem in wanted)
+    ]
     failed = []
     for script in scripts:
         print(f"\n=== {script.stem} ===", flush=True)

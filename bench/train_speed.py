@@ -41,8 +41,11 @@ def main() -> None:
         seconds = time_interleaved({s: t.step for s, t in trainers.items()}, a.rounds, calls=per_round)
         for s, dts in seconds.items():
             med, best = float(np.median(dts)), min(dts)
-            print(f"{s:9} threads={threads}  {med * 1e3:6.2f} ms/it median ({best * 1e3:5.2f} fastest round)  "
-                  f"100,000 iterations: {1e5 * med / 60:5.1f} min ({1e5 * best / 60:4.1f})", flush=True)
+            print(
+                f"{s:9} threads={threads}  {med * 1e3:6.2f} ms/it median ({best * 1e3:5.2f} fastest round)  "
+                f"100,000 iterations: {1e5 * med / 60:5.1f} min ({1e5 * best / 60:4.1f})",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ import numpy as np
 
 from acr_sim.flavour import mav
 
-_CAM_FLAGS = mav.CAMERA_CAP_FLAGS_CAPTURE_VIDEO | mav.CAMERA_CAP_FLAGS_HAS_BASIC_ZOOM | mav.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
+_CAM_FLAGS = (
+    mav.CAMERA_CAP_FLAGS_CAPTURE_VIDEO | mav.CAMERA_CAP_FLAGS_HAS_BASIC_ZOOM | mav.CAMERA_CAP_FLAGS_HAS_VIDEO_STREAM
+)
 
 
 def resolutions(v) -> np.ndarray:
@@ -80,8 +82,19 @@ def status(v):
 def information(v):
     q = int(resolutions(v)[-1])
     return v.link.mav.camera_information_encode(
-        v.boot_ms(), list(b"ACR".ljust(32, b"\0")), list(b"SurveyCam".ljust(32, b"\0")), 1, 4.5, 6.17, 4.55,
-        q * 16 // 9, q, 0, _CAM_FLAGS, 0, b"",
+        v.boot_ms(),
+        list(b"ACR".ljust(32, b"\0")),
+        list(b"SurveyCam".ljust(32, b"\0")),
+        1,
+        4.5,
+        6.17,
+        4.55,
+        q * 16 // 9,
+        q,
+        0,
+        _CAM_FLAGS,
+        0,
+        b"",
     )
 
 
@@ -92,8 +105,18 @@ def settings(v):
 def video_stream_information(v):
     q = _q(v)
     return v.link.mav.video_stream_information_encode(
-        1, 1, mav.VIDEO_STREAM_TYPE_RTSP, mav.VIDEO_STREAM_STATUS_FLAGS_RUNNING, 30.0, q * 16 // 9, q,
-        8_000_000, 0, 70, b"survey", b"",
+        1,
+        1,
+        mav.VIDEO_STREAM_TYPE_RTSP,
+        mav.VIDEO_STREAM_STATUS_FLAGS_RUNNING,
+        30.0,
+        q * 16 // 9,
+        q,
+        8_000_000,
+        0,
+        70,
+        b"survey",
+        b"",
     )
 
 

@@ -34,21 +34,43 @@ def register(subparsers) -> None:
     clock.add_argument("--lockstep", action="store_true", help="time advances only on ACR_SIM_CONTROL")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
-    p.add_argument("--local-base-port", type=int, default=None,
-                   help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
+    p.add_argument("--local-base-port", type=int, default=None, help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
     p.add_argument("--packet-loss", type=float, default=None, help="percent of frames lost on every link")
-    p.add_argument("--mesh-loss", type=float, default=None, metavar="PCT",
-                   help="percent of leader-link (agent-to-agent mesh) frames lost, on top of --packet-loss")
+    p.add_argument(
+        "--mesh-loss",
+        type=float,
+        default=None,
+        metavar="PCT",
+        help="percent of leader-link (agent-to-agent mesh) frames lost, on top of --packet-loss",
+    )
     p.add_argument("--latency-ms", type=float, default=None, help="added one-way latency, sim ms")
-    p.add_argument("--link-cut", action="append", default=[], metavar="I:T",
-                   type=lambda s: _pair(s, 2, "--link-cut"), help="cut vehicle I's link at sim time T s")
-    p.add_argument("--battery-fault", action="append", default=[], metavar="I:T:WH",
-                   type=lambda s: _pair(s, 3, "--battery-fault"), help="vehicle I loses WH at sim time T s")
-    p.add_argument("--gps-fix-loss", action="append", default=[], metavar="I:T",
-                   type=lambda s: _pair(s, 2, "--gps-fix-loss"), help="vehicle I's GPS loses its fix at sim time T s")
+    p.add_argument(
+        "--link-cut",
+        action="append",
+        default=[],
+        metavar="I:T",
+        type=lambda s: _pair(s, 2, "--link-cut"),
+        help="cut vehicle I's link at sim time T s",
+    )
+    p.add_argument(
+        "--battery-fault",
+        action="append",
+        default=[],
+        metavar="I:T:WH",
+        type=lambda s: _pair(s, 3, "--battery-fault"),
+        help="vehicle I loses WH at sim time T s",
+    )
+    p.add_argument(
+        "--gps-fix-loss",
+        action="append",
+        default=[],
+        metavar="I:T",
+        type=lambda s: _pair(s, 2, "--gps-fix-loss"),
+        help="vehicle I's GPS loses its fix at sim time T s",
+    )
     p.set_defaults(func=run)
 
 
@@ -80,15 +102,25 @@ def run(args) -> int:
     try:
         key = parse_signing_key(args.signing_key) if args.signing_key else None
         cfg = load_config(args.config, **_overrides(args))
-        world = Simulator(cfg, autopilot=args.autopilot, base_port=args.base_port,
-                      local_base_port=args.local_base_port, lockstep=args.lockstep,
-                      speedup=args.speedup, seed=args.seed, signing_key=key)
+        world = Simulator(
+            cfg,
+            autopilot=args.autopilot,
+            base_port=args.base_port,
+            local_base_port=args.local_base_port,
+            lockstep=args.lockstep,
+            speedup=args.speedup,
+            seed=args.seed,
+            signing_key=key,
+        )
     except SimError as e:
         print(f"acr sim: error: {e}", file=sys.stderr)
         return 2
     for e in world.endpoints()[:-1]:
-        print(f"sysid {e['sysid']:3d} {e['role']:<9} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
-              f"from 127.0.0.1:{e['local_port']}", flush=True)
+        print(
+            f"sysid {e['sysid']:3d} {e['role']:<9} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
+            f"from 127.0.0.1:{e['local_port']}",
+            flush=True,
+        )
     print(f"sysid {world.ground.srcSystem:3d} ground station: briefings on every agent's link", flush=True)
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
     print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)

@@ -18,9 +18,16 @@ from acr_flight.dialect import mavlink_module
 mav = mavlink_module()
 
 KINDS = ("random_bytes", "mutated", "truncated_or_spliced", "random_fields")
-_INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": (-2**15, 2**15 - 1),
-               "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
-               "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
+_INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
 _SPECIAL_FLOATS = (0.0, -1.0, float("nan"), float("inf"), float("-inf"), 1e38, -1e38)
 _MESSAGE_CLASSES = sorted(mav.mavlink_map.values(), key=lambda c: c.id)
 _COMMANDS = sorted(v for k, v in vars(mav).items() if k.startswith("MAV_CMD_") and isinstance(v, int))
@@ -57,8 +64,9 @@ def random_fields_frame(rng: random.Random, enc, target_sysid: int = 1) -> bytes
         return None
 
 
-def datagrams(rng: random.Random, valid: Sequence[bytes], count: int, enc,
-              target_sysid: int = 1) -> Iterator[tuple[str, bytes]]:
+def datagrams(
+    rng: random.Random, valid: Sequence[bytes], count: int, enc, target_sysid: int = 1
+) -> Iterator[tuple[str, bytes]]:
     """``count`` (kind, datagram) pairs, the kinds in turn; ``valid`` are frames to mutate."""
     for n in range(count):
         kind = KINDS[n % len(KINDS)]
@@ -71,7 +79,7 @@ def datagrams(rng: random.Random, valid: Sequence[bytes], count: int, enc,
         elif kind == "truncated_or_spliced":
             f = f[: rng.randrange(1, len(f))]
             if rng.random() < 0.5:
-                f += rng.choice(valid)[rng.randrange(0, 10):]
+                f += rng.choice(valid)[rng.randrange(0, 10) :]
         else:
             frame = random_fields_frame(rng, enc, target_sysid)
             f = bytearray(frame if frame is not None else rng.choice(valid))

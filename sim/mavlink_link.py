@@ -13,7 +13,7 @@ import random
 import socket
 import time
 from collections import Counter
-from typing import Iterator
+from collections.abc import Iterator
 
 from acr_flight.dialect import mavlink_module
 
@@ -218,4 +218,3 @@ class Link:
             return False
         self._last_stamp[stream] = stamp
         return True
-

@@ -110,8 +110,17 @@ class Mission:
                 v.link.send(link.mission_ack_encode(*peer, mav.MAV_MISSION_INVALID_SEQUENCE, mtype))
                 return
             it = self.items[msg.seq]
-            fields = (it.seq, it.frame, it.command, int(it.seq == self.current), it.autocontinue,
-                      it.param1, it.param2, it.param3, it.param4)
+            fields = (
+                it.seq,
+                it.frame,
+                it.command,
+                int(it.seq == self.current),
+                it.autocontinue,
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+            )
             if kind == "MISSION_REQUEST_INT":
                 v.link.send(link.mission_item_int_encode(*peer, *fields, it.x, it.y, it.z, mtype))
             else:

@@ -57,8 +57,11 @@ def _param_message(v, msg) -> None:
 def _set_mode_message(v, msg) -> None:
     if msg.target_system == v.sysid:
         result = commands.set_custom_mode(v, msg.custom_mode)
-        v.link.send(v.link.mav.command_ack_encode(
-            mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        v.link.send(
+            v.link.mav.command_ack_encode(
+                mav.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
 
 
 def _timesync(v, msg) -> None:
@@ -83,8 +86,15 @@ _DISPATCH = {
     **{
         k: _mission_message
         for k in (
-            "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
-            "MISSION_REQUEST", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT", "MISSION_ACK",
+            "MISSION_COUNT",
+            "MISSION_ITEM_INT",
+            "MISSION_ITEM",
+            "MISSION_REQUEST_LIST",
+            "MISSION_REQUEST_INT",
+            "MISSION_REQUEST",
+            "MISSION_CLEAR_ALL",
+            "MISSION_SET_CURRENT",
+            "MISSION_ACK",
         )
     },
 }
@@ -155,8 +165,14 @@ class Simulator:
         cfg, p, sim = self.cfg, self.p, self.cfg.sim
         m, k = p.num_agents, p.num_non_agents
         n = m + k
-        self.fleet = fleet = Fleet(n, p, sim.max_accel_mps2, sim.max_climb_mps, sim.max_yaw_rate_dps,
-                                   capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh)
+        self.fleet = fleet = Fleet(
+            n,
+            p,
+            sim.max_accel_mps2,
+            sim.max_climb_mps,
+            sim.max_yaw_rate_dps,
+            capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh,
+        )
         home = np.array([p.width_m / 2, p.height_m / 2])
         cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
         for c in list(cuts) + [f.vehicle for f in (*sim.battery_faults, *sim.gps_fix_losses)]:
@@ -167,12 +183,27 @@ class Simulator:
         try:
             for i in range(n):
                 alt = cfg.survey_altitude_of(i) if i < m else cfg.fleet.survey_altitude_m
-                v = Vehicle(i, i + 1, self.flavour, fleet, home, cfg.map.origin.alt_m,
-                            Params(defaults(self.flavour, cfg, i + 1, alt)))
+                v = Vehicle(
+                    i,
+                    i + 1,
+                    self.flavour,
+                    fleet,
+                    home,
+                    cfg.map.origin.alt_m,
+                    Params(defaults(self.flavour, cfg, i + 1, alt)),
+                )
                 v.world, v.mission, v.streams = self, Mission(), Streams(DEFAULT_RATES_HZ)
-                v.link = Link(i + 1, 1, self.local_base_port + i, self.base_port + i, self.signing_key,
-                              random.Random(f"{seed}-link-{i}"), sim.packet_loss_pct, sim.latency_ms / 1000.0,
-                              cuts.get(i))
+                v.link = Link(
+                    i + 1,
+                    1,
+                    self.local_base_port + i,
+                    self.base_port + i,
+                    self.signing_key,
+                    random.Random(f"{seed}-link-{i}"),
+                    sim.packet_loss_pct,
+                    sim.latency_ms / 1000.0,
+                    cuts.get(i),
+                )
                 self.links.append(v.link)
                 self.vehicles.append(v)
         except SimError:
@@ -212,17 +243,29 @@ class Simulator:
     def endpoints(self) -> list[dict]:
         """One entry per vehicle and the ground station: who sends where, from which port."""
         out = [
-            {"sysid": v.sysid, "role": "agent" if v.index < self.num_agents else "non-agent",
-             "flavour": self.flavour.name, "port": self.base_port + v.index, "local_port": v.link.local_port}
+            {
+                "sysid": v.sysid,
+                "role": "agent" if v.index < self.num_agents else "non-agent",
+                "flavour": self.flavour.name,
+                "port": self.base_port + v.index,
+                "local_port": v.link.local_port,
+            }
             for v in self.vehicles
         ]
-        out.append({"sysid": self.ground.srcSystem, "role": "ground-station", "flavour": "gcs",
-                    "port": self.base_port, "local_port": self.local_base_port})
+        out.append(
+            {
+                "sysid": self.ground.srcSystem,
+                "role": "ground-station",
+                "flavour": "gcs",
+                "port": self.base_port,
+                "local_port": self.local_base_port,
+            }
+        )
         return out
 
     # ------------------------------------------------------------ running
 
-    def start(self) -> "Simulator":
+    def start(self) -> Simulator:
         """Run the event loop in a background thread."""
         if self._thread is None:
             self._wall0 = time.monotonic()
@@ -246,7 +289,7 @@ class Simulator:
         for link in getattr(self, "links", []):
             link.close()
 
-    def __enter__(self) -> "Simulator":
+    def __enter__(self) -> Simulator:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -368,13 +411,18 @@ class Simulator:
         known position, and ACR_UAV_BRIEFING with each non-agent UAV as the ground station hears it
         (silent once it malfunctioned)."""
         n, k, m = len(self.users_xy), self.p.num_non_agents, self.num_agents
-        frames = [self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
-                  for uid, (x, y) in enumerate(self.users_xy)]
+        frames = [
+            self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
+            for uid, (x, y) in enumerate(self.users_xy)
+        ]
         for j in range(k):
             v = self.vehicles[m + j]
             x, y = v.pos[:2]
-            frames.append(self.ground.acr_uav_briefing_encode(self.step_k, float(x), float(y), j,
-                                                              int(not v.silent), k).pack(self.ground))
+            frames.append(
+                self.ground.acr_uav_briefing_encode(self.step_k, float(x), float(y), j, int(not v.silent), k).pack(
+                    self.ground
+                )
+            )
         for data in frames:
             for link in self.links[:m]:
                 link.send_bytes(data)

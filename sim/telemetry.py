@@ -134,8 +134,19 @@ def sys_status(v):
     volts = _volts(v)
     amps = v.fleet.power_w[v.index] / volts
     return v.link.mav.sys_status_encode(
-        _SENSORS, _SENSORS, 0 if v.failed else _SENSORS, 200, int(volts * 1000), int(amps * 100),
-        int(round(battery_fraction(v) * 100)), 0, 0, 0, 0, 0, 0,
+        _SENSORS,
+        _SENSORS,
+        0 if v.failed else _SENSORS,
+        200,
+        int(volts * 1000),
+        int(amps * 100),
+        int(round(battery_fraction(v) * 100)),
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
     )
 
 
@@ -146,9 +157,16 @@ def battery_status(v):
     power = f.power_w[i]
     remaining_s = int(f.energy_wh[i] * 3600 / power) if power > 0 else 0
     return v.link.mav.battery_status_encode(
-        0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 32767,
-        [int(volts * 1000)] + [65535] * 9, int(power / volts * 100), int(used_wh / volts * 1000),
-        int(used_wh * 36), int(round(battery_fraction(v) * 100)), remaining_s,
+        0,
+        mav.MAV_BATTERY_FUNCTION_ALL,
+        mav.MAV_BATTERY_TYPE_LIPO,
+        32767,
+        [int(volts * 1000)] + [65535] * 9,
+        int(power / volts * 100),
+        int(used_wh / volts * 1000),
+        int(used_wh * 36),
+        int(round(battery_fraction(v) * 100)),
+        remaining_s,
         mav.MAV_BATTERY_CHARGE_STATE_FAILED if v.failed else mav.MAV_BATTERY_CHARGE_STATE_OK,
     )
 
@@ -158,8 +176,15 @@ def global_position_int(v):
     lat, lon = v.lat_lon_e7(x, y)
     vx_e, vy_n, vz_u = v.fleet.vel[v.index]
     return v.link.mav.global_position_int_encode(
-        v.boot_ms(), lat, lon, int((v.home_amsl_m + z) * 1000), int(z * 1000),
-        int(vy_n * 100), int(vx_e * 100), int(-vz_u * 100), _heading_cdeg(v),
+        v.boot_ms(),
+        lat,
+        lon,
+        int((v.home_amsl_m + z) * 1000),
+        int(z * 1000),
+        int(vy_n * 100),
+        int(vx_e * 100),
+        int(-vz_u * 100),
+        _heading_cdeg(v),
     )
 
 
@@ -187,7 +212,16 @@ def extended_sys_state(v):
 def home_position(v):
     lat, lon = v.lat_lon_e7(*v.home)
     return v.link.mav.home_position_encode(
-        lat, lon, int(v.home_amsl_m * 1000), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+        lat,
+        lon,
+        int(v.home_amsl_m * 1000),
+        0.0,
+        0.0,
+        0.0,
+        [1.0, 0.0, 0.0, 0.0],
+        0.0,
+        0.0,
+        0.0,
         int(v.now_s * 1e6),
     )
 
@@ -200,8 +234,22 @@ def gps_raw_int(v):
     acc_mm = int(max(v.world.gps_sigma_m, 0.3) * 1000)
     fix, satellites = (mav.GPS_FIX_TYPE_3D_FIX, 14) if v.gps_fix else (mav.GPS_FIX_TYPE_NO_FIX, 0)
     return v.link.mav.gps_raw_int_encode(
-        int(v.now_s * 1e6), fix, lat, lon, int((v.home_amsl_m + z) * 1000),
-        80, 120, int(speed * 100), cog, satellites, int((v.home_amsl_m + z) * 1000), acc_mm, acc_mm, 100, 0, 0,
+        int(v.now_s * 1e6),
+        fix,
+        lat,
+        lon,
+        int((v.home_amsl_m + z) * 1000),
+        80,
+        120,
+        int(speed * 100),
+        cog,
+        satellites,
+        int((v.home_amsl_m + z) * 1000),
+        acc_mm,
+        acc_mm,
+        100,
+        0,
+        0,
     )
 
 

@@ -26,8 +26,15 @@ GROUND_M = 0.05
 class Fleet:
     """State of every vehicle as arrays, map frame: x east, y north, z up from home (m)."""
 
-    def __init__(self, n: int, p: MdpParams, accel_mps2: float, climb_mps: float, yaw_rate_dps: float,
-                 capacity_wh: float | None = None):
+    def __init__(
+        self,
+        n: int,
+        p: MdpParams,
+        accel_mps2: float,
+        climb_mps: float,
+        yaw_rate_dps: float,
+        capacity_wh: float | None = None,
+    ):
         self.p = p
         self.accel = accel_mps2
         self.yaw_rate = math.radians(yaw_rate_dps)

@@ -25,8 +25,13 @@ KEY = bytes(range(1, 33))
 
 def acr(*args, timeout=120):
     """Run the ``acr`` CLI in a fresh interpreter, as a user would."""
-    return subprocess.run([sys.executable, "-m", "acr_flight.cli", *map(str, args)], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", *map(str, args)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def write_policy(path: Path, scheme: str, cfg) -> Path:

@@ -37,7 +37,7 @@ class PositionTrack:
             return
         f = np.array([[1.0, dt], [0.0, 1.0]])
         self.kf.F = np.kron(np.eye(2), f)
-        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.kf._accel_sigma ** 2)  # noqa: SLF001
+        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.kf._accel_sigma**2)  # noqa: SLF001
         self.kf.Q = np.kron(np.eye(2), q)
         self.kf.predict()
         self.t_s = t_s
@@ -76,5 +76,7 @@ class UserMap:
         """(N, 2) positions of users 0..n-1; raises if one was never heard of."""
         missing = [i for i in range(n) if i not in self.tracks]
         if missing:
-            raise RuntimeError(f"no briefing or detection yet for users {missing[:5]}{'...' if len(missing) > 5 else ''}")
+            raise RuntimeError(
+                f"no briefing or detection yet for users {missing[:5]}{'...' if len(missing) > 5 else ''}"
+            )
         return np.stack([self.tracks[i].position() for i in range(n)])

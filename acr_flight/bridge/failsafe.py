@@ -53,13 +53,13 @@ class Geofence:
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @classmethod
-    def from_config(cls, cfg: MissionConfig, **kw) -> "Geofence":
-        return cls(cfg.map.width_m, cfg.map.height_m,
-                   [cfg.survey_altitude_of(i) for i in range(cfg.fleet.num_agents)], **kw)
+    def from_config(cls, cfg: MissionConfig, **kw) -> Geofence:
+        return cls(
+            cfg.map.width_m, cfg.map.height_m, [cfg.survey_altitude_of(i) for i in range(cfg.fleet.num_agents)], **kw
+        )
 
     def contains(self, x_m: float, y_m: float, alt_m: float) -> bool:
-        return (0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m
-                and self.min_alt_m <= alt_m <= self.max_alt_m)
+        return 0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m and self.min_alt_m <= alt_m <= self.max_alt_m
 
     def admit(self, uav: int, x_m: float, y_m: float, alt_m: float, via: str) -> tuple[float, float, float] | None:
         """The setpoint to send: clamped into the map, at the UAV's own survey altitude.
@@ -74,8 +74,10 @@ class Geofence:
         alt = min(max(alt, self.min_alt_m), self.max_alt_m)
         clamped = (x, y, alt) != (x_m, y_m, alt_m)
         if clamped:
-            self._breach(f"uav_{uav}: setpoint ({x_m:.1f}, {y_m:.1f}, {alt_m:.1f} m) outside the fence or "
-                         f"off its survey altitude, sent as ({x:.1f}, {y:.1f}, {alt:.1f} m)")
+            self._breach(
+                f"uav_{uav}: setpoint ({x_m:.1f}, {y_m:.1f}, {alt_m:.1f} m) outside the fence or "
+                f"off its survey altitude, sent as ({x:.1f}, {y:.1f}, {alt:.1f} m)"
+            )
         with self._lock:
             self.log.append(Setpoint(uav, x, y, alt, via, time.monotonic(), clamped))
         return x, y, alt
@@ -94,13 +96,18 @@ def config_problems(cfg: MissionConfig, fence: Geofence) -> list[str]:
     """What makes a config unsafe to fly whatever the vehicles say: survey altitudes outside the
     fence's band or closer than ``MIN_VERTICAL_SEPARATION_M`` to each other."""
     alts = fence.survey_alt_m
-    out = [f"uav_{i}: survey altitude {a:.1f} m outside the fence's {fence.min_alt_m:.0f}..{fence.max_alt_m:.0f} m"
-           for i, a in enumerate(alts) if not fence.min_alt_m <= a <= fence.max_alt_m]
+    out = [
+        f"uav_{i}: survey altitude {a:.1f} m outside the fence's {fence.min_alt_m:.0f}..{fence.max_alt_m:.0f} m"
+        for i, a in enumerate(alts)
+        if not fence.min_alt_m <= a <= fence.max_alt_m
+    ]
     ordered = sorted(alts)
     gaps = [b - a for a, b in zip(ordered, ordered[1:])]
     if gaps and min(gaps) < MIN_VERTICAL_SEPARATION_M:
-        out.append(f"survey altitudes {ordered} are closer than {MIN_VERTICAL_SEPARATION_M} m apart "
-                   f"(fleet.altitude_step_m = {cfg.fleet.altitude_step_m})")
+        out.append(
+            f"survey altitudes {ordered} are closer than {MIN_VERTICAL_SEPARATION_M} m apart "
+            f"(fleet.altitude_step_m = {cfg.fleet.altitude_step_m})"
+        )
     return out
 
 
@@ -110,9 +117,11 @@ def vehicle_problems(links) -> list[str]:
     for i, link in enumerate(links):
         tel = link.telemetry
         if tel.armed or tel.rel_alt_m > AIRBORNE_M:
-            out.append(f"uav_{i}: already {'armed' if tel.armed else 'airborne'} "
-                       f"(mode {link.mode_name() or tel.custom_mode}, {tel.rel_alt_m:.1f} m): "
-                       f"land and disarm it first")
+            out.append(
+                f"uav_{i}: already {'armed' if tel.armed else 'airborne'} "
+                f"(mode {link.mode_name() or tel.custom_mode}, {tel.rel_alt_m:.1f} m): "
+                f"land and disarm it first"
+            )
     return out
 
 
@@ -145,13 +154,16 @@ class FailsafeWatch:
             if tel.failed and not self.failed_seen[i]:
                 self.failed_seen[i] = True
                 event(f"step {step}: uav_{i} vehicle failure (HEARTBEAT in emergency): masked")
-            for text in tel.statustext[self.texts_seen[i]:]:
+            for text in tel.statustext[self.texts_seen[i] :]:
                 event(f"step {step}: uav_{i} says: {text}")
             self.texts_seen[i] = len(tel.statustext)
             mode = link.mode_name()
             if mode is None or mode == self.last_mode[i]:
                 continue
             self.last_mode[i] = mode
-            if self.flight_mode[i] is not None and mode not in self.commanded[i] and (
-                    mode in FAILSAFE_MODES or mode != self.flight_mode[i]):
+            if (
+                self.flight_mode[i] is not None
+                and mode not in self.commanded[i]
+                and (mode in FAILSAFE_MODES or mode != self.flight_mode[i])
+            ):
                 event(f"step {step}: uav_{i} vehicle failsafe: mode {mode} (flown in {self.flight_mode[i]})")

@@ -24,18 +24,27 @@ TO_LEADER = mav.ACR_EMBEDDING_TO_LEADER
 MEAN_FROM_LEADER = mav.ACR_EMBEDDING_MEAN_FROM_LEADER
 
 
-def send_vector(conn, vector: np.ndarray, *, step: int, sender: int, kind: int, target_system: int,
-                layer: int = 1) -> int:
+def send_vector(
+    conn, vector: np.ndarray, *, step: int, sender: int, kind: int, target_system: int, layer: int = 1
+) -> int:
     """Send one vector as chunks on a pymavlink connection; returns the number of chunks."""
     v = np.asarray(vector, dtype=np.float32).ravel()
     n = max(1, math.ceil(len(v) / EMBEDDING_CHUNK_FLOATS))
     for c in range(n):
-        part = v[c * EMBEDDING_CHUNK_FLOATS: (c + 1) * EMBEDDING_CHUNK_FLOATS]
+        part = v[c * EMBEDDING_CHUNK_FLOATS : (c + 1) * EMBEDDING_CHUNK_FLOATS]
         values = np.zeros(EMBEDDING_CHUNK_FLOATS, dtype=np.float32)
         values[: len(part)] = part
         conn.mav.acr_leader_embedding_send(
-            step=step, values=values.tolist(), target_system=target_system, target_component=0,
-            sender=sender, layer=layer, kind=kind, chunk=c, num_chunks=n, count=len(part),
+            step=step,
+            values=values.tolist(),
+            target_system=target_system,
+            target_component=0,
+            sender=sender,
+            layer=layer,
+            kind=kind,
+            chunk=c,
+            num_chunks=n,
+            count=len(part),
         )
     return n
 
@@ -69,8 +78,9 @@ class LinkStats:
     round_trip_s: list[float] = field(default_factory=list)
 
 
-def collect(links, reassemblers, wanted: dict[int, set], step: int, kind: int, deadline_s: float,
-            pump) -> dict[int, dict[int, np.ndarray]]:
+def collect(
+    links, reassemblers, wanted: dict[int, set], step: int, kind: int, deadline_s: float, pump
+) -> dict[int, dict[int, np.ndarray]]:
     """Pump every link until each receiver ``r`` has vectors from all of ``wanted[r]``, or the deadline.
 
     ``links[r].embeddings`` are the raw messages heard on receiver r's link.
@@ -105,13 +115,24 @@ def next_leader(alive: np.ndarray) -> int:
 
 def member_send(policy, link, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
     """A member's part before the leader decides: send its embedding h1 to the leader."""
-    stats.sent += send_vector(link.conn, policy.message(obs), step=step, sender=me, kind=TO_LEADER,
-                              target_system=leader_sysid)
+    stats.sent += send_vector(
+        link.conn, policy.message(obs), step=step, sender=me, kind=TO_LEADER, target_system=leader_sysid
+    )
 
 
-def leader_act(policy, link, reassembler: Reassembler, obs: np.ndarray, step: int, me: int,
-               members: list[int], member_sysids: dict[int, int], deadline_s: float, pump,
-               stats: LinkStats) -> int:
+def leader_act(
+    policy,
+    link,
+    reassembler: Reassembler,
+    obs: np.ndarray,
+    step: int,
+    me: int,
+    members: list[int],
+    member_sysids: dict[int, int],
+    deadline_s: float,
+    pump,
+    stats: LinkStats,
+) -> int:
     """The leader's part: average the members' embeddings that arrived by the deadline (eq. 15),
     act on them with the CommNet, and send the mean back - to everyone (proposed), or to each
     member the mean of the others, the leader's own message included (comp1)."""
@@ -128,13 +149,28 @@ def leader_act(policy, link, reassembler: Reassembler, obs: np.ndarray, step: in
     for i in members:
         others = [v for s, v in vectors.items() if s != i]
         if others:
-            send_vector(link.conn, np.mean(others, axis=0), step=step, sender=me, kind=MEAN_FROM_LEADER,
-                        target_system=member_sysids[i])
+            send_vector(
+                link.conn,
+                np.mean(others, axis=0),
+                step=step,
+                sender=me,
+                kind=MEAN_FROM_LEADER,
+                target_system=member_sysids[i],
+            )
     return action
 
 
-def member_act(policy, link, reassembler: Reassembler, obs: np.ndarray, step: int, leader: int,
-               deadline_s: float, pump, stats: LinkStats) -> int:
+def member_act(
+    policy,
+    link,
+    reassembler: Reassembler,
+    obs: np.ndarray,
+    step: int,
+    leader: int,
+    deadline_s: float,
+    pump,
+    stats: LinkStats,
+) -> int:
     """A member's action: proposed members run the DNN on their own observation; a comp1 member
     waits for the leader's mean until the deadline, else falls back to a zero message."""
     if policy.scheme == "proposed":

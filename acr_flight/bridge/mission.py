@@ -18,14 +18,13 @@ from pathlib import Path
 import numpy as np
 
 from acr_flight import model
-from acr_flight.model import Energy, World
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
-from acr_flight.bridge.failsafe import (FailsafeWatch, Geofence, altitude_tolerance_m, config_problems,
-                                       vehicle_problems)
+from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, altitude_tolerance_m, config_problems, vehicle_problems
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
 from acr_flight.learn.policy import Policy
+from acr_flight.model import Energy, World
 from acr_flight.replay.recording import MissionRecorder
 
 #: A vehicle silent for this long in sim time is lost.
@@ -50,20 +49,33 @@ def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: M
     return np.where(on[..., None], waypoint_xy, measured_xy)
 
 
-def command_action(p: model.MdpParams, cfg: MissionConfig, link: VehicleLink, index: int, xy: np.ndarray,
-                   res_idx: int, action: int, pump) -> tuple[np.ndarray, int, float]:
+def command_action(
+    p: model.MdpParams,
+    cfg: MissionConfig,
+    link: VehicleLink,
+    index: int,
+    xy: np.ndarray,
+    res_idx: int,
+    action: int,
+    pump,
+) -> tuple[np.ndarray, int, float]:
     """Fly one agent's action: a reposition alpha or beta away (clipped to the map, at the agent's
     own survey altitude) or a camera resolution command. Returns the agent's new waypoint, its
     resolution index and the distance the MDP says it flies (``model.apply_actions``)."""
-    target, new_res, flown = model.apply_actions(p, xy[None, None], np.array([[res_idx]]), np.array([[True]]),
-                                           np.array([[action]]))
+    target, new_res, flown = model.apply_actions(
+        p, xy[None, None], np.array([[res_idx]]), np.array([[True]]), np.array([[action]])
+    )
     if action >= 8:
         if new_res[0, 0] != res_idx:
             pct = 100.0 * new_res[0, 0] / max(p.num_resolutions - 1, 1)
             link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=pump)
     else:
-        link.goto(*target[0, 0], cfg.survey_altitude_of(index),
-                  speed_mps=MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps, pump=pump)
+        link.goto(
+            *target[0, 0],
+            cfg.survey_altitude_of(index),
+            speed_mps=MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps,
+            pump=pump,
+        )
     return target[0, 0], int(new_res[0, 0]), float(flown[0, 0])
 
 
@@ -90,13 +102,16 @@ class Clock:
             if self.lockstep and time.monotonic() - asked > 0.25:  # every link, again: one may be cut or lossy
                 asked = time.monotonic()
                 for link in self.links:
-                    link.conn.mav.acr_sim_control_send(advance_to_us=int(round(target * 1e6)), advance_by_us=0,
-                                                       target_system=0)
+                    link.conn.mav.acr_sim_control_send(
+                        advance_to_us=int(round(target * 1e6)), advance_by_us=0, target_system=0
+                    )
             self.pump()
             reached = self.now_s() >= target - 1e-6
-            if reached and (not self.lockstep or all(
-                    link.telemetry.sim_time_s >= target - 1e-6 for link in heard)
-                    or time.monotonic() - start > 1.0):
+            if reached and (
+                not self.lockstep
+                or all(link.telemetry.sim_time_s >= target - 1e-6 for link in heard)
+                or time.monotonic() - start > 1.0
+            ):
                 if self.lockstep:  # a burst's messages may arrive in any order: date its heartbeat at its end
                     for link, n in zip(self.links, beats):
                         if link.telemetry.heartbeats > n:
@@ -127,8 +142,9 @@ class MissionResult:
     decision_overhead_s: list[float] = field(default_factory=list)
     leader_link: dict = field(default_factory=dict)
 
-    def record(self, world: World, out: model.StepOutcome, actions, leader: int | None,
-               recorder: MissionRecorder | None = None) -> None:
+    def record(
+        self, world: World, out: model.StepOutcome, actions, leader: int | None, recorder: MissionRecorder | None = None
+    ) -> None:
         """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``)."""
         m, alive = len(actions), world.agent_alive[0]
         self.steps = int(world.t[0])
@@ -154,11 +170,23 @@ class MissionResult:
 class Mission:
     """M agent links (commanded) and K watched non-agent links (read-only)."""
 
-    def __init__(self, cfg: MissionConfig, policy: Policy | None, agent_urls: list[str],
-                 watch_urls: list[str], *, lockstep: bool, seed: int = 0, scheme: str | None = None,
-                 recorder: MissionRecorder | None = None, fixed_actions: list[list[int]] | None = None,
-                 leader_deadline_s: float = 0.5, signing_key: bytes | None = None, control=None,
-                 fence: Geofence | None = None):
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        policy: Policy | None,
+        agent_urls: list[str],
+        watch_urls: list[str],
+        *,
+        lockstep: bool,
+        seed: int = 0,
+        scheme: str | None = None,
+        recorder: MissionRecorder | None = None,
+        fixed_actions: list[list[int]] | None = None,
+        leader_deadline_s: float = 0.5,
+        signing_key: bytes | None = None,
+        control=None,
+        fence: Geofence | None = None,
+    ):
         """``control``: a backend that takes off and flies the agents instead of pymavlink
         (``px4_offboard.Px4Offboard``); ``fence`` defaults to the map and altitude limits."""
         self.cfg, self.policy = cfg, policy
@@ -167,10 +195,12 @@ class Mission:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
-        self.agents = [VehicleLink(u, cfg, self.users, signing_key=signing_key, link_id=i)
-                       for i, u in enumerate(agent_urls)]
-        self.watched = [VehicleLink(u, cfg, signing_key=signing_key, link_id=len(agent_urls) + k)
-                        for k, u in enumerate(watch_urls)]
+        self.agents = [
+            VehicleLink(u, cfg, self.users, signing_key=signing_key, link_id=i) for i, u in enumerate(agent_urls)
+        ]
+        self.watched = [
+            VehicleLink(u, cfg, signing_key=signing_key, link_id=len(agent_urls) + k) for k, u in enumerate(watch_urls)
+        ]
         self.fence = fence or Geofence.from_config(cfg)
         self.fence.on_breach = self.event
         for i, link in enumerate(self.agents):
@@ -223,8 +253,13 @@ class Mission:
                 self.clock.links[0].conn.mav.acr_sim_control_send(0, 200_000, 0)  # 0.2 s: let them talk
             time.sleep(0.02)
             self.pump()
-            missing = [l.url for l in self.links if l.telemetry.sysid is None or l.telemetry.xy is None
-                       or (l in self.agents and l.telemetry.fix_type is None)]
+            missing = [
+                l.url
+                for l in self.links
+                if l.telemetry.sysid is None
+                or l.telemetry.xy is None
+                or (l in self.agents and l.telemetry.fix_type is None)
+            ]
             if not missing:
                 return
             if time.monotonic() > end:
@@ -254,8 +289,13 @@ class Mission:
         for i, link in enumerate(self.agents):
             link.arm_and_take_off(self.cfg.survey_altitude_of(i), pump=self.pump)
         tol_m = altitude_tolerance_m(self.cfg)
-        self._wait(lambda: all(abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < tol_m
-                               for i, l in enumerate(self.agents)), "take-off to survey altitude", 120.0)
+        self._wait(
+            lambda: all(
+                abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < tol_m for i, l in enumerate(self.agents)
+            ),
+            "take-off to survey altitude",
+            120.0,
+        )
         # PX4 leaves its TAKEOFF mode for LOITER by itself once up: fly in the mode it settles in.
         try:
             self._wait(lambda: all(l.mode_name() != "TAKEOFF" for l in self.agents), "take-off mode to end", 10.0)
@@ -275,9 +315,14 @@ class Mission:
             except LinkError as e:
                 self.event(f"uav_{i}: RTL not acknowledged ({e})")
         try:
-            self._wait(lambda: all(not l.telemetry.armed for i, l in enumerate(self.agents)
-                                   if not (self.lost[i] or l.telemetry.failed)),
-                       "landing", 600.0, tick_s=5.0)
+            self._wait(
+                lambda: all(
+                    not l.telemetry.armed for i, l in enumerate(self.agents) if not (self.lost[i] or l.telemetry.failed)
+                ),
+                "landing",
+                600.0,
+                tick_s=5.0,
+            )
             self.event("all agents landed")
         except LinkError as e:
             self.event(str(e))
@@ -295,7 +340,9 @@ class Mission:
                 self.lost[i] = True
                 self.event(f"step {self.result.steps}: uav_{i} lost (no heartbeat), masked")
         measured = on_waypoints(np.stack([l.position_xy() for l in self.agents]), self.waypoint_xy, self.cfg)
-        alive = [not l.telemetry.failed and not self.lost[i] and not self.returning[i] for i, l in enumerate(self.agents)]
+        alive = [
+            not l.telemetry.failed and not self.lost[i] and not self.returning[i] for i, l in enumerate(self.agents)
+        ]
         non_xy = np.stack([l.position_xy() for l in self.watched]) if self.watched else np.zeros((0, 2))
         return World(
             t=np.array([t]),
@@ -329,11 +376,23 @@ class Mission:
         for i in members:
             ll.member_send(pol, links[i], obs[i], t, i, links[leader].target, self.stats)
         actions = np.full(m, 8)
-        actions[leader] = ll.leader_act(pol, links[leader], self.reassemblers[leader], obs[leader], t, leader,
-                                        members, {i: links[i].target for i in members}, dl, self.pump, self.stats)
+        actions[leader] = ll.leader_act(
+            pol,
+            links[leader],
+            self.reassemblers[leader],
+            obs[leader],
+            t,
+            leader,
+            members,
+            {i: links[i].target for i in members},
+            dl,
+            self.pump,
+            self.stats,
+        )
         for i in members:
-            actions[i] = ll.member_act(pol, links[i], self.reassemblers[i], obs[i], t, leader, dl, self.pump,
-                                       self.stats)
+            actions[i] = ll.member_act(
+                pol, links[i], self.reassemblers[i], obs[i], t, leader, dl, self.pump, self.stats
+            )
         self.stats.round_trip_s.append(time.monotonic() - t0)
         return actions
 
@@ -343,8 +402,16 @@ class Mission:
         for i, link in enumerate(self.agents):
             if snap.agent_alive[0, i]:
                 try:
-                    targets[i], _, _ = command_action(self.p, self.cfg, link, i, snap.agent_xy[0, i],
-                                                      int(snap.res_idx[0, i]), int(actions[i]), self.pump)
+                    targets[i], _, _ = command_action(
+                        self.p,
+                        self.cfg,
+                        link,
+                        i,
+                        snap.agent_xy[0, i],
+                        int(snap.res_idx[0, i]),
+                        int(actions[i]),
+                        self.pump,
+                    )
                 except LinkError as e:  # retries are bounded: the mission goes on without this command
                     self.event(f"step {self.result.steps + 1}: uav_{i} command dropped ({e})")
         return targets
@@ -378,10 +445,18 @@ class Mission:
             self.clock.advance(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
             try:
-                self._wait(lambda: all(np.linalg.norm(l.position_xy() - targets[i]) < 0.5 or l.telemetry.failed
-                                       or not self._heard_recently(l, self.clock.now_s())
-                                       for i, l in enumerate(self.agents) if alive[i]),
-                           "agents to reach their step targets", 0.25 * p.step_s, tick_s=1.0)
+                self._wait(
+                    lambda: all(
+                        np.linalg.norm(l.position_xy() - targets[i]) < 0.5
+                        or l.telemetry.failed
+                        or not self._heard_recently(l, self.clock.now_s())
+                        for i, l in enumerate(self.agents)
+                        if alive[i]
+                    ),
+                    "agents to reach their step targets",
+                    0.25 * p.step_s,
+                    tick_s=1.0,
+                )
             except LinkError as e:  # scored where they report (see on_waypoints); the mission goes on
                 self.event(f"step {t}: {e}")
             after = self.snapshot(t, energy)
@@ -391,10 +466,14 @@ class Mission:
             after.holder = holder = out.holder
             self._record(after, out, actions, leader)
         res.energy_wh = [float(p.battery_wh - l.battery_wh()) for l in self.agents]
-        res.leader_link = {"sent_chunks": self.stats.sent, "received": self.stats.received,
-                           "missing_at_deadline": self.stats.missing_at_deadline, "fallbacks": self.stats.fallbacks,
-                           "round_trip_p50_s": _pct(self.stats.round_trip_s, 50),
-                           "round_trip_p99_s": _pct(self.stats.round_trip_s, 99)}
+        res.leader_link = {
+            "sent_chunks": self.stats.sent,
+            "received": self.stats.received,
+            "missing_at_deadline": self.stats.missing_at_deadline,
+            "fallbacks": self.stats.fallbacks,
+            "round_trip_p50_s": _pct(self.stats.round_trip_s, 50),
+            "round_trip_p99_s": _pct(self.stats.round_trip_s, 99),
+        }
         return res
 
     def _battery_failsafe(self, t: int) -> None:
@@ -414,7 +493,7 @@ class Mission:
 
     def _record(self, world: World, out: model.StepOutcome, actions, leader) -> None:
         self.result.record(world, out, actions, leader, self.recorder)
-        for k, l in enumerate(self.watched):
+        for k in range(len(self.watched)):
             if not world.non_agent_alive[0, k] and f"non_agent_{k} failed" not in " ".join(self.result.events):
                 self.event(f"step {int(world.t[0])}: non_agent_{k} failed (heartbeat lost)")
 

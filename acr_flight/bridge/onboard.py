@@ -24,20 +24,30 @@ from pathlib import Path
 import numpy as np
 
 from acr_flight import model
-from acr_flight.model import Energy, World
 from acr_flight.bridge import leader_link
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.mission import command_action, on_waypoints
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
 from acr_flight.learn.policy import Policy
+from acr_flight.model import Energy, World
 
 NO_ACTION = 255
 
 
 class OnboardAgent:
-    def __init__(self, cfg: MissionConfig, policy: Policy, index: int, url: str, *, leader: int | None,
-                 report: Path, state_deadline_s: float = 0.3, leader_deadline_s: float = 0.3):
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        policy: Policy,
+        index: int,
+        url: str,
+        *,
+        leader: int | None,
+        report: Path,
+        state_deadline_s: float = 0.3,
+        leader_deadline_s: float = 0.3,
+    ):
         self.cfg, self.policy, self.index = cfg, policy, index
         self.p = model.MdpParams.from_config(cfg)
         self.scheme = policy.scheme
@@ -77,10 +87,20 @@ class OnboardAgent:
         xy = self._own_xy()
         flags = mav.ACR_AGENT_RETURNING if self.returning else mav.ACR_AGENT_OPERATING
         self.link.conn.mav.acr_agent_state_send(
-            step=step, ready_step=ready_step, x_m=float(xy[0]), y_m=float(xy[1]),
-            battery_wh=float(self.link.battery_wh()), e_b_wh=float(self.e_b), e_c_wh=float(self.e_c),
-            target_system=0, target_component=0, sender=self.index,
-            resolution_index=self.link.telemetry.resolution_index, flags=flags, action=action)
+            step=step,
+            ready_step=ready_step,
+            x_m=float(xy[0]),
+            y_m=float(xy[1]),
+            battery_wh=float(self.link.battery_wh()),
+            e_b_wh=float(self.e_b),
+            e_c_wh=float(self.e_c),
+            target_system=0,
+            target_component=0,
+            sender=self.index,
+            resolution_index=self.link.telemetry.resolution_index,
+            flags=flags,
+            action=action,
+        )
 
     # ------------------------------------------------------------ start
 
@@ -92,11 +112,16 @@ class OnboardAgent:
         that missed its first announcements (datagrams do get lost) still hears it in time.
         """
         tel = self.link.telemetry
-        self._until(lambda: tel.sysid is not None and tel.xy is not None and tel.fix_type is not None,
-                    "heartbeat, position and GPS fix report", timeout_s)
+        self._until(
+            lambda: tel.sysid is not None and tel.xy is not None and tel.fix_type is not None,
+            "heartbeat, position and GPS fix report",
+            timeout_s,
+        )
         if self.link.telemetry.fix_type < 3 or self.link.battery_wh() <= 0:
-            raise LinkError(f"uav_{self.index}: preflight failed (fix {self.link.telemetry.fix_type}, "
-                            f"battery {self.link.battery_wh():.1f} Wh usable)")
+            raise LinkError(
+                f"uav_{self.index}: preflight failed (fix {self.link.telemetry.fix_type}, "
+                f"battery {self.link.battery_wh():.1f} Wh usable)"
+            )
         alt = self.cfg.survey_altitude_of(self.index)
         self.link.arm_and_take_off(alt, pump=self.pump)
         self._until(lambda: abs(self.link.telemetry.rel_alt_m - alt) < 1.0, "take-off", timeout_s)
@@ -119,8 +144,10 @@ class OnboardAgent:
                 if start is not None:
                     raise LinkError(f"uav_{self.index}: timed out waiting for ground-station step {start}")
                 later = {i: s.step for i, s in sorted(self.link.peer_states.items()) if s.step != 0}
-                raise LinkError(f"uav_{self.index}: only heard agents {sorted(peers)} while forming up"
-                                + (f" (and these already flying, at steps {later})" if later else ""))
+                raise LinkError(
+                    f"uav_{self.index}: only heard agents {sorted(peers)} while forming up"
+                    + (f" (and these already flying, at steps {later})" if later else "")
+                )
             time.sleep(0.05)
 
     # ------------------------------------------------------------ one decision step
@@ -150,9 +177,18 @@ class OnboardAgent:
             if 0 <= j < k:
                 na_xy[j] = (b.x_m, b.y_m)
                 na_alive[j] = bool(b.alive)
-        world = World(t=np.array([t - 1]), agent_xy=xy[None], res_idx=res[None], battery_wh=battery[None],
-                      agent_alive=alive[None], energy=energy, non_agent_xy=na_xy[None], non_agent_alive=na_alive[None],
-                      user_xy=self.users.positions(p.num_users)[None], holder=np.zeros((1, p.num_users), np.int64))
+        world = World(
+            t=np.array([t - 1]),
+            agent_xy=xy[None],
+            res_idx=res[None],
+            battery_wh=battery[None],
+            agent_alive=alive[None],
+            energy=energy,
+            non_agent_xy=na_xy[None],
+            non_agent_alive=na_alive[None],
+            user_xy=self.users.positions(p.num_users)[None],
+            holder=np.zeros((1, p.num_users), np.int64),
+        )
         world.holder = model.allocate_world(p, world)
         return world
 
@@ -163,11 +199,23 @@ class OnboardAgent:
             return pol.act_agent(obs)
         if me != lead:
             leader_link.member_send(pol, self.link, obs, t, me, lead + 1, self.stats)
-            return leader_link.member_act(pol, self.link, self.reassembler, obs, t, lead, self.leader_deadline_s,
-                                          self.pump, self.stats)
+            return leader_link.member_act(
+                pol, self.link, self.reassembler, obs, t, lead, self.leader_deadline_s, self.pump, self.stats
+            )
         members = [int(i) for i in np.flatnonzero(alive) if i != lead]
-        return leader_link.leader_act(pol, self.link, self.reassembler, obs, t, me, members,
-                                      {i: i + 1 for i in members}, self.leader_deadline_s, self.pump, self.stats)
+        return leader_link.leader_act(
+            pol,
+            self.link,
+            self.reassembler,
+            obs,
+            t,
+            me,
+            members,
+            {i: i + 1 for i in members},
+            self.leader_deadline_s,
+            self.pump,
+            self.stats,
+        )
 
     def step(self, t: int) -> None:
         p = self.p
@@ -187,20 +235,30 @@ class OnboardAgent:
             old, self.leader = self.leader, leader_link.next_leader(alive)
             self.events.append(f"step {t}: leader uav_{old} out, uav_{self.leader} takes over as leader")
         me = self.index
-        record = {"t": t, "uav": me, "x_m": float(snap.agent_xy[0, me, 0]),
-                  "y_m": float(snap.agent_xy[0, me, 1]), "res_idx": int(snap.res_idx[0, me]),
-                  "battery_wh": float(self.link.battery_wh()), "alive": bool(alive[self.index]),
-                  "e_b_wh": self.e_b, "e_c_wh": self.e_c, "leader": self.leader,
-                  "peers_heard": [int(i) for i in np.flatnonzero(alive)],
-                  "non_agent_xy": snap.non_agent_xy[0].tolist(),
-                  "non_agent_alive": snap.non_agent_alive[0].tolist(), "user_xy": snap.user_xy[0].tolist()}
+        record = {
+            "t": t,
+            "uav": me,
+            "x_m": float(snap.agent_xy[0, me, 0]),
+            "y_m": float(snap.agent_xy[0, me, 1]),
+            "res_idx": int(snap.res_idx[0, me]),
+            "battery_wh": float(self.link.battery_wh()),
+            "alive": bool(alive[self.index]),
+            "e_b_wh": self.e_b,
+            "e_c_wh": self.e_c,
+            "leader": self.leader,
+            "peers_heard": [int(i) for i in np.flatnonzero(alive)],
+            "non_agent_xy": snap.non_agent_xy[0].tolist(),
+            "non_agent_alive": snap.non_agent_alive[0].tolist(),
+            "user_xy": snap.user_xy[0].tolist(),
+        }
         if not alive[self.index] or t > p.num_steps:
             self._write({**record, "action": None})
             return
         obs = model.observe(p, snap)
         action = self._act(t, obs[0, me], alive)
-        self.waypoint, new_res, flown = command_action(p, self.cfg, self.link, me, snap.agent_xy[0, me],
-                                                       int(snap.res_idx[0, me]), action, self.pump)
+        self.waypoint, new_res, flown = command_action(
+            p, self.cfg, self.link, me, snap.agent_xy[0, me], int(snap.res_idx[0, me]), action, self.pump
+        )
         eb, ec = model.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
         self.e_b, self.e_c = float(eb[0]), float(ec[0])
         self._write({**record, "action": int(action)})
@@ -213,13 +271,23 @@ class OnboardAgent:
         start = self.form_up()
         for t in range(1, self.p.num_steps + 2):  # T steps, then one look at where the last one ended
             k = start + t - 1
-            self._until(lambda: self.link.telemetry.briefing_step >= k, f"ground-station step {k}",
-                        30.0 + 4 * self.p.step_s)
+            self._until(
+                lambda: self.link.telemetry.briefing_step >= k, f"ground-station step {k}", 30.0 + 4 * self.p.step_s
+            )
             self.step(t)
-        self._write({"t": "end", "uav": self.index, "events": self.events,
-                     "leader_link": {"sent_chunks": self.stats.sent, "received": self.stats.received,
-                                     "missing_at_deadline": self.stats.missing_at_deadline,
-                                     "fallbacks": self.stats.fallbacks}})
+        self._write(
+            {
+                "t": "end",
+                "uav": self.index,
+                "events": self.events,
+                "leader_link": {
+                    "sent_chunks": self.stats.sent,
+                    "received": self.stats.received,
+                    "missing_at_deadline": self.stats.missing_at_deadline,
+                    "fallbacks": self.stats.fallbacks,
+                },
+            }
+        )
         if not self.returning:
             self.link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
 
@@ -270,7 +338,8 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
             holder=np.zeros((1, p.num_users), np.int64),
         )
         operating = column(before, "alive", False).astype(bool) & np.array(
-            [[i in before and before[i]["action"] is not None for i in range(m)]])
+            [[i in before and before[i]["action"] is not None for i in range(m)]]
+        )
         out = model.score_step(p, world, operating)
         world.holder = out.holder
         actions = [before[i]["action"] if i in before and before[i]["action"] is not None else 8 for i in range(m)]
@@ -278,7 +347,8 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
         result.record(world, out, actions, leader, recorder)
     if steps:
         last = rows[steps[-1] + 1]
-        result.energy_wh = [float(p.battery_wh - last[i]["battery_wh"]) if i in last else float(p.battery_wh)
-                            for i in range(m)]
+        result.energy_wh = [
+            float(p.battery_wh - last[i]["battery_wh"]) if i in last else float(p.battery_wh) for i in range(m)
+        ]
     result.leader_link = link_totals
     return result

@@ -84,9 +84,15 @@ class Px4Offboard:
             self._act(i, "arm", act.arm)
             self._act(i, "takeoff", act.takeoff)
         tol_m = altitude_tolerance_m(mission.cfg)
-        mission._wait(lambda: all(abs(l.telemetry.rel_alt_m - mission.cfg.survey_altitude_of(i)) < tol_m
-                                  and l.mode_name() != "TAKEOFF"  # PX4 ends its take-off in LOITER
-                                  for i, l in enumerate(mission.agents)), "take-off to survey altitude", 120.0)
+        mission._wait(
+            lambda: all(
+                abs(l.telemetry.rel_alt_m - mission.cfg.survey_altitude_of(i)) < tol_m
+                and l.mode_name() != "TAKEOFF"  # PX4 ends its take-off in LOITER
+                for i, l in enumerate(mission.agents)
+            ),
+            "take-off to survey altitude",
+            120.0,
+        )
         self._start_stream()
         for i, link in enumerate(mission.agents):
             x, y = link.position_xy()
@@ -153,7 +159,8 @@ class Px4Offboard:
         lat, lon = geo.map_to_geodetic(self.origin, x, y)
         try:
             self.offboards[i].set_position_global(
-                PositionGlobalYaw(lat, lon, alt, 0.0, PositionGlobalYaw.AltitudeType.REL_HOME))
+                PositionGlobalYaw(lat, lon, alt, 0.0, PositionGlobalYaw.AltitudeType.REL_HOME)
+            )
             self.streamed[i] += 1
         except Exception:  # one lost setpoint is harmless; the next tick sends it again
             pass

@@ -58,14 +58,22 @@ class VehicleLink:
     map; commands wait for their COMMAND_ACK while polling, with retries.
     """
 
-    def __init__(self, url: str, cfg: MissionConfig, users: UserMap | None = None,
-                 source_system: int = BRIDGE_SYSID, signing_key: bytes | None = None, link_id: int = 0):
+    def __init__(
+        self,
+        url: str,
+        cfg: MissionConfig,
+        users: UserMap | None = None,
+        source_system: int = BRIDGE_SYSID,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+    ):
         self.url = url
         self.cfg = cfg
         self.users = users
         try:
-            self.conn = dialect.connect(url, source_system=source_system, source_component=BRIDGE_COMPID,
-                                        autoreconnect=False)
+            self.conn = dialect.connect(
+                url, source_system=source_system, source_component=BRIDGE_COMPID, autoreconnect=False
+            )
         except OSError as e:
             raise LinkError(f"{url}: cannot open the link ({e.strerror or e})") from None
         if signing_key is not None:
@@ -242,8 +250,7 @@ class VehicleLink:
             raise LinkError(f"{self.url}: no heartbeat heard yet")
         return self.telemetry.sysid
 
-    def command(self, cmd: int, *params: float, timeout_s: float = 1.5, retries: int = 3,
-                pump=None) -> int:
+    def command(self, cmd: int, *params: float, timeout_s: float = 1.5, retries: int = 3, pump=None) -> int:
         """COMMAND_LONG with retries until a COMMAND_ACK; returns its MAV_RESULT.
 
         ``pump`` is called while waiting (the mission passes one that keeps
@@ -251,15 +258,33 @@ class VehicleLink:
         """
         p = list(params) + [0.0] * (7 - len(params))
         return self._until_acked(
-            cmd, lambda attempt: self.conn.mav.command_long_send(self.target, 1, cmd, attempt, *p),
-            timeout_s, retries, pump)
+            cmd,
+            lambda attempt: self.conn.mav.command_long_send(self.target, 1, cmd, attempt, *p),
+            timeout_s,
+            retries,
+            pump,
+        )
 
-    def command_int(self, cmd: int, frame: int, params: tuple[float, float, float, float],
-                    x: int, y: int, z: float, timeout_s: float = 1.5, retries: int = 3, pump=None) -> int:
+    def command_int(
+        self,
+        cmd: int,
+        frame: int,
+        params: tuple[float, float, float, float],
+        x: int,
+        y: int,
+        z: float,
+        timeout_s: float = 1.5,
+        retries: int = 3,
+        pump=None,
+    ) -> int:
         """COMMAND_INT (positions as degE7 integers, with a frame), retried like ``command``."""
         return self._until_acked(
-            cmd, lambda _: self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z),
-            timeout_s, retries, pump)
+            cmd,
+            lambda _: self.conn.mav.command_int_send(self.target, 1, frame, cmd, 0, 0, *params, x, y, z),
+            timeout_s,
+            retries,
+            pump,
+        )
 
     def _until_acked(self, cmd: int, send, timeout_s: float, retries: int, pump) -> int:
         """Send (``send(attempt)``) and wait for the COMMAND_ACK, a bounded number of times."""
@@ -303,9 +328,13 @@ class VehicleLink:
         (speed -1: the vehicle's default)."""
         lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
         return self.command_int(
-            mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            mav.MAV_CMD_DO_REPOSITION,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
             (float(speed_mps), float(mav.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), 0.0, float("nan")),
-            int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), pump=pump,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            float(rel_alt_m),
+            pump=pump,
         )
 
     def goto(self, x_m: float, y_m: float, rel_alt_m: float, speed_mps: float = -1.0, pump=None) -> int:
@@ -313,8 +342,9 @@ class VehicleLink:
         if self.setpoint_sender is not None:  # it fences what it streams itself
             return self.setpoint_sender(self.index, x_m, y_m, rel_alt_m)
         if self.fence is not None:
-            fenced = self.fence.admit(self.index, x_m, y_m, rel_alt_m,
-                                      "set_position_target" if self.use_setpoints else "do_reposition")
+            fenced = self.fence.admit(
+                self.index, x_m, y_m, rel_alt_m, "set_position_target" if self.use_setpoints else "do_reposition"
+            )
             if fenced is None:
                 return mav.MAV_RESULT_DENIED
             x_m, y_m, rel_alt_m = fenced
@@ -333,8 +363,23 @@ class VehicleLink:
         lat, lon = geo.map_to_geodetic(self.cfg.map.origin, x_m, y_m)
         ignore_all_but_position = 0b110111111000
         self.conn.mav.set_position_target_global_int_send(
-            0, self.target, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, ignore_all_but_position,
-            int(round(lat * 1e7)), int(round(lon * 1e7)), float(rel_alt_m), 0, 0, 0, 0, 0, 0, 0, 0)
+            0,
+            self.target,
+            1,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ignore_all_but_position,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            float(rel_alt_m),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
 
     def rtl(self, pump=None) -> int:
         """Return to launch, by whichever backend flies this vehicle."""
@@ -348,8 +393,9 @@ class VehicleLink:
             self._expect_accepted(self.set_mode("GUIDED", pump=pump), "GUIDED")
         self._expect_accepted(self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, pump=pump), "arm")
         nan = float("nan")
-        self._expect_accepted(self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, rel_alt_m, pump=pump),
-                              "takeoff")
+        self._expect_accepted(
+            self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, rel_alt_m, pump=pump), "takeoff"
+        )
 
     def _expect_accepted(self, result: int, what: str) -> None:
         if result != mav.MAV_RESULT_ACCEPTED:

@@ -27,11 +27,14 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
-        print(f"acr agent: --uav {args.uav} is not an agent of this config (0..{cfg.fleet.num_agents - 1})",
-              file=sys.stderr)
+        print(
+            f"acr agent: --uav {args.uav} is not an agent of this config (0..{cfg.fleet.num_agents - 1})",
+            file=sys.stderr,
+        )
         return 2
-    agent = OnboardAgent(cfg, load_policy(args.policy, cfg), args.uav, args.endpoint, leader=args.leader,
-                         report=Path(args.report))
+    agent = OnboardAgent(
+        cfg, load_policy(args.policy, cfg), args.uav, args.endpoint, leader=args.leader, report=Path(args.report)
+    )
     try:
         agent.run()
     except LinkError as e:

@@ -24,30 +24,50 @@ EXIT_LINK_FAILED, EXIT_REFUSED, EXIT_INTERRUPTED = 1, 2, 130
 
 
 def register(sub) -> None:
-    p = sub.add_parser("deploy", help="fly a mission on real PX4 / ArduPilot vehicles, with failsafes",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "deploy",
+        help="fly a mission on real PX4 / ArduPilot vehicles, with failsafes",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config (YAML)")
     p.add_argument("--endpoints", required=True, help="comma-separated MAVLink URLs of the agents (pymavlink)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), required=True)
     p.add_argument("--policy", required=True, help="policy file")
-    p.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default=None,
-                   help="scheme (default: the policy's)")
+    p.add_argument(
+        "--scheme", choices=("proposed", "comp1", "comp2"), default=None, help="scheme (default: the policy's)"
+    )
     p.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
     p.add_argument("--briefing", help='YAML or JSON {"users": [[x_m, y_m], ...]} in map metres')
     p.add_argument("--out", default="deploy-out", help="folder for summary.json, mission.rrd, setpoints.json")
-    p.add_argument("--dry-run", action="store_true",
-                   help="connect, preflight, run the policy once, log the commands it would send; send none")
-    p.add_argument("--signing-key-file", help="file holding the 64-hex MAVLink 2 signing key "
-                                              "(default: $ACR_SIGNING_KEY if set)")
-    p.add_argument("--control", choices=("mavsdk", "mavlink"), default=None,
-                   help="PX4: MAVSDK offboard setpoints (default) or pymavlink DO_REPOSITION; "
-                        "ArduPilot: always pymavlink GUIDED + SET_POSITION_TARGET_GLOBAL_INT")
-    p.add_argument("--mavsdk-endpoints", help="PX4 with MAVSDK: one MAVSDK URL per agent (a second port of "
-                                              "each vehicle, e.g. udpout://127.0.0.1:15540)")
-    p.add_argument("--setpoint-hz", type=float, default=10.0,
-                   help="offboard stream rate, wall clock (> 2 Hz, and > 2 x speedup against a sped-up sim)")
-    p.add_argument("--sim-lockstep", action="store_true",
-                   help="the endpoints are `acr sim --lockstep`: the bridge drives sim time")
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="connect, preflight, run the policy once, log the commands it would send; send none",
+    )
+    p.add_argument(
+        "--signing-key-file", help="file holding the 64-hex MAVLink 2 signing key (default: $ACR_SIGNING_KEY if set)"
+    )
+    p.add_argument(
+        "--control",
+        choices=("mavsdk", "mavlink"),
+        default=None,
+        help="PX4: MAVSDK offboard setpoints (default) or pymavlink DO_REPOSITION; "
+        "ArduPilot: always pymavlink GUIDED + SET_POSITION_TARGET_GLOBAL_INT",
+    )
+    p.add_argument(
+        "--mavsdk-endpoints",
+        help="PX4 with MAVSDK: one MAVSDK URL per agent (a second port of each vehicle, e.g. udpout://127.0.0.1:15540)",
+    )
+    p.add_argument(
+        "--setpoint-hz",
+        type=float,
+        default=10.0,
+        help="offboard stream rate, wall clock (> 2 Hz, and > 2 x speedup against a sped-up sim)",
+    )
+    p.add_argument(
+        "--sim-lockstep", action="store_true", help="the endpoints are `acr sim --lockstep`: the bridge drives sim time"
+    )
     p.add_argument("--connect-timeout", type=float, default=15.0, help="seconds to wait for every vehicle")
     p.add_argument("--seed", type=int, default=0, help="leader draw")
     p.set_defaults(func=run_command)
@@ -101,8 +121,10 @@ def run_command(args: argparse.Namespace) -> int:
         if len(mavsdk_urls) != len(agents):
             raise ConfigError(f"--control mavsdk needs --mavsdk-endpoints, one per agent ({len(agents)})")
         if args.sim_lockstep:
-            raise ConfigError("an offboard setpoint stream cannot run against a lockstep simulator: "
-                              "run `acr sim --speedup S` and --setpoint-hz above 2 x S")
+            raise ConfigError(
+                "an offboard setpoint stream cannot run against a lockstep simulator: "
+                "run `acr sim --speedup S` and --setpoint-hz above 2 x S"
+            )
         if args.setpoint_hz <= 2.0:
             raise ConfigError("--setpoint-hz must be above 2 (PX4 leaves OFFBOARD below that)")
     briefing = load_briefing(args.briefing) if args.briefing else None
@@ -123,16 +145,30 @@ class Deployment:
         self.control, self.mavsdk_urls, self.briefing = control, mavsdk_urls, briefing
         self.out = Path(args.out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.recorder = MissionRecorder(self.out / "mission.rrd", MdpParams.from_config(cfg),
-                                        mission_id=f"deploy-{scheme}-{args.seed}")
-        self.mission = Mission(cfg, policy, agents, watch, lockstep=args.sim_lockstep, seed=args.seed,
-                               scheme=scheme, recorder=self.recorder,
-                               signing_key=key.secret if key is not None else None)
+        self.recorder = MissionRecorder(
+            self.out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"deploy-{scheme}-{args.seed}"
+        )
+        self.mission = Mission(
+            cfg,
+            policy,
+            agents,
+            watch,
+            lockstep=args.sim_lockstep,
+            seed=args.seed,
+            scheme=scheme,
+            recorder=self.recorder,
+            signing_key=key.secret if key is not None else None,
+        )
         if args.autopilot == "ardupilot":
             for link in self.mission.agents:
                 link.use_setpoints = True
-        self.extra = {"scheme": scheme, "autopilot": args.autopilot, "control": control,
-                      "dry_run": bool(args.dry_run), "signed": key is not None}
+        self.extra = {
+            "scheme": scheme,
+            "autopilot": args.autopilot,
+            "control": control,
+            "dry_run": bool(args.dry_run),
+            "signed": key is not None,
+        }
 
     def say(self, text: str) -> None:
         print(f"acr deploy: {text}", file=sys.stderr, flush=True)
@@ -184,8 +220,12 @@ class Deployment:
 
         m = self.mission
         try:
-            m._wait(lambda: all(l.telemetry.fix_type >= 3 and l.telemetry.energy_consumed_wh is not None
-                                for l in m.agents), "position fix", sim_s, tick_s=0.5)
+            m._wait(
+                lambda: all(l.telemetry.fix_type >= 3 and l.telemetry.energy_consumed_wh is not None for l in m.agents),
+                "position fix",
+                sim_s,
+                tick_s=0.5,
+            )
         except LinkError:
             pass  # preflight names what is missing
 
@@ -257,8 +297,9 @@ class Deployment:
                 would.append(f"uav_{i}: camera to {p.resolutions_p[res[0, i]]}p (action {actions[i]})")
             else:
                 fenced = m.fence.admit(i, *targets[0, i], alt, "dry-run")
-                would.append(f"uav_{i}: setpoint ({fenced[0]:.1f}, {fenced[1]:.1f}) m at {fenced[2]:.0f} m "
-                             f"(action {actions[i]})")
+                would.append(
+                    f"uav_{i}: setpoint ({fenced[0]:.1f}, {fenced[1]:.1f}) m at {fenced[2]:.0f} m (action {actions[i]})"
+                )
         for line in would:
             m.event(f"dry run, not sent: {line}")
             self.say(f"dry run, would send: {line}")

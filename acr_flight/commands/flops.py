@@ -15,8 +15,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from acr_flight import model
-    from acr_flight.learn import flops
     from acr_flight.config import load_config
+    from acr_flight.learn import flops
 
     params = model.MdpParams.from_config(load_config(args.config))
     table = flops.flops_table(model.obs_dim(params), params.num_agents)

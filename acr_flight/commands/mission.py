@@ -8,10 +8,9 @@ import sys
 import time
 from pathlib import Path
 
-from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight import resources
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
-
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 
 
 def register(sub) -> None:
@@ -26,12 +25,16 @@ def register(sub) -> None:
     run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
     run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
     run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
-                     help="flavour of the simulator this command starts")
+    run.add_argument(
+        "--autopilot", choices=("px4", "ardupilot"), default="px4", help="flavour of the simulator this command starts"
+    )
     run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
-    run.add_argument("--distributed", action="store_true",
-                     help="one `acr agent` process per UAV, the leader link crossing between them over MAVLink "
-                          "(the simulator then runs free at --speedup)")
+    run.add_argument(
+        "--distributed",
+        action="store_true",
+        help="one `acr agent` process per UAV, the leader link crossing between them over MAVLink "
+        "(the simulator then runs free at --speedup)",
+    )
     run.add_argument("--speedup", type=float, default=40.0, help="sim seconds per wall second with --distributed")
     run.set_defaults(func=run_command)
 
@@ -39,8 +42,8 @@ def register(sub) -> None:
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.bridge.mission import Mission, write_summary
     from acr_flight.bridge.vehicle_link import LinkError
-    from acr_flight.model import MdpParams
     from acr_flight.learn.policy import load_policy
+    from acr_flight.model import MdpParams
     from acr_flight.replay.recording import MissionRecorder
 
     cfg = load_config(args.config)
@@ -102,8 +105,10 @@ def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
     if result.steps:
         cfg = load_config(args.config)
         plot_mission({**result.summary(), **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png")
-    print(f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, "
-          f"{out}/mission.rrd, {out}/mission.png")
+    print(
+        f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, "
+        f"{out}/mission.rrd, {out}/mission.png"
+    )
     print(f"{'t':>3} {'support':>8} {'res (p)':>8}  users per agent")
     for t in range(0, result.steps, max(1, result.steps // 8)):
         print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")
@@ -127,11 +132,31 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
     agents = []
     try:
         for i in range(m):
-            agents.append(subprocess.Popen(
-                [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", str(i),
-                 "--endpoint", f"udpin:127.0.0.1:{base + i}", "--policy", policy, "--config", args.config,
-                 "--leader", str(leader), "--report", str(reports[i])],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+            agents.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "acr_flight.cli",
+                        "agent",
+                        "--uav",
+                        str(i),
+                        "--endpoint",
+                        f"udpin:127.0.0.1:{base + i}",
+                        "--policy",
+                        policy,
+                        "--config",
+                        args.config,
+                        "--leader",
+                        str(leader),
+                        "--report",
+                        str(reports[i]),
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+            )
         failed = []
         for i, proc in enumerate(agents):
             _, err = proc.communicate(timeout=120 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup)

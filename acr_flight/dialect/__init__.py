@@ -21,8 +21,9 @@ EMBEDDING_CHUNK_FLOATS = 32
 
 def mavlink_module() -> ModuleType:
     """The generated dialect module, registered where pymavlink's mavutil looks for dialects."""
-    from acr_flight.dialect import acr
     import pymavlink.dialects.v20 as v20
+
+    from acr_flight.dialect import acr
 
     sys.modules.setdefault("pymavlink.dialects.v20.acr", acr)
     if not hasattr(v20, DIALECT):

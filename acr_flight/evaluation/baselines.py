@@ -36,8 +36,9 @@ def key_scale(p: model.MdpParams) -> float:
     return 2.0 * r * r + 1.0
 
 
-def coverage_keys(p: model.MdpParams, xy: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray,
-                  user_xy: np.ndarray) -> np.ndarray:
+def coverage_keys(
+    p: model.MdpParams, xy: np.ndarray, radius: np.ndarray, q: np.ndarray, alive: np.ndarray, user_xy: np.ndarray
+) -> np.ndarray:
     """Keys (B, C, N) of C UAVs (or candidate UAV states) for every user: q - d^2 / scale
     where the UAV is alive and covers the user (C1), -inf elsewhere."""
     d2 = model.pairwise_sq_dist(xy, user_xy)
@@ -50,8 +51,14 @@ def non_agent_keys(p: model.MdpParams, s) -> np.ndarray:
     b, k = s.non_agent_xy.shape[:2]
     if k == 0:
         return np.full((b, p.num_users), -np.inf)
-    keys = coverage_keys(p, s.non_agent_xy, np.full((b, k), p.non_agent_radius_m),
-                         np.full((b, k), p.non_agent_resolution_p), s.non_agent_alive, s.user_xy)
+    keys = coverage_keys(
+        p,
+        s.non_agent_xy,
+        np.full((b, k), p.non_agent_radius_m),
+        np.full((b, k), p.non_agent_resolution_p),
+        s.non_agent_alive,
+        s.user_xy,
+    )
     return keys.max(1)
 
 
@@ -68,9 +75,14 @@ def candidates(p: model.MdpParams, s) -> tuple[np.ndarray, np.ndarray]:
 def candidate_keys(p: model.MdpParams, s, cand_xy: np.ndarray, cand_res: np.ndarray) -> np.ndarray:
     """Keys (B, M, A, N) of every agent's candidate states."""
     b, m, a = cand_res.shape
-    keys = coverage_keys(p, cand_xy.reshape(b, m * a, 2), p.coverage_radius_m[cand_res].reshape(b, m * a),
-                         p.resolutions_p[cand_res].reshape(b, m * a),
-                         np.repeat(s.agent_alive, a, axis=1), s.user_xy)
+    keys = coverage_keys(
+        p,
+        cand_xy.reshape(b, m * a, 2),
+        p.coverage_radius_m[cand_res].reshape(b, m * a),
+        p.resolutions_p[cand_res].reshape(b, m * a),
+        np.repeat(s.agent_alive, a, axis=1),
+        s.user_xy,
+    )
     return keys.reshape(b, m, a, -1)
 
 
@@ -122,8 +134,9 @@ class GreedyController:
         b, m = s.res_idx.shape
         cand_xy, cand_res = candidates(p, s)
         keys = candidate_keys(p, s, cand_xy, cand_res)  # (B, M, A, N)
-        now = coverage_keys(p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx],
-                            s.agent_alive, s.user_xy)  # (B, M, N)
+        now = coverage_keys(
+            p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx], s.agent_alive, s.user_xy
+        )  # (B, M, N)
         others = now[:, others_index(m)].max(2, initial=-np.inf)  # (B, M, N) best other agent
         rival = np.maximum(others, non_agent_keys(p, s)[:, None, :])
         wins = keys > rival[:, :, None, :]
@@ -183,7 +196,9 @@ class OracleController:
 
     def __init__(self, first_chunk: int = 64, max_elements: int = 1_250_000):
         self.first_chunk = first_chunk
-        self.max_elements = max_elements  # bounds the (envs, A^M, N) key array: 10 MB at float64; larger chunks ran slower (cache)
+        self.max_elements = (
+            max_elements  # bounds the (envs, A^M, N) key array: 10 MB at float64; larger chunks ran slower (cache)
+        )
         self.planned_objective = np.zeros(0)
         self.planned_omega = np.zeros(0)
 
@@ -194,21 +209,21 @@ class OracleController:
         p, s = env.params, env.state
         b, m = s.res_idx.shape
         a = model.NUM_ACTIONS
-        joint = np.stack(np.unravel_index(np.arange(a ** m), (a,) * m), -1)  # (A^M, M) actions per agent
+        joint = np.stack(np.unravel_index(np.arange(a**m), (a,) * m), -1)  # (A^M, M) actions per agent
         moves = (joint < MOVE_ACTIONS).sum(-1)
         cand_xy, cand_res = candidates(p, s)
         keys = candidate_keys(p, s, cand_xy, cand_res)
         na = non_agent_keys(p, s)
         actions = np.empty((b, m), dtype=np.int64)
         self.planned_objective, self.planned_omega = np.empty(b), np.empty(b)
-        per_chunk = max(1, self.max_elements // (a ** m * p.num_users))
+        per_chunk = max(1, self.max_elements // (a**m * p.num_users))
         for lo in range(0, b, per_chunk):
             sl = slice(lo, min(lo + per_chunk, b))
             best = keys[sl, 0].reshape((-1, a) + (1,) * (m - 1) + keys.shape[-1:])
             for i in range(1, m):  # the joint maximum, built one agent axis at a time
                 shape = (-1,) + (1,) * i + (a,) + (1,) * (m - 1 - i) + keys.shape[-1:]
                 best = np.maximum(best, keys[sl, i].reshape(shape))
-            surv = surveillance_of(best.reshape(best.shape[0], a ** m, -1), na[sl, None, :])
+            surv = surveillance_of(best.reshape(best.shape[0], a**m, -1), na[sl, None, :])
             pick, omega = self._best_feasible(p, s, sl, surv, moves, joint, cand_xy, cand_res)
             rows = np.arange(surv.shape[0])
             actions[sl] = joint[pick]

@@ -24,12 +24,14 @@ from acr_flight.evaluation.report import render_report
 from acr_flight.learn.networks import SCHEMES
 from acr_flight.learn.policy import load_policy
 
+
 class EvaluationError(ConfigError):
     """Arguments the evaluation cannot run with; like a bad config, the CLI exits 2 with the message."""
 
 
-
-def scheme_controllers(policies: str | Path, config: MissionConfig, seed: int = 0) -> tuple[list[Controller], list[str]]:
+def scheme_controllers(
+    policies: str | Path, config: MissionConfig, seed: int = 0
+) -> tuple[list[Controller], list[str]]:
     """The learned schemes whose ``<scheme>.pt`` is in ``policies``, and a warning per missing one."""
     root = Path(policies)
     if not root.is_dir():
@@ -49,9 +51,16 @@ def scheme_controllers(policies: str | Path, config: MissionConfig, seed: int = 
     return found, missing
 
 
-def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25, out: str | Path = "evaluation",
-             seed: int = 0, training_runs: list[str | Path] | None = None,
-             progress: bool = True, through_mavlink: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
+def evaluate(
+    config: str | Path | None,
+    policies: str | Path,
+    episodes: int = 25,
+    out: str | Path = "evaluation",
+    seed: int = 0,
+    training_runs: list[str | Path] | None = None,
+    progress: bool = True,
+    through_mavlink: bool = False,
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run every scheme and baseline under the test protocol; write report.md, the figures,
     results.json (one entry per controller, design.md section 4) and meta.json (the run's
     provenance and timings). Returns (results, meta)."""
@@ -68,8 +77,9 @@ def evaluate(config: str | Path | None, policies: str | Path, episodes: int = 25
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the nets see 100 rows a step: extra threads only contend on a shared CPU
     try:
-        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress,
-                         through_mavlink)
+        return _evaluate(
+            controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress, through_mavlink
+        )
     finally:
         torch.set_num_threads(threads)
 
@@ -82,8 +92,13 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
     results: dict[str, Any] = {}
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
-    with tqdm(total=len(controllers) * cfg.episode.num_steps, desc="acr evaluate", disable=not progress,
-              dynamic_ncols=True, mininterval=0.5) as bar:
+    with tqdm(
+        total=len(controllers) * cfg.episode.num_steps,
+        desc="acr evaluate",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=0.5,
+    ) as bar:
         for c in controllers:
             bar.set_postfix_str(c.name)
             t0 = time.perf_counter()
@@ -93,14 +108,24 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
         _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress)
     wall = round(time.perf_counter() - t_all, 2)
     _add_summaries(results, cfg)
-    meta = {"episodes": episodes, "seed": seed, "config_digest": cfg.digest(), "layout_seed": cfg.protocol.layout_seed,
-            "num_agents": cfg.fleet.num_agents, "num_non_agents": cfg.fleet.num_non_agents,
-            "num_users": cfg.users.num_users, "num_steps": cfg.episode.num_steps, "wall_time_s": wall,
-            "seconds_per_controller": seconds, "skipped": warns}
+    meta = {
+        "episodes": episodes,
+        "seed": seed,
+        "config_digest": cfg.digest(),
+        "layout_seed": cfg.protocol.layout_seed,
+        "num_agents": cfg.fleet.num_agents,
+        "num_non_agents": cfg.fleet.num_non_agents,
+        "num_users": cfg.users.num_users,
+        "num_steps": cfg.episode.num_steps,
+        "wall_time_s": wall,
+        "seconds_per_controller": seconds,
+        "skipped": warns,
+    }
     figures = write_figures(results, cfg, out, training_runs)
-    for name, r in results.items():
+    for r in results.values():
         r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
-            "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]}
+            "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]
+        }
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     (out / "report.md").write_text(render_report(results, cfg, meta, figures))
@@ -143,19 +168,30 @@ def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
     oracle = results["oracle"]["summary"]
     for r in results.values():
         s = r["summary"]
-        by_metric = {k: (s[k] / oracle[k] if oracle[k] else None)
-                     for k in ("objective_per_episode", "support_rate_mean", "mean_resolution_mean")}
+        by_metric = {
+            k: (s[k] / oracle[k] if oracle[k] else None)
+            for k in ("objective_per_episode", "support_rate_mean", "mean_resolution_mean")
+        }
         r["fraction_of_oracle"] = by_metric["objective_per_episode"]
         r["fraction_of_oracle_by_metric"] = by_metric
 
 
 def main_args(args) -> int:
     """The ``acr evaluate`` entry point; bad arguments raise EvaluationError, which acr turns into exit 2."""
-    results, meta = evaluate(args.config, args.policies, args.episodes, args.out, args.seed, args.training_runs,
-                             progress=not args.no_progress, through_mavlink=args.through_mavlink)
+    results, meta = evaluate(
+        args.config,
+        args.policies,
+        args.episodes,
+        args.out,
+        args.seed,
+        args.training_runs,
+        progress=not args.no_progress,
+        through_mavlink=args.through_mavlink,
+    )
     for w in meta["skipped"]:
         print(f"acr evaluate: warning: {w}")
-    print(f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
-          f"wrote {Path(args.out) / 'report.md'}, results.json and figures")
+    print(
+        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
+        f"wrote {Path(args.out) / 'report.md'}, results.json and figures"
+    )
     return 0
-

@@ -19,11 +19,13 @@ from acr_flight.model import MdpParams  # noqa: E402
 SNAPSHOT_TIMES = (5, 10, 15, 20, 25, 30, 35, 40)
 
 
-
 def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, training_runs: list) -> dict[str, Any]:
     """The test figure (a-c, d-e), the behaviour figure and the training figure as PNGs."""
-    figures = {"users_per_uav": "users_per_uav.png", "resolution_support": "resolution_support.png",
-               "behaviour": "behaviour.png"}
+    figures = {
+        "users_per_uav": "users_per_uav.png",
+        "resolution_support": "resolution_support.png",
+        "behaviour": "behaviour.png",
+    }
     if any("through_mavlink" in r for r in results.values()):
         figures["through_mavlink"] = "through_mavlink.png"
         _plot_through_mavlink(results, out / figures["through_mavlink"])
@@ -42,7 +44,7 @@ def _plot_users_per_uav(results, cfg, path):
     fig, axes = plt.subplots(len(rows), ncols, figsize=(3.4 * ncols, 3.0 * len(rows)), sharey=True, squeeze=False)
     labels = [f"b{i + 1}" for i in range(m)] + [f"non-agent {j + 1}" for j in range(k)]
     for ax_row, names in zip(axes, rows):
-        for ax in ax_row[len(names):]:
+        for ax in ax_row[len(names) :]:
             ax.axis("off")
         for ax, name in zip(ax_row, names):
             u = np.asarray(results[name]["users_per_uav"])
@@ -96,8 +98,9 @@ def _plot_behaviour(results, cfg, path):
     rows = [n for n in results if n not in BASELINES] + ["greedy", "oracle"]
     w, h = cfg.map.width_m, cfg.map.height_m
     na_r = MdpParams.from_config(cfg).non_agent_radius_m
-    fig, axes = plt.subplots(len(rows), len(SNAPSHOT_TIMES), figsize=(2 * len(SNAPSHOT_TIMES), 2.1 * len(rows)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(rows), len(SNAPSHOT_TIMES), figsize=(2 * len(SNAPSHOT_TIMES), 2.1 * len(rows)), squeeze=False
+    )
     for i, name in enumerate(rows):
         traj = results[name]["trajectory"]
         users, na = np.asarray(traj["user_xy"]), np.asarray(traj["non_agent_xy"])
@@ -141,4 +144,3 @@ def _plot_training_runs(training_runs: list, out: Path) -> list[str]:
         label = json.loads(card.read_text()).get("scheme", run.name) if card.is_file() else csv_path.parent.name
         runs[label if label not in runs else f"{label} ({run})"] = csv_path
     return [p.name for p in plot_training(runs, out)]
-

@@ -16,7 +16,8 @@ the overlap constraint:
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -30,7 +31,6 @@ ActFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 #: Action 8 is 'res-': at the lowest resolution (the start, 720p) it changes nothing, so a
 #: UAV repeating it hovers where it is, at 720p, for the whole episode.
 HOVER_ACTION = 8
-
 
 
 class Controller(Protocol):
@@ -48,8 +48,7 @@ class ActFnController:
     as a Controller. The leader of the proposed scheme is drawn uniformly per episode
     (design.md section 2) from ``seed``."""
 
-    def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-                 seed: int = 0):
+    def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], seed: int = 0):
         self.name, self.act_fn, self.seed = name, act_fn, seed
         self.leader = np.zeros(0, dtype=np.int64)
 
@@ -58,7 +57,6 @@ class ActFnController:
 
     def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
         return np.asarray(self.act_fn(obs, env.state.agent_alive, self.leader), dtype=np.int64)
-
 
 
 def random_policy(seed: int = 0) -> ActFn:
@@ -72,16 +70,20 @@ def hover_policy(obs: np.ndarray, alive: np.ndarray, leader: np.ndarray) -> np.n
     return np.full(obs.shape[:2], HOVER_ACTION, dtype=np.int64)
 
 
-
 def step_objective(p: MdpParams, agent_q: np.ndarray, agent_held: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """J per environment (B,): sum over agents of log q times users held, 0 when omega >= omega_th."""
     surveillance = (np.log(agent_q) * agent_held).sum(-1)
     return np.where(omega < p.overlap_threshold, surveillance, 0.0)
 
 
-
-def rollout(controller: Controller | ActFn, config: MissionConfig | str | None = None, episodes: int = 25,
-            seed: int = 0, fixed_layout: bool = True, on_step=None) -> dict[str, Any]:
+def rollout(
+    controller: Controller | ActFn,
+    config: MissionConfig | str | None = None,
+    episodes: int = 25,
+    seed: int = 0,
+    fixed_layout: bool = True,
+    on_step=None,
+) -> dict[str, Any]:
     """Run the test protocol for one controller (or act function); lists over t = 1..T averaged over episodes.
 
     ``fixed_layout=False`` draws a fresh world per episode from ``seed`` instead (training
@@ -102,8 +104,9 @@ def rollout(controller: Controller | ActFn, config: MissionConfig | str | None =
     controller.reset(env)
     leader = getattr(controller, "leader", None)
     frames = [_frame(env)]
-    cols: dict[str, list] = {k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega",
-                                             "overlap_ok")}
+    cols: dict[str, list] = {
+        k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega", "overlap_ok")
+    }
     total_reward = np.zeros(episodes)
     for _ in range(p.num_steps):
         obs, rew, _, info = env.step(controller.act(obs, env))
@@ -132,15 +135,22 @@ def rollout(controller: Controller | ActFn, config: MissionConfig | str | None =
         "overlap_ok": mean["overlap_ok"].tolist(),
         "total_reward": total_reward.tolist(),
         "objective_sum": np.sum(cols["objective"], axis=0).tolist(),
-        "trajectory": {"user_xy": s.user_xy[0].tolist(), "non_agent_xy": s.non_agent_xy[0].tolist(),
-                       "leader": int(leader[0]) if leader is not None else None, "frames": frames},
+        "trajectory": {
+            "user_xy": s.user_xy[0].tolist(),
+            "non_agent_xy": s.non_agent_xy[0].tolist(),
+            "leader": int(leader[0]) if leader is not None else None,
+            "frames": frames,
+        },
     }
 
 
 def _frame(env: VectorEnv) -> dict[str, list]:
     """Episode 0 at one t: what the behaviour figure draws."""
     s, p = env.state, env.params
-    return {"agent_xy": s.agent_xy[0].tolist(), "radius_m": p.coverage_radius_m[s.res_idx[0]].tolist(),
-            "alive": s.agent_alive[0].tolist(), "non_agent_alive": s.non_agent_alive[0].tolist(),
-            "holder": s.holder[0].tolist()}
-
+    return {
+        "agent_xy": s.agent_xy[0].tolist(),
+        "radius_m": p.coverage_radius_m[s.res_idx[0]].tolist(),
+        "alive": s.agent_alive[0].tolist(),
+        "non_agent_alive": s.non_agent_alive[0].tolist(),
+        "holder": s.holder[0].tolist(),
+    }

@@ -17,7 +17,6 @@ PAPER_USERS = {"proposed": (12, 15), "comp1": (12, 14), "comp2": (11, 13)}
 PAPER_REWARD = {"proposed": (540, 580), "comp1": (540, 580), "comp2": (300, 580)}
 
 
-
 def _flops_rows(cfg: MissionConfig) -> list[str]:
     from acr_flight import model
     from acr_flight.learn import flops
@@ -68,17 +67,22 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
     ]
     for name in SCHEMES:
         if name not in results:
-            lines.append(f"| {name} | not run (no policy) | {PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | | | "
-                         f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | |")
+            lines.append(
+                f"| {name} | not run (no policy) | {PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | | | "
+                f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | |"
+            )
             continue
         s = results[name]["summary"]
         u = (s["users_surveilled_min"], s["users_surveilled_max"])
         rw = (s["total_reward_min"], s["total_reward_max"])
         lines.append(
             f"| {name} | {u[0]:.1f}-{u[1]:.1f} (mean {s['users_surveilled_mean']:.1f}) | "
-            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | {_compare(u, PAPER_USERS[name], ' users', s['users_surveilled_mean'])} | "
+            f"{PAPER_USERS[name][0]}-{PAPER_USERS[name][1]} | "
+            f"{_compare(u, PAPER_USERS[name], ' users', s['users_surveilled_mean'])} | "
             f"[{rw[0]:.0f}, {rw[1]:.0f}] (mean {s['total_reward_mean']:.0f}) | "
-            f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | {_compare(rw, PAPER_REWARD[name], '', s['total_reward_mean'])} |")
+            f"[{PAPER_REWARD[name][0]}, {PAPER_REWARD[name][1]}] | "
+            f"{_compare(rw, PAPER_REWARD[name], '', s['total_reward_mean'])} |"
+        )
     lines += [
         "",
         "The paper does not give its reward's scale. Ours is dominated by r^c = log q * users held "
@@ -102,41 +106,58 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
             f"| {name} | {s['objective_per_episode']:.0f} | {fmt(f['objective_per_episode'])} | "
             f"{s['support_rate_mean']:.3f} | {fmt(f['support_rate_mean'])} | {s['mean_resolution_mean']:.0f} | "
             f"{s['overlap_ok_mean']:.0%} | "
-            f"{s['users_surveilled_min']:.1f}-{s['users_surveilled_max']:.1f} | {s['total_reward_mean']:.0f} |")
+            f"{s['users_surveilled_min']:.1f}-{s['users_surveilled_max']:.1f} | {s['total_reward_mean']:.0f} |"
+        )
     wired = [n for n, r in results.items() if "through_mavlink" in r]
     if wired:
-        lines += ["", "## Through MAVLink", "",
-                  "The same protocol flown through the simulator and the bridge (lockstep, one fresh simulator "
-                  "per episode, seeded seed + episode). Its malfunction draws and leaders are its own, so the "
-                  "figures differ by chance as well as by what the wire adds (take-off energy, fix "
-                  "quantisation, the leader link); the twin test (tests/bridge) shows that with the same draws "
-                  "and actions the two agree exactly.", "",
-                  "| scheme | support rate, env (mean over t) | through MAVLink | difference | largest per-t difference | "
-                  "mean resolution, env | through MAVLink |", "|---|---:|---:|---:|---:|---:|---:|"]
+        lines += [
+            "",
+            "## Through MAVLink",
+            "",
+            "The same protocol flown through the simulator and the bridge (lockstep, one fresh simulator "
+            "per episode, seeded seed + episode). Its malfunction draws and leaders are its own, so the "
+            "figures differ by chance as well as by what the wire adds (take-off energy, fix "
+            "quantisation, the leader link); the twin test (tests/bridge) shows that with the same draws "
+            "and actions the two agree exactly.",
+            "",
+            "| scheme | support rate, env (mean over t) | through MAVLink | difference | largest per-t difference | "
+            "mean resolution, env | through MAVLink |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
         for name in wired:
             r, w = results[name], results[name]["through_mavlink"]
             diff = np.asarray(w["support_rate_difference"])
-            lines.append(f"| {name} | {np.mean(r['support_rate']):.3f} | {np.mean(w['support_rate']):.3f} | "
-                         f"{diff.mean():+.3f} | {diff[np.argmax(np.abs(diff))]:+.3f} | "
-                         f"{np.mean(r['mean_resolution']):.0f} | {np.mean(w['mean_resolution']):.0f} |")
+            lines.append(
+                f"| {name} | {np.mean(r['support_rate']):.3f} | {np.mean(w['support_rate']):.3f} | "
+                f"{diff.mean():+.3f} | {diff[np.argmax(np.abs(diff))]:+.3f} | "
+                f"{np.mean(r['mean_resolution']):.0f} | {np.mean(w['mean_resolution']):.0f} |"
+            )
         lines += ["", f"![env vs MAVLink]({figures['through_mavlink']})"]
-    lines += ["", "## The baselines", "",
-              "- random: uniform actions. hover: action 8 (res- at 720p) every step, so the agents stay "
-              "stacked at the map centre at 720p (omega = 1, so J = 0 throughout).",
-              "- greedy: an agent that holds no user heads (best of the 8 moves) for the nearest uncovered "
-              "user it can still reach on its battery, agents claiming targets in index order; an agent that "
-              "holds users takes the action maximising its own next-step r^c with the other UAVs fixed "
-              "(the resolution that maximises r^c, or a move that holds more). It ignores energy and omega.",
-              "- oracle: full knowledge of the state; each step it evaluates all 10^M joint actions exactly "
-              "(allocation C1-C3 and omega) and takes the one with the largest J (ties: fewer moving agents); "
-              "if none meets omega < omega_th, the one with the least omega. Exact for the step, myopic "
-              "over the episode; the realised J can differ only when a non-agent UAV fails in that step."]
-    lines += ["", "## Figures", "",
-              f"- Test figure (a-c), users surveilled per UAV over t, one panel per controller: "
-              f"![users]({figures['users_per_uav']})",
-              f"- Test figure (d, e), mean resolution and support rate: ![d-e]({figures['resolution_support']})",
-              f"- Behaviour figure, episode 0 at t = 5, 10, ..., 40 (red x: failed UAV): "
-              f"![behaviour]({figures['behaviour']})"]
+    lines += [
+        "",
+        "## The baselines",
+        "",
+        "- random: uniform actions. hover: action 8 (res- at 720p) every step, so the agents stay "
+        "stacked at the map centre at 720p (omega = 1, so J = 0 throughout).",
+        "- greedy: an agent that holds no user heads (best of the 8 moves) for the nearest uncovered "
+        "user it can still reach on its battery, agents claiming targets in index order; an agent that "
+        "holds users takes the action maximising its own next-step r^c with the other UAVs fixed "
+        "(the resolution that maximises r^c, or a move that holds more). It ignores energy and omega.",
+        "- oracle: full knowledge of the state; each step it evaluates all 10^M joint actions exactly "
+        "(allocation C1-C3 and omega) and takes the one with the largest J (ties: fewer moving agents); "
+        "if none meets omega < omega_th, the one with the least omega. Exact for the step, myopic "
+        "over the episode; the realised J can differ only when a non-agent UAV fails in that step.",
+    ]
+    lines += [
+        "",
+        "## Figures",
+        "",
+        f"- Test figure (a-c), users surveilled per UAV over t, one panel per controller: "
+        f"![users]({figures['users_per_uav']})",
+        f"- Test figure (d, e), mean resolution and support rate: ![d-e]({figures['resolution_support']})",
+        f"- Behaviour figure, episode 0 at t = 5, 10, ..., 40 (red x: failed UAV): "
+        f"![behaviour]({figures['behaviour']})",
+    ]
     if figures["training"]:
         lines += ["- Training figure: " + ", ".join(f"![{p}]({p})" for p in figures["training"])]
     else:
@@ -147,4 +168,3 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
     except ImportError as e:
         lines += [f"acr_flight.flops is not available: {e}"]
     return "\n".join(lines) + "\n"
-

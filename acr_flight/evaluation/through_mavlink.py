@@ -14,8 +14,8 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.config import MissionConfig
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.learn.policy import Policy
 
 
@@ -27,8 +27,14 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
         path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
         base = free_base_port(m + k)
         sim = start_simulator(str(path), base, seed, autopilot)
-        mission = Mission(cfg, policy, [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
-                          [f"udpin:127.0.0.1:{base + m + j}" for j in range(k)], lockstep=True, seed=seed)
+        mission = Mission(
+            cfg,
+            policy,
+            [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
+            [f"udpin:127.0.0.1:{base + m + j}" for j in range(k)],
+            lockstep=True,
+            seed=seed,
+        )
         try:
             return mission.run(land=False)
         finally:
@@ -36,8 +42,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             stop_process(sim)
 
 
-def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0,
-                            on_episode=None) -> dict:
+def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0, on_episode=None) -> dict:
     """Per-t figures averaged over episodes, in the form of ``acr_flight.evaluate.rollout``'s
     support_rate / mean_resolution / users_per_uav. A step an episode did not reach (every
     agent home on its reserve) counts as zero support."""
@@ -55,6 +60,9 @@ def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, s
         events.append(r.events)
         if on_episode is not None:
             on_episode()
-    return {"support_rate": support.mean(0).tolist(),
-            "mean_resolution": np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
-            "users_per_uav": users.mean(0).tolist(), "events": events}
+    return {
+        "support_rate": support.mean(0).tolist(),
+        "mean_resolution": np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
+        "users_per_uav": users.mean(0).tolist(),
+        "events": events,
+    }

@@ -41,6 +41,7 @@ from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
 from acr_flight.learn.policy import Policy
 from acr_flight.model.env import VectorEnv
 
+
 @dataclass
 class TrainArgs:
     scheme: str = "proposed"
@@ -136,8 +137,9 @@ class Trainer:
         # Parameter lists are gathered once: walking the modules for them every iteration cost
         # more than the optimiser itself. The fused Adam (one kernel for all tensors) and the
         # foreach clipping do the same arithmetic as the per-tensor loops, several times faster.
-        self.params = {k: list(getattr(self, k).parameters())
-                       for k in ("actor", "critic", "target_actor", "target_critic")}
+        self.params = {
+            k: list(getattr(self, k).parameters()) for k in ("actor", "critic", "target_actor", "target_critic")
+        }
         self.actor_opt = torch.optim.Adam(self.params["actor"], lr=args.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.params["critic"], lr=args.lr, fused=True)
         self.buffer = ReplayBuffer(args.buffer_size, m, d)
@@ -154,8 +156,9 @@ class Trainer:
     def validate(self):
         """Keep the actor with the best validation support rate (mean over t = 20..T)."""
         policy = Policy(self.args.scheme, self.actor, self.env.obs_dim, self.env.num_agents)
-        sr = rollout(policy.act, self.config, self.args.validation_episodes, seed=10_000 + self.args.seed,
-                     fixed_layout=False)
+        sr = rollout(
+            policy.act, self.config, self.args.validation_episodes, seed=10_000 + self.args.seed, fixed_layout=False
+        )
         score = float(np.mean(sr["support_rate"][19:]))
         self.actor.train()
         if score > self.best["score"]:
@@ -165,15 +168,27 @@ class Trainer:
 
     def _empty_window(self) -> dict:
         m = self.env.num_agents
-        return {"returns": np.zeros(m), "episodes": 0, "critic": torch.zeros(()), "actor": torch.zeros(()),
-                "updates": 0, "support": 0.0, "steps": 0}
+        return {
+            "returns": np.zeros(m),
+            "episodes": 0,
+            "critic": torch.zeros(()),
+            "actor": torch.zeros(()),
+            "updates": 0,
+            "support": 0.0,
+            "steps": 0,
+        }
 
     # ------------------------------------------------------------ acting (lines 5-7)
 
     @torch.no_grad()
     def select_actions(self, eps: float) -> np.ndarray:
-        logits = scheme_forward(self.actor, self.args.scheme, torch.from_numpy(self.obs),
-                                torch.from_numpy(self.alive), torch.from_numpy(self.leader))
+        logits = scheme_forward(
+            self.actor,
+            self.args.scheme,
+            torch.from_numpy(self.obs),
+            torch.from_numpy(self.alive),
+            torch.from_numpy(self.leader),
+        )
         sampled = torch.distributions.Categorical(logits=logits).sample().numpy()
         explore = self.rng.random(sampled.shape) < eps
         return np.where(explore, self.rng.integers(0, model.NUM_ACTIONS, sampled.shape), sampled)
@@ -186,8 +201,16 @@ class Trainer:
             real_next = next_obs.copy()
             real_next[done] = info["final_obs"]
         next_alive = info["alive"]
-        self.buffer.add(obs=self.obs, next_obs=real_next, actions=actions, rewards=reward, alive=self.alive,
-                        next_alive=next_alive, terminal=(done[:, None] | ~next_alive), leader=self.leader)
+        self.buffer.add(
+            obs=self.obs,
+            next_obs=real_next,
+            actions=actions,
+            rewards=reward,
+            alive=self.alive,
+            next_alive=next_alive,
+            terminal=(done[:, None] | ~next_alive),
+            leader=self.leader,
+        )
         self.episode_return += reward
         w = self.window
         w["support"] += float(info["support_rate"].mean())
@@ -209,7 +232,9 @@ class Trainer:
         mask = b["alive"].float()
         n = mask.sum().clamp(min=1.0)
         with torch.no_grad():
-            next_pi = F.softmax(scheme_forward(self.target_actor, a.scheme, b["next_obs"], b["next_alive"], b["leader"]), -1)
+            next_pi = F.softmax(
+                scheme_forward(self.target_actor, a.scheme, b["next_obs"], b["next_alive"], b["leader"]), -1
+            )
             next_q = scheme_forward(self.target_critic, a.scheme, b["next_obs"], b["next_alive"], b["leader"])
             y = critic_target(b["rewards"] * a.reward_scale, b["terminal"], next_pi, next_q, a.gamma)
         q_all = scheme_forward(self.critic, a.scheme, b["obs"], b["alive"], b["leader"])
@@ -249,11 +274,16 @@ class Trainer:
         w, m = self.window, self.env.num_agents
         per_agent = w["returns"] / max(w["episodes"], 1)
         ups = max(w["updates"], 1)
-        row = {"iteration": self.iteration, "episode_reward_total": float(per_agent.sum()),
-               **{f"episode_reward_agent{i}": float(per_agent[i]) for i in range(m)},
-               "critic_loss": float(w["critic"]) / ups, "actor_loss": float(w["actor"]) / ups,
-               "epsilon": epsilon_at(self.args, self.iteration), "support_rate": w["support"] / max(w["steps"], 1),
-               "episodes": w["episodes"]}
+        row = {
+            "iteration": self.iteration,
+            "episode_reward_total": float(per_agent.sum()),
+            **{f"episode_reward_agent{i}": float(per_agent[i]) for i in range(m)},
+            "critic_loss": float(w["critic"]) / ups,
+            "actor_loss": float(w["actor"]) / ups,
+            "epsilon": epsilon_at(self.args, self.iteration),
+            "support_rate": w["support"] / max(w["steps"], 1),
+            "episodes": w["episodes"],
+        }
         self.window = self._empty_window()
         return row
 
@@ -262,13 +292,26 @@ class Trainer:
     def state_dict(self) -> dict:
         nets = {k: getattr(self, k).state_dict() for k in ("actor", "critic", "target_actor", "target_critic")}
         return {
-            "args": dataclasses.asdict(self.args), "config_digest": self.config.digest(), **nets,
-            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
-            "buffer": self.buffer.state(), "env_state": self.env.state.copy(), "env_rng": self.env.rng.bit_generator.state,
-            "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-            "obs": self.obs, "alive": self.alive, "leader": self.leader, "episode_return": self.episode_return,
-            "iteration": self.iteration, "train_seconds": self.train_seconds, "window": self.window,
-            "best": self.best, "mdp_params": self.env.params, "config_digests": self.config_digests,
+            "args": dataclasses.asdict(self.args),
+            "config_digest": self.config.digest(),
+            **nets,
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "buffer": self.buffer.state(),
+            "env_state": self.env.state.copy(),
+            "env_rng": self.env.rng.bit_generator.state,
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+            "obs": self.obs,
+            "alive": self.alive,
+            "leader": self.leader,
+            "episode_return": self.episode_return,
+            "iteration": self.iteration,
+            "train_seconds": self.train_seconds,
+            "window": self.window,
+            "best": self.best,
+            "mdp_params": self.env.params,
+            "config_digests": self.config_digests,
         }
 
     def load_state_dict(self, st: dict):
@@ -284,4 +327,3 @@ class Trainer:
         self.best = st.get("best", self.best)
         seen = st.get("config_digests", [st["config_digest"]])
         self.config_digests = seen + [d for d in self.config_digests if d not in seen]
-

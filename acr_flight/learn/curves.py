@@ -17,7 +17,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 PANELS = ("reward_total.png", "loss.png", "reward_per_agent.png")
 
 
-
 def read_metrics(path: str | Path) -> dict[str, list[float]]:
     with Path(path).open() as f:
         rows = list(csv.DictReader(f))
@@ -70,4 +69,3 @@ def plot_training(runs: str | Path | dict[str, str | Path], out_dir: str | Path,
     fig.savefig(paths[2], dpi=100)
     plt.close(fig)
     return paths
-

@@ -30,8 +30,11 @@ def policy_flops(net: PolicyNet, num_agents: int) -> int:
     def on_relu(_mod, _inp, out):
         count[0] += out.numel()
 
-    hooks = [m.register_forward_hook(on_linear if isinstance(m, nn.Linear) else on_relu)
-             for m in net.modules() if isinstance(m, (nn.Linear, nn.ReLU))]
+    hooks = [
+        m.register_forward_hook(on_linear if isinstance(m, nn.Linear) else on_relu)
+        for m in net.modules()
+        if isinstance(m, (nn.Linear, nn.ReLU))
+    ]
     try:
         with torch.no_grad():
             obs = torch.zeros(1, net.encoder[0].in_features)
@@ -51,6 +54,14 @@ def flops_table(obs_dim: int, num_agents: int, hidden: int = 64, num_actions: in
     commnet = policy_flops(PolicyNet(obs_dim, num_actions, communicates=True, hidden=hidden), num_agents)
     dnn = policy_flops(PolicyNet(obs_dim, num_actions, communicates=False, hidden=hidden), num_agents)
     m = num_agents
-    return {"commnet": commnet, "dnn": dnn, "proposed": commnet + (m - 1) * dnn, "comp1": m * commnet,
-            "comp2": m * dnn, "commnet_over_dnn": round(commnet / dnn, 4), "obs_dim": obs_dim,
-            "num_agents": m, "hidden": hidden}
+    return {
+        "commnet": commnet,
+        "dnn": dnn,
+        "proposed": commnet + (m - 1) * dnn,
+        "comp1": m * commnet,
+        "comp2": m * dnn,
+        "commnet_over_dnn": round(commnet / dnn, 4),
+        "obs_dim": obs_dim,
+        "num_agents": m,
+        "hidden": hidden,
+    }

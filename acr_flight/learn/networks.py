@@ -36,12 +36,10 @@ HIDDEN = 64
 EMBED_DIM = HIDDEN
 
 
-
 class PolicyNet(nn.Module):
     """The DNN (``communicates=False``) or CommNet (``True``) network, in three pieces."""
 
-    def __init__(self, obs_dim: int, out_dim: int = NUM_ACTIONS, communicates: bool = False,
-                 hidden: int = HIDDEN):
+    def __init__(self, obs_dim: int, out_dim: int = NUM_ACTIONS, communicates: bool = False, hidden: int = HIDDEN):
         super().__init__()
         self.communicates = communicates
         self.encoder = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU())
@@ -49,9 +47,12 @@ class PolicyNet(nn.Module):
         self.comm_layer = nn.Linear(hidden, hidden, bias=False) if communicates else None
         self.comm_act = nn.ReLU()
         self.head_layers = nn.Sequential(
-            nn.Linear(hidden, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
-            nn.Linear(hidden, hidden), nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
+            nn.Linear(hidden, hidden),
+            nn.ReLU(),
             nn.Linear(hidden, out_dim),
         )
         for mod in self.modules():
@@ -91,8 +92,9 @@ def mean_of_others(messages: torch.Tensor, senders: torch.Tensor) -> torch.Tenso
     return total / count.clamp(min=1.0)
 
 
-def scheme_forward(nets: nn.ModuleDict, scheme: str, obs: torch.Tensor, alive: torch.Tensor,
-                   leader: torch.Tensor) -> torch.Tensor:
+def scheme_forward(
+    nets: nn.ModuleDict, scheme: str, obs: torch.Tensor, alive: torch.Tensor, leader: torch.Tensor
+) -> torch.Tensor:
     """Every agent's output (B, M, out) under a scheme, batched over B*M agents.
 
     ``alive`` (B, M) bool is the two-sided mask: dead agents send nothing and
@@ -132,4 +134,3 @@ def build_nets(scheme: str, obs_dim: int, out_dim: int = NUM_ACTIONS, hidden: in
     if scheme in ("proposed", "comp1"):
         nets["commnet"] = PolicyNet(obs_dim, out_dim, communicates=True, hidden=hidden)
     return nn.ModuleDict(nets)
-

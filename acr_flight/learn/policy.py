@@ -21,7 +21,6 @@ from acr_flight.learn.networks import PolicyNet, build_nets, scheme_forward
 POLICY_FORMAT = "acr-policy/1"
 
 
-
 class PolicyMismatch(ConfigError):
     """A policy file that does not fit the mission config it is loaded for."""
 
@@ -29,8 +28,9 @@ class PolicyMismatch(ConfigError):
 class Policy:
     """A trained actor: the nets of one scheme plus what it was trained on."""
 
-    def __init__(self, scheme: str, nets: nn.ModuleDict, obs_dim: int, num_agents: int,
-                 meta: dict[str, Any] | None = None):
+    def __init__(
+        self, scheme: str, nets: nn.ModuleDict, obs_dim: int, num_agents: int, meta: dict[str, Any] | None = None
+    ):
         self.scheme = scheme
         self.nets = nets.eval()
         self.obs_dim = obs_dim
@@ -42,8 +42,9 @@ class Policy:
     @torch.no_grad()
     def act(self, obs: np.ndarray, alive: np.ndarray, leader: np.ndarray) -> np.ndarray:
         """Greedy actions (B, M) from observations (B, M, D): argmax of the softmax (section III-C)."""
-        logits = scheme_forward(self.nets, self.scheme, torch.as_tensor(obs), torch.as_tensor(alive),
-                                torch.as_tensor(leader))
+        logits = scheme_forward(
+            self.nets, self.scheme, torch.as_tensor(obs), torch.as_tensor(alive), torch.as_tensor(leader)
+        )
         return logits.argmax(-1).numpy()
 
     # ---------------------------------------------------------- one agent, for the bridge
@@ -74,8 +75,9 @@ class Policy:
         return int(net.head(net.communicate(h, comm)).argmax(-1))
 
 
-def save_policy(path: str | Path, scheme: str, nets: nn.ModuleDict, params: model.MdpParams,
-                meta: dict[str, Any] | None = None) -> None:
+def save_policy(
+    path: str | Path, scheme: str, nets: nn.ModuleDict, params: model.MdpParams, meta: dict[str, Any] | None = None
+) -> None:
     """Write the actor's float32 state_dicts and its layout (kilobytes; no optimizer state)."""
     blob = {
         "format": POLICY_FORMAT,
@@ -115,4 +117,3 @@ def load_policy(path: str | Path, config=None) -> Policy:
     for k, sd in blob["state_dicts"].items():
         nets[k].load_state_dict(sd)
     return Policy(blob["scheme"], nets, blob["obs_dim"], blob["num_agents"], blob["meta"])
-

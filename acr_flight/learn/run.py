@@ -31,7 +31,6 @@ from acr_flight.learn.policy import Policy, save_policy
 METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
 
 
-
 def training_digest(config: MissionConfig) -> str:
     """Hash of every config value except the ``sim`` section (MAVLink-simulator settings the MDP never reads).
 
@@ -43,8 +42,7 @@ def training_digest(config: MissionConfig) -> str:
 
 def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     """Whether two configs give the same MDP (a bridge-only setting may differ)."""
-    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name))
-                                 for f in dataclasses.fields(b))
+    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(b))
 
 
 def save_checkpoint(trainer: Trainer, path: Path):
@@ -88,18 +86,32 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
         st = torch.load(ckpt, map_location="cpu", weights_only=False)
         same_mdp = st["config_digest"] == config.digest() or _same_params(st.get("mdp_params"), trainer.env.params)
         if not same_mdp or st["args"]["scheme"] != args.scheme:
-            raise ConfigError(f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
-                              f"not {args.scheme} / {config.digest()}")
-        trainer.args = args = TrainArgs(**{**st["args"], "iterations": args.iterations,
-                                           "checkpoint_every": args.checkpoint_every, "threads": args.threads})
+            raise ConfigError(
+                f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
+                f"not {args.scheme} / {config.digest()}"
+            )
+        trainer.args = args = TrainArgs(
+            **{
+                **st["args"],
+                "iterations": args.iterations,
+                "checkpoint_every": args.checkpoint_every,
+                "threads": args.threads,
+            }
+        )
         trainer.load_state_dict(st)
     out.mkdir(parents=True, exist_ok=True)
     f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
 
     stop = {"now": False}
     previous = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
-    bar = tqdm(total=args.iterations, initial=trainer.iteration, disable=not progress, mininterval=1.0,
-               dynamic_ncols=True, desc=args.scheme)
+    bar = tqdm(
+        total=args.iterations,
+        initial=trainer.iteration,
+        disable=not progress,
+        mininterval=1.0,
+        dynamic_ncols=True,
+        desc=args.scheme,
+    )
     try:
         t0 = time.perf_counter()
         while trainer.iteration < args.iterations and not stop["now"]:
@@ -107,8 +119,13 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
             if trainer.iteration % args.log_every == 0:
                 row = trainer.flush_window()
                 writer.writerow(row)
-                bar.set_postfix(reward=f"{row['episode_reward_total']:.0f}", loss=f"{row['critic_loss']:.3f}",
-                                eps=f"{row['epsilon']:.3f}", support=f"{row['support_rate']:.2f}", refresh=False)
+                bar.set_postfix(
+                    reward=f"{row['episode_reward_total']:.0f}",
+                    loss=f"{row['critic_loss']:.3f}",
+                    eps=f"{row['epsilon']:.3f}",
+                    support=f"{row['support_rate']:.2f}",
+                    refresh=False,
+                )
                 bar.update(args.log_every)
             if trainer.iteration % args.eval_every == 0:
                 trainer.validate()
@@ -171,29 +188,37 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "num_agents": trainer.env.num_agents,
         "iterations": trainer.iteration,
         "iteration_definition": "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size "
-                                "env transitions + one soft target update (tau)",
+        "env transitions + one soft target update (tau)",
         "seed": a.seed,
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
-        "hyperparameters": {k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")},
+        "hyperparameters": {
+            k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")
+        },
         "selected_iteration": trainer.best["iteration"],
         "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
-                     f"seed {10_000 + a.seed}) "
-                     f"checked every {a.eval_every} iterations and at the end",
+        f"seed {10_000 + a.seed}) "
+        f"checked every {a.eval_every} iterations and at the end",
         "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
         "heldout_validation_support_rate_mean_t20_40": {
-            "worlds": a.validation_episodes, "seed": heldout_seed,
+            "worlds": a.validation_episodes,
+            "seed": heldout_seed,
             "value": round(float(np.mean(heldout["support_rate"][19:])), 4),
-            "note": "random worlds used by no run's selection, never the test world"},
+            "note": "random worlds used by no run's selection, never the test world",
+        },
         "trained_at_commit": source_commit(),
         "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
         "target_update": f"soft, tau={a.tau} every iteration",
         "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",
-        "test_protocol": {"episodes": 25, "seed": a.seed, "fixed_layout": True,
-                          "layout_seed": cfg.protocol.layout_seed, **figures,
-                          "support_rate_mean_t20_40": float(np.mean(sr[19:]))},
+        "test_protocol": {
+            "episodes": 25,
+            "seed": a.seed,
+            "fixed_layout": True,
+            "layout_seed": cfg.protocol.layout_seed,
+            **figures,
+            "support_rate_mean_t20_40": float(np.mean(sr[19:])),
+        },
     }
     save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})
     (out / "policy.json").write_text(json.dumps(card, indent=1))
     return card
-

@@ -54,7 +54,10 @@ class UserGeometry:
 
 
 def user_geometry(
-    p: MdpParams, agent_xy: np.ndarray, non_agent_xy: np.ndarray, user_xy: np.ndarray,
+    p: MdpParams,
+    agent_xy: np.ndarray,
+    non_agent_xy: np.ndarray,
+    user_xy: np.ndarray,
     fixed: FixedGeometry | None = None,
 ) -> UserGeometry:
     """Offsets from every agent to every user, as ``cover_keys`` and ``observe`` use them.
@@ -78,9 +81,7 @@ def uav_arrays(
     """Stack agents then non-agents: positions (B,U,2), radius (B,U), resolution (B,U), alive (B,U)."""
     b, k = non_agent_xy.shape[:2]
     xy = np.concatenate([agent_xy, non_agent_xy], axis=1)
-    radius = np.concatenate(
-        [p.coverage_radius_m[res_idx], np.full((b, k), p.non_agent_radius_m)], axis=1
-    )
+    radius = np.concatenate([p.coverage_radius_m[res_idx], np.full((b, k), p.non_agent_radius_m)], axis=1)
     q = np.concatenate([p.resolutions_p[res_idx], np.full((b, k), p.non_agent_resolution_p)], axis=1)
     alive = np.concatenate([agent_alive, non_agent_alive], axis=1)
     return xy, radius, q, alive
@@ -100,8 +101,15 @@ def allocate(
     """
     u = uav_q.shape[1]
     levels, rank = np.unique(uav_q, return_inverse=True)
-    keys = cover_keys(uav_major_sq_dist(uav_xy, *user_coordinates(user_xy)), uav_radius, rank.reshape(uav_q.shape) + 1,
-                      uav_alive, 0, u, len(levels))
+    keys = cover_keys(
+        uav_major_sq_dist(uav_xy, *user_coordinates(user_xy)),
+        uav_radius,
+        rank.reshape(uav_q.shape) + 1,
+        uav_alive,
+        0,
+        u,
+        len(levels),
+    )
     return holder_from_key(keys.max(axis=0), u)
 
 
@@ -118,8 +126,9 @@ def allocate_fleet(
     a failed non-agent's are masked out here.
     """
     m, k = p.num_agents, p.num_non_agents
-    key = cover_keys(geometry.d2, p.coverage_radius_m[res_idx], p.resolution_rank[res_idx], agent_alive, 0, m + k,
-                     p.num_ranks).max(axis=0)
+    key = cover_keys(
+        geometry.d2, p.coverage_radius_m[res_idx], p.resolution_rank[res_idx], agent_alive, 0, m + k, p.num_ranks
+    ).max(axis=0)
     if k:
         live = -non_agent_alive.T.astype(np.int32)  # (K, B): every bit set where alive, none where failed
         np.maximum(key, np.bitwise_and(geometry.fixed.non_agent_keys, live[..., None]).max(axis=0), out=key)
@@ -127,7 +136,12 @@ def allocate_fleet(
 
 
 def cover_keys(
-    d2: np.ndarray, radius: np.ndarray, rank: np.ndarray, alive: np.ndarray, first: int, num_uavs: int,
+    d2: np.ndarray,
+    radius: np.ndarray,
+    rank: np.ndarray,
+    alive: np.ndarray,
+    first: int,
+    num_uavs: int,
     num_ranks: int,
 ) -> np.ndarray:
     """How well each of UAVs ``first ..`` of a fleet of ``num_uavs`` would hold each user, as int32 keys (Ub, B, N).
@@ -179,9 +193,9 @@ def held_counts(holder: np.ndarray, num_uavs: int) -> np.ndarray:
     return np.bincount(flat.ravel(), minlength=b * (num_uavs + 1)).reshape(b, num_uavs + 1)[:, 1:]
 
 
-
 def allocate_world(p: MdpParams, world: World) -> np.ndarray:
     """``allocate_fleet`` of a ``World`` from scratch: holder (B, N)."""
     w = world
-    return allocate_fleet(p, w.res_idx, w.agent_alive, w.non_agent_alive,
-                          user_geometry(p, w.agent_xy, w.non_agent_xy, w.user_xy))
+    return allocate_fleet(
+        p, w.res_idx, w.agent_alive, w.non_agent_alive, user_geometry(p, w.agent_xy, w.non_agent_xy, w.user_xy)
+    )

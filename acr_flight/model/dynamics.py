@@ -69,4 +69,3 @@ def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[n
 def draw_failures(p: MdpParams, rng: np.random.Generator, non_agent_alive: np.ndarray) -> np.ndarray:
     """Each live non-agent UAV malfunctions with probability p per step, permanently."""
     return non_agent_alive & (rng.random(non_agent_alive.shape) >= p.non_agent_failure_prob)
-

@@ -35,8 +35,14 @@ class VectorEnv:
     the same trajectories.
     """
 
-    def __init__(self, config: MissionConfig | str | None = None, num_envs: int = 1, seed: int = 0,
-                 autoreset: bool = True, **overrides: Any):
+    def __init__(
+        self,
+        config: MissionConfig | str | None = None,
+        num_envs: int = 1,
+        seed: int = 0,
+        autoreset: bool = True,
+        **overrides: Any,
+    ):
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
         self.config = _resolve_config(config, overrides)
@@ -122,8 +128,9 @@ class VectorEnv:
         s.agent_alive = operating & (s.battery_wh > 0)
         s.non_agent_alive = model.draw_failures(p, self.rng, s.non_agent_alive)
         if self._walk_sigma > 0:
-            s.user_xy = np.clip(s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape),
-                                0, [p.width_m, p.height_m])
+            s.user_xy = np.clip(
+                s.user_xy + self.rng.normal(0, self._walk_sigma, s.user_xy.shape), 0, [p.width_m, p.height_m]
+            )
         fixed = self._fixed_geometry(s)
         geometry = model.user_geometry(p, s.agent_xy, s.non_agent_xy, s.user_xy, fixed)
         out = model.score_step(p, s, operating, geometry)

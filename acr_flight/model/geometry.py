@@ -6,7 +6,7 @@ broadcast over users has one broadcast operand and a reduction over UAVs runs ov
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -43,7 +43,7 @@ def squared_norm(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     return d2
 
 
-@lru_cache(maxsize=None)
+@cache
 def others_index(m: int) -> np.ndarray:
     """(M, M-1) indices of the other agents, in index order (read-only, built once per M)."""
     others = np.array([[j for j in range(m) if j != i] for i in range(m)], dtype=np.int64).reshape(m, m - 1)
@@ -51,11 +51,10 @@ def others_index(m: int) -> np.ndarray:
     return others
 
 
-@lru_cache(maxsize=None)
+@cache
 def agent_pairs(m: int) -> tuple[np.ndarray, np.ndarray]:
     """Each unordered pair of M agents once, as index arrays (i < j) (read-only, built once per M)."""
     pairs = np.triu_indices(m, 1)
     for index in pairs:
         index.flags.writeable = False
     return pairs
-

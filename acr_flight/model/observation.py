@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import lru_cache
+from functools import cache
 from types import MappingProxyType
 
 import numpy as np
@@ -17,13 +17,12 @@ from acr_flight.model.world import World
 OBS_LAYOUT_VERSION = 2
 
 
-
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
     """The observation's blocks in order, with their widths: see ``_obs_layout``."""
     return list(_obs_layout(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions))
 
 
-@lru_cache(maxsize=None)
+@cache
 def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
     """The observation's blocks in order, with their widths. The one description of the layout.
 
@@ -41,11 +40,19 @@ def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
         ("own_resolution_onehot", i),  # q(b_m)
         ("elapsed", 1),  # t / T: with the battery, what the rest of the episode can afford
         ("own_index_onehot", m),  # which UAV this is: lets shared parameters split the map
-        ("agents_dx", j), ("agents_dy", j), ("agents_distance", j), ("agents_alive", j),  # the other agents
-        ("users_dx", n), ("users_dy", n), ("users_distance", n),
+        ("agents_dx", j),
+        ("agents_dy", j),
+        ("agents_distance", j),
+        ("agents_alive", j),  # the other agents
+        ("users_dx", n),
+        ("users_dy", n),
+        ("users_distance", n),
         ("users_held_by_me", n),  # c_mn
         ("users_held_by_other", n),  # held by another UAV (agent or non-agent)
-        ("non_agents_dx", k), ("non_agents_dy", k), ("non_agents_distance", k), ("non_agents_alive", k),
+        ("non_agents_dx", k),
+        ("non_agents_dy", k),
+        ("non_agents_distance", k),
+        ("non_agents_alive", k),
     )
 
 
@@ -54,7 +61,7 @@ def obs_slices(p: MdpParams) -> Mapping[str, slice]:
     return _obs_slices(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _obs_slices(m: int, n: int, k: int, i: int) -> Mapping[str, slice]:
     layout = _obs_layout(m, n, k, i)
     ends = np.cumsum([w for _, w in layout])
@@ -115,7 +122,7 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
         block[2] *= inv_diag
         block[3] = alive
         block[:3] *= block[3]
-        obs[..., at[name + "_dx"].start: at[name + "_alive"].stop] = block.reshape(-1, bsz, m).transpose(1, 2, 0)
+        obs[..., at[name + "_dx"].start : at[name + "_alive"].stop] = block.reshape(-1, bsz, m).transpose(1, 2, 0)
 
     if m > 1:
         others = others_index(m).T  # (M-1, M)
@@ -142,4 +149,3 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
         entities("non_agents", nx - ax, ny - ay, per_agent(non_agent_alive.T, m))
     obs[~agent_alive] = 0.0
     return obs
-

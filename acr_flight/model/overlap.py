@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from acr_flight.model.geometry import others_index, agent_pairs
+from acr_flight.model.geometry import agent_pairs, others_index
 from acr_flight.model.params import MdpParams
 
 
@@ -35,9 +35,7 @@ def _edge_lengths(along: np.ndarray, across: np.ndarray, r: np.ndarray, at, leng
     return [(ends * ((before >= k).view(np.int8) - (after >= k).view(np.int8))).sum(0) for k in (1, 2)]
 
 
-def overlap_fraction(
-    p: MdpParams, xy: np.ndarray, radius: np.ndarray, alive: np.ndarray
-) -> np.ndarray:
+def overlap_fraction(p: MdpParams, xy: np.ndarray, radius: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """omega = 1 - area(covered by exactly one agent) / area(union), clipped to the map (eq. 11).
 
     Exact, by Green's theorem: the area of {covered by >= k circles} inside the
@@ -138,9 +136,9 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     key |= np.arange(2 * a, dtype=np.int32)[:, None, None]
     earlier = (key[:, None] < key[None]).view(np.int8)  # (C, C, M, B): cut c' comes before cut c
     before = earlier[:j].sum(0, dtype=cnt)  # count just before each cut
-    before -= earlier[a:a + j].sum(0, dtype=cnt)
+    before -= earlier[a : a + j].sum(0, dtype=cnt)
     lines = earlier[j:a].sum(0, dtype=cnt)
-    lines -= earlier[a + j:].sum(0, dtype=cnt)
+    lines -= earlier[a + j :].sum(0, dtype=cnt)
     lines *= 4  # not <<= 2: numpy shifts int8 without SIMD, ~15x slower than a multiply
     before += lines
     before += count0
@@ -167,4 +165,3 @@ def _overlap_exact(w, h, cx: np.ndarray, cy: np.ndarray, r: np.ndarray) -> np.nd
     union, exactly_one = area_ge[0], area_ge[0] - area_ge[1]
     ok = union > 1e-6
     return (np.clip(1 - exactly_one / (union + ~ok), 0, 1) * ok).astype(f)
-

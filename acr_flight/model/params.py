@@ -20,7 +20,6 @@ NUM_ACTIONS = 10
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+x+y", "+x-y", "-x+y", "-x-y", "res-", "res+")
 
 
-
 @dataclass(frozen=True)
 class MdpParams:
     """Constants of the model, derived once from a mission config."""
@@ -55,7 +54,7 @@ class MdpParams:
     res_delta: np.ndarray = field(repr=False)  # (11,) resolution index change per action, then a dead agent's
 
     @classmethod
-    def from_config(cls, cfg: MissionConfig) -> "MdpParams":
+    def from_config(cls, cfg: MissionConfig) -> MdpParams:
         a, b = cfg.actions.alpha_m, cfg.actions.beta_m
         move = np.array(
             [[a, 0], [-a, 0], [0, a], [0, -a], [b, b], [b, -b], [-b, b], [-b, -b], [0, 0], [0, 0], [0, 0]],
@@ -121,4 +120,3 @@ def row_sum(x: np.ndarray, dtype=None) -> np.ndarray:
     """``x.sum(-1)`` for arrays with a short last axis (agents, UAVs): numpy's reduction
     runs its loop once per row there, einsum's does not (4x faster for 4 agents)."""
     return np.einsum("...i->...", x, dtype=dtype)
-

@@ -9,8 +9,8 @@ reader (tests and tools use it).
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import rerun as rr
@@ -19,8 +19,18 @@ from acr_flight.model import ACTION_NAMES, MdpParams, World
 
 #: One colour per UAV index (agents first); unheld users are grey, failed UAVs red.
 PALETTE = np.array(
-    [[31, 119, 180], [255, 127, 14], [44, 160, 44], [148, 103, 189], [140, 86, 75],
-     [227, 119, 194], [188, 189, 34], [23, 190, 207], [127, 127, 127], [90, 60, 200]],
+    [
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [188, 189, 34],
+        [23, 190, 207],
+        [127, 127, 127],
+        [90, 60, 200],
+    ],
     dtype=np.uint8,
 )
 UNHELD = np.array([170, 170, 170], dtype=np.uint8)
@@ -43,11 +53,15 @@ class MissionRecorder:
         self._trails: list[list[tuple[float, float]]] = [[] for _ in range(params.num_agents)]
         self._open = True
         w, h = params.width_m, params.height_m
-        self.rec.log("map/bounds", rr.LineStrips2D([[[0, 0], [w, 0], [w, h], [0, h], [0, 0]]],
-                                                   colors=[[80, 80, 80]]), static=True)
+        self.rec.log(
+            "map/bounds",
+            rr.LineStrips2D([[[0, 0], [w, 0], [w, h], [0, h], [0, 0]]], colors=[[80, 80, 80]]),
+            static=True,
+        )
 
-    def log_step(self, t: int, world: World, support_rate: float, leader: int | None = None,
-                 actions: Iterable[int] | None = None) -> None:
+    def log_step(
+        self, t: int, world: World, support_rate: float, leader: int | None = None, actions: Iterable[int] | None = None
+    ) -> None:
         """Log one decision step of a world of one (B = 1), as it ended."""
         rec, p = self.rec, self.p
         m = p.num_agents
@@ -61,20 +75,42 @@ class MissionRecorder:
         rec.log("map/users", rr.Points2D(user_xy, colors=colours, radii=12.0))
         ids = np.arange(m)
         agent_colours = np.where(agent_alive[:, None], uav_colour(ids), FAILED)
-        rec.log("map/agents", rr.Points2D(agent_xy, colors=agent_colours, radii=30.0,
-                                          labels=[f"uav_{i}" + (" (leader)" if i == leader else "") for i in ids]))
-        rec.log("map/coverage/agents", rr.Ellipses2D(
-            centers=agent_xy[agent_alive], half_sizes=np.repeat(agent_radius_m[agent_alive, None], 2, 1),
-            colors=uav_colour(ids[agent_alive])))
+        rec.log(
+            "map/agents",
+            rr.Points2D(
+                agent_xy,
+                colors=agent_colours,
+                radii=30.0,
+                labels=[f"uav_{i}" + (" (leader)" if i == leader else "") for i in ids],
+            ),
+        )
+        rec.log(
+            "map/coverage/agents",
+            rr.Ellipses2D(
+                centers=agent_xy[agent_alive],
+                half_sizes=np.repeat(agent_radius_m[agent_alive, None], 2, 1),
+                colors=uav_colour(ids[agent_alive]),
+            ),
+        )
         if len(non_agent_xy):
             k_ids = np.arange(m, m + len(non_agent_xy))
-            rec.log("map/non_agents", rr.Points2D(
-                non_agent_xy, radii=25.0, labels=[f"non_agent_{k}" for k in range(len(non_agent_xy))],
-                colors=np.where(non_agent_alive[:, None], uav_colour(k_ids), FAILED)))
-            rec.log("map/coverage/non_agents", rr.Ellipses2D(
-                centers=non_agent_xy[non_agent_alive],
-                half_sizes=np.full((int(non_agent_alive.sum()), 2), p.non_agent_radius_m),
-                colors=uav_colour(k_ids[non_agent_alive])))
+            rec.log(
+                "map/non_agents",
+                rr.Points2D(
+                    non_agent_xy,
+                    radii=25.0,
+                    labels=[f"non_agent_{k}" for k in range(len(non_agent_xy))],
+                    colors=np.where(non_agent_alive[:, None], uav_colour(k_ids), FAILED),
+                ),
+            )
+            rec.log(
+                "map/coverage/non_agents",
+                rr.Ellipses2D(
+                    centers=non_agent_xy[non_agent_alive],
+                    half_sizes=np.full((int(non_agent_alive.sum()), 2), p.non_agent_radius_m),
+                    colors=uav_colour(k_ids[non_agent_alive]),
+                ),
+            )
         failed = np.concatenate([agent_xy[~agent_alive], non_agent_xy[~non_agent_alive]])
         rec.log("map/failed", rr.Points2D(failed, colors=FAILED, radii=45.0))
         for i in range(m):
@@ -82,9 +118,12 @@ class MissionRecorder:
         rec.log("map/trails", rr.LineStrips2D([np.array(tr) for tr in self._trails], colors=uav_colour(ids)))
         if leader is not None and 0 <= leader < m:
             senders = [i for i in range(m) if i != leader and agent_alive[i]]
-            rec.log("map/leader_links", rr.Arrows2D(
-                origins=agent_xy[senders], vectors=agent_xy[leader] - agent_xy[senders],
-                colors=uav_colour(leader)))
+            rec.log(
+                "map/leader_links",
+                rr.Arrows2D(
+                    origins=agent_xy[senders], vectors=agent_xy[leader] - agent_xy[senders], colors=uav_colour(leader)
+                ),
+            )
         else:
             rec.log("map/leader_links", rr.Clear(recursive=False))
         for i in range(m):

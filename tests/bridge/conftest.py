@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from acr_flight.launch import free_base_port, start_simulator, stop_process
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port, start_simulator, stop_process
 
 
 @pytest.fixture

@@ -31,9 +31,26 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", scheme,
-         "--policy", _policy(tmp_path, scheme, cfg), "--out", str(out), "--seed", "4"],
-        capture_output=True, text=True, timeout=240)
+        [
+            sys.executable,
+            "-m",
+            "acr_flight.cli",
+            "mission",
+            "run",
+            str(config),
+            "--scheme",
+            scheme,
+            "--policy",
+            _policy(tmp_path, scheme, cfg),
+            "--out",
+            str(out),
+            "--seed",
+            "4",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 5
@@ -47,8 +64,17 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     assert summary["leader_link"]["missing_at_deadline"] == 0
     assert summary["leader_link"]["received"] == 3 * 5  # the three members' embeddings, every step
     rec = read_recording(out / "mission.rrd")
-    for entity in ("/map/bounds", "/map/users", "/map/agents", "/map/coverage/agents", "/map/trails",
-                   "/map/leader_links", "/plots/support_rate", "/plots/battery_wh/uav_0", "/actions/uav_3"):
+    for entity in (
+        "/map/bounds",
+        "/map/users",
+        "/map/agents",
+        "/map/coverage/agents",
+        "/map/trails",
+        "/map/leader_links",
+        "/plots/support_rate",
+        "/plots/battery_wh/uav_0",
+        "/actions/uav_3",
+    ):
         assert entity in rec, entity
     logged = [row["Scalars:scalars"][0] for row in rec["/plots/support_rate"]]
     assert logged == pytest.approx(summary["support_rate"])
@@ -59,9 +85,23 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
 def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
     small = load_config(fleet__num_agents=2)
     proc = subprocess.run(
-        [sys.executable, "-m", "acr_flight.cli", "mission", "run", "--scheme", "comp2",
-         "--policy", _policy(tmp_path, "comp2", small), "--out", str(tmp_path / "x")],
-        capture_output=True, text=True, timeout=60)
+        [
+            sys.executable,
+            "-m",
+            "acr_flight.cli",
+            "mission",
+            "run",
+            "--scheme",
+            "comp2",
+            "--policy",
+            _policy(tmp_path, "comp2", small),
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert "num_agents=2" in proc.stderr and "num_agents=4" in proc.stderr
 
@@ -69,8 +109,9 @@ def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
 def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     seed = 6
     leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
-    cfg, _, agents, watch = sim_world(seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6,
-                                      fleet__non_agent_failure_prob=0.0)
+    cfg, _, agents, watch = sim_world(
+        seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6, fleet__non_agent_failure_prob=0.0
+    )
     from acr_flight.learn.policy import load_policy
 
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
@@ -95,9 +136,27 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path):
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", "proposed",
-         "--policy", _policy(tmp_path, "proposed", cfg), "--out", str(out), "--distributed", "--speedup", "10"],
-        capture_output=True, text=True, timeout=240)
+        [
+            sys.executable,
+            "-m",
+            "acr_flight.cli",
+            "mission",
+            "run",
+            str(config),
+            "--scheme",
+            "proposed",
+            "--policy",
+            _policy(tmp_path, "proposed", cfg),
+            "--out",
+            str(out),
+            "--distributed",
+            "--speedup",
+            "10",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 4

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge.mission import Mission
-from acr_flight.model.env import VectorEnv
 from acr_flight.learn.policy import load_policy
+from acr_flight.model.env import VectorEnv
 from acr_flight.resources import shipped_policy
 
 STEPS = 8
@@ -20,8 +20,9 @@ STEPS = 8
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mission_through_mavlink_matches_env(sim_world, autopilot):
-    cfg, _, agents, watch = sim_world(seed=11, autopilot=autopilot, episode__num_steps=STEPS,
-                                      fleet__non_agent_failure_prob=0.0)
+    cfg, _, agents, watch = sim_world(
+        seed=11, autopilot=autopilot, episode__num_steps=STEPS, fleet__non_agent_failure_prob=0.0
+    )
     rng = np.random.default_rng(3)
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
     mission = Mission(cfg, None, agents, watch, lockstep=True, seed=0, scheme="comp2", fixed_actions=actions)

@@ -11,22 +11,38 @@ import pytest
 import yaml
 
 from acr_flight import cli
-from acr_flight.launch import free_base_port
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port
 from acr_sim import Simulator
+
 
 class SimFleet:
     """A Simulator, its config file and the URLs the bridge uses for it."""
 
-    def __init__(self, tmp_path: Path, autopilot: str, seed: int, lockstep: bool, speedup: float,
-                 signing_key: bytes | None, **overrides):
+    def __init__(
+        self,
+        tmp_path: Path,
+        autopilot: str,
+        seed: int,
+        lockstep: bool,
+        speedup: float,
+        signing_key: bytes | None,
+        **overrides,
+    ):
         self.cfg = load_config(**overrides)
         self.config_path = tmp_path / f"mission-{autopilot}-{seed}.yaml"
         self.config_path.write_text(yaml.safe_dump(self.cfg.model_dump(mode="json")))
         m, k = self.cfg.fleet.num_agents, self.cfg.fleet.num_non_agents
         self.base = free_base_port(m + k)
-        self.world = Simulator(self.cfg, autopilot=autopilot, base_port=self.base, lockstep=lockstep,
-                           speedup=speedup, seed=seed, signing_key=signing_key).start()
+        self.world = Simulator(
+            self.cfg,
+            autopilot=autopilot,
+            base_port=self.base,
+            lockstep=lockstep,
+            speedup=speedup,
+            seed=seed,
+            signing_key=signing_key,
+        ).start()
         self.agents = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m)]
         self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
         self.mavsdk = [f"udpout://127.0.0.1:{self.world.local_base_port + i}" for i in range(m)]
@@ -36,10 +52,27 @@ class SimFleet:
         """``acr deploy`` in this process; returns (exit code, summary.json, setpoints.json)."""
         briefing = out.parent / f"briefing-{self.base}.json"
         briefing.write_text(json.dumps({"users": self.world.users_xy.tolist()}))
-        argv = ["deploy", "--briefing", str(briefing), "--config", str(self.config_path), "--endpoints", ",".join(self.agents),
-                "--watch", ",".join(self.watch), "--autopilot", self.autopilot, "--policy", str(policy),
-                "--out", str(out), "--connect-timeout", "5", *(["--sim-lockstep"] if self.lockstep else []),
-                *extra]
+        argv = [
+            "deploy",
+            "--briefing",
+            str(briefing),
+            "--config",
+            str(self.config_path),
+            "--endpoints",
+            ",".join(self.agents),
+            "--watch",
+            ",".join(self.watch),
+            "--autopilot",
+            self.autopilot,
+            "--policy",
+            str(policy),
+            "--out",
+            str(out),
+            "--connect-timeout",
+            "5",
+            *(["--sim-lockstep"] if self.lockstep else []),
+            *extra,
+        ]
         before = signal.getsignal(signal.SIGTERM)
         try:
             rc = cli.main(argv)
@@ -58,8 +91,14 @@ def sim_fleet(tmp_path):
     """``sim_fleet(autopilot, seed=0, lockstep=True, speedup=1, signing_key=None, **config overrides)``."""
     fleets: list[SimFleet] = []
 
-    def start(autopilot: str = "ardupilot", seed: int = 0, lockstep: bool = True, speedup: float = 1.0,
-              signing_key: bytes | None = None, **overrides) -> SimFleet:
+    def start(
+        autopilot: str = "ardupilot",
+        seed: int = 0,
+        lockstep: bool = True,
+        speedup: float = 1.0,
+        signing_key: bytes | None = None,
+        **overrides,
+    ) -> SimFleet:
         overrides.setdefault("episode__num_steps", 4)
         fleets.append(SimFleet(tmp_path, autopilot, seed, lockstep, speedup, signing_key, **overrides))
         return fleets[-1]

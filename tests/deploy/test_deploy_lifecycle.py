@@ -14,12 +14,10 @@ import time
 
 import pytest
 
-from acr_flight.launch import free_base_port
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port
 from acr_flight.replay.recording import read_recording
-
-from helpers import ROOT
-from helpers import write_policy
+from helpers import ROOT, write_policy
 
 
 def _armed_or_moved(fleet) -> list[str]:
@@ -38,13 +36,38 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
     out = tmp_path / "out"
     briefing = tmp_path / "briefing.json"
-    briefing.write_text('{"users": %s}' % fleet.world.users_xy.tolist())
-    cmd = [sys.executable, "-m", "acr_flight.cli", "deploy", "--config", str(fleet.config_path),
-           "--endpoints", ",".join(fleet.agents), "--watch", ",".join(fleet.watch), "--autopilot", "ardupilot",
-           "--policy", str(policy), "--briefing", str(briefing), "--out", str(out), "--sim-lockstep",
-           "--connect-timeout", "5"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=ROOT,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    briefing.write_text(json.dumps({"users": fleet.world.users_xy.tolist()}))
+    cmd = [
+        sys.executable,
+        "-m",
+        "acr_flight.cli",
+        "deploy",
+        "--config",
+        str(fleet.config_path),
+        "--endpoints",
+        ",".join(fleet.agents),
+        "--watch",
+        ",".join(fleet.watch),
+        "--autopilot",
+        "ardupilot",
+        "--policy",
+        str(policy),
+        "--briefing",
+        str(briefing),
+        "--out",
+        str(out),
+        "--sim-lockstep",
+        "--connect-timeout",
+        "5",
+    ]
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     lines: list[str] = []
     airborne = threading.Event()
 
@@ -53,6 +76,7 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
             lines.append(line)
             if "airborne" in line:
                 airborne.set()
+
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
@@ -78,8 +102,9 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
 def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     fleet = sim_fleet(autopilot, seed=2)
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
-    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--dry-run",
-                                          *(["--control", "mavlink"] if autopilot == "px4" else []))
+    rc, summary, setpoints = fleet.deploy(
+        tmp_path / "out", policy, "--dry-run", *(["--control", "mavlink"] if autopilot == "px4" else [])
+    )
     assert rc == 0, summary.get("error")
     assert summary["dry_run"] and summary["setpoints_sent"] == 0 and summary["steps"] == 0
     assert len(summary["would_send"]) >= 2 * fleet.cfg.fleet.num_agents
@@ -98,8 +123,11 @@ def _airborne_elsewhere(fleet) -> None:
 REFUSALS = {
     "vehicle_missing": ({}, None, "no heartbeat and position"),
     "no_gps_fix": ({"sim__gps_fix_losses": [{"vehicle": 2, "at_s": 0.0}]}, None, "uav_2: no 3D position fix"),
-    "battery_below_reserve": ({"sim__battery_faults": [{"vehicle": 0, "at_s": 0.0, "drop_wh": 100.0}]}, None,
-                              "uav_0: no usable battery above"),
+    "battery_below_reserve": (
+        {"sim__battery_faults": [{"vehicle": 0, "at_s": 0.0, "drop_wh": 100.0}]},
+        None,
+        "uav_0: no usable battery above",
+    ),
     "flying_in_another_mode": ({}, _airborne_elsewhere, "uav_1: already armed"),
     "policy_does_not_fit": ({}, None, "acr:"),
 }
@@ -131,8 +159,9 @@ def test_leader_link_loss_levels_slow_the_commnet_not_the_mission(sim_fleet, tmp
     bounded time, and more chunks miss the leader's deadline as the loss grows."""
     missing = {}
     for loss in (0.0, 10.0, 30.0, 50.0):
-        fleet = sim_fleet("ardupilot", seed=5, episode__num_steps=3, sim__mesh_loss_pct=loss,
-                          fleet__non_agent_failure_prob=0.0)
+        fleet = sim_fleet(
+            "ardupilot", seed=5, episode__num_steps=3, sim__mesh_loss_pct=loss, fleet__non_agent_failure_prob=0.0
+        )
         policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
         t0 = time.monotonic()
         rc, summary, _ = fleet.deploy(tmp_path / f"out-{loss:g}", policy)

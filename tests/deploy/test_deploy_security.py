@@ -18,9 +18,7 @@ from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
 from acr_sim.fuzz import KINDS
 from acr_sim.mavlink_link import signing_timestamp_now
-
-from helpers import KEY, write_policy
-from helpers import ROOT
+from helpers import KEY, ROOT, write_policy
 
 mav = mavlink_module()
 
@@ -42,8 +40,18 @@ def _link(key: bytes | None):
 
 def _frames(enc):
     hb = enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_EMERGENCY).pack(enc)
-    emb = enc.acr_leader_embedding_encode(step=1, values=[1.0] * 32, target_system=0, target_component=0, sender=1,
-                                          layer=1, kind=0, chunk=0, num_chunks=2, count=32).pack(enc)
+    emb = enc.acr_leader_embedding_encode(
+        step=1,
+        values=[1.0] * 32,
+        target_system=0,
+        target_component=0,
+        sender=1,
+        layer=1,
+        kind=0,
+        chunk=0,
+        num_chunks=2,
+        count=32,
+    ).pack(enc)
     return hb, emb
 
 
@@ -51,8 +59,9 @@ def test_signed_bridge_rejects_unsigned_wrong_key_and_replayed_frames():
     link, sock, addr = _link(KEY)
     try:
         good = _sender(KEY)
-        ok_hb = good.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0,
-                                      mav.MAV_STATE_ACTIVE).pack(good)
+        ok_hb = good.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0, 0, mav.MAV_STATE_ACTIVE).pack(
+            good
+        )
         sock.sendto(ok_hb, addr)
         for frame in (*_frames(_sender(None)), *_frames(_sender(bytes(32)))):
             sock.sendto(frame, addr)
@@ -90,9 +99,11 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
     link, sock, addr = _link(None)
     rng = random.Random(7)
     enc = _sender(None)
-    valid = [*_frames(enc),
-             enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0).pack(enc),
-             enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90).pack(enc)]
+    valid = [
+        *_frames(enc),
+        enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0).pack(enc),
+        enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90).pack(enc),
+    ]
     try:
         for n in range(3000):
             f = bytearray(rng.choice(valid))

@@ -12,7 +12,6 @@ import pytest
 from acr_flight.dialect import mavlink_module
 from acr_sim.mavlink_link import signing_timestamp_now
 from acr_sim.telemetry import gps_raw_int
-
 from helpers import KEY
 
 mav = mavlink_module()
@@ -35,7 +34,7 @@ def _received_embeddings(sock: socket.socket) -> int:
     while True:
         try:
             data = sock.recv(65535)
-        except (BlockingIOError, TimeoutError, socket.timeout):
+        except (BlockingIOError, TimeoutError):
             return n
         rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
         n += sum(m.get_type() == "ACR_LEADER_EMBEDDING" for m in rx.parse_buffer(data) or [])
@@ -66,8 +65,14 @@ def test_signed_sim_relays_only_signed_fresh_leader_link_frames(agent1_port):
     good = _embedding(_encoder(KEY), target_sysid=2)
     for frame in (_embedding(_encoder(None), 2), _embedding(_encoder(bytes(32)), 2), good, good):
         sock.sendto(frame, to_agent0)  # unsigned, wrong key, signed, the signed one replayed
-    stats = _settled_stats(fleet.world, lambda s: s.get("rx_frames", 0) + sum(
-        s.get(k, 0) for k in ("rejected_unsigned", "rejected_bad_signature", "rejected_replay")) >= 4)
+    stats = _settled_stats(
+        fleet.world,
+        lambda s: (
+            s.get("rx_frames", 0)
+            + sum(s.get(k, 0) for k in ("rejected_unsigned", "rejected_bad_signature", "rejected_replay"))
+            >= 4
+        ),
+    )
     assert (stats["rejected_unsigned"], stats["rejected_bad_signature"], stats["rejected_replay"]) == (1, 1, 1)
     assert stats["relayed"] == 1
     assert _received_embeddings(sock) == 1

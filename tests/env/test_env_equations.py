@@ -15,7 +15,9 @@ def test_action_table_and_clipping():
     xy = np.array([[[1200.0, 1200.0], [10.0, 2390.0]]])
     res = np.array([[0, 2]])
     alive = np.array([[True, True]])
-    for a, (dx, dy) in enumerate([(333, 0), (-333, 0), (0, 333), (0, -333), (236, 236), (236, -236), (-236, 236), (-236, -236)]):
+    for a, (dx, dy) in enumerate(
+        [(333, 0), (-333, 0), (0, 333), (0, -333), (236, 236), (236, -236), (-236, 236), (-236, -236)]
+    ):
         new, new_res, flown = model.apply_actions(P, xy, res, alive, np.array([[a, a]]))
         assert new[0, 0] == pytest.approx([1200 + dx, 1200 + dy])
         assert flown[0, 0] == pytest.approx(math.hypot(dx, dy))
@@ -48,11 +50,17 @@ def test_allocation_c1_c3():
     radius = np.array([[500.0, 288.7, 500.0, 500.0]])
     q = np.array([[720.0, 2160.0, 2160.0, 720.0]])
     alive = np.array([[True, True, False, True]])
-    users = np.array([[[1100.0, 1000.0],   # covered by 0 and 1 -> 1 (higher resolution)
-                       [700.0, 1000.0],    # only by 0
-                       [1450.0, 1200.0],   # 0 and 3 both at d=492, same q: tie -> lower index 0
-                       [1500.0, 1000.0],   # 0 (d=500) and 3 (d=400): same q -> nearest, 3
-                       [100.0, 100.0]]])   # nobody
+    users = np.array(
+        [
+            [
+                [1100.0, 1000.0],  # covered by 0 and 1 -> 1 (higher resolution)
+                [700.0, 1000.0],  # only by 0
+                [1450.0, 1200.0],  # 0 and 3 both at d=492, same q: tie -> lower index 0
+                [1500.0, 1000.0],  # 0 (d=500) and 3 (d=400): same q -> nearest, 3
+                [100.0, 100.0],
+            ]
+        ]
+    )  # nobody
     holder = model.allocate(uav_xy, radius, q, alive, users)
     assert holder.tolist() == [[1, 0, 0, 3, -1]]
     assert model.held_counts(holder, 4).tolist() == [[2, 1, 0, 1]]
@@ -84,7 +92,7 @@ def test_overlap_eq_11_hand_cases():
     apart = model.overlap_fraction(P, np.array([[[600.0, 1200.0], [1700.0, 1200.0]]]), r, alive)
     lens = model.overlap_fraction(P, np.array([[[900.0, 1200.0], [1400.0, 1200.0]]]), r, alive)
     L = _lens(500.0, 500.0)
-    union = 2 * math.pi * 500 ** 2 - L
+    union = 2 * math.pi * 500**2 - L
     assert same[0] == pytest.approx(1.0)
     assert apart[0] == pytest.approx(0.0, abs=1e-6)
     assert lens[0] == pytest.approx(L / union, abs=1e-4)  # 1 - (union - L) / union
@@ -123,10 +131,18 @@ def test_observation_layout_and_masking():
     na_alive = np.array([[True, False, True]])
     holder = np.full((1, n), -1)
     holder[0, :3] = [0, 2, 5]
-    world = model.World(t=np.array([10]), agent_xy=agent_xy, res_idx=np.array([[0, 1, 2, 0]]), agent_alive=alive,
-                        battery_wh=np.full((1, m), 50.0),
-                        energy=model.Energy(np.full((1, m), 1.0), np.full((1, m), 0.05)), non_agent_xy=na,
-                        non_agent_alive=na_alive, user_xy=users, holder=holder)
+    world = model.World(
+        t=np.array([10]),
+        agent_xy=agent_xy,
+        res_idx=np.array([[0, 1, 2, 0]]),
+        agent_alive=alive,
+        battery_wh=np.full((1, m), 50.0),
+        energy=model.Energy(np.full((1, m), 1.0), np.full((1, m), 0.05)),
+        non_agent_xy=na,
+        non_agent_alive=na_alive,
+        user_xy=users,
+        holder=holder,
+    )
     obs = model.observe(P, world)
     assert obs.shape == (1, m, model.obs_dim(P)) and obs.dtype == np.float32
     assert np.all(np.abs(obs) <= 1.0)

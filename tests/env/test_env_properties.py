@@ -22,14 +22,17 @@ def _shapely_omega(xy, radius, alive):
     if not discs:
         return 0.0
     union = unary_union(discs)
-    alone = sum(d.difference(unary_union(discs[:i] + discs[i + 1:])).area if len(discs) > 1 else d.area
-                for i, d in enumerate(discs))
+    alone = sum(
+        d.difference(unary_union(discs[:i] + discs[i + 1 :])).area if len(discs) > 1 else d.area
+        for i, d in enumerate(discs)
+    )
     return 1.0 - alone / union.area
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(coord, coord, res, st.booleans()), min_size=1, max_size=6),
-       st.sampled_from([0.0, 333.0, 236.0]))
+@given(
+    st.lists(st.tuples(coord, coord, res, st.booleans()), min_size=1, max_size=6), st.sampled_from([0.0, 333.0, 236.0])
+)
 def test_omega_matches_exact_polygons(circles, snap):
     xy = np.array([[c[0], c[1]] for c in circles])
     if snap:  # grid-aligned positions, as agents moving from the centre produce: coincidences, tangencies
@@ -144,8 +147,9 @@ def test_omega_of_a_large_batch_equals_omega_world_by_world():
     radius = P.coverage_radius_m[rng.integers(0, 3, (b, 4))]
     alive = rng.random((b, 4)) > 0.1
     whole = model.overlap_fraction(P, xy, radius, alive)
-    parts = np.concatenate([model.overlap_fraction(P, xy[i:i + 16], radius[i:i + 16], alive[i:i + 16])
-                            for i in range(0, b, 16)])
+    parts = np.concatenate(
+        [model.overlap_fraction(P, xy[i : i + 16], radius[i : i + 16], alive[i : i + 16]) for i in range(0, b, 16)]
+    )
     assert (whole > 0).mean() > 0.5
     np.testing.assert_array_equal(whole, parts)
 

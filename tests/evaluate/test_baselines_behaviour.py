@@ -18,7 +18,9 @@ def test_greedy_never_leaves_the_map_and_spreads():
     support = []
     for _, _, _, info in run(bl.GreedyController(), env, 40):
         xy = info["position_m"]
-        assert (xy >= 0).all() and (xy[..., 0] <= env.params.width_m).all() and (xy[..., 1] <= env.params.height_m).all()
+        assert (
+            (xy >= 0).all() and (xy[..., 0] <= env.params.width_m).all() and (xy[..., 1] <= env.params.height_m).all()
+        )
         support.append(info["support_rate"].mean())
     assert max(support[:20]) > support[0] + 0.1  # it goes and finds users
 

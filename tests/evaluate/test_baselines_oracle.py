@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from acr_flight import model
 from acr_flight.evaluation import baselines as bl
 from acr_flight.evaluation.protocol import step_objective
-from acr_flight import model
 from acr_flight.model.env import VectorEnv
 
 
@@ -30,8 +30,15 @@ def states_along(env: VectorEnv, steps: int, rng: np.random.Generator):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_oracle_matches_brute_force_on_two_agents(seed):
-    env = VectorEnv(num_envs=1, seed=seed, autoreset=False, fleet__num_agents=2, fleet__num_non_agents=1,
-                    users__num_users=8, fleet__non_agent_failure_prob=0.0)
+    env = VectorEnv(
+        num_envs=1,
+        seed=seed,
+        autoreset=False,
+        fleet__num_agents=2,
+        fleet__num_non_agents=1,
+        users__num_users=8,
+        fleet__non_agent_failure_prob=0.0,
+    )
     joint = np.stack(np.unravel_index(np.arange(100), (10, 10)), -1)
     oracle = bl.OracleController()
     for state in states_along(env, 6, np.random.default_rng(seed)):
@@ -51,8 +58,9 @@ def test_decomposed_keys_agree_with_allocate():
     s.res_idx = rng.integers(0, 3, s.res_idx.shape)
     s.agent_alive = rng.random(s.agent_alive.shape) < 0.8
     s.non_agent_alive = rng.random(s.non_agent_alive.shape) < 0.7
-    keys = bl.coverage_keys(p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx],
-                            s.agent_alive, s.user_xy)
+    keys = bl.coverage_keys(
+        p, s.agent_xy, p.coverage_radius_m[s.res_idx], p.resolutions_p[s.res_idx], s.agent_alive, s.user_xy
+    )
     got = bl.surveillance_of(keys.max(1), bl.non_agent_keys(p, s))
     holder = model.allocate_world(p, s)
     held = model.held_counts(holder, p.num_agents + p.num_non_agents)[:, : p.num_agents]
@@ -61,8 +69,7 @@ def test_decomposed_keys_agree_with_allocate():
 
 
 def test_oracle_at_least_greedy_at_least_random_on_a_fixed_state():
-    env = VectorEnv(num_envs=1, seed=5, autoreset=False, protocol__fixed_layout=True,
-                    fleet__non_agent_failure_prob=0.0)
+    env = VectorEnv(num_envs=1, seed=5, autoreset=False, protocol__fixed_layout=True, fleet__non_agent_failure_prob=0.0)
     env.reset()
     env.state.agent_xy[0] = [[700, 700], [1700, 700], [700, 1700], [1700, 1700]]
     env.state.holder = model.allocate_world(env.params, env.state)
@@ -78,8 +85,15 @@ def test_oracle_at_least_greedy_at_least_random_on_a_fixed_state():
 
 def test_oracle_matches_brute_force_on_three_agents():
     """1000 joint actions: the joint maximum built over three agent axes."""
-    env = VectorEnv(num_envs=1, seed=11, autoreset=False, fleet__num_agents=3, fleet__num_non_agents=2,
-                    users__num_users=15, fleet__non_agent_failure_prob=0.0)
+    env = VectorEnv(
+        num_envs=1,
+        seed=11,
+        autoreset=False,
+        fleet__num_agents=3,
+        fleet__num_non_agents=2,
+        users__num_users=15,
+        fleet__non_agent_failure_prob=0.0,
+    )
     joint = np.stack(np.unravel_index(np.arange(1000), (10, 10, 10)), -1)
     oracle = bl.OracleController(first_chunk=8)
     for state in list(states_along(env, 8, np.random.default_rng(11)))[::4]:

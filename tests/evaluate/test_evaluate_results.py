@@ -59,16 +59,23 @@ def test_missing_policy_is_skipped_with_a_warning(tmp_path):
 
 def acr(*args):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "acr_flight.cli", "evaluate", *args], capture_output=True,
-                          text=True, cwd=ROOT, env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", "evaluate", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=300,
+    )
 
 
 def test_two_episode_run_on_the_shipped_policies(tmp_path):
     shipped = [s for s in SCHEMES if (SHIPPED / f"{s}.pt").is_file()]
     if not shipped:
         pytest.skip(f"no shipped policies in {SHIPPED} yet")
-    proc = acr("--config", str(PAPER), "--policies", str(SHIPPED), "--episodes", "2", "--out", str(tmp_path),
-               "--no-progress")
+    proc = acr(
+        "--config", str(PAPER), "--policies", str(SHIPPED), "--episodes", "2", "--out", str(tmp_path), "--no-progress"
+    )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "results.json").read_text())
     assert set(data) == set(shipped) | set(BASELINES)
@@ -78,8 +85,16 @@ def test_two_episode_run_on_the_shipped_policies(tmp_path):
 
 
 def test_bad_policies_dir_exits_2(tmp_path):
-    proc = acr("--config", str(PAPER), "--policies", str(tmp_path / "nowhere"), "--episodes", "1",
-               "--out", str(tmp_path / "out"))
+    proc = acr(
+        "--config",
+        str(PAPER),
+        "--policies",
+        str(tmp_path / "nowhere"),
+        "--episodes",
+        "1",
+        "--out",
+        str(tmp_path / "out"),
+    )
     assert proc.returncode == 2
     assert "--policies" in proc.stderr and "not a directory" in proc.stderr
 
@@ -94,9 +109,19 @@ def test_training_runs_give_the_training_figure(tmp_path):
     """Training curves come through acr_flight.plots from `acr train` run folders (metrics.csv)."""
     run = tmp_path / "run_comp2"
     run.mkdir()
-    header = ["iteration", "episode_reward_total", "episode_reward_agent0", "episode_reward_agent1",
-              "episode_reward_agent2", "episode_reward_agent3", "critic_loss", "actor_loss", "epsilon",
-              "support_rate", "episodes"]
+    header = [
+        "iteration",
+        "episode_reward_total",
+        "episode_reward_agent0",
+        "episode_reward_agent1",
+        "episode_reward_agent2",
+        "episode_reward_agent3",
+        "critic_loss",
+        "actor_loss",
+        "epsilon",
+        "support_rate",
+        "episodes",
+    ]
     rows = [",".join(str(v) for v in (i, 10 * i, i, i, i, i, 1.0 / (i + 1), 0.0, 0.3, 0.5, 2)) for i in range(20)]
     (run / "metrics.csv").write_text(",".join(header) + "\n" + "\n".join(rows) + "\n")
     (run / "policy.json").write_text('{"scheme": "comp2"}')

@@ -5,11 +5,11 @@ from __future__ import annotations
 import time
 
 import pytest
-from acr_sim import Simulator
 
 from acr_flight.config import load_config
 from acr_flight.dialect import connect, mavlink_module
 from acr_flight.launch import free_base_port
+from acr_sim import Simulator
 
 mav = mavlink_module()
 
@@ -40,7 +40,7 @@ class Gcs:
         while self.world.now_us < end_us:
             target = min(end_us, self.world.now_us + int(dt * 1e6))
             self.conn.mav.acr_sim_control_send(target, 0, 0)
-            out += self.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME" and m.time_usec >= target)
+            out += self.wait_until(lambda m, target=target: m.get_type() == "ACR_SIM_TIME" and m.time_usec >= target)
         return out
 
     def wait_until(self, cond, timeout: float = 5.0) -> list:
@@ -93,12 +93,25 @@ def make_world():
     worlds: list[Simulator] = []
     gcss: list[Gcs] = []
 
-    def start(autopilot: str = "px4", lockstep: bool = True, seed: int = 0, signing_key=None,
-              speedup: float = 1.0, **overrides) -> Simulator:
+    def start(
+        autopilot: str = "px4",
+        lockstep: bool = True,
+        seed: int = 0,
+        signing_key=None,
+        speedup: float = 1.0,
+        **overrides,
+    ) -> Simulator:
         cfg = load_config(**overrides)
         base = free_base_port(cfg.num_uavs)
-        w = Simulator(cfg, autopilot=autopilot, base_port=base, lockstep=lockstep, seed=seed,
-                  signing_key=signing_key, speedup=speedup)
+        w = Simulator(
+            cfg,
+            autopilot=autopilot,
+            base_port=base,
+            lockstep=lockstep,
+            seed=seed,
+            signing_key=signing_key,
+            speedup=speedup,
+        )
         worlds.append(w)
         return w.start()
 

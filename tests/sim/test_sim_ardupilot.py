@@ -49,8 +49,24 @@ def test_guided_takeoff_setpoint_and_rtl(apm):
     s = w.snapshot(0)
     assert abs(s["alt_m"] - 20) < 0.5 and s["mode"] == "GUIDED"
     lat, lon = map_to_geodetic(w.origin, 1230.0, 1200.0)
-    g.conn.mav.set_position_target_global_int_send(0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
-                                                   int(lat * 1e7), int(lon * 1e7), 25.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    g.conn.mav.set_position_target_global_int_send(
+        0,
+        1,
+        1,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        0b110111111000,
+        int(lat * 1e7),
+        int(lon * 1e7),
+        25.0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
     g.step(15)
     s = w.snapshot(0)
     assert math.hypot(s["x_m"] - 1230, s["y_m"] - 1200) < 1.0 and abs(s["alt_m"] - 25) < 0.5
@@ -63,14 +79,18 @@ def test_guided_takeoff_setpoint_and_rtl(apm):
 def test_auto_mission_skips_home_item(apm):
     w, g = apm
     lat, lon = map_to_geodetic(w.origin, 1200.0, 1220.0)
-    items = [(mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0), (mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 10.0),
-             (mav.MAV_CMD_NAV_WAYPOINT, int(lat * 1e7), int(lon * 1e7), 10.0)]
+    items = [
+        (mav.MAV_CMD_NAV_WAYPOINT, 0, 0, 0.0),
+        (mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 10.0),
+        (mav.MAV_CMD_NAV_WAYPOINT, int(lat * 1e7), int(lon * 1e7), 10.0),
+    ]
     g.conn.mav.mission_count_send(1, 1, len(items), 0)
     for _ in items:
         req = g.wait_until(lambda m: m.get_type() == "MISSION_REQUEST_INT")[-1]
         cmd, x, y, z = items[req.seq]
-        g.conn.mav.mission_item_int_send(1, 1, req.seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
-                                         0, 0, 0, 0, x, y, z, 0)
+        g.conn.mav.mission_item_int_send(
+            1, 1, req.seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1, 0, 0, 0, 0, x, y, z, 0
+        )
     assert g.wait_until(lambda m: m.get_type() == "MISSION_ACK")[-1].type == mav.MAV_MISSION_ACCEPTED
     g.conn.target_system = 1
     g.conn.set_mode("GUIDED")
@@ -90,8 +110,10 @@ def test_ardupilot_params_in_centimetres(apm):
     assert abs(pv.param_value - w.cfg.fleet.cruise_speed_mps * 100) < 1e-3
 
 
-@pytest.mark.skipif(shutil.which("mavproxy.py") is None and not (Path(sys.executable).parent / "mavproxy.py").exists(),
-                    reason="MAVProxy not installed")
+@pytest.mark.skipif(
+    shutil.which("mavproxy.py") is None and not (Path(sys.executable).parent / "mavproxy.py").exists(),
+    reason="MAVProxy not installed",
+)
 def test_mavproxy_flies_the_ardupilot_flavour(make_world, tmp_path):
     w = make_world("ardupilot", lockstep=False, speedup=4.0)
     exe = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
@@ -99,9 +121,15 @@ def test_mavproxy_flies_the_ardupilot_flavour(make_world, tmp_path):
     proc = subprocess.Popen(
         # --non-interactive stops MAVProxy reading stdin; a piped stdin is interactive enough.
         [sys.executable, exe, f"--master=udpin:127.0.0.1:{w.base_port}", "--nowait", "--state-basedir", str(tmp_path)],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True, cwd=tmp_path,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env=env,
+        text=True,
+        cwd=tmp_path,
     )
     try:
+
         def say(line: str) -> None:
             proc.stdin.write(line + "\n")
             proc.stdin.flush()

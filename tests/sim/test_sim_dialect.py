@@ -20,8 +20,10 @@ def test_regenerating_gives_the_committed_module(tmp_path):
 
 
 def test_acr_messages_live_in_the_project_range_and_round_trip():
-    ids = [getattr(mav, f"MAVLINK_MSG_ID_ACR_{n}") for n in (
-        "CAMERA_STATUS", "USER_DETECTION", "USER_BRIEFING", "LEADER_EMBEDDING", "SIM_CONTROL", "SIM_TIME")]
+    ids = [
+        getattr(mav, f"MAVLINK_MSG_ID_ACR_{n}")
+        for n in ("CAMERA_STATUS", "USER_DETECTION", "USER_BRIEFING", "LEADER_EMBEDDING", "SIM_CONTROL", "SIM_TIME")
+    ]
     assert all(45000 <= i <= 45099 for i in ids)
     link = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     values = [float(np.float32(x)) for x in np.linspace(-1, 1, 32)]

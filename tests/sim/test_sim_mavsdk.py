@@ -48,14 +48,20 @@ def _take_off(w, action, telemetry, alt_m=10.0):
     assert w.snapshot(0)["armed"]
     action.takeoff()
     wait_for(lambda: abs(w.snapshot(0)["alt_m"] - alt_m) < 0.5 and w.snapshot(0)["mode"] == "LOITER", 20, "takeoff")
-    wait_for(lambda: telemetry.in_air() and abs(telemetry.position().relative_altitude_m - alt_m) < 1.0, 5,
-             "MAVSDK sees the vehicle in the air")
+    wait_for(
+        lambda: telemetry.in_air() and abs(telemetry.position().relative_altitude_m - alt_m) < 1.0,
+        5,
+        "MAVSDK sees the vehicle in the air",
+    )
 
 
 def test_mavsdk_connect_position_battery_arm_takeoff_goto_offboard_rtl(flown):
     w, system, action, telemetry = flown
-    wait_for(lambda: telemetry.battery().remaining_percent > 0.99 or telemetry.battery().remaining_percent > 99,
-             10, "battery")
+    wait_for(
+        lambda: telemetry.battery().remaining_percent > 0.99 or telemetry.battery().remaining_percent > 99,
+        10,
+        "battery",
+    )
     lat0, lon0 = map_to_geodetic(w.origin, 1200.0, 1200.0)
     wait_for(lambda: abs(telemetry.position().latitude_deg - lat0) < 1e-6, 10, "position")
     assert abs(telemetry.position().longitude_deg - lon0) < 1e-6
@@ -64,16 +70,28 @@ def test_mavsdk_connect_position_battery_arm_takeoff_goto_offboard_rtl(flown):
 
     lat, lon = map_to_geodetic(w.origin, 1240.0, 1230.0)
     action.goto_location(lat, lon, w.origin.alt_m + 15.0, 0.0)
-    wait_for(lambda: math.hypot(w.snapshot(0)["x_m"] - 1240, w.snapshot(0)["y_m"] - 1230) < 1.0
-             and abs(w.snapshot(0)["alt_m"] - 15.0) < 0.5, 30, "goto_location")
+    wait_for(
+        lambda: (
+            math.hypot(w.snapshot(0)["x_m"] - 1240, w.snapshot(0)["y_m"] - 1230) < 1.0
+            and abs(w.snapshot(0)["alt_m"] - 15.0) < 0.5
+        ),
+        30,
+        "goto_location",
+    )
 
     offboard = Offboard(system)
     offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -12.0, 0.0))
     offboard.start()
     wait_for(lambda: w.snapshot(0)["mode"] == "OFFBOARD", 5, "offboard mode")
     offboard.set_position_ned(PositionNedYaw(20.0, -10.0, -12.0, 0.0))  # 20 m north, 10 m west of home
-    wait_for(lambda: math.hypot(w.snapshot(0)["x_m"] - 1190, w.snapshot(0)["y_m"] - 1220) < 1.0
-             and abs(w.snapshot(0)["alt_m"] - 12.0) < 0.5, 30, "offboard position")
+    wait_for(
+        lambda: (
+            math.hypot(w.snapshot(0)["x_m"] - 1190, w.snapshot(0)["y_m"] - 1220) < 1.0
+            and abs(w.snapshot(0)["alt_m"] - 12.0) < 0.5
+        ),
+        30,
+        "offboard position",
+    )
     assert w.snapshot(0)["mode"] == "OFFBOARD"
     offboard.stop()
 

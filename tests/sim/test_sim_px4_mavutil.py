@@ -42,9 +42,20 @@ def test_heartbeat_identity_and_px4_mode_encoding(px4):
 def test_streams_cover_the_issue_list(px4):
     w, g = px4
     heard = {m.get_type() for m in g.step(3.0)}
-    for kind in ("SYS_STATUS", "BATTERY_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE",
-                 "EXTENDED_SYS_STATE", "HOME_POSITION", "GPS_RAW_INT", "SYSTEM_TIME", "ACR_CAMERA_STATUS",
-                 "VFR_HUD", "MISSION_CURRENT"):
+    for kind in (
+        "SYS_STATUS",
+        "BATTERY_STATUS",
+        "GLOBAL_POSITION_INT",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE",
+        "EXTENDED_SYS_STATE",
+        "HOME_POSITION",
+        "GPS_RAW_INT",
+        "SYSTEM_TIME",
+        "ACR_CAMERA_STATUS",
+        "VFR_HUD",
+        "MISSION_CURRENT",
+    ):
         assert kind in heard, kind
     g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     av = g.last(g.heard, "AUTOPILOT_VERSION")
@@ -106,14 +117,26 @@ def test_reposition_honours_its_frame(px4):
     w, g = px4
     _fly_up(w, g)
     lat, lon = map_to_geodetic(w.origin, 1300.0, 1250.0)
-    res = g.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, [-1, 1, 0, math.nan],
-                        int(lat * 1e7), int(lon * 1e7), 30.0)
+    res = g.command_int(
+        mav.MAV_CMD_DO_REPOSITION,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        [-1, 1, 0, math.nan],
+        int(lat * 1e7),
+        int(lon * 1e7),
+        30.0,
+    )
     assert res == mav.MAV_RESULT_ACCEPTED
     g.step(40)
     s = w.snapshot(0)
     assert math.hypot(s["x_m"] - 1300, s["y_m"] - 1250) < 1.0 and abs(s["alt_m"] - 30.0) < 0.5
-    res = g.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_INT, [-1, 1, 0, math.nan],
-                        int(lat * 1e7), int(lon * 1e7), w.origin.alt_m + 40.0)
+    res = g.command_int(
+        mav.MAV_CMD_DO_REPOSITION,
+        mav.MAV_FRAME_GLOBAL_INT,
+        [-1, 1, 0, math.nan],
+        int(lat * 1e7),
+        int(lon * 1e7),
+        w.origin.alt_m + 40.0,
+    )
     g.step(10)
     assert res == 0 and abs(w.snapshot(0)["alt_m"] - 40.0) < 0.5
     res = g.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_BODY_FRD, [-1, 1, 0, 0], 0, 0, 10.0)
@@ -128,14 +151,16 @@ def test_offboard_needs_a_stream_and_fails_safe(px4):
     assert g.ack(mav.MAV_CMD_DO_SET_MODE) == mav.MAV_RESULT_DENIED  # no setpoints yet
     mask = 0b110111111000  # position only
     for _ in range(10):
-        g.conn.mav.set_position_target_local_ned_send(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 50, -30, -45,
-                                                      0, 0, 0, 0, 0, 0, 0, 0)
+        g.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 50, -30, -45, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         g.step(0.2, dt=0.2)
     g.conn.set_mode("OFFBOARD")
     assert g.ack(mav.MAV_CMD_DO_SET_MODE) == mav.MAV_RESULT_ACCEPTED
     for _ in range(100):
-        g.conn.mav.set_position_target_local_ned_send(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 50, -30, -45,
-                                                      0, 0, 0, 0, 0, 0, 0, 0)
+        g.conn.mav.set_position_target_local_ned_send(
+            0, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 50, -30, -45, 0, 0, 0, 0, 0, 0, 0, 0
+        )
         g.step(0.25, dt=0.25)
     s = w.snapshot(0)
     assert s["mode"] == "OFFBOARD", list(w.vehicles[0].events)
@@ -153,8 +178,23 @@ def test_mission_upload_download_and_run(px4):
         req = g.wait_until(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"))[-1]
         cmd, x, y, z = items[req.seq]
         lat, lon = map_to_geodetic(w.origin, x, y)
-        g.conn.mav.mission_item_int_send(1, 1, req.seq, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
-                                         0, 0, 0, math.nan, int(lat * 1e7), int(lon * 1e7), z, 0)
+        g.conn.mav.mission_item_int_send(
+            1,
+            1,
+            req.seq,
+            mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            cmd,
+            0,
+            1,
+            0,
+            0,
+            0,
+            math.nan,
+            int(lat * 1e7),
+            int(lon * 1e7),
+            z,
+            0,
+        )
     ack = g.wait_until(lambda m: m.get_type() == "MISSION_ACK")[-1]
     assert ack.type == mav.MAV_MISSION_ACCEPTED
     g.conn.mav.mission_request_list_send(1, 1, 0)
@@ -176,8 +216,14 @@ def test_rtl_returns_home_and_disarms(px4):
     w, g = px4
     _fly_up(w, g)
     lat, lon = map_to_geodetic(w.origin, 1300.0, 1200.0)
-    g.command_int(mav.MAV_CMD_DO_REPOSITION, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, [-1, 1, 0, math.nan],
-                  int(lat * 1e7), int(lon * 1e7), 50.0)
+    g.command_int(
+        mav.MAV_CMD_DO_REPOSITION,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        [-1, 1, 0, math.nan],
+        int(lat * 1e7),
+        int(lon * 1e7),
+        50.0,
+    )
     g.step(30)
     assert g.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mav.MAV_RESULT_ACCEPTED
     g.step(120)

@@ -37,7 +37,9 @@ def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):
     # The right key: accepted (time control must be signed too, so step() works again).
     _signed(g.conn, KEY)
     g.step(0.5)
-    frame = g.conn.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(g.conn.mav)
+    frame = g.conn.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(
+        g.conn.mav
+    )
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.sendto(frame, ("127.0.0.1", w.vehicles[0].link.local_port))
     g.step(0.5)
@@ -64,11 +66,19 @@ def test_fuzzed_frames_never_stop_a_vehicle(make_world):
     rng = random.Random(1234)
     enc = mav.MAVLink(None, srcSystem=200, srcComponent=1)
     valid = [
-        enc.command_long_encode(1, 1, rng.choice([16, 20, 21, 22, 176, 192, 400, 511, 512, 531]), 0,
-                                *[rng.uniform(-1e9, 1e9) for _ in range(7)]).pack(enc)
+        enc.command_long_encode(
+            1,
+            1,
+            rng.choice([16, 20, 21, 22, 176, 192, 400, 511, 512, 531]),
+            0,
+            *[rng.uniform(-1e9, 1e9) for _ in range(7)],
+        ).pack(enc)
         for _ in range(50)
-    ] + [enc.param_set_encode(1, 1, b"MIS_TAKEOFF_ALT", 30.0, 9).pack(enc),
-         enc.mission_count_encode(1, 1, 3, 0).pack(enc), enc.set_mode_encode(1, 1, 0xFFFFFFFF).pack(enc)]
+    ] + [
+        enc.param_set_encode(1, 1, b"MIS_TAKEOFF_ALT", 30.0, 9).pack(enc),
+        enc.mission_count_encode(1, 1, 3, 0).pack(enc),
+        enc.set_mode_encode(1, 1, 0xFFFFFFFF).pack(enc),
+    ]
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     addr = ("127.0.0.1", w.vehicles[0].link.local_port)
     for n in range(3000):

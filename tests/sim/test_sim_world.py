@@ -23,13 +23,13 @@ def test_world_draws_follow_the_env_order(make_world):
     rng = np.random.default_rng(7)
     users, non_agents = sample_layout(p, rng, 1)
     assert np.array_equal(w.users_xy, users[0])
-    assert np.allclose(w.fleet.pos[p.num_agents:, :2], non_agents[0])
+    assert np.allclose(w.fleet.pos[p.num_agents :, :2], non_agents[0])
     alive = np.ones((1, p.num_non_agents), bool)
     w.advance(3 * p.step_s)
     for _ in range(3):
         alive = draw_failures(p, rng, alive)
     assert np.array_equal(w.non_agent_alive, alive)
-    assert [bool(v.failed) for v in w.vehicles[p.num_agents:]] == (~alive[0]).tolist()
+    assert [bool(v.failed) for v in w.vehicles[p.num_agents :]] == (~alive[0]).tolist()
 
 
 def test_fixed_layout_uses_the_layout_seed(make_world):
@@ -59,8 +59,13 @@ def test_empty_battery_falls_and_fails(make_world):
 
 
 def test_battery_fault_and_link_cut_from_config(make_world):
-    w = make_world("px4", sim={"battery_faults": [{"vehicle": 4, "at_s": 5.0, "drop_wh": 30.0}],
-                               "link_cuts": [{"vehicle": 0, "at_s": 10.0}]})
+    w = make_world(
+        "px4",
+        sim={
+            "battery_faults": [{"vehicle": 4, "at_s": 5.0, "drop_wh": 30.0}],
+            "link_cuts": [{"vehicle": 0, "at_s": 10.0}],
+        },
+    )
     g = make_world.gcs(w, 0)
     w.advance(6.0)
     assert w.snapshot(4)["energy_wh"] < w.cfg.energy.battery_wh + w.cfg.energy.reserve_wh - 30.0

@@ -1,6 +1,7 @@
 """Fixtures of the training tests."""
 
 import pytest
+
 from helpers import PAPER
 
 

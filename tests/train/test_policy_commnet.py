@@ -55,7 +55,9 @@ def test_batched_proposed_equals_leader_on_mean_of_members_dnn_embeddings():
             for m in range(M):
                 if not alive[b, m]:
                     continue
-                want = commnet.head(commnet.communicate(commnet.encode(obs[b, m]), mean)) if m == lead else dnn(obs[b, m])
+                want = (
+                    commnet.head(commnet.communicate(commnet.encode(obs[b, m]), mean)) if m == lead else dnn(obs[b, m])
+                )
                 torch.testing.assert_close(batched[b, m], want, rtol=1e-5, atol=1e-5)
 
 

@@ -11,8 +11,18 @@ from acr_flight.learn.policy import load_policy
 from acr_flight.learn.run import training_digest
 from helpers import PAPER, ROOT
 
-CARD_KEYS = {"scheme", "config_digest", "obs_layout_version", "obs_dim", "num_agents", "iterations", "seed",
-             "training_wall_time_s", "hyperparameters", "test_protocol"}
+CARD_KEYS = {
+    "scheme",
+    "config_digest",
+    "obs_layout_version",
+    "obs_dim",
+    "num_agents",
+    "iterations",
+    "seed",
+    "training_wall_time_s",
+    "hyperparameters",
+    "test_protocol",
+}
 
 
 @pytest.mark.parametrize("scheme", ["proposed", "comp1", "comp2"])

@@ -11,8 +11,7 @@ import torch
 
 from helpers import ROOT, acr
 
-SMALL = ["--num-envs", "2", "--batch-size", "16", "--buffer-size", "4000", "--learning-starts", "50",
-         "--no-progress"]
+SMALL = ["--num-envs", "2", "--batch-size", "16", "--buffer-size", "4000", "--learning-starts", "50", "--no-progress"]
 
 
 def _rows(path):
@@ -21,21 +20,47 @@ def _rows(path):
 
 
 def _train(out, scheme, iterations, *extra):
-    return acr("train", "--scheme", scheme, "--config", ROOT / "mission_configs/paper.yaml", "--out", out,
-               "--iterations", iterations, "--seed", "3", *SMALL, *extra)
+    return acr(
+        "train",
+        "--scheme",
+        scheme,
+        "--config",
+        ROOT / "mission_configs/paper.yaml",
+        "--out",
+        out,
+        "--iterations",
+        iterations,
+        "--seed",
+        "3",
+        *SMALL,
+        *extra,
+    )
 
 
 def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
     r = _train(straight, "proposed", 300)
     assert r.returncode == 0, r.stderr
-    for name in ("metrics.csv", "reward_total.png", "loss.png", "reward_per_agent.png", "policy.pt",
-                 "policy.json", "checkpoint.pt"):
+    for name in (
+        "metrics.csv",
+        "reward_total.png",
+        "loss.png",
+        "reward_per_agent.png",
+        "policy.pt",
+        "policy.json",
+        "checkpoint.pt",
+    ):
         assert (straight / name).stat().st_size > 0, name
     rows = _rows(straight / "metrics.csv")
     assert [int(r["iteration"]) for r in rows] == [100, 200, 300]
-    assert {"episode_reward_total", "episode_reward_agent3", "critic_loss", "actor_loss", "epsilon",
-            "support_rate"} <= set(rows[0])
+    assert {
+        "episode_reward_total",
+        "episode_reward_agent3",
+        "critic_loss",
+        "actor_loss",
+        "epsilon",
+        "support_rate",
+    } <= set(rows[0])
     card = json.loads((straight / "policy.json").read_text())
     assert card["scheme"] == "proposed" and card["iterations"] == 300 and card["seed"] == 3
     assert card["obs_dim"] == 163 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
@@ -56,9 +81,23 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
 
 def test_sigint_checkpoints_and_exits_130_then_resume_continues(tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "acr_flight.cli", "train", "--scheme", "comp1", "--config",
-           str(ROOT / "mission_configs/paper.yaml"), "--out", str(out), "--iterations", "1000000",
-           "--checkpoint-every", "1000000", *SMALL]
+    cmd = [
+        sys.executable,
+        "-m",
+        "acr_flight.cli",
+        "train",
+        "--scheme",
+        "comp1",
+        "--config",
+        str(ROOT / "mission_configs/paper.yaml"),
+        "--out",
+        str(out),
+        "--iterations",
+        "1000000",
+        "--checkpoint-every",
+        "1000000",
+        *SMALL,
+    ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 90
     while time.time() < deadline and not (out / "metrics.csv").exists():
@@ -73,8 +112,19 @@ def test_sigint_checkpoints_and_exits_130_then_resume_continues(tmp_path):
     assert done >= 200
     assert not (out / "checkpoint.tmp").exists()
     target = (done // 100 + 1) * 100
-    r = acr("train", "--scheme", "comp1", "--config", ROOT / "mission_configs/paper.yaml", "--out", out,
-            "--iterations", target, "--resume", *SMALL)
+    r = acr(
+        "train",
+        "--scheme",
+        "comp1",
+        "--config",
+        ROOT / "mission_configs/paper.yaml",
+        "--out",
+        out,
+        "--iterations",
+        target,
+        "--resume",
+        *SMALL,
+    )
     assert r.returncode == 0, r.stderr
     its = [int(r["iteration"]) for r in _rows(out / "metrics.csv")]
     assert its == list(range(100, target + 1, 100))
@@ -108,8 +158,15 @@ def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path
     monkeypatch.setattr(acr_flight.learn.run, "train", fake_train)
     parser = argparse.ArgumentParser()
     cmd.register(parser.add_subparsers())
-    base = ["train", "--scheme", "proposed", "--config", str(ROOT / "mission_configs/paper.yaml"),
-            "--out", str(tmp_path)]
+    base = [
+        "train",
+        "--scheme",
+        "proposed",
+        "--config",
+        str(ROOT / "mission_configs/paper.yaml"),
+        "--out",
+        str(tmp_path),
+    ]
     for extra, gamma in (([], 0.95), (["--gamma", "0.99"], 0.99)):
         args = parser.parse_args(base + extra)
         assert args.func(args) == 0

@@ -27,9 +27,16 @@ def test_replay_buffer_ring_and_sample():
     buf = ReplayBuffer(5, 2, 3)
     for i in range(3):
         n = 2
-        buf.add(obs=np.full((n, 2, 3), i, np.float32), next_obs=np.zeros((n, 2, 3), np.float32),
-                actions=np.full((n, 2), i), rewards=np.zeros((n, 2)), alive=np.ones((n, 2), bool),
-                next_alive=np.ones((n, 2), bool), terminal=np.zeros((n, 2)), leader=np.full(n, i))
+        buf.add(
+            obs=np.full((n, 2, 3), i, np.float32),
+            next_obs=np.zeros((n, 2, 3), np.float32),
+            actions=np.full((n, 2), i),
+            rewards=np.zeros((n, 2)),
+            alive=np.ones((n, 2), bool),
+            next_alive=np.ones((n, 2), bool),
+            terminal=np.zeros((n, 2)),
+            leader=np.full(n, i),
+        )
     assert buf.full and buf.pos == 1
     assert buf.leader.tolist() == [2, 0, 1, 1, 2]
     s = buf.sample(np.random.default_rng(0), 64)
@@ -41,7 +48,6 @@ def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
     from acr_flight import model
     from acr_flight.config import load_config
     from acr_flight.learn.run import _same_params
-
     from helpers import PAPER
 
     base = model.MdpParams.from_config(load_config(PAPER))
