@@ -1,9 +1,14 @@
-"""``acr evaluate``: the paper's test protocol for the three schemes and the baselines (see acr_flight.evaluate)."""
+"""``acr evaluate``: the paper's test protocol for the three schemes and the baselines (acr_flight.evaluation)."""
 
 from __future__ import annotations
 
+from acr_flight.commands.common import output_dir
+
 
 def register(subparsers) -> None:
+    from acr_flight.config import PAPER_CONFIG
+    from acr_flight.resources import shipped_policies
+
     p = subparsers.add_parser(
         "evaluate",
         help="reproduce section IV: schemes vs random/hover/greedy/oracle on the test protocol",
@@ -11,12 +16,14 @@ def register(subparsers) -> None:
         "schemes whose policy files are in --policies and for the baselines; write OUT/report.md, "
         "OUT/results.json and the figures.",
     )
-    p.add_argument("--config", required=True, help="mission config YAML")
+    p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
     p.add_argument(
-        "--policies", required=True, help="folder with proposed.pt, comp1.pt, comp2.pt (missing ones are skipped)"
+        "--policies",
+        default=str(shipped_policies()),
+        help="folder with proposed.pt, comp1.pt, comp2.pt; missing ones are skipped (default: the shipped policies)",
     )
     p.add_argument("--episodes", type=int, default=25)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (made if missing)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--training-runs",
@@ -36,6 +43,22 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from acr_flight.evaluation.evaluate import main_args
+    """Bad arguments raise EvaluationError (a ConfigError), which ``acr`` turns into one line and exit 2."""
+    from acr_flight.evaluation.evaluate import evaluate
 
-    return main_args(args)
+    out = output_dir(args.out)
+    results, meta = evaluate(
+        args.config,
+        args.policies,
+        args.episodes,
+        out,
+        args.seed,
+        args.training_runs,
+        progress=not args.no_progress,
+        through_mavlink=args.through_mavlink,
+    )
+    print(
+        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
+        f"wrote {out / 'report.md'}, results.json and figures"
+    )
+    return 0

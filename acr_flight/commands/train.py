@@ -1,4 +1,4 @@
-"""``acr train``: Algorithm 1 for one scheme (see acr_flight.train)."""
+"""``acr train``: Algorithm 1 for one scheme (acr_flight.learn.run)."""
 
 from __future__ import annotations
 
@@ -6,44 +6,44 @@ import argparse
 import json
 from pathlib import Path
 
-from acr_flight.config import ConfigError
+from acr_flight.commands.common import output_dir
+from acr_flight.config import PAPER_CONFIG, ConfigError
+
+#: TrainArgs fields set by flags (``--num-envs`` sets ``num_envs``); those that must be at least 1 first.
+_COUNTS = ("iterations", "checkpoint_every", "num_envs", "batch_size", "buffer_size", "validation_episodes", "threads")
+_FLAGS = (*_COUNTS, "seed", "learning_starts", "gamma")
 
 
 def register(subparsers) -> None:
-    from acr_flight.learn.algorithm1 import TrainArgs
-    from acr_flight.learn.networks import SCHEMES
-
-    d = TrainArgs()
+    """A flag left out is absent from the namespace and takes TrainArgs' default when training starts:
+    TrainArgs lives beside torch, which every ``acr`` start (``acr --help``, each ``acr sim`` child)
+    would otherwise import, 20 s and more on a loaded machine."""
     p = subparsers.add_parser(
         "train",
         help="train a scheme's CommNet/DNN actor-critic (paper Algorithm 1)",
-        description="Train one scheme. One iteration = one VectorEnv step of --num-envs worlds + one gradient update.",
+        description="Train one scheme. One iteration = one VectorEnv step of --num-envs worlds + one gradient "
+        "update. Flags left out take the defaults of acr_flight.learn.algorithm1.TrainArgs.",
+        argument_default=argparse.SUPPRESS,
     )
-    p.add_argument("--scheme", required=True, help=f"one of {', '.join(SCHEMES)}")
-    p.add_argument("--config", required=True, help="mission config YAML")
-    p.add_argument("--iterations", type=int, default=d.iterations)
-    p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
-    p.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
-    p.add_argument("--num-envs", type=int, default=d.num_envs)
-    p.add_argument("--batch-size", type=int, default=d.batch_size)
-    p.add_argument("--buffer-size", type=int, default=d.buffer_size)
-    p.add_argument("--learning-starts", type=int, default=d.learning_starts)
-    p.add_argument(
-        "--gamma",
-        type=float,
-        default=d.gamma,
-        help=f"discount of the critic target (default {d.gamma}; the paper gives none)",
-    )
+    p.add_argument("--scheme", required=True, help="proposed, comp1 or comp2 (acr_flight.learn.networks.SCHEMES)")
+    p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
+    p.add_argument("--iterations", type=int)
+    p.add_argument("--out", required=True, help="run folder (made if missing)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--resume", action="store_true", default=False, help="continue from OUT/checkpoint.pt")
+    p.add_argument("--checkpoint-every", type=int)
+    p.add_argument("--num-envs", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--buffer-size", type=int)
+    p.add_argument("--learning-starts", type=int)
+    p.add_argument("--gamma", type=float, help="discount of the critic target (the paper gives none; default 0.95)")
     p.add_argument(
         "--validation-episodes",
         type=int,
-        default=d.validation_episodes,
         help="random validation worlds scored every eval_every iterations to pick the shipped actor",
     )
-    p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
-    p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")
     p.set_defaults(func=run)
 
 
@@ -56,34 +56,15 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
     if not Path(args.config).is_file():
         raise ConfigError(f"{args.config}: no such mission config")
-    if not 0.0 <= args.gamma <= 1.0:
+    targs = TrainArgs(scheme=args.scheme, **{k: v for k, v in vars(args).items() if k in _FLAGS})
+    if not 0.0 <= targs.gamma <= 1.0:
         raise ConfigError("--gamma must be in [0, 1]")
-    for name in (
-        "iterations",
-        "checkpoint_every",
-        "num_envs",
-        "batch_size",
-        "buffer_size",
-        "threads",
-        "validation_episodes",
-    ):
-        if getattr(args, name) < 1:
+    for name in _COUNTS:
+        if getattr(targs, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} must be at least 1")
-    targs = TrainArgs(
-        scheme=args.scheme,
-        iterations=args.iterations,
-        seed=args.seed,
-        num_envs=args.num_envs,
-        batch_size=args.batch_size,
-        buffer_size=args.buffer_size,
-        learning_starts=args.learning_starts,
-        gamma=args.gamma,
-        validation_episodes=args.validation_episodes,
-        checkpoint_every=args.checkpoint_every,
-        threads=args.threads,
-    )
+    out = output_dir(args.out)
     try:
-        card = train(targs, args.config, args.out, resume=args.resume, progress=not args.no_progress)
+        card = train(targs, args.config, out, resume=args.resume, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"acr: interrupted; checkpoint saved in {args.out}/checkpoint.pt (continue with --resume)")
         return 130

@@ -3,12 +3,13 @@
 Every controller (the three learned schemes, random, hover, greedy, oracle) runs the
 test protocol (``protocol.rollout``): 25 episodes on one fixed world. ``evaluate(...)``
 runs them all and writes report.md (``report``), the figures (``figures``) and
-results.json (design.md section 4).
+results.json (docs/interfaces.md).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 from typing import Any
@@ -22,11 +23,21 @@ from acr_flight.evaluation.figures import SNAPSHOT_TIMES, write_figures
 from acr_flight.evaluation.protocol import ActFnController, Controller, rollout
 from acr_flight.evaluation.report import render_report
 from acr_flight.learn.networks import SCHEMES
-from acr_flight.learn.policy import load_policy
+from acr_flight.learn.policy import Policy, load_policy
+
+log = logging.getLogger(__name__)
 
 
 class EvaluationError(ConfigError):
     """Arguments the evaluation cannot run with; like a bad config, the CLI exits 2 with the message."""
+
+
+class SchemeController(ActFnController):
+    """A learned scheme's policy as a Controller; it keeps the policy, which --through-mavlink flies."""
+
+    def __init__(self, policy: Policy, seed: int = 0):
+        super().__init__(policy.scheme, policy.act, seed)
+        self.policy = policy
 
 
 def scheme_controllers(
@@ -36,18 +47,18 @@ def scheme_controllers(
     root = Path(policies)
     if not root.is_dir():
         raise EvaluationError(f"--policies {root}: not a directory (expected proposed.pt, comp1.pt, comp2.pt)")
-    found, missing = [], []
+    found: list[Controller] = []
+    missing: list[str] = []
     for scheme in SCHEMES:
         path = root / f"{scheme}.pt"
         if not path.is_file():
             missing.append(f"{scheme}: no {path}; scheme skipped")
+            log.warning(missing[-1])
             continue
         policy = load_policy(path, config)
         if policy.scheme != scheme:
             raise EvaluationError(f"{path}: holds a {policy.scheme} policy, not {scheme}")
-        controller = ActFnController(scheme, policy.act, seed)
-        controller.policy = policy
-        found.append(controller)
+        found.append(SchemeController(policy, seed))
     return found, missing
 
 
@@ -62,7 +73,7 @@ def evaluate(
     through_mavlink: bool = False,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run every scheme and baseline under the test protocol; write report.md, the figures,
-    results.json (one entry per controller, design.md section 4) and meta.json (the run's
+    results.json (one entry per controller, docs/interfaces.md) and meta.json (the run's
     provenance and timings). Returns (results, meta)."""
     from acr_flight.learn.policy import PolicyMismatch
 
@@ -104,6 +115,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
             t0 = time.perf_counter()
             results[c.name] = rollout(c, cfg, episodes, seed, on_step=lambda: bar.update(1))
             seconds[c.name] = round(time.perf_counter() - t0, 2)
+            log.info("%s: %d episodes in %.2f s", c.name, episodes, seconds[c.name])
     if through_mavlink:
         _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress)
     wall = round(time.perf_counter() - t_all, 2)
@@ -129,6 +141,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
     (out / "report.md").write_text(render_report(results, cfg, meta, figures))
+    log.info("wrote %s: report.md, results.json, meta.json and the figures", out)
     return results, meta
 
 
@@ -138,7 +151,7 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -
 
     from acr_flight.evaluation.through_mavlink import rollout_through_mavlink
 
-    schemes = [c for c in controllers if getattr(c, "policy", None) is not None]
+    schemes = [c for c in controllers if isinstance(c, SchemeController)]
     with tqdm(total=len(schemes) * episodes, desc="through MAVLink", disable=not progress, dynamic_ncols=True) as bar:
         for c in schemes:
             bar.set_postfix_str(c.name)
@@ -148,6 +161,9 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -
             wire["support_rate_difference"] = (wire_sr - env_sr).tolist()
             results[c.name]["through_mavlink"] = wire
             seconds[f"{c.name} through MAVLink"] = round(time.perf_counter() - t0, 2)
+            log.info(
+                "%s: %d episodes through MAVLink in %.2f s", c.name, episodes, seconds[f"{c.name} through MAVLink"]
+            )
 
 
 def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
@@ -174,24 +190,3 @@ def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
         }
         r["fraction_of_oracle"] = by_metric["objective_per_episode"]
         r["fraction_of_oracle_by_metric"] = by_metric
-
-
-def main_args(args) -> int:
-    """The ``acr evaluate`` entry point; bad arguments raise EvaluationError, which acr turns into exit 2."""
-    results, meta = evaluate(
-        args.config,
-        args.policies,
-        args.episodes,
-        args.out,
-        args.seed,
-        args.training_runs,
-        progress=not args.no_progress,
-        through_mavlink=args.through_mavlink,
-    )
-    for w in meta["skipped"]:
-        print(f"acr evaluate: warning: {w}")
-    print(
-        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
-        f"wrote {Path(args.out) / 'report.md'}, results.json and figures"
-    )
-    return 0

@@ -1,4 +1,4 @@
-"""acr evaluate: results.json in design.md section 4's form, the report, the figures, exit codes."""
+"""acr evaluate: results.json in docs/interfaces.md's form, the report, the figures, exit codes."""
 
 import json
 import os
@@ -130,3 +130,12 @@ def test_training_runs_give_the_training_figure(tmp_path):
     report = (tmp_path / "out" / "report.md").read_text()
     for png in ("reward_total.png", "loss.png", "reward_per_agent.png"):
         assert (tmp_path / "out" / png).is_file() and png in report
+
+
+def test_out_pointing_at_a_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from acr_flight.cli import main
+
+    (tmp_path / "taken").write_text("")
+    assert main(["evaluate", "--episodes", "1", "--out", str(tmp_path / "taken"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"acr: --out {tmp_path / 'taken'}: a file is in the way (expected a folder)\n"

@@ -171,3 +171,12 @@ def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path
         args = parser.parse_args(base + extra)
         assert args.func(args) == 0
         assert seen[-1].gamma == gamma
+
+
+def test_out_pointing_at_a_file_is_one_line_and_exit_2(tmp_path, capsys):
+    from acr_flight.cli import main
+
+    (tmp_path / "taken").write_text("")
+    assert main(["train", "--scheme", "comp1", "--out", str(tmp_path / "taken"), "--iterations", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"acr: --out {tmp_path / 'taken'}: a file is in the way (expected a folder)\n"

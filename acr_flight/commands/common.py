@@ -1,0 +1,20 @@
+"""What several subcommands share."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from acr_flight.config import ConfigError
+
+
+def output_dir(path: str | Path) -> Path:
+    """``--out``: the folder, made with its parents if missing; a file in its place is bad input,
+    reported in one line (as ConfigError, which ``acr`` turns into exit 2) instead of a traceback."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise ConfigError(f"--out {out}: a file is in the way (expected a folder)") from None
+    except OSError as e:
+        raise ConfigError(f"--out {out}: cannot make the folder: {e.strerror}") from None
+    return out
