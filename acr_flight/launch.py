@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import subprocess
@@ -11,6 +12,11 @@ import time
 from contextlib import ExitStack
 
 from acr_flight.config import ConfigError
+
+log = logging.getLogger(__name__)
+
+#: What ``acr sim`` prints once every socket is bound and the world is about to run (acr_sim/cli.py).
+READY_LINE = "Ctrl-C to stop"
 
 
 def free_base_port(count: int) -> int:
@@ -33,6 +39,48 @@ def free_base_port(count: int) -> int:
     raise OSError("no run of free UDP ports found on 127.0.0.1")
 
 
+class SimulatorProcess(subprocess.Popen[str]):
+    """``acr sim`` as a child process. Its output goes to a temporary file (a pipe nobody reads
+    could fill and stall it), which ``wait_ready`` reads."""
+
+    def __init__(self, cmd: list[str]):
+        self._output = tempfile.TemporaryFile(mode="w+")
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        super().__init__(cmd, stdout=self._output, stderr=subprocess.STDOUT, text=True, env=env)
+
+    def wait_ready(self, timeout_s: float = 120.0) -> None:
+        """Return once the simulator has bound its sockets and runs (it prints READY_LINE).
+
+        Its exit before that (a port it cannot bind, a bad config) or silence past ``timeout_s``
+        is a one-line ConfigError carrying the last line it printed, and no process is left
+        behind. Call it once the bridge's links listen: the simulator's first briefing (the users'
+        positions for step 0) goes out once, as soon as it runs.
+        """
+        deadline = time.monotonic() + timeout_s
+        try:
+            while True:
+                exited = self.poll() is not None  # before reading, so an exit's last words are read too
+                text = self.output()
+                if READY_LINE in text:
+                    log.info("simulator pid %d ready", self.pid)
+                    return
+                last = text.strip().splitlines()[-1] if text.strip() else "no output"
+                if exited:
+                    raise ConfigError(f"the simulator exited with status {self.returncode}: {last}")
+                if time.monotonic() > deadline:
+                    raise ConfigError(f"the simulator was not ready within {timeout_s:g} s: {last}")
+                time.sleep(0.05)
+        except BaseException:  # the error above, or Ctrl-C
+            stop_process(self)
+            raise
+
+    def output(self) -> str:
+        """What the simulator has printed so far. Read with ``pread`` at offset 0: the child shares
+        the file's offset, so seeking it would make the child overwrite its own output."""
+        fd = self._output.fileno()
+        return os.pread(fd, os.fstat(fd).st_size, 0).decode(errors="replace")
+
+
 def start_simulator(
     config: str,
     base_port: int,
@@ -40,12 +88,9 @@ def start_simulator(
     autopilot: str,
     extra_args: tuple[str, ...] = (),
     speedup: float | None = None,
-) -> subprocess.Popen:
-    """The simulator as its own process, in lockstep unless a speedup is given: the bridge
-    meets it only on the wire.
-
-    Its output goes to a temporary file (a pipe nobody reads could fill and stall it).
-    """
+) -> SimulatorProcess:
+    """The simulator as its own process, in lockstep unless a speedup is given: the bridge meets
+    it only on the wire. Returns at once; ``wait_ready`` waits until it runs."""
     clock = ["--lockstep"] if speedup is None else ["--speedup", str(speedup)]
     cmd = [
         sys.executable,
@@ -63,14 +108,8 @@ def start_simulator(
         autopilot,
         *extra_args,
     ]
-    log = tempfile.TemporaryFile(mode="w+")
-    proc = subprocess.Popen(
-        cmd, stdout=log, stderr=subprocess.STDOUT, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}
-    )
-    time.sleep(0.3)
-    if proc.poll() is not None:
-        log.seek(0)
-        raise ConfigError(f"the simulator did not start: {log.read().strip()}")
+    proc = SimulatorProcess(cmd)
+    log.info("simulator pid %d starting: vehicle i sends to 127.0.0.1:%d+i (%s)", proc.pid, base_port, " ".join(clock))
     return proc
 
 

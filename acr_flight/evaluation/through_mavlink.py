@@ -26,8 +26,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
         path = Path(tmp) / "mission.yaml"
         path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
         base = free_base_port(m + k)
-        sim = start_simulator(str(path), base, seed, autopilot)
-        mission = Mission(
+        mission = Mission(  # listening before the simulator runs (see SimulatorProcess.wait_ready)
             cfg,
             policy,
             [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
@@ -36,10 +35,14 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             seed=seed,
         )
         try:
-            return mission.run(land=False)
+            sim = start_simulator(str(path), base, seed, autopilot)
+            sim.wait_ready()
+            try:
+                return mission.run(land=False)
+            finally:
+                stop_process(sim)
         finally:
             mission.close()
-            stop_process(sim)
 
 
 def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0, on_episode=None) -> dict:
