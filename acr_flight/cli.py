@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from acr_flight.config import ConfigError
@@ -13,6 +14,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="acr",
         description="Train, simulate, fly and replay cooperative CommNet multi-UAV surveillance (ACR).",
     )
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument(
+        "-v", "--verbose", action="count", default=0, help="log progress (-v) or debug detail (-vv) to stderr"
+    )
+    loud.add_argument("-q", "--quiet", action="store_true", help="log errors only (default: warnings and errors)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for register in _registrars():
@@ -40,9 +46,20 @@ _COMMAND_MODULES = (
 )
 
 
+def configure_logging(verbose: int, quiet: bool) -> None:
+    """One stderr handler on the root logger, set once per process: warnings by default, -v info,
+    -vv debug, -q errors only. Only our own packages get more detailed than warnings, so -vv is
+    not drowned in third-party debug output."""
+    level = logging.ERROR if quiet else {0: logging.WARNING, 1: logging.INFO}.get(verbose, logging.DEBUG)
+    logging.basicConfig(level=max(level, logging.WARNING), format="%(levelname)s %(name)s: %(message)s")
+    for ours in ("acr_flight", "acr_sim"):
+        logging.getLogger(ours).setLevel(level)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(args.verbose, args.quiet)
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:

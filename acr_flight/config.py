@@ -1,7 +1,7 @@
 """Typed, validated mission configuration.
 
 Every number the paper (section IV, Table "Environmental setup parameters") or
-design.md section 2 fixes lives in ``mission_configs/paper.yaml`` and is loaded
+docs/model.md fixes lives in ``mission_configs/paper.yaml`` and is loaded
 into these models. Unknown keys are errors, so a misspelt key never silently
 falls back to a default.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from acr_flight import resources
+
+log = logging.getLogger(__name__)
 
 PAPER_CONFIG = resources.paper_config()
 
@@ -31,7 +34,7 @@ class _Strict(BaseModel):
 
 
 class GeoOrigin(_Strict):
-    """Where the map's south-west corner lies on the globe (design.md section 2)."""
+    """Where the map's south-west corner lies on the globe (docs/model.md)."""
 
     lat_deg: float = Field(37.5, ge=-90, le=90)
     lon_deg: float = Field(127.0, ge=-180, le=180)
@@ -175,13 +178,13 @@ class MissionConfig(_Strict):
 
     @property
     def coverage_radius_m(self) -> tuple[float, ...]:
-        """R(q) = R_0 * sqrt(q_0 / q): coverage area inversely proportional to q (design.md)."""
+        """R(q) = R_0 * sqrt(q_0 / q): coverage area inversely proportional to q (docs/model.md)."""
         q0 = self.camera.resolutions_p[0]
         return tuple(self.camera.base_radius_m * math.sqrt(q0 / q) for q in self.camera.resolutions_p)
 
     @property
     def camera_power_w(self) -> tuple[float, ...]:
-        """e^c power: 5 W scaled by R(q)/R(q_0) (paper eq. 5 with design.md's scaling)."""
+        """e^c power: 5 W scaled by R(q)/R(q_0) (paper eq. 5 with docs/model.md's scaling)."""
         r0 = self.coverage_radius_m[0]
         return tuple(self.camera.base_power_w * r / r0 for r in self.coverage_radius_m)
 
@@ -257,6 +260,8 @@ def load_config(path: str | Path | MissionConfig | None = None, **overrides: Any
         data = _deep_merge(data, _overrides_to_tree(overrides))
         source += " (with overrides)"
     try:
-        return MissionConfig.model_validate(data)
+        cfg = MissionConfig.model_validate(data)
     except ValidationError as e:
         raise ConfigError(_format_error(source, e)) from None
+    log.debug("mission config %s: digest %s", source, cfg.digest())
+    return cfg

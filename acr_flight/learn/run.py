@@ -12,6 +12,7 @@ import csv
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -27,6 +28,8 @@ from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn.algorithm1 import TrainArgs, Trainer
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import Policy, save_policy
+
+log = logging.getLogger(__name__)
 
 METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
 
@@ -99,6 +102,7 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
             }
         )
         trainer.load_state_dict(st)
+        log.info("%s: resuming at iteration %d of %d", ckpt, trainer.iteration, args.iterations)
     out.mkdir(parents=True, exist_ok=True)
     f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
 
@@ -134,6 +138,7 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
                 t0 = time.perf_counter()
                 f.flush()
                 save_checkpoint(trainer, ckpt)
+                log.debug("checkpoint at iteration %d: %s", trainer.iteration, ckpt)
         trainer.train_seconds += time.perf_counter() - t0
         f.flush()
         save_checkpoint(trainer, ckpt)
@@ -142,6 +147,7 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
         f.close()
         signal.signal(signal.SIGINT, previous)
     if stop["now"]:
+        log.info("interrupted at iteration %d; checkpoint saved in %s", trainer.iteration, ckpt)
         raise KeyboardInterrupt
     plot_training(out / "metrics.csv", out, title=args.scheme)
     return finish(trainer, config_path, out)
@@ -221,4 +227,5 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     }
     save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})
     (out / "policy.json").write_text(json.dumps(card, indent=1))
+    log.info("wrote %s and its card (selected iteration %d)", out / "policy.pt", trainer.best["iteration"])
     return card

@@ -9,6 +9,7 @@ reader (tests and tools use it).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -16,6 +17,8 @@ import numpy as np
 import rerun as rr
 
 from acr_flight.model import ACTION_NAMES, MdpParams, World
+
+log = logging.getLogger(__name__)
 
 #: One colour per UAV index (agents first); unheld users are grey, failed UAVs red.
 PALETTE = np.array(
@@ -50,6 +53,7 @@ class MissionRecorder:
         self.p = params
         self.rec = rr.RecordingStream("acr_flight", recording_id=mission_id)
         self.rec.save(str(self.path))
+        log.debug("recording mission %s to %s", mission_id, self.path)
         self._trails: list[list[tuple[float, float]]] = [[] for _ in range(params.num_agents)]
         self._open = True
         w, h = params.width_m, params.height_m
