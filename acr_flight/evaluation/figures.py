@@ -21,7 +21,7 @@ SNAPSHOT_TIMES = (5, 10, 15, 20, 25, 30, 35, 40)
 
 def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, training_runs: list) -> dict[str, Any]:
     """The test figure (a-c, d-e), the behaviour figure and the training figure as PNGs."""
-    figures = {
+    figures: dict[str, Any] = {
         "users_per_uav": "users_per_uav.png",
         "resolution_support": "resolution_support.png",
         "behaviour": "behaviour.png",
@@ -135,7 +135,7 @@ def _plot_training_runs(training_runs: list, out: Path) -> list[str]:
         return []
     from acr_flight.learn.curves import plot_training
 
-    runs = {}
+    runs: dict[str, str | Path] = {}
     for run in map(Path, training_runs):
         csv_path = run / "metrics.csv" if run.is_dir() else run
         if not csv_path.is_file():

@@ -17,7 +17,7 @@ the overlap constraint:
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -33,6 +33,7 @@ ActFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 HOVER_ACTION = 8
 
 
+@runtime_checkable
 class Controller(Protocol):
     """What the evaluation runs: one decision per agent and environment, batched."""
 
@@ -46,7 +47,7 @@ class Controller(Protocol):
 class ActFnController:
     """An ``act(obs, alive, leader)`` function (a ``Policy.act``, ``random_policy``, ``hover_policy``)
     as a Controller. The leader of the proposed scheme is drawn uniformly per episode
-    (design.md section 2) from ``seed``."""
+    (docs/model.md) from ``seed``."""
 
     def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], seed: int = 0):
         self.name, self.act_fn, self.seed = name, act_fn, seed
@@ -95,7 +96,7 @@ def rollout(
     per episode ``total_reward`` (eq. 13 summed over agents and steps) and ``objective_sum``;
     ``trajectory`` of episode 0 for the behaviour figure.
     """
-    if not hasattr(controller, "act"):
+    if not isinstance(controller, Controller):
         controller = ActFnController("policy", controller, seed)
     cfg = load_config(config, protocol__fixed_layout=fixed_layout)
     env = VectorEnv(cfg, num_envs=episodes, seed=seed, autoreset=False)

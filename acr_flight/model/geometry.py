@@ -29,7 +29,9 @@ def uav_major_offsets(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray
 
 def user_coordinates(user_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(B, N, 2) -> x and y (B, N), contiguous float32, as ``uav_major_offsets`` takes them."""
-    return tuple(np.ascontiguousarray(user_xy[..., i], dtype=np.float32) for i in (0, 1))
+    return np.ascontiguousarray(user_xy[..., 0], dtype=np.float32), np.ascontiguousarray(
+        user_xy[..., 1], dtype=np.float32
+    )
 
 
 def uav_major_sq_dist(uav_xy: np.ndarray, user_x: np.ndarray, user_y: np.ndarray) -> np.ndarray:
