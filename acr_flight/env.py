@@ -1,4 +1,4 @@
-"""The public home of the environment (design.md section 4): ``VectorEnv`` and ``parallel_env``,
+"""The public home of the environment (docs/interfaces.md): ``VectorEnv`` and ``parallel_env``,
 implemented in ``acr_flight.model.env``."""
 
 from acr_flight.model.env import AcrParallelEnv, VectorEnv, parallel_env

@@ -17,7 +17,7 @@ def _path(package: str, name: str) -> Path:
 
 
 def paper_config() -> Path:
-    """The paper's mission (design.md section 2): ``mission_configs/paper.yaml``."""
+    """The paper's mission (docs/model.md): ``mission_configs/paper.yaml``."""
     return _path("acr_flight.mission_configs", "paper.yaml")
 
 

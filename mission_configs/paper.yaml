@@ -1,5 +1,5 @@
 # The paper's mission (Yun et al., section IV and its parameter table), with the values
-# design.md section 2 fixes where the paper is silent. Every key is validated: an unknown
+# docs/model.md fixes where the paper is silent. Every key is validated: an unknown
 # or misspelt key is an error.
 map:
   width_m: 2400          # x east

@@ -52,7 +52,7 @@ def step_energy_wh(
 
 def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray]:
     """Users uniform on the map; non-agent UAVs on a ring around the centre, equally
-    spaced in angle with a random rotation (design.md section 2).
+    spaced in angle with a random rotation (docs/model.md).
 
     Returns user positions (B, N, 2) and non-agent positions (B, K, 2). The
     simulator draws its world with this same function, so a seed means one world.

@@ -234,5 +234,5 @@ class AcrParallelEnv(ParallelEnv):
 
 
 def parallel_env(config: MissionConfig | str | None = None, **overrides: Any) -> AcrParallelEnv:
-    """The ACR environment as a PettingZoo ParallelEnv (design.md section 4)."""
+    """The ACR environment as a PettingZoo ParallelEnv (docs/interfaces.md)."""
     return AcrParallelEnv(config, **overrides)

@@ -1,4 +1,4 @@
-"""The model's constants: the paper's numbers and design.md's decisions, derived once from a config.
+"""The model's constants: the paper's numbers and docs/model.md's decisions, derived once from a config.
 
 Every array in ``acr_flight.model`` has a leading batch axis B. Shapes: M agents,
 K non-agent UAVs, U = M + K UAVs (agents first), N users, I resolutions.
@@ -16,7 +16,7 @@ from acr_flight.config import MissionConfig
 NUM_ACTIONS = 10
 
 
-#: Action ids in the paper's order (design.md section 2).
+#: Action ids in the paper's order (docs/model.md).
 ACTION_NAMES = ("+x", "-x", "+y", "-y", "+x+y", "+x-y", "-x+y", "-x-y", "res-", "res+")
 
 

@@ -29,7 +29,7 @@ def rewards(
     agent_held: np.ndarray,
     omega: np.ndarray,
 ) -> Rewards:
-    """Per-agent rewards as design.md reads eqs. 9-13 (the paper's labels swapped).
+    """Per-agent rewards as docs/model.md reads eqs. 9-13 (the paper's labels swapped).
 
     ``operating`` marks agents that flew this step; only they are rewarded.
     ``agent_held`` is users held per agent (B, M).
