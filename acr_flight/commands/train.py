@@ -10,8 +10,8 @@ from acr_flight.config import ConfigError
 
 
 def register(subparsers) -> None:
-    from acr_flight.learn.algorithm1 import TrainArgs
-    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.actor import SCHEMES
+    from acr_flight.learn.args import TrainArgs
 
     d = TrainArgs()
     p = subparsers.add_parser(
@@ -48,8 +48,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from acr_flight.learn.algorithm1 import TrainArgs
-    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.actor import SCHEMES
+    from acr_flight.learn.args import TrainArgs
     from acr_flight.learn.run import train
 
     if args.scheme not in SCHEMES:

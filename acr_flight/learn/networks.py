@@ -24,10 +24,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from acr_flight.actor import SCHEME_NETS, SCHEMES
 from acr_flight.model import NUM_ACTIONS
-
-SCHEMES = ("proposed", "comp1", "comp2")
-
 
 HIDDEN = 64
 
@@ -128,9 +126,5 @@ def build_nets(scheme: str, obs_dim: int, out_dim: int = NUM_ACTIONS, hidden: in
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
-    nets = {}
-    if scheme in ("proposed", "comp2"):
-        nets["dnn"] = PolicyNet(obs_dim, out_dim, communicates=False, hidden=hidden)
-    if scheme in ("proposed", "comp1"):
-        nets["commnet"] = PolicyNet(obs_dim, out_dim, communicates=True, hidden=hidden)
-    return nn.ModuleDict(nets)
+    kinds = SCHEME_NETS[scheme]
+    return nn.ModuleDict({k: PolicyNet(obs_dim, out_dim, communicates=k == "commnet", hidden=hidden) for k in kinds})

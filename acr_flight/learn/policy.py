@@ -1,8 +1,8 @@
 """A trained actor (``Policy``) and its file: what the env rollouts and the bridge run.
 
-The bridge calls, per UAV: ``load_policy(path, cfg)``, ``policy.message(obs)`` to
-get what it sends, and ``policy.act_agent(obs, mean, leader=...)`` with the mean it
-received.
+The bridge calls, per UAV: ``policy.message(obs)`` to get what it sends, and
+``policy.act_agent(obs, mean, leader=...)`` with the mean it received: ``Policy`` is an
+``acr_flight.actor.Actor``, as the onnxruntime actor of an exported policy is.
 """
 
 from __future__ import annotations
@@ -15,27 +15,30 @@ import torch
 from torch import nn
 
 from acr_flight import model
-from acr_flight.config import ConfigError, load_config
+from acr_flight.actor import PolicyMismatch, check_fits, net_for
 from acr_flight.learn.networks import PolicyNet, build_nets, scheme_forward
 
 POLICY_FORMAT = "acr-policy/1"
-
-
-class PolicyMismatch(ConfigError):
-    """A policy file that does not fit the mission config it is loaded for."""
 
 
 class Policy:
     """A trained actor: the nets of one scheme plus what it was trained on."""
 
     def __init__(
-        self, scheme: str, nets: nn.ModuleDict, obs_dim: int, num_agents: int, meta: dict[str, Any] | None = None
+        self,
+        scheme: str,
+        nets: nn.ModuleDict,
+        obs_dim: int,
+        num_agents: int,
+        meta: dict[str, Any] | None = None,
+        obs_layout_version: int = model.OBS_LAYOUT_VERSION,
     ):
         self.scheme = scheme
         self.nets = nets.eval()
         self.obs_dim = obs_dim
         self.num_agents = num_agents
         self.meta = dict(meta or {})
+        self.obs_layout_version = obs_layout_version
 
     # ---------------------------------------------------------- batched, for env rollouts
 
@@ -50,9 +53,7 @@ class Policy:
     # ---------------------------------------------------------- one agent, for the bridge
 
     def _net_for(self, leader: bool) -> PolicyNet:
-        if self.scheme == "comp1" or (self.scheme == "proposed" and leader):
-            return self.nets["commnet"]
-        return self.nets["dnn"]
+        return self.nets[net_for(self.scheme, leader)]
 
     @torch.no_grad()
     def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
@@ -107,13 +108,8 @@ def load_policy(path: str | Path, config=None) -> Policy:
     if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
         raise PolicyMismatch(f"{path}: not an {POLICY_FORMAT} policy file")
     if config is not None:
-        p = model.MdpParams.from_config(load_config(config))
-        want = {"obs_layout_version": model.OBS_LAYOUT_VERSION, "obs_dim": model.obs_dim(p), "num_agents": p.num_agents}
-        have = {k: blob[k] for k in want}
-        if have != want:
-            fmt = lambda d: ", ".join(f"{k}={v}" for k, v in d.items())  # noqa: E731
-            raise PolicyMismatch(f"{path}: policy trained for {fmt(have)} but the config needs {fmt(want)}")
+        check_fits(path, blob, config)
     nets = build_nets(blob["scheme"], blob["obs_dim"], blob["num_actions"], blob["hidden"])
     for k, sd in blob["state_dicts"].items():
         nets[k].load_state_dict(sd)
-    return Policy(blob["scheme"], nets, blob["obs_dim"], blob["num_agents"], blob["meta"])
+    return Policy(blob["scheme"], nets, blob["obs_dim"], blob["num_agents"], blob["meta"], blob["obs_layout_version"])

@@ -1,0 +1,146 @@
+"""What one agent runs, without torch: the ``Actor`` an onboard agent holds, and how to load one.
+
+Under each scheme (section IV) an agent runs one of two networks: the leader of ``proposed`` and
+every ``comp1`` agent run the CommNet on the mean of the messages they received (eqs. 14-15),
+the others the DNN. The onboard agent and the leader link ask an actor for two things only, numpy
+in and numpy out: the message h1 it sends, and its greedy action. The torch ``Policy``
+(``acr_flight.learn.policy``) is such an actor; so is ``OnnxActor``, which runs the networks that
+``acr export --onnx`` writes on onnxruntime, for companion computers without torch.
+
+``load_actor`` picks by path: a ``.pt`` policy file loads the torch policy (torch imported only
+then), an export folder or a ``.onnx`` file in it loads ``OnnxActor``. Both refuse a policy made
+for another observation layout or fleet size than the mission config's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from acr_flight import model
+from acr_flight.config import ConfigError, load_config
+
+if TYPE_CHECKING:
+    from acr_flight.config import MissionConfig
+
+SCHEMES = ("proposed", "comp1", "comp2")
+#: The networks each scheme runs (one set of parameters per network, shared by the agents that run it).
+SCHEME_NETS = {"proposed": ("dnn", "commnet"), "comp1": ("commnet",), "comp2": ("dnn",)}
+
+#: The sidecar ``acr export --onnx`` writes beside ``commnet.onnx`` / ``dnn.onnx``.
+ONNX_FORMAT = "acr-onnx/1"
+SIDECAR = "policy.onnx.json"
+
+
+class PolicyMismatch(ConfigError):
+    """A policy file that does not fit the mission config it is loaded for."""
+
+
+class Actor(Protocol):
+    """One agent's policy as the onboard agent and the leader link call it."""
+
+    scheme: str
+
+    def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
+        """The embedding h1 (E floats) this agent sends, from its observation (D,)."""
+        ...
+
+    def act_agent(self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False) -> int:
+        """The greedy action from the observation (D,) and the mean message received (E,), None for none."""
+        ...
+
+
+def net_for(scheme: str, leader: bool) -> str:
+    """The network an agent runs: the CommNet for every comp1 agent and the proposed scheme's leader."""
+    return "commnet" if scheme == "comp1" or (scheme == "proposed" and leader) else "dnn"
+
+
+def check_fits(path: str | Path, made_for: dict, config: str | Path | MissionConfig) -> None:
+    """Refuse, in one line naming both sides, a policy made for another observation layout or fleet."""
+    p = model.MdpParams.from_config(load_config(config))
+    want = {"obs_layout_version": model.OBS_LAYOUT_VERSION, "obs_dim": model.obs_dim(p), "num_agents": p.num_agents}
+    have = {k: made_for.get(k) for k in want}
+    if have != want:
+        fmt = lambda d: ", ".join(f"{k}={v}" for k, v in d.items())  # noqa: E731
+        raise PolicyMismatch(f"{path}: policy trained for {fmt(have)} but the config needs {fmt(want)}")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class OnnxActor:
+    """The networks of an ``acr export --onnx`` folder on onnxruntime, one session per network.
+
+    Each graph maps ``obs`` [batch, D] (and, for the CommNet, ``mean_message`` [batch, E]) to
+    ``logits`` [batch, 10] and ``message`` [batch, E]. A companion computer decides for one agent
+    at a time, so each session runs on one thread. With a config, one that does not fit it is refused.
+    """
+
+    def __init__(self, folder: str | Path, config: str | Path | MissionConfig | None = None, threads: int = 1):
+        import onnxruntime as ort
+
+        folder = Path(folder)
+        sidecar_path = folder / SIDECAR
+        try:
+            sidecar = json.loads(sidecar_path.read_text())
+        except FileNotFoundError:
+            raise PolicyMismatch(f"{folder}: no {SIDECAR} (not an `acr export --onnx` folder)") from None
+        except (OSError, ValueError) as e:
+            raise PolicyMismatch(f"{sidecar_path}: unreadable ({e.__class__.__name__})") from None
+        ours = isinstance(sidecar, dict) and sidecar.get("format") == ONNX_FORMAT and sidecar.get("scheme") in SCHEMES
+        if not ours:
+            raise PolicyMismatch(f"{sidecar_path}: not an {ONNX_FORMAT} sidecar")
+        if config is not None:
+            check_fits(folder, sidecar, config)
+        self.sidecar = sidecar
+        self.scheme = sidecar["scheme"]
+        self.obs_dim, self.embed_dim, self.num_agents = sidecar["obs_dim"], sidecar["embed_dim"], sidecar["num_agents"]
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        self.sessions = {}
+        for kind in SCHEME_NETS[self.scheme]:
+            entry = sidecar["nets"][kind]
+            path = folder / entry["file"]
+            if not path.is_file() or _sha256(path) != entry["sha256"]:
+                raise PolicyMismatch(f"{path}: missing or not the file {SIDECAR} lists (export again)")
+            self.sessions[kind] = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+
+    def forward(
+        self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Logits (B, 10) and messages (B, E) of a batch of observations (B, D) for the agent's network."""
+        kind = net_for(self.scheme, leader)
+        obs = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
+        feed = {"obs": obs}
+        if kind == "commnet":
+            if mean_message is None:  # no live sender: a zero message, as Policy.act_agent
+                mean_message = np.zeros((len(obs), self.embed_dim), np.float32)
+            feed["mean_message"] = np.asarray(mean_message, np.float32).reshape(-1, self.embed_dim)
+        logits, message = self.sessions[kind].run(None, feed)
+        return logits, message
+
+    def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
+        return self.forward(obs, None, leader)[1][0]
+
+    def act_agent(self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False) -> int:
+        return int(self.forward(obs, mean_message, leader)[0][0].argmax())
+
+
+def load_actor(path: str | Path, config: str | Path | MissionConfig | None = None) -> Actor:
+    """``--policy``: an export folder or a ``.onnx`` file in one gives ``OnnxActor`` (no torch); anything
+    else is a torch policy file (``load_policy``). With a config, refuse one that does not fit it."""
+    path = Path(path)
+    if not (path.is_dir() or path.suffix == ".onnx"):
+        from acr_flight.learn.policy import load_policy
+
+        return load_policy(path, config)
+    if not path.exists():
+        raise PolicyMismatch(f"{path}: no such file")
+    return OnnxActor(path if path.is_dir() else path.parent, config)
