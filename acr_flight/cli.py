@@ -21,8 +21,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _registrars():
-    """Each module exposes ``register(subparsers)`` and imports what it runs only when it runs,
-    so ``acr --help`` stays fast."""
+    """Each module exposes ``register(subparsers)`` and imports what it runs only when it runs, so
+    ``acr --help`` stays fast, an install without an extra still lists every command, and ``acr
+    agent`` never imports torch."""
     from importlib import import_module
 
     return [import_module(name).register for name in _COMMAND_MODULES]
@@ -37,7 +38,21 @@ _COMMAND_MODULES = (
     "acr_flight.commands.agent",
     "acr_flight.commands.replay",
     "acr_flight.commands.deploy",
+    "acr_flight.commands.export",
 )
+
+#: The pyproject extra that installs each optional package a command may need.
+EXTRAS = {
+    "torch": "train",
+    "gymnasium": "train",
+    "pettingzoo": "train",
+    "tqdm": "train",
+    "matplotlib": "viz",
+    "rerun": "viz",
+    "mavsdk": "px4",
+    "onnx": "export",
+    "onnxruntime": "onboard",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,6 +62,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as e:
         print(f"acr: {e}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as e:
+        extra = EXTRAS.get((e.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(f"acr {args.command}: needs {e.name}, not installed: pip install 'acr-flight[{extra}]'", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("acr: interrupted", file=sys.stderr)

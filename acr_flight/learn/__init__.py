@@ -1,3 +1,4 @@
 """Learning the policies: the CommNet / DNN networks and schemes (``networks``), trained actors and
 their files (``policy``), Algorithm 1 (``algorithm1``), training runs with cards (``run``),
-training curves (``curves``) and FLOPs (``flops``). Everything here needs torch."""
+training curves (``curves``), FLOPs (``flops``) and ONNX export (``export``). Everything here needs
+torch but the training settings (``args``)."""
