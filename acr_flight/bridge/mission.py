@@ -14,6 +14,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,9 +24,11 @@ from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, altitude_tolerance_m, config_problems, vehicle_problems
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
-from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
-from acr_flight.replay.recording import MissionRecorder
+
+if TYPE_CHECKING:  # annotations only: an onboard agent imports this module without torch or rerun
+    from acr_flight.actor import Actor
+    from acr_flight.replay.recording import MissionRecorder
 
 #: A vehicle silent for this long in sim time is lost.
 HEARTBEAT_LOST_S = 3.0
@@ -173,7 +176,7 @@ class Mission:
     def __init__(
         self,
         cfg: MissionConfig,
-        policy: Policy | None,
+        policy: Actor | None,
         agent_urls: list[str],
         watch_urls: list[str],
         *,

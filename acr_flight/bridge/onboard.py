@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,8 +30,10 @@ from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.mission import command_action, on_waypoints
 from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
 from acr_flight.config import MissionConfig
-from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
+
+if TYPE_CHECKING:
+    from acr_flight.actor import Actor
 
 NO_ACTION = 255
 
@@ -39,7 +42,7 @@ class OnboardAgent:
     def __init__(
         self,
         cfg: MissionConfig,
-        policy: Policy,
+        policy: Actor,
         index: int,
         url: str,
         *,

@@ -13,7 +13,11 @@ def register(sub) -> None:
     p = sub.add_parser("agent", help="run one UAV's onboard agent against its vehicle's MAVLink endpoint")
     p.add_argument("--uav", type=int, required=True, help="agent index I (vehicle system id I+1)")
     p.add_argument("--endpoint", required=True, help="MAVLink URL of this UAV's vehicle")
-    p.add_argument("--policy", required=True, help="policy file")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="policy file (.pt, runs on torch) or an `acr export --onnx` folder or .onnx file in it (onnxruntime)",
+    )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config (YAML)")
     p.add_argument("--leader", type=int, default=0, help="the mission's leader agent (drawn by the mission)")
     p.add_argument("--report", required=True, help="where this agent writes its per-step JSON lines")
@@ -21,9 +25,9 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from acr_flight.actor import load_actor
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.vehicle_link import LinkError
-    from acr_flight.learn.policy import load_policy
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
@@ -33,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return 2
     agent = OnboardAgent(
-        cfg, load_policy(args.policy, cfg), args.uav, args.endpoint, leader=args.leader, report=Path(args.report)
+        cfg, load_actor(args.policy, cfg), args.uav, args.endpoint, leader=args.leader, report=Path(args.report)
     )
     try:
         agent.run()

@@ -20,7 +20,9 @@ def register(sub) -> None:
     run = msub.add_parser("run", help="fly one mission; starts the simulator unless --endpoints are given")
     run.add_argument("config", nargs="?", default=str(PAPER_CONFIG), help="mission config (YAML)")
     run.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default="proposed")
-    run.add_argument("--policy", help="policy file (default: policies/<scheme>.pt)")
+    run.add_argument(
+        "--policy", help="policy file, or an `acr export --onnx` folder for onnxruntime (default: policies/<scheme>.pt)"
+    )
     run.add_argument("--out", required=True, help="output folder for mission.rrd and summary.json")
     run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
     run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
@@ -40,18 +42,20 @@ def register(sub) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from acr_flight.actor import load_actor
     from acr_flight.bridge.mission import Mission, write_summary
     from acr_flight.bridge.vehicle_link import LinkError
-    from acr_flight.learn.policy import load_policy
-    from acr_flight.model import MdpParams
-    from acr_flight.replay.recording import MissionRecorder
 
     cfg = load_config(args.config)
-    policy = load_policy(args.policy or resources.shipped_policy(args.scheme), cfg)
+    policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
+    if args.distributed and args.endpoints:
+        raise ConfigError("--distributed starts its own simulator; give no --endpoints")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    if args.distributed:  # before any simulator starts: it starts its own, free-running
+        return _run_distributed(args, cfg, policy.scheme, out)
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     sim = None
     if args.endpoints:
@@ -64,11 +68,7 @@ def run_command(args: argparse.Namespace) -> int:
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         lockstep = True
-    recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
-    if args.distributed:
-        if args.endpoints:
-            raise ConfigError("--distributed starts its own simulator; give no --endpoints")
-        return _run_distributed(args, cfg, policy.scheme, out, recorder)
+    recorder = _recorder(args, cfg, out)
     mission = None
     t0 = time.monotonic()
     try:
@@ -96,6 +96,13 @@ def run_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recorder(args: argparse.Namespace, cfg, out: Path):
+    from acr_flight.model import MdpParams
+    from acr_flight.replay.recording import MissionRecorder
+
+    return MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
+
+
 def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
     from acr_flight.bridge.mission import write_summary
     from acr_flight.replay.mission_png import plot_mission
@@ -116,7 +123,7 @@ def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
         print(f"  event: {e}")
 
 
-def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
+def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
     """Start the simulator free-running and one ``acr agent`` per UAV, then score their reports."""
     import numpy as np
 
@@ -170,6 +177,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
             if proc.poll() is None:
                 stop_process(proc)
         stop_process(sim)
+    recorder = _recorder(args, cfg, out)
     result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
     recorder.close()
     result.events.append(f"step 0: leader is uav_{leader}")

@@ -17,6 +17,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import rerun  # noqa: F401  (the viewer's package: missing, ``acr`` names the extra that brings it)
+
     path = Path(args.recording)
     if not path.is_file():
         raise ConfigError(f"{path}: no such recording")

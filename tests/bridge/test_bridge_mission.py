@@ -1,8 +1,10 @@
 """`acr mission run` end to end, its recording read back with rerun's reader, and a lost leader."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +13,15 @@ import yaml
 from acr_flight import model
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
+from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.learn.export import export_onnx
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import save_policy
 from acr_flight.replay.recording import read_recording
+from acr_flight.resources import shipped_policy
+
+#: Holds a sitecustomize that has a process write the packages it imported as it exits.
+MODULES_PROBE = Path(__file__).parent / "modules_probe"
 
 
 def _policy(tmp_path, scheme: str, cfg) -> str:
@@ -129,12 +137,67 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     assert all(counts[leader] == 0 for counts in result.users_per_agent[cut_step:])
 
 
-def test_distributed_agents_fly_as_separate_processes(tmp_path):
-    """One `acr agent` process per UAV: embeddings cross process boundaries over the MAVLink mesh."""
+def _probed(env: dict, modules_dir: Path) -> dict:
+    """``env`` for processes that write, as they exit, the packages they imported to ``modules_dir``."""
+    modules_dir.mkdir()
+    path = os.pathsep.join([str(MODULES_PROBE), *filter(None, [env.get("PYTHONPATH")])])
+    return {**env, "PYTHONPATH": path, "ACR_MODULES_DIR": str(modules_dir)}
+
+
+def _agent_packages(modules_dir: Path) -> list[set[str]]:
+    """The packages each ``acr agent`` process had imported when it exited."""
+    dumps = [json.loads(f.read_text()) for f in modules_dir.glob("*.json")]
+    return [set(d["packages"]) for d in dumps if d["argv"][1:2] == ["agent"]]
+
+
+#: What an agent on onnxruntime must never import.
+NOT_ONBOARD = {"torch", "gymnasium", "pettingzoo", "rerun", "onnx"}
+
+
+def test_onnx_agent_flies_without_importing_torch(tmp_path):
+    """`acr agent --policy EXPORT_DIR` flies a two-step mission of one agent against `acr sim`; the
+    packages its process had imported when it exited include onnxruntime and none of torch's world."""
+    cfg = load_config(fleet__num_agents=1, episode__num_steps=2)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    export_onnx(_policy(tmp_path, "proposed", cfg), tmp_path / "onnx")
+    base = free_base_port(1 + cfg.fleet.num_non_agents)
+    sim = start_simulator(str(config), base, 0, "px4", speedup=10)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", "0", "--endpoint", f"udpin:127.0.0.1:{base}"]
+            + ["--policy", str(tmp_path / "onnx"), "--config", str(config), "--report", str(tmp_path / "a.jsonl")],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            env=_probed(dict(os.environ), tmp_path / "modules"),
+        )
+    finally:
+        stop_process(sim)
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in (tmp_path / "a.jsonl").read_text().splitlines()]
+    assert [r["t"] for r in rows] == [1, 2, 3, "end"] and all(isinstance(r["action"], int) for r in rows[:2])
+    (packages,) = _agent_packages(tmp_path / "modules")
+    assert "onnxruntime" in packages and not NOT_ONBOARD & packages
+
+
+@pytest.mark.parametrize("runtime", ["torch", "onnxruntime"])
+def test_distributed_agents_fly_as_separate_processes(tmp_path, runtime):
+    """One `acr agent` process per UAV: embeddings cross process boundaries over the MAVLink mesh.
+
+    With an `acr export --onnx` folder as the policy, each agent process runs onnxruntime and, as the
+    packages it had imported when it exited show, never imports torch (nor gymnasium, rerun, onnx).
+    """
     cfg = load_config(episode__num_steps=4)
     config = tmp_path / "mission.yaml"
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     out = tmp_path / "run"
+    policy = _policy(tmp_path, "proposed", cfg)
+    env = dict(os.environ)
+    if runtime == "onnxruntime":
+        export_onnx(policy, tmp_path / "onnx")
+        policy = str(tmp_path / "onnx")
+        env = _probed(env, tmp_path / "modules")
     proc = subprocess.run(
         [
             sys.executable,
@@ -146,7 +209,7 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path):
             "--scheme",
             "proposed",
             "--policy",
-            _policy(tmp_path, "proposed", cfg),
+            policy,
             "--out",
             str(out),
             "--distributed",
@@ -156,8 +219,13 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path):
         capture_output=True,
         text=True,
         timeout=240,
+        env=env,
     )
     assert proc.returncode == 0, proc.stderr
+    if runtime == "onnxruntime":
+        agents = _agent_packages(tmp_path / "modules")
+        assert len(agents) == 4
+        assert all("onnxruntime" in packages and not NOT_ONBOARD & packages for packages in agents)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 4
     assert all(len(summary["users_per_agent"][t]) == 4 for t in range(4))
@@ -166,3 +234,32 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path):
         lines = (out / f"agent_{i}.jsonl").read_text().splitlines()
         assert len(lines) == 4 + 2  # four steps, the look after the last, the closing record
     assert "/plots/support_rate" in read_recording(out / "mission.rrd")
+
+
+@pytest.mark.slow
+def test_onnx_agents_fly_the_torch_actions_step_for_step_in_lockstep(tmp_path):
+    """The shipped proposed policy and its ONNX export fly the same lockstep mission (same seed, same
+    simulator world): the actions are equal at every step, the leader's CommNet on the members' messages
+    as it crossed the MAVLink leader link included."""
+    cfg = load_config(episode__num_steps=6)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    export_onnx(shipped_policy("proposed"), tmp_path / "onnx")
+    summaries = []
+    for name, policy in (("torch", shipped_policy("proposed")), ("onnx", tmp_path / "onnx")):
+        proc = subprocess.run(
+            [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--policy", str(policy)]
+            + ["--out", str(tmp_path / name), "--seed", "3"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr
+        summaries.append(json.loads((tmp_path / name / "summary.json").read_text()))
+    on_torch, on_onnx = summaries
+    for summary in summaries:  # both flew the whole mission with every agent and every message
+        assert summary["steps"] == 6 and summary["leader_link"]["missing_at_deadline"] == 0
+        assert not [e for e in summary["events"] if "lost" in e], summary["events"]
+    assert on_onnx["leader"] == on_torch["leader"]
+    assert on_onnx["actions"] == on_torch["actions"]
+    assert len({a for step in on_torch["actions"] for a in step}) > 1  # not one action everywhere
