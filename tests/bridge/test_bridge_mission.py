@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -198,30 +199,21 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path, runtime):
         export_onnx(policy, tmp_path / "onnx")
         policy = str(tmp_path / "onnx")
         env = _probed(env, tmp_path / "modules")
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "acr_flight.cli",
-            "mission",
-            "run",
-            str(config),
-            "--scheme",
-            "proposed",
-            "--policy",
-            policy,
-            "--out",
-            str(out),
-            "--distributed",
-            "--speedup",
-            "10",
-        ],
-        capture_output=True,
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", "proposed"]
+        + ["--policy", policy, "--out", str(out), "--distributed", "--speedup", "10"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=240,
         env=env,
     )
-    assert proc.returncode == 0, proc.stderr
+    try:
+        _, err = proc.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: acr stops its agents and its simulator
+        _, err = proc.communicate(timeout=60)
+        pytest.fail(f"the mission outlasted 240 s: {err[-2000:]}")
+    assert proc.returncode == 0, err
     if runtime == "onnxruntime":
         agents = _agent_packages(tmp_path / "modules")
         assert len(agents) == 4
