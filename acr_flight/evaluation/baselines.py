@@ -1,8 +1,10 @@
-"""Baselines for the paper's test protocol: random, hover, greedy and the one-step oracle.
+"""Baselines for the paper's test protocol: random, hover, greedy, the one-step oracle and the planner.
 
-Each is a ``protocol.Controller``; greedy and the oracle read the full state
-(``env.state``), and the oracle maximises the protocol's per-step objective J
-(``protocol.step_objective``) exactly, one step at a time.
+Each is a ``protocol.Controller``; greedy, the one-step oracle and the planner read the full
+state (``env.state``). The one-step oracle maximises the protocol's per-step objective J
+(``protocol.step_objective``) exactly, one step at a time, and is myopic; the upper reference
+is the episode planner (``planner.PlannerController``, results key ``planner``). The one-step
+oracle keeps the results key ``oracle`` (docs/interfaces.md).
 
 Greedy and the oracle score candidate moves by the allocation rule C1-C3 in a
 decomposed form (``coverage_keys``): each UAV has a key per user,
@@ -17,13 +19,14 @@ from __future__ import annotations
 import numpy as np
 
 from acr_flight import model
+from acr_flight.evaluation.planner import PlannerController
 from acr_flight.evaluation.protocol import ActFnController, Controller, hover_policy, random_policy
 from acr_flight.model.env import VectorEnv
 from acr_flight.model.geometry import others_index
 
 #: Actions 0-7 move; 8 and 9 change the resolution only.
 MOVE_ACTIONS = 8
-BASELINES = ("random", "hover", "greedy", "oracle")
+BASELINES = ("random", "hover", "greedy", "oracle", "planner")
 
 
 # ---------------------------------------------------------------- the objective and its pieces
@@ -172,8 +175,8 @@ class GreedyController:
         return target_xy, has
 
 
-class OracleController:
-    """A centralized planner with full knowledge of the state: each step it picks the joint
+class OneStepOracleController:
+    """A one-step maximiser with full knowledge of the state: each step it picks the joint
     action (all 10^M of them) that maximises the per-step objective J of the world it leads
     to, with the non-agent UAVs as they are at the decision. This is exact, not a bound: J of
     every joint action is evaluated (the allocation by the decomposed keys, exact; omega by
@@ -263,5 +266,11 @@ class OracleController:
 
 
 def baseline_controllers(seed: int = 0) -> list[Controller]:
-    """The four baselines of issue 6, in report order."""
-    return [random_controller(seed), hover_controller(), GreedyController(), OracleController()]
+    """The baselines in report order: random, hover, greedy, the one-step oracle, the planner."""
+    return [
+        random_controller(seed),
+        hover_controller(),
+        GreedyController(),
+        OneStepOracleController(),
+        PlannerController(),
+    ]

@@ -1,6 +1,7 @@
-"""``acr evaluate``: the paper's section IV in one run, beside baselines and a one-step oracle.
+"""``acr evaluate``: the paper's section IV in one run, beside the baselines and the planner.
 
-Every controller (the three learned schemes, random, hover, greedy, oracle) runs the
+Every controller (the three learned schemes, random, hover, greedy, the one-step oracle
+and the full-knowledge episode planner, the upper reference) runs the
 test protocol (``protocol.rollout``): 25 episodes on one fixed world. ``evaluate(...)``
 runs them all and writes report.md (``report``), the figures (``figures``) and
 results.json (docs/interfaces.md).
@@ -167,7 +168,7 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -
 
 
 def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
-    """Scalars per controller, and each as a fraction of the oracle."""
+    """Scalars per controller, and each as a fraction of the planner's (the upper reference)."""
     for r in results.values():
         r["summary"] = {
             "objective_per_episode": float(np.mean(r["objective_sum"])),
@@ -181,12 +182,12 @@ def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
             "total_reward_min": float(np.min(r["total_reward"])),
             "total_reward_max": float(np.max(r["total_reward"])),
         }
-    oracle = results["oracle"]["summary"]
+    planner = results["planner"]["summary"]
     for r in results.values():
         s = r["summary"]
         by_metric = {
-            k: (s[k] / oracle[k] if oracle[k] else None)
-            for k in ("objective_per_episode", "support_rate_mean", "mean_resolution_mean")
+            k: (s[k] / planner[k] if planner[k] else None)
+            for k in ("support_rate_mean", "objective_per_episode", "mean_resolution_mean")
         }
-        r["fraction_of_oracle"] = by_metric["objective_per_episode"]
-        r["fraction_of_oracle_by_metric"] = by_metric
+        r["fraction_of_planner"] = by_metric["support_rate_mean"]
+        r["fraction_of_planner_by_metric"] = by_metric

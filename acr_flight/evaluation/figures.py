@@ -92,10 +92,10 @@ def _plot_resolution_support(results, path):
 
 
 def _plot_behaviour(results, cfg, path):
-    """One row per scheme (then greedy and oracle), one column per snapshot t, as the paper's
+    """One row per scheme (then greedy, the one-step oracle and the planner), one column per snapshot t, as the paper's
     behaviour figure: users (squares, green when held), agents (stars: CommNet purple, DNN and
     baselines blue) with their coverage circles, non-agent UAVs (triangles), failed UAVs (red x)."""
-    rows = [n for n in results if n not in BASELINES] + ["greedy", "oracle"]
+    rows = [n for n in results if n not in BASELINES] + ["greedy", "oracle", "planner"]
     w, h = cfg.map.width_m, cfg.map.height_m
     na_r = MdpParams.from_config(cfg).non_agent_radius_m
     fig, axes = plt.subplots(

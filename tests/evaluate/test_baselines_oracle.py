@@ -40,7 +40,7 @@ def test_oracle_matches_brute_force_on_two_agents(seed):
         fleet__non_agent_failure_prob=0.0,
     )
     joint = np.stack(np.unravel_index(np.arange(100), (10, 10)), -1)
-    oracle = bl.OracleController()
+    oracle = bl.OneStepOracleController()
     for state in states_along(env, 6, np.random.default_rng(seed)):
         brute = realised_objective(env, state, joint).max()
         env.state = state.copy()
@@ -75,7 +75,7 @@ def test_oracle_at_least_greedy_at_least_random_on_a_fixed_state():
     env.state.holder = model.allocate_world(env.params, env.state)
     state = env.state.copy()
     j = {}
-    for c in (bl.OracleController(), bl.GreedyController()):
+    for c in (bl.OneStepOracleController(), bl.GreedyController()):
         env.state = state.copy()
         j[c.name] = realised_objective(env, state, c.act(None, env))[0]
     j["random"] = realised_objective(env, state, np.random.default_rng(0).integers(0, 10, (200, 4))).mean()
@@ -95,7 +95,7 @@ def test_oracle_matches_brute_force_on_three_agents():
         fleet__non_agent_failure_prob=0.0,
     )
     joint = np.stack(np.unravel_index(np.arange(1000), (10, 10, 10)), -1)
-    oracle = bl.OracleController(first_chunk=8)
+    oracle = bl.OneStepOracleController(first_chunk=8)
     for state in list(states_along(env, 8, np.random.default_rng(11)))[::4]:
         env.state = state.copy()
         oracle.act(None, env)

@@ -37,9 +37,9 @@ def test_report_lines_carry_the_results(tmp_path):
         for line in lines
     )
     for name in ("proposed", "comp2", *BASELINES):
-        s, f = results[name]["summary"], results[name]["fraction_of_oracle_by_metric"]
-        fraction = "n/a" if f["objective_per_episode"] is None else f"{f['objective_per_episode']:.2f}"
-        row = f"| {name} | {s['objective_per_episode']:.0f} | {fraction} | {s['support_rate_mean']:.3f} |"
+        s, f = results[name]["summary"], results[name]["fraction_of_planner_by_metric"]
+        fraction = "n/a" if f["support_rate_mean"] is None else f"{f['support_rate_mean']:.2f}"
+        row = f"| {name} | {s['support_rate_mean']:.3f} | {fraction} | {s['objective_per_episode']:.0f} |"
         assert any(line.startswith(row) for line in lines), name
     table = flops.flops_table(model.obs_dim(model.MdpParams.from_config(cfg)), cfg.fleet.num_agents)
     assert f"| commnet | {table['commnet']:,} | {flops.PAPER['commnet']:,} |" in text
@@ -48,7 +48,7 @@ def test_report_lines_carry_the_results(tmp_path):
     headings = [line for line in lines if line.startswith("## ")]
     assert headings == [
         "## Ours beside the paper",
-        "## Every controller, and its fraction of the oracle",
+        "## Every controller, and its fraction of the planner",
         "## The baselines",
         "## Figures",
         "## FLOPs (Table III)",

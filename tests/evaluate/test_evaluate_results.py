@@ -39,8 +39,8 @@ def test_results_json_keys_and_shapes(tmp_path):
         assert len(r["support_rate"]) == len(r["mean_resolution"]) == 6
         assert np.asarray(r["users_per_uav"]).shape == (6, 7)
         assert all(0 <= v <= 1 for v in r["support_rate"])
-        assert isinstance(r["fraction_of_oracle"], float)
-    assert data["oracle"]["fraction_of_oracle"] == pytest.approx(1.0)
+        assert isinstance(r["fraction_of_planner"], float)
+    assert data["planner"]["fraction_of_planner"] == pytest.approx(1.0)
     assert set(data) == set(SCHEMES + BASELINES)  # nothing but controller entries
     assert meta["skipped"] == [] and json.loads((tmp_path / "out" / "meta.json").read_text())["episodes"] == 2
     for f in FIGURES:
