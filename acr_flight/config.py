@@ -13,10 +13,19 @@ import json
 import logging
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 from acr_flight import resources
 
@@ -58,9 +67,40 @@ class FleetConfig(_Strict):
     non_agent_failure_prob: float = Field(0.03, ge=0, le=1)
 
 
+class UserClusters(_Strict):
+    """Users in ``count`` tight groups (``users.layout: clustered``, docs/model.md): each group's
+    centre uniform at least ``margin_m`` inside the map, its users Gaussian around it with
+    ``sigma_m`` per axis, clipped to the map; group sizes as even as N allows."""
+
+    count: int = Field(4, ge=1)
+    sigma_m: float = Field(100.0, gt=0)
+    margin_m: float = Field(300.0, ge=0)
+
+
 class UsersConfig(_Strict):
     num_users: int = Field(25, ge=1)
     random_walk_sigma_m: float = Field(0.0, ge=0)
+    #: Where the users are drawn each episode: uniform on the map (paper) or in ``clusters``.
+    layout: Literal["uniform", "clustered"] = "uniform"
+    clusters: UserClusters = UserClusters()
+
+    @model_validator(mode="after")
+    def _clusters_fit(self) -> UsersConfig:
+        if self.layout == "uniform" and "clusters" in self.model_fields_set:
+            raise ValueError("users.clusters is read only with users.layout: clustered")
+        if self.layout == "clustered" and self.clusters.count > self.num_users:
+            raise ValueError(f"users.clusters.count ({self.clusters.count}) exceeds users.num_users ({self.num_users})")
+        return self
+
+    @model_serializer(mode="wrap")
+    def _uniform_has_no_clusters(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """A uniform layout dumps without its unused cluster settings, so configs and policy cards
+        written before the layout option keep their digests."""
+        data = handler(self)
+        if self.layout == "uniform":
+            data.pop("layout", None)
+            data.pop("clusters", None)
+        return data
 
 
 class EpisodeConfig(_Strict):
@@ -166,6 +206,13 @@ class MissionConfig(_Strict):
         if min(self.map.width_m, self.map.height_m) < move:
             raise ValueError(
                 f"map.width_m/height_m ({self.map.width_m} x {self.map.height_m} m) is smaller than one move ({move} m)"
+            )
+        if self.users.layout == "clustered" and 2 * self.users.clusters.margin_m >= min(
+            self.map.width_m, self.map.height_m
+        ):
+            raise ValueError(
+                f"users.clusters.margin_m ({self.users.clusters.margin_m} m) must be under half the "
+                f"map's shorter side ({min(self.map.width_m, self.map.height_m)} m)"
             )
         if 2 * self.camera.base_radius_m >= min(self.map.width_m, self.map.height_m):
             raise ValueError(

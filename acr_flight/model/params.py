@@ -50,6 +50,9 @@ class MdpParams:
     rho_c: float
     rho_u: float
     overlap_threshold: float
+    user_clusters: int  # 0: users uniform on the map; C: C tight groups (``sample_layout``)
+    cluster_sigma_m: float
+    cluster_margin_m: float
     move_m: np.ndarray = field(repr=False)  # (11, 2) displacement per action, then a dead agent's: none
     res_delta: np.ndarray = field(repr=False)  # (11,) resolution index change per action, then a dead agent's
 
@@ -92,6 +95,9 @@ class MdpParams:
             rho_c=cfg.reward.rho_c,
             rho_u=cfg.reward.rho_u,
             overlap_threshold=cfg.reward.overlap_threshold,
+            user_clusters=cfg.users.clusters.count if cfg.users.layout == "clustered" else 0,
+            cluster_sigma_m=cfg.users.clusters.sigma_m,
+            cluster_margin_m=cfg.users.clusters.margin_m,
             move_m=move,
             res_delta=res_delta,
         )
