@@ -10,7 +10,16 @@ from acr_flight.commands.common import output_dir
 from acr_flight.config import PAPER_CONFIG, ConfigError
 
 #: TrainArgs fields set by flags (``--num-envs`` sets ``num_envs``); those that must be at least 1 first.
-_COUNTS = ("iterations", "checkpoint_every", "num_envs", "batch_size", "buffer_size", "validation_episodes", "threads")
+_COUNTS = (
+    "iterations",
+    "checkpoint_every",
+    "num_envs",
+    "batch_size",
+    "buffer_size",
+    "validation_episodes",
+    "threads",
+    "comm_layers",
+)
 _FLAGS = (*_COUNTS, "seed", "learning_starts", "gamma")
 
 
@@ -43,13 +52,18 @@ def register(subparsers) -> None:
         help="random validation worlds scored every eval_every iterations to pick the shipped actor",
     )
     p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument(
+        "--comm-layers",
+        type=int,
+        help="L: CommNet communication layers, eqs. 14-15 at the first L hidden layers (default 1; at most 4)",
+    )
     p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from acr_flight.learn.algorithm1 import TrainArgs
-    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.learn.networks import DENSE_LAYERS, SCHEMES
     from acr_flight.learn.run import train
 
     if args.scheme not in SCHEMES:
@@ -62,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     for name in _COUNTS:
         if getattr(targs, name) < 1:
             raise ConfigError(f"--{name.replace('_', '-')} must be at least 1")
+    if targs.comm_layers > DENSE_LAYERS - 2:
+        raise ConfigError(f"--comm-layers must be at most {DENSE_LAYERS - 2}: the hidden layers after the encoder")
     out = output_dir(args.out)
     try:
         card = train(targs, args.config, out, resume=args.resume, progress=not args.no_progress)

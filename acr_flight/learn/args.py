@@ -29,3 +29,4 @@ class TrainArgs:
     validation_episodes: int = 25  # random worlds per validation (seed 10,000 + seed)
     checkpoint_every: int = 10_000
     threads: int = 1
+    comm_layers: int = 1  # L: communication layers of the CommNet (eqs. 14-15 at the first L hidden layers)

@@ -6,11 +6,19 @@ Both networks are six dense layers, ReLU on the first five, Xavier init (section
     communicate  layer 2   h2 = ReLU(H h1 + C comm)       eq. 14; the DNN has no C term
     head         layers 3-6  64 -> 64 -> 64 -> 64 -> A    ReLU on 3-5, layer 6 linear
 
-``comm`` is eq. 15: the mean of the other agents' messages h1. There is one
-communication step (L = 1), so a UAV needs one 64-float message per decision
+``comm`` is eq. 15: the mean of the other agents' messages h1. By default there is
+one communication step (L = 1), so a UAV needs one 64-float message per decision
 step over the radio. The mean is taken over live senders only; a dead agent
 neither sends nor receives, and an agent with no live sender receives a zero
 message (its CommNet then acts on its own observation alone).
+
+``comm_layers`` L > 1 applies eqs. 14-15 at each of the first L hidden layers after
+the encoder: layer l + 1 is ReLU(H_l h_l + C_l comm_l), comm_l the mean of the others'
+h_l, so a decision takes L rounds of messages. ``dense_layers`` counts the Linear
+layers, the output included (6 by default, as the paper says); L is at most
+dense_layers - 2. The paper's Table III fits L = 5 with six 64-unit layers and an
+output layer (``flops.PAPER_ARCHITECTURE``, docs/model.md). Networks with L > 1 run in
+the env (``scheme_forward``); the bridge and ONNX export carry one message per step.
 
 Schemes (section IV): ``proposed`` - one leader per episode runs the CommNet on
 the mean of the other agents' DNN embeddings h1, the others run the DNN;
@@ -21,6 +29,8 @@ network type, shared by every agent that runs it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import nn
 
@@ -28,6 +38,8 @@ from acr_flight.actor import SCHEME_NETS, SCHEMES
 from acr_flight.model import NUM_ACTIONS
 
 HIDDEN = 64
+#: Linear layers, the output layer included (section IV-B: six dense layers).
+DENSE_LAYERS = 6
 
 
 #: Size of the message h1 a UAV sends to the leader (or to everyone, in comp1).
@@ -37,27 +49,41 @@ EMBED_DIM = HIDDEN
 class PolicyNet(nn.Module):
     """The DNN (``communicates=False``) or CommNet (``True``) network, in three pieces."""
 
-    def __init__(self, obs_dim: int, out_dim: int = NUM_ACTIONS, communicates: bool = False, hidden: int = HIDDEN):
+    def __init__(
+        self,
+        obs_dim: int,
+        out_dim: int = NUM_ACTIONS,
+        communicates: bool = False,
+        hidden: int = HIDDEN,
+        comm_layers: int = 1,
+        dense_layers: int = DENSE_LAYERS,
+    ):
         super().__init__()
+        if not 1 <= comm_layers <= dense_layers - 2:
+            raise ValueError(f"comm_layers must lie in 1..{dense_layers - 2} (dense_layers - 2), got {comm_layers}")
         self.communicates = communicates
+        self.comm_layers = comm_layers
         self.encoder = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU())
         self.hidden_layer = nn.Linear(hidden, hidden)
         self.comm_layer = nn.Linear(hidden, hidden, bias=False) if communicates else None
         self.comm_act = nn.ReLU()
-        self.head_layers = nn.Sequential(
-            nn.Linear(hidden, hidden),
-            nn.ReLU(),
-            nn.Linear(hidden, hidden),
-            nn.ReLU(),
-            nn.Linear(hidden, hidden),
-            nn.ReLU(),
-            nn.Linear(hidden, out_dim),
+        trunk: list[nn.Module] = []
+        for _ in range(dense_layers - 3):
+            trunk += [nn.Linear(hidden, hidden), nn.ReLU()]
+        self.head_layers = nn.Sequential(*trunk, nn.Linear(hidden, out_dim))
+        #: C_l of the head's first L - 1 layers (eq. 14 at layers 3 .. L + 1); none for L = 1.
+        self.comm_more = nn.ModuleList(
+            nn.Linear(hidden, hidden, bias=False) for _ in range(comm_layers - 1 if communicates else 0)
         )
         for mod in self.modules():
             if isinstance(mod, nn.Linear):
                 nn.init.xavier_uniform_(mod.weight)
                 if mod.bias is not None:
                     nn.init.zeros_(mod.bias)
+
+    @property
+    def dense_layers(self) -> int:
+        return 2 + sum(isinstance(m, nn.Linear) for m in self.head_layers)
 
     def encode(self, obs: torch.Tensor) -> torch.Tensor:
         """Layer 1: the hidden state h1, which is also the message this agent sends."""
@@ -72,7 +98,28 @@ class PolicyNet(nn.Module):
 
     def head(self, hidden: torch.Tensor) -> torch.Tensor:
         """Layers 3-6: action logits (actor) or Q values (critic)."""
+        if self.comm_more:
+            raise ValueError(f"a CommNet with comm_layers = {self.comm_layers} needs every layer's mean: use rounds()")
         return self.head_layers(hidden)
+
+    def rounds(self, obs: torch.Tensor, mean: Callable[[int, torch.Tensor], torch.Tensor | None]) -> torch.Tensor:
+        """Every layer in turn, eq. 14 at the first L hidden layers. ``mean(k, h_k)`` is called with
+        this network's hidden state h_k for k = 1..L and gives the communicated mean comm_k
+        (eq. 15), or None; the DNN ignores what it gives (its caller may keep the h_k)."""
+        h = self.encode(obs)
+        h = self.communicate(h, mean(1, h))
+        k = 2
+        for mod in self.head_layers:
+            if not isinstance(mod, nn.Linear):  # the ReLU after a hidden layer
+                h = mod(h)
+                continue
+            z = mod(h)
+            if k <= self.comm_layers:
+                comm = mean(k, h)
+                if comm is not None and self.communicates:
+                    z = z + self.comm_more[k - 2](comm)
+            h, k = z, k + 1
+        return h
 
     def forward(self, obs: torch.Tensor, comm: torch.Tensor | None = None) -> torch.Tensor:
         return self.head(self.communicate(self.encode(obs), comm))
@@ -101,6 +148,8 @@ def scheme_forward(
     if scheme == "comp2":
         return nets["dnn"](obs)
     recv = alive.unsqueeze(-1).to(obs.dtype)
+    if nets["commnet"].comm_layers > 1:
+        return _scheme_rounds(nets, scheme, obs, alive, leader, recv)
     if scheme == "comp1":
         net = nets["commnet"]
         h = net.encode(obs)
@@ -122,9 +171,43 @@ def scheme_forward(
     return out.gather(1, back)
 
 
-def build_nets(scheme: str, obs_dim: int, out_dim: int = NUM_ACTIONS, hidden: int = HIDDEN) -> nn.ModuleDict:
+def _scheme_rounds(nets, scheme, obs, alive, leader, recv) -> torch.Tensor:
+    """``scheme_forward`` for CommNets with L > 1: the communicated mean at every layer l is
+    over the other live agents' h_l, the members' DNN h_l for the proposed scheme's leader."""
+    if scheme == "comp1":
+        return nets["commnet"].rounds(obs, lambda k, h: mean_of_others(h, alive) * recv)
+    dnn, commnet = nets["dnn"], nets["commnet"]
+    b, m = alive.shape
+    rows = torch.arange(b)
+    member_h: dict[int, torch.Tensor] = {}
+
+    def keep(k: int, h: torch.Tensor) -> None:
+        member_h[k] = h
+        return None
+
+    out = dnn.rounds(obs, keep)  # every agent's DNN output and hidden states; the leader's row is replaced
+    senders = (alive & (torch.arange(m) != leader[:, None])).to(obs.dtype).unsqueeze(-1)
+
+    def leader_mean(k: int, h: torch.Tensor) -> torch.Tensor:
+        return (member_h[k] * senders).sum(1) / senders.sum(1).clamp(min=1.0) * recv[rows, leader]
+
+    out = out.clone()
+    out[rows, leader] = commnet.rounds(obs[rows, leader], leader_mean)
+    return out
+
+
+def build_nets(
+    scheme: str,
+    obs_dim: int,
+    out_dim: int = NUM_ACTIONS,
+    hidden: int = HIDDEN,
+    comm_layers: int = 1,
+    dense_layers: int = DENSE_LAYERS,
+) -> nn.ModuleDict:
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     kinds = SCHEME_NETS[scheme]
-    return nn.ModuleDict({k: PolicyNet(obs_dim, out_dim, communicates=k == "commnet", hidden=hidden) for k in kinds})
+    return nn.ModuleDict(
+        {k: PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers) for k in kinds}
+    )

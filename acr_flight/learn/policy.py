@@ -88,6 +88,8 @@ def save_policy(
         "num_agents": params.num_agents,
         "num_actions": model.NUM_ACTIONS,
         "hidden": nets[next(iter(nets))].hidden_layer.in_features,
+        "comm_layers": nets[next(iter(nets))].comm_layers,
+        "dense_layers": nets[next(iter(nets))].dense_layers,
         "state_dicts": {k: {n: t.detach().float().clone() for n, t in v.state_dict().items()} for k, v in nets.items()},
         "meta": dict(meta or {}),
     }
@@ -109,7 +111,14 @@ def load_policy(path: str | Path, config=None) -> Policy:
         raise PolicyMismatch(f"{path}: not an {POLICY_FORMAT} policy file")
     if config is not None:
         check_fits(path, blob, config)
-    nets = build_nets(blob["scheme"], blob["obs_dim"], blob["num_actions"], blob["hidden"])
+    nets = build_nets(
+        blob["scheme"],
+        blob["obs_dim"],
+        blob["num_actions"],
+        blob["hidden"],
+        blob.get("comm_layers", 1),  # files from before the option: one communication step
+        blob.get("dense_layers", 6),
+    )
     for k, sd in blob["state_dicts"].items():
         nets[k].load_state_dict(sd)
     return Policy(blob["scheme"], nets, blob["obs_dim"], blob["num_agents"], blob["meta"], blob["obs_layout_version"])

@@ -176,7 +176,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
     final_sr = rollout(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
     trainer.validate()
-    shipped = build_nets(a.scheme, trainer.env.obs_dim)
+    shipped = build_nets(a.scheme, trainer.env.obs_dim, comm_layers=a.comm_layers)
     shipped.load_state_dict(trainer.best["actor"])
     policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
     figures = rollout(policy.act, cfg, episodes=25, seed=a.seed)

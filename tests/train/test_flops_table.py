@@ -33,3 +33,22 @@ def test_table_printed_beside_the_papers():
     r = acr("flops")
     assert r.returncode == 0
     assert "222,521" in r.stdout and "890,084" in r.stdout and "1.227" in r.stdout
+
+
+def test_paper_architecture_reproduces_table_iii_within_one_percent():
+    r = acr("flops", "--architecture", "paper", "--json")
+    assert r.returncode == 0, r.stderr
+    t = json.loads(r.stdout)
+    for k, paper in flops.PAPER.items():
+        assert abs(t[k] / paper - 1) < 0.01, (k, t[k], paper)
+    # docs/model.md's arithmetic: seven Linear layers give 128 D + 43,048, and each of the L
+    # communication layers adds 2 H^2 + M H.
+    d, h, m = t["obs_dim"], t["hidden"], t["num_agents"]
+    assert t["dnn"] == 2 * h * d + 43_048 and t["commnet"] - t["dnn"] == t["comm_layers"] * (2 * h * h + m * h)
+    assert (t["comm_layers"], t["dense_layers"]) == (5, 7)
+
+
+def test_each_communication_layer_adds_its_matrix_and_its_mean():
+    one, four = (flops.flops_table(163, 4, comm_layers=k) for k in (1, 4))
+    assert one["dnn"] == four["dnn"] == 2 * 64 * 163 + 34_728  # the DNN does not communicate
+    assert four["commnet"] - one["commnet"] == 3 * (2 * 64 * 64 + 4 * 64)
