@@ -27,6 +27,10 @@ from acr_flight.model.env import VectorEnv
 
 ActFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
+#: Issue 14 states its support targets as the mean over t = LATE_FROM_T..T (steps 20..40),
+#: after the agents have had time to spread; training selects on the same window.
+LATE_FROM_T = 20
+
 
 #: Action 8 is 'res-': at the lowest resolution (the start, 720p) it changes nothing, so a
 #: UAV repeating it hovers where it is, at 720p, for the whole episode.
@@ -93,8 +97,11 @@ def rollout(
     Keys: ``support_rate``, ``mean_resolution`` (over live agents, p; 0 when none is live),
     ``users_per_uav`` (per t, per UAV, agents first), ``users_surveilled``, ``objective``
     (the per-step J), ``omega``, ``overlap_ok`` (fraction of episodes with omega < omega_th);
-    per episode ``total_reward`` (eq. 13 summed over agents and steps) and ``objective_sum``;
-    ``trajectory`` of episode 0 for the behaviour figure.
+    per episode ``total_reward`` (eq. 13 summed over agents and steps), ``objective_sum``,
+    ``support_rate_late`` (mean over t = LATE_FROM_T..T; t = T alone if T is shorter),
+    ``agents_empty`` (fraction of agents whose battery emptied before the end) and
+    ``held_above_lowest`` (fraction of agent-held user-steps held above the lowest
+    resolution); ``trajectory`` of episode 0 for the behaviour figure.
     """
     if not isinstance(controller, Controller):
         controller = ActFnController("policy", controller, seed)
@@ -109,6 +116,7 @@ def rollout(
         k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega", "overlap_ok")
     }
     total_reward = np.zeros(episodes)
+    held_all, held_high = np.zeros(episodes), np.zeros(episodes)
     for _ in range(p.num_steps):
         obs, rew, _, info = env.step(controller.act(obs, env))
         alive = info["alive"]
@@ -121,6 +129,8 @@ def rollout(
         cols["omega"].append(info["omega"])
         cols["overlap_ok"].append(info["omega"] < p.overlap_threshold)
         total_reward += rew.sum(1)
+        held_all += held.sum(1)
+        held_high += (held * (info["resolution_p"] > p.resolutions_p[0])).sum(1)
         frames.append(_frame(env))
         if on_step is not None:
             on_step()
@@ -136,6 +146,9 @@ def rollout(
         "overlap_ok": mean["overlap_ok"].tolist(),
         "total_reward": total_reward.tolist(),
         "objective_sum": np.sum(cols["objective"], axis=0).tolist(),
+        "support_rate_late": np.mean(cols["support_rate"][min(LATE_FROM_T, p.num_steps) - 1 :], axis=0).tolist(),
+        "agents_empty": (s.battery_wh <= 0).mean(1).tolist(),
+        "held_above_lowest": (held_high / np.maximum(held_all, 1)).tolist(),
         "trajectory": {
             "user_xy": s.user_xy[0].tolist(),
             "non_agent_xy": s.non_agent_xy[0].tolist(),
