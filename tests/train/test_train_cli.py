@@ -143,11 +143,13 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
         assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("acr: ")
 
 
-def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path):
+def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_default(monkeypatch, tmp_path):
+    """The flags are built from TrainArgs' fields (one declaration): each, set to another value, arrives."""
     import argparse
 
     import acr_flight.learn.run
     from acr_flight.commands import train as cmd
+    from acr_flight.learn.args import TrainArgs, flag_fields
 
     seen = []
 
@@ -167,10 +169,15 @@ def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path
         "--out",
         str(tmp_path),
     ]
-    for extra, gamma in (([], 0.95), (["--gamma", "0.99"], 0.99)):
-        args = parser.parse_args(base + extra)
+    args = parser.parse_args(base)
+    assert args.func(args) == 0 and seen[-1] == TrainArgs(scheme="proposed")
+    fields = flag_fields()
+    assert {"iterations", "seed", "num_envs", "gamma", "threads"} <= {f.name for f in fields}
+    for f in fields:
+        other = 0.5 if f.name == "gamma" else f.default + 3
+        args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
         assert args.func(args) == 0
-        assert seen[-1].gamma == gamma
+        assert getattr(seen[-1], f.name) == other, f.name
 
 
 def test_out_pointing_at_a_file_is_one_line_and_exit_2(tmp_path, capsys):
