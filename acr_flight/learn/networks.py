@@ -35,11 +35,10 @@ import torch
 from torch import nn
 
 from acr_flight.actor import SCHEME_NETS, SCHEMES
+from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.model import NUM_ACTIONS
 
 HIDDEN = 64
-#: Linear layers, the output layer included (section IV-B: six dense layers).
-DENSE_LAYERS = 6
 
 
 #: Size of the message h1 a UAV sends to the leader (or to everyone, in comp1).

@@ -16,6 +16,7 @@ from torch import nn
 
 from acr_flight import model
 from acr_flight.actor import PolicyMismatch, check_fits, net_for
+from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.learn.networks import PolicyNet, build_nets, scheme_forward
 
 POLICY_FORMAT = "acr-policy/1"
@@ -117,7 +118,7 @@ def load_policy(path: str | Path, config=None) -> Policy:
         blob["num_actions"],
         blob["hidden"],
         blob.get("comm_layers", 1),  # files from before the option: one communication step
-        blob.get("dense_layers", 6),
+        blob.get("dense_layers", DENSE_LAYERS),
     )
     for k, sd in blob["state_dicts"].items():
         nets[k].load_state_dict(sd)
