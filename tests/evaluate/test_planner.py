@@ -9,6 +9,7 @@ from acr_flight.evaluation.evaluate import scheme_controllers
 from acr_flight.evaluation.planner import PlannerController, lattice
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.model.env import VectorEnv
+from helpers import ROOT
 
 WORLDS, SEED = 6, 31
 
@@ -69,3 +70,10 @@ def test_lattice_gives_the_fewest_moves():
     assert lat.moves_to(np.array([2 * b, 0.0])) == 2  # (+b,+b) then (+b,-b)
     assert lat.moves_to(np.array([a + b, b])) == 2
     assert lat.moves_to(np.array([5 * a, 0.0])) > 4  # beyond the depth
+
+
+def test_planner_holds_every_group_of_the_clustered_config():
+    cfg = load_config(ROOT / "mission_configs" / "clustered.yaml")
+    r = rollout(PlannerController(), cfg, 4, SEED, fixed_layout=False)
+    assert late_support(r) > 0.95
+    assert max(r["agents_empty"]) == 0.0
