@@ -158,17 +158,16 @@ class PlannerController:
         p = env.params
         self.station_xy = env.state.agent_xy.copy()
         self.mode = np.zeros((env.num_envs, p.num_agents), np.int64)
-        self._known = np.zeros((env.num_envs, p.num_agents + p.num_non_agents), bool)  # never matches: plan at t=0
-        self._planned = np.zeros(env.num_envs, bool)
+        self._known = np.zeros((env.num_envs, p.num_agents + p.num_non_agents), bool)  # all "failed": plan at t = 0
         self.replans = 0
 
     def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
         p, s = env.params, env.state
         alive_now = np.concatenate([s.agent_alive, s.non_agent_alive], axis=1)
-        for w in np.flatnonzero(~self._planned | (alive_now != self._known).any(1)):
+        for w in np.flatnonzero((alive_now != self._known).any(1)):
             self.station_xy[w], self.mode[w] = self.plan(p, s, int(w))
             self.replans += 1
-        self._known, self._planned[:] = alive_now, True
+        self._known = alive_now
         return self.follow(p, s)
 
     # ------------------------------------------------------------ flying the plan, all worlds at once
