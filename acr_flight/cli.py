@@ -37,6 +37,7 @@ def _registrars():
 
 _COMMAND_MODULES = (
     "acr_flight.commands.train",
+    "acr_flight.commands.sweep",
     "acr_flight.commands.evaluate",
     "acr_flight.commands.flops",
     "acr_sim.cli",
@@ -58,6 +59,8 @@ EXTRAS = {
     "mavsdk": "px4",
     "onnx": "export",
     "onnxruntime": "onboard",
+    "ray": "sweep",
+    "tensorboardX": "sweep",
 }
 
 

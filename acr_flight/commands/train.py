@@ -43,6 +43,7 @@ def register(subparsers) -> None:
         help="random validation worlds scored every eval_every iterations to pick the shipped actor",
     )
     p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--tensorboard", action="store_true", default=False, help="also write TensorBoard events into OUT")
     p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")
     p.set_defaults(func=run)
 
@@ -64,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{name.replace('_', '-')} must be at least 1")
     out = output_dir(args.out)
     try:
-        card = train(targs, args.config, out, resume=args.resume, progress=not args.no_progress)
+        card = train(
+            targs, args.config, out, resume=args.resume, progress=not args.no_progress, tensorboard=args.tensorboard
+        )
     except KeyboardInterrupt:
         print(f"acr: interrupted; checkpoint saved in {args.out}/checkpoint.pt (continue with --resume)")
         return 130

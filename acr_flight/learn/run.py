@@ -3,7 +3,8 @@
 ``train(args, config, out)`` writes ``out/metrics.csv``, ``checkpoint.pt`` (resumable,
 atomic), the training curves, and the shipped ``policy.pt`` with its card
 ``policy.json``: the test-protocol figures, the held-out figure and the commit it was
-trained at. SIGINT finishes the current iteration, checkpoints and stops.
+trained at; with ``tensorboard=True`` also TensorBoard events (``events.out.tfevents.*``, the
+same rows as metrics.csv). SIGINT finishes the current iteration, checkpoints and stops.
 """
 
 from __future__ import annotations
@@ -69,7 +70,22 @@ def _metrics_writer(path: Path, m: int, resume_at: int | None):
     return f, writer
 
 
-def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = False, progress: bool = True) -> dict:
+def _events_writer(out: Path, resume_at: int | None):
+    """TensorBoard events beside metrics.csv (tensorboardX: no tensorflow needed). On resume,
+    ``purge_step`` makes TensorBoard drop the events logged after the checkpoint, as the CSV does."""
+    from tensorboardX import SummaryWriter
+
+    return SummaryWriter(logdir=str(out), purge_step=resume_at, flush_secs=10)
+
+
+def train(
+    args: TrainArgs,
+    config_path: str | Path,
+    out: str | Path,
+    resume: bool = False,
+    progress: bool = True,
+    tensorboard: bool = False,
+) -> dict:
     """Run Algorithm 1 to ``args.iterations`` in ``out``; returns the policy card.
 
     SIGINT finishes the current iteration, checkpoints and raises KeyboardInterrupt.
@@ -104,7 +120,9 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
         trainer.load_state_dict(st)
         log.info("%s: resuming at iteration %d of %d", ckpt, trainer.iteration, args.iterations)
     out.mkdir(parents=True, exist_ok=True)
-    f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, trainer.iteration if resume else None)
+    resume_at = trainer.iteration if resume else None
+    f, writer = _metrics_writer(out / "metrics.csv", trainer.env.num_agents, resume_at)
+    events = _events_writer(out, resume_at) if tensorboard else None
 
     stop = {"now": False}
     previous = signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
@@ -123,6 +141,11 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
             if trainer.iteration % args.log_every == 0:
                 row = trainer.flush_window()
                 writer.writerow(row)
+                f.flush()  # each row as it is logged: `acr sweep`'s progress display reads it
+                if events is not None:
+                    for key, value in row.items():
+                        if key != "iteration":
+                            events.add_scalar(f"train/{key}", value, trainer.iteration)
                 bar.set_postfix(
                     reward=f"{row['episode_reward_total']:.0f}",
                     loss=f"{row['critic_loss']:.3f}",
@@ -137,6 +160,8 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
                 trainer.train_seconds += time.perf_counter() - t0
                 t0 = time.perf_counter()
                 f.flush()
+                if events is not None:
+                    events.flush()
                 save_checkpoint(trainer, ckpt)
                 log.debug("checkpoint at iteration %d: %s", trainer.iteration, ckpt)
         trainer.train_seconds += time.perf_counter() - t0
@@ -145,6 +170,8 @@ def train(args: TrainArgs, config_path: str, out: str | Path, resume: bool = Fal
     finally:
         bar.close()
         f.close()
+        if events is not None:
+            events.close()
         signal.signal(signal.SIGINT, previous)
     if stop["now"]:
         log.info("interrupted at iteration %d; checkpoint saved in %s", trainer.iteration, ckpt)

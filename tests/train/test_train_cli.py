@@ -151,7 +151,7 @@ def test_gamma_flag_reaches_train_args_and_defaults_to_095(monkeypatch, tmp_path
 
     seen = []
 
-    def fake_train(targs, config_path, out, resume=False, progress=True):
+    def fake_train(targs, config_path, out, resume=False, progress=True, tensorboard=False):
         seen.append(targs)
         return {"iterations": 1, "training_wall_time_s": 0.0, "test_protocol": {"support_rate_mean_t20_40": 0.0}}
 

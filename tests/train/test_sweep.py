@@ -1,0 +1,126 @@
+"""``acr sweep`` on a real local Ray instance (2 CPUs): a run whose worker is killed is reported,
+the other finishes, and ``--resume`` completes the killed one exactly as if it had never died."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from helpers import PAPER, ROOT, acr
+
+#: Two tiny comp2 runs: 300 iterations, a row every 50, a checkpoint every 50.
+TINY = ["--schemes", "comp2", "--seeds", "0,1", "--iterations", "300", "--num-cpus", "2", "--no-progress"]
+SETTINGS = dict(
+    learning_starts=50,
+    log_every=50,
+    eval_every=150,
+    validation_episodes=2,
+    checkpoint_every=50,
+    num_envs=2,
+    buffer_size=4000,
+    batch_size=16,
+)
+SETS = [a for k, v in SETTINGS.items() for a in ("--set", f"{k}={v}")]
+
+
+def _session_processes(sid: int) -> list[int]:
+    """Processes still alive in the sweep's session (the driver, Ray's services and workers)."""
+    left = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(stat[3]) == sid and stat[0] != "Z":
+                left.append(int(entry))
+    return left
+
+
+def _iterations(run_dir):
+    lines = (run_dir / "metrics.csv").read_text().splitlines()[1:]
+    return [int(line.split(",", 1)[0]) for line in lines]
+
+
+def _wait_for(predicate, seconds, what):
+    deadline = time.monotonic() + seconds
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"waited {seconds} s for {what}")
+        time.sleep(0.2)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_killed_run_is_reported_and_resume_completes_it_exactly(tmp_path):
+    out = tmp_path / "sweep"
+    victim = out / "comp2_s1"
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sweep", "--out", str(out), *TINY, *SETS]
+    driver = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+
+        def ready_to_kill():
+            if not ((victim / "checkpoint.pt").is_file() and (victim / "worker.json").is_file()):
+                return False
+            return (victim / "metrics.csv").is_file() and max(_iterations(victim), default=0) >= 100
+
+        _wait_for(ready_to_kill, 600, "comp2_s1 to checkpoint")
+        pid = json.loads((victim / "worker.json").read_text())["pid"]
+        assert pid in _session_processes(driver.pid)  # the worker is the sweep's own, in its session
+        os.kill(pid, signal.SIGKILL)  # what the OOM killer or a lost node does to a run
+        stdout, stderr = driver.communicate(timeout=600)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+    assert driver.returncode == 1, stderr
+    assert "comp2_s1 failed" in stderr and f"acr sweep --resume {out}" in stderr
+    runs = json.loads((out / "sweep.json").read_text())["runs"]
+    assert runs["comp2_s0"]["status"] == "done" and (out / "comp2_s0/policy.pt").is_file()
+    assert runs["comp2_s1"]["status"] == "failed"
+    assert runs["comp2_s1"]["errors"][0]["type"] == "WorkerCrashedError"
+    assert runs["comp2_s1"]["errors"][0]["at_iteration"] >= 100
+    _wait_for(lambda: not _session_processes(driver.pid), 30, "the sweep's Ray processes to exit")
+
+    r = acr("sweep", "--resume", out, "--no-progress", timeout=600)
+    assert r.returncode == 0, r.stderr
+    runs = json.loads((out / "sweep.json").read_text())["runs"]
+    assert runs["comp2_s1"]["status"] == "done" and runs["comp2_s1"]["attempts"] == 2
+    assert runs["comp2_s1"]["result"]["resumed"] is True
+    assert runs["comp2_s0"]["attempts"] == 1  # a done run is not run again
+    assert _iterations(victim) == list(range(50, 301, 50))
+    assert list(victim.glob("events.out.tfevents.*")) and (victim / "policy.json").is_file()
+
+    # The same run straight through, outside Ray: the resumed one must match it row for row.
+    from acr_flight.learn.args import TrainArgs
+    from acr_flight.learn.run import train
+
+    straight = tmp_path / "straight"
+    train(TrainArgs(scheme="comp2", seed=1, iterations=300, **SETTINGS), PAPER, straight, progress=False)
+    assert (straight / "metrics.csv").read_text() == (victim / "metrics.csv").read_text()
+
+
+def test_bad_sweep_input_is_reported_without_traceback_and_exit_2(tmp_path):
+    (tmp_path / "done").mkdir()
+    (tmp_path / "done/sweep.json").write_text(json.dumps({"format": "acr-sweep/1", "runs": {}, "sessions": []}))
+    cases = [
+        ("--out", tmp_path / "a", "--schemes", "comp9"),
+        ("--out", tmp_path / "a", "--seeds", "x"),
+        ("--out", tmp_path / "a", "--set", "nope=1"),
+        ("--out", tmp_path / "a", "--set", "lr=fast"),
+        ("--out", tmp_path / "a", "--set", "users.num_users=-3"),
+        ("--out", tmp_path / "a", "--algorithms", "ppo"),
+        ("--out", tmp_path / "done"),
+        ("--resume", tmp_path / "missing"),
+        ("--resume", tmp_path / "a", "--out", tmp_path / "b"),
+    ]
+    for case in cases:
+        r = acr("sweep", *case)
+        assert r.returncode == 2, (case, r.stderr)
+        assert r.stderr.startswith("acr: ") and "Traceback" not in r.stderr, (case, r.stderr)
