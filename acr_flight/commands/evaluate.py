@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from acr_flight.commands.common import output_dir
+from acr_flight.config import PAPER_CONFIG
+from acr_flight.resources import shipped_policies
 
 
 def register(subparsers) -> None:
-    from acr_flight.config import PAPER_CONFIG
-    from acr_flight.resources import shipped_policies
-
     p = subparsers.add_parser(
         "evaluate",
         help="reproduce section IV: schemes vs random/hover/greedy/oracle on the test protocol",
@@ -19,8 +18,14 @@ def register(subparsers) -> None:
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
     p.add_argument(
         "--policies",
-        default=str(shipped_policies()),
-        help="folder with proposed.pt, comp1.pt, comp2.pt; missing ones are skipped (default: the shipped policies)",
+        help="folder with proposed.pt, comp1.pt, comp2.pt; missing ones are skipped "
+        f"(default: the shipped policies, {shipped_policies()})",
+    )
+    p.add_argument(
+        "--sweep",
+        metavar="DIR",
+        help="an `acr sweep` folder: evaluate every finished run and aggregate across seeds (mean and 95 %% "
+        "interval per scheme) instead of --policies",
     )
     p.add_argument("--episodes", type=int, default=25)
     p.add_argument("--out", required=True, help="output folder (made if missing)")
@@ -44,12 +49,27 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     """Bad arguments raise EvaluationError (a ConfigError), which ``acr`` turns into one line and exit 2."""
-    from acr_flight.evaluation.evaluate import evaluate
+    from acr_flight.evaluation.evaluate import EvaluationError, evaluate
 
+    if args.sweep is not None:
+        from acr_flight.evaluation.across_seeds import evaluate_sweep
+
+        if args.policies or args.training_runs or args.through_mavlink or args.config != str(PAPER_CONFIG):
+            raise EvaluationError(
+                "--sweep takes its runs, config and training curves from the sweep: "
+                "no --policies, --config, --training-runs or --through-mavlink"
+            )
+        out = output_dir(args.out)
+        results, meta = evaluate_sweep(args.sweep, out, args.episodes, args.seed, progress=not args.no_progress)
+        print(
+            f"acr evaluate: {len(meta['runs'])} runs of {args.sweep} x {meta['episodes']} episodes in "
+            f"{meta['wall_time_s']} s; wrote {out / 'report.md'}, results.json and figures"
+        )
+        return 0
     out = output_dir(args.out)
     results, meta = evaluate(
         args.config,
-        args.policies,
+        args.policies or shipped_policies(),
         args.episodes,
         out,
         args.seed,

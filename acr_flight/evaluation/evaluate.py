@@ -166,21 +166,35 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -
             )
 
 
+def summarise(r: dict[str, Any], cfg: MissionConfig) -> dict[str, Any]:
+    """The scalars of one rollout (``protocol.rollout``'s keys): what report.md and results.json show."""
+    leader = r.get("leader_users")
+    agents_held = float(np.sum(r["users_surveilled_by_agents"]))
+    return {
+        "objective_per_episode": float(np.mean(r["objective_sum"])),
+        "support_rate_mean": float(np.mean(r["support_rate"])),
+        "support_rate_first": float(r["support_rate"][0]),
+        "support_rate_final": float(r["support_rate"][-1]),
+        "overlap_ok_mean": float(np.mean(r["overlap_ok"])),
+        "mean_resolution_mean": float(np.mean(r["mean_resolution"])),
+        "mean_resolution_final": float(r["mean_resolution"][-1]),
+        "users_surveilled_min": float(np.min(r["users_surveilled"])),
+        "users_surveilled_max": float(np.max(r["users_surveilled"])),
+        "users_surveilled_mean": float(np.mean(r["users_surveilled"])),
+        "users_surveilled_by_agents_mean": float(np.mean(r["users_surveilled_by_agents"])),
+        "total_reward_mean": float(np.mean(r["total_reward"])),
+        "total_reward_min": float(np.min(r["total_reward"])),
+        "total_reward_max": float(np.max(r["total_reward"])),
+        "reward_per_agent_mean": float(np.mean(r["total_reward"])) / cfg.fleet.num_agents,
+        # Fig. 6: the share of the agents' users the leader holds (1/M if it were any agent).
+        "leader_share": float(np.sum(leader)) / agents_held if leader is not None and agents_held > 0 else None,
+    }
+
+
 def _add_summaries(results: dict[str, Any], cfg: MissionConfig) -> None:
     """Scalars per controller, and each as a fraction of the oracle."""
     for r in results.values():
-        r["summary"] = {
-            "objective_per_episode": float(np.mean(r["objective_sum"])),
-            "support_rate_mean": float(np.mean(r["support_rate"])),
-            "overlap_ok_mean": float(np.mean(r["overlap_ok"])),
-            "mean_resolution_mean": float(np.mean(r["mean_resolution"])),
-            "users_surveilled_min": float(np.min(r["users_surveilled"])),
-            "users_surveilled_max": float(np.max(r["users_surveilled"])),
-            "users_surveilled_mean": float(np.mean(r["users_surveilled"])),
-            "total_reward_mean": float(np.mean(r["total_reward"])),
-            "total_reward_min": float(np.min(r["total_reward"])),
-            "total_reward_max": float(np.max(r["total_reward"])),
-        }
+        r["summary"] = summarise(r, cfg)
     oracle = results["oracle"]["summary"]
     for r in results.values():
         s = r["summary"]

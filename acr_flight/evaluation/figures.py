@@ -32,8 +32,23 @@ def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, traini
     _plot_users_per_uav(results, cfg, out / figures["users_per_uav"])
     _plot_resolution_support(results, out / figures["resolution_support"])
     _plot_behaviour(results, cfg, out / figures["behaviour"])
+    if any(results[n].get("leader_users") is not None for n in results if n not in BASELINES):
+        figures["leader_members"] = "leader_members.png"
+        _plot_leader_members(results, out / figures["leader_members"])
     figures["training"] = _plot_training_runs(training_runs, out)
     return figures
+
+
+def _band(ax, t, r: dict[str, Any], key: str, column: int | None = None, **style) -> None:
+    """``r[key]`` over t; where ``r`` is a mean across seeds (``r["interval"]``), its 95 % band too."""
+    y = np.asarray(r[key], dtype=float)
+    (line,) = ax.plot(t, y if column is None else y[:, column], **style)
+    band = r.get("interval", {}).get(key)
+    if band is not None:
+        lo, hi = (np.asarray(b, dtype=float) for b in band)
+        if column is not None:
+            lo, hi = lo[:, column], hi[:, column]
+        ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
 
 
 def _plot_users_per_uav(results, cfg, path):
@@ -50,8 +65,8 @@ def _plot_users_per_uav(results, cfg, path):
             u = np.asarray(results[name]["users_per_uav"])
             t = np.arange(1, len(u) + 1)
             for j in range(u.shape[1]):
-                ax.plot(t, u[:, j], label=labels[j], ls="-" if j < m else ":")
-            ax.plot(t, u.sum(1), "k--", label="all UAVs")
+                _band(ax, t, results[name], "users_per_uav", column=j, label=labels[j], ls="-" if j < m else ":")
+            _band(ax, t, results[name], "users_surveilled", color="k", ls="--", label="all UAVs")
             ax.set(title=name, xlabel="t")
         ax_row[0].set_ylabel("users surveilled")
     axes[0, len(rows[0]) - 1].legend(fontsize=6)
@@ -81,11 +96,29 @@ def _plot_resolution_support(results, path):
     for name, r in results.items():
         style = {"ls": "--", "lw": 1} if name in BASELINES else {"lw": 2}
         t = np.arange(1, len(r["support_rate"]) + 1)
-        axes[0].plot(t, r["mean_resolution"], label=name, **style)
-        axes[1].plot(t, r["support_rate"], label=name, **style)
+        _band(axes[0], t, r, "mean_resolution", label=name, **style)
+        _band(axes[1], t, r, "support_rate", label=name, **style)
     axes[0].set(title="(d) Resolution", xlabel="t", ylabel="mean resolution of live agents [p]")
     axes[1].set(title="(e) Support rate", xlabel="t", ylabel="users held by any UAV / N", ylim=(0, 1))
     axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _plot_leader_members(results, path):
+    """Fig. 6's claim in numbers: users held per step by the leader against a member, per scheme.
+    Only in ``proposed`` is the leader special (it runs the CommNet); comp1 and comp2 draw one the
+    same way, so theirs show what any agent holds."""
+    names = [n for n in results if n not in BASELINES and results[n].get("leader_users") is not None]
+    fig, axes = plt.subplots(1, len(names), figsize=(3.8 * len(names), 3.2), sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names):
+        t = np.arange(1, len(results[name]["leader_users"]) + 1)
+        _band(ax, t, results[name], "leader_users", label="leader (CommNet)" if name == "proposed" else "leader")
+        _band(ax, t, results[name], "member_users", ls="--", label="member (mean)")
+        ax.set(title=name if name == "proposed" else f"{name} (no leader role)", xlabel="t")
+        ax.legend(fontsize=7)
+    axes[0, 0].set_ylabel("users held by the agent")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

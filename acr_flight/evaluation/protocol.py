@@ -91,7 +91,9 @@ def rollout(
     validates on such worlds, disjoint from the test world).
 
     Keys: ``support_rate``, ``mean_resolution`` (over live agents, p; 0 when none is live),
-    ``users_per_uav`` (per t, per UAV, agents first), ``users_surveilled``, ``objective``
+    ``users_per_uav`` (per t, per UAV, agents first), ``users_surveilled`` (by any UAV),
+    ``users_surveilled_by_agents``, ``leader_users`` and ``member_users`` (held by each episode's
+    leader, and by its other agents on average; None for a controller without a leader), ``objective``
     (the per-step J), ``omega``, ``overlap_ok`` (fraction of episodes with omega < omega_th);
     per episode ``total_reward`` (eq. 13 summed over agents and steps) and ``objective_sum``;
     ``trajectory`` of episode 0 for the behaviour figure.
@@ -106,7 +108,17 @@ def rollout(
     leader = getattr(controller, "leader", None)
     frames = [_frame(env)]
     cols: dict[str, list] = {
-        k: [] for k in ("support_rate", "mean_resolution", "users_per_uav", "objective", "omega", "overlap_ok")
+        k: []
+        for k in (
+            "support_rate",
+            "mean_resolution",
+            "users_per_uav",
+            "objective",
+            "omega",
+            "overlap_ok",
+            "leader",
+            "member",
+        )
     }
     total_reward = np.zeros(episodes)
     for _ in range(p.num_steps):
@@ -120,17 +132,25 @@ def rollout(
         cols["objective"].append(step_objective(p, info["resolution_p"], held, info["omega"]))
         cols["omega"].append(info["omega"])
         cols["overlap_ok"].append(info["omega"] < p.overlap_threshold)
+        if leader is not None:
+            leader_held = held[np.arange(episodes), leader]
+            cols["leader"].append(leader_held)
+            cols["member"].append((held.sum(1) - leader_held) / max(p.num_agents - 1, 1))
         total_reward += rew.sum(1)
         frames.append(_frame(env))
         if on_step is not None:
             on_step()
     s = env.state
-    mean = {k: np.mean(v, axis=1) for k, v in cols.items()}
+    mean = {k: np.mean(v, axis=1) for k, v in cols.items() if v}
+    agents_held = mean["users_per_uav"][:, : p.num_agents].sum(1)
     return {
         "support_rate": mean["support_rate"].tolist(),
         "mean_resolution": mean["mean_resolution"].tolist(),
         "users_per_uav": np.round(mean["users_per_uav"], 4).tolist(),
         "users_surveilled": (mean["support_rate"] * p.num_users).tolist(),
+        "users_surveilled_by_agents": agents_held.tolist(),
+        "leader_users": mean["leader"].tolist() if "leader" in mean else None,
+        "member_users": mean["member"].tolist() if "member" in mean else None,
         "objective": mean["objective"].tolist(),
         "omega": mean["omega"].tolist(),
         "overlap_ok": mean["overlap_ok"].tolist(),

@@ -1,6 +1,8 @@
-"""``report.md`` of ``acr evaluate``: our figures beside the paper's, every controller, FLOPs.
+"""``report.md`` of ``acr evaluate`` (and of ``acr evaluate --sweep``, across seeds): our figures
+beside the paper's, every controller, FLOPs.
 
-The text is the Jinja2 template ``templates/report.md.j2``; this module computes what it shows.
+The text is the Jinja2 templates ``templates/report.md.j2`` and ``templates/sweep_report.md.j2``
+(the parts they share are included from their own files); this module computes what they show.
 """
 
 from __future__ import annotations
@@ -35,8 +37,65 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
     )
 
 
+def render_sweep_report(
+    results: dict[str, Any], cfg: MissionConfig, meta: dict[str, Any], figures: dict[str, Any]
+) -> str:
+    """report.md of ``acr evaluate --sweep``: each of the paper's figures beside ours, mean over
+    seeds with the 95 % interval (``results`` as ``across_seeds.evaluate_sweep`` builds them)."""
+    variants = {name: r for name, r in results.items() if "seeds" in r}
+    return _template("sweep_report.md.j2").render(
+        meta=meta,
+        num_users=cfg.users.num_users,
+        num_agents=cfg.fleet.num_agents,
+        results=results,
+        variants=variants,
+        paper_users=PAPER_USERS,
+        paper_reward=PAPER_REWARD,
+        users_against_paper={
+            name: _compare(
+                (r["summary"]["users_surveilled_min"], r["summary"]["users_surveilled_max"]),
+                PAPER_USERS[r["scheme"]],
+                " users",
+                r["summary"]["users_surveilled_mean"],
+            )
+            for name, r in variants.items()
+        },
+        orders={
+            key: _order({name: r["summary_interval"].get(key) for name, r in variants.items()})
+            for key in ("mean_resolution_final", "support_rate_first", "support_rate_final", "support_rate_mean")
+        }
+        | {"critic_loss": _order({name: r["training_final"].get("critic_loss") for name, r in variants.items()})},
+        sessions=_sessions(meta["sweep_sessions"]),
+        figures=figures,
+        flops=_flops_rows(cfg),
+    )
+
+
+def _order(values: dict[str, list[float] | None]) -> str:
+    """Variants from highest to lowest mean, e.g. ``proposed > comp1 ~ comp2``: ``~`` where the two
+    neighbours' 95 % intervals overlap (the seeds cannot tell them apart)."""
+    ranked = sorted(((v, name) for name, v in values.items() if v is not None), key=lambda x: -x[0][0])
+    text = ""
+    for i, (v, name) in enumerate(ranked):
+        if i:
+            above = ranked[i - 1][0]
+            text += " ~ " if v[2] >= above[1] else " > "
+        text += name
+    return text or "n/a"
+
+
+def _sessions(sessions: list[dict[str, Any]]) -> dict[str, Any]:
+    """The sweep's wall time over its sessions (a resumed sweep has several) and the Ray versions."""
+    return {
+        "count": len(sessions),
+        "wall_time_s": round(sum(s.get("wall_time_s", 0.0) for s in sessions), 1),
+        "ray_versions": sorted({s["ray_version"] for s in sessions if "ray_version" in s}),
+        "cpus": sorted({s["cpus"] for s in sessions if s.get("cpus")}),
+    }
+
+
 @cache
-def _template() -> jinja2.Template:
+def _template(name: str = "report.md.j2") -> jinja2.Template:
     env = jinja2.Environment(
         loader=jinja2.PackageLoader("acr_flight.evaluation", "templates"),
         undefined=jinja2.StrictUndefined,  # a misspelt name fails the render instead of leaving a gap
@@ -47,7 +106,16 @@ def _template() -> jinja2.Template:
     )
     env.filters["fmt"] = format  # {{ x|fmt(".1f") }} is format(x, ".1f")
     env.filters["fraction"] = lambda v: "n/a" if v is None else format(v, ".2f")
-    return env.get_template("report.md.j2")
+    env.filters["ci"] = _interval_text
+    return env.get_template(name)
+
+
+def _interval_text(v: list[float] | None, spec: str = ".1f") -> str:
+    """A mean with its 95 % interval over seeds: ``12.3 [11.8, 12.9]``."""
+    if v is None:
+        return "n/a"
+    mean, lo, hi = v
+    return f"{mean:{spec}} [{lo:{spec}}, {hi:{spec}}]"
 
 
 def _beside_paper(name: str, result: dict[str, Any] | None) -> dict[str, Any]:

@@ -1,12 +1,14 @@
 """Training curves (the paper's Fig. 4): total reward, loss, per-agent reward, from ``metrics.csv``.
 
 ``plot_training`` takes one run's ``metrics.csv`` or several labelled ones (the
-evaluation overlays the three schemes, as the paper does in panels a and b).
+evaluation overlays the three schemes, as the paper does in panels a and b); a label with
+several runs (``acr evaluate --sweep``: a scheme's seeds) is drawn as a mean with a 95 % band.
 """
 
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -32,17 +34,36 @@ def _smooth(y: list[float], k: int = 10) -> list[float]:
     return out
 
 
-def plot_training(runs: str | Path | dict[str, str | Path], out_dir: str | Path, title: str = "") -> list[Path]:
-    """Write the three panels as PNGs into ``out_dir``; returns their paths."""
-    if not isinstance(runs, dict):
-        runs = {title or "run": runs}
-    data = {label: read_metrics(p) for label, p in runs.items()}
+def _band(ax, x, runs: list[dict[str, list[float]]], key: str, **style) -> None:
+    """The smoothed curve of ``key``: one run as a line; several (seeds) as their mean and 95 % band."""
+    from acr_flight.evaluation.intervals import mean_interval
+
+    n = min(len(r.get(key, [])) for r in runs)
+    mean, lo, hi = mean_interval([_smooth(r.get(key, [])[:n]) for r in runs])
+    (line,) = ax.plot(x[:n], mean, **style)
+    if len(runs) > 1:
+        ax.fill_between(x[:n], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+
+
+def plot_training(
+    runs: str | Path | Mapping[str, str | Path | Sequence[str | Path]], out_dir: str | Path, title: str = ""
+) -> list[Path]:
+    """Write the three panels as PNGs into ``out_dir``; returns their paths.
+
+    A label given several ``metrics.csv`` (a scheme's seeds) is drawn as their mean with a 95 % band.
+    """
+    groups = runs if isinstance(runs, Mapping) else {title or "run": runs}
+    data = {
+        label: [read_metrics(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
+        for label, paths in groups.items()
+    }
     out_dir = Path(out_dir)
     paths = [out_dir / name for name in PANELS]
+    seeds = {label: f"{label} ({len(d)} seeds)" if len(d) > 1 else label for label, d in data.items()}
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, d in data.items():
-        ax.plot(d.get("iteration", []), _smooth(d.get("episode_reward_total", [])), label=label)
+        _band(ax, d[0].get("iteration", []), d, "episode_reward_total", label=seeds[label])
     ax.set(xlabel="iteration", ylabel="episode reward, all agents", title="(a) Total reward")
     ax.legend()
     fig.tight_layout()
@@ -51,7 +72,7 @@ def plot_training(runs: str | Path | dict[str, str | Path], out_dir: str | Path,
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, d in data.items():
-        ax.plot(d.get("iteration", []), _smooth(d.get("critic_loss", [])), label=f"{label} critic")
+        _band(ax, d[0].get("iteration", []), d, "critic_loss", label=f"{seeds[label]} critic")
     ax.set(xlabel="iteration", ylabel="critic loss (MSBE)", title="(b) Training loss", yscale="log")
     ax.legend()
     fig.tight_layout()
@@ -60,10 +81,10 @@ def plot_training(runs: str | Path | dict[str, str | Path], out_dir: str | Path,
 
     fig, axes = plt.subplots(1, len(data), figsize=(5 * len(data), 4), squeeze=False)
     for ax, (label, d) in zip(axes[0], data.items()):
-        agents = sorted(k for k in d if k.startswith("episode_reward_agent"))
+        agents = sorted(k for k in d[0] if k.startswith("episode_reward_agent"))
         for k in agents:
-            ax.plot(d["iteration"], _smooth(d[k]), label=f"b{int(k.removeprefix('episode_reward_agent')) + 1}")
-        ax.set(xlabel="iteration", ylabel="episode reward", title=f"Per-agent reward: {label}")
+            _band(ax, d[0]["iteration"], d, k, label=f"b{int(k.removeprefix('episode_reward_agent')) + 1}")
+        ax.set(xlabel="iteration", ylabel="episode reward", title=f"Per-agent reward: {seeds[label]}")
         ax.legend()
     fig.tight_layout()
     fig.savefig(paths[2], dpi=100)

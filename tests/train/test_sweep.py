@@ -97,6 +97,8 @@ def test_killed_run_is_reported_and_resume_completes_it_exactly(tmp_path):
     assert _iterations(victim) == list(range(50, 301, 50))
     assert list(victim.glob("events.out.tfevents.*")) and (victim / "policy.json").is_file()
 
+    _check_evaluate_sweep(out, tmp_path / "evaluation")
+
     # The same run straight through, outside Ray: the resumed one must match it row for row.
     from acr_flight.learn.args import TrainArgs
     from acr_flight.learn.run import train
@@ -104,6 +106,58 @@ def test_killed_run_is_reported_and_resume_completes_it_exactly(tmp_path):
     straight = tmp_path / "straight"
     train(TrainArgs(scheme="comp2", seed=1, iterations=300, **SETTINGS), PAPER, straight, progress=False)
     assert (straight / "metrics.csv").read_text() == (victim / "metrics.csv").read_text()
+
+
+def _check_evaluate_sweep(sweep_dir, out):
+    """``acr evaluate --sweep`` on the tiny sweep: one variant of two seeds, with bands and the report."""
+    r = acr("evaluate", "--sweep", sweep_dir, "--episodes", "3", "--out", out, "--no-progress", timeout=600)
+    assert r.returncode == 0, r.stderr
+    results = json.loads((out / "results.json").read_text())
+    comp2 = results["comp2"]
+    assert comp2["seeds"] == [0, 1] and set(comp2["per_seed"]) == {"0", "1"}
+    assert {"random", "hover", "greedy", "oracle"} <= set(results)
+    lo, hi = comp2["interval"]["support_rate"]
+    assert len(lo) == len(hi) == len(comp2["support_rate"]) == 40
+    assert all(a <= m <= b for a, m, b in zip(lo, comp2["support_rate"], hi))
+    mean, low, high = comp2["summary_interval"]["users_surveilled_mean"]
+    assert low <= mean <= high and mean == pytest.approx(comp2["summary"]["users_surveilled_mean"])
+    assert 0 <= comp2["summary"]["leader_share"] <= 1
+    assert comp2["summary"]["users_surveilled_by_agents_mean"] <= comp2["summary"]["users_surveilled_mean"]
+    for name in ("reward_total", "loss", "reward_per_agent", "users_per_uav", "resolution_support", "behaviour"):
+        assert (out / f"{name}.png").stat().st_size > 10_000, name
+    assert (out / "leader_members.png").is_file()
+    report = (out / "report.md").read_text()
+    for heading in ("Users surveilled", "Reward", "Resolution", "The leader's share", "FLOPs (Table III)"):
+        assert f"### {heading}" in report or f"## {heading}" in report, heading
+    assert "| comp2 | " in report and "agents only" in report and "per agent" in report
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_ctrl_c_checkpoints_every_running_run_and_leaves_no_process(tmp_path):
+    """Ctrl-C in a terminal reaches the whole process group: the driver and Ray's workers."""
+    out = tmp_path / "sweep"
+    endless = [*SETS, "--set", "checkpoint_every=1000000"]  # so the only checkpoint is Ctrl-C's
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sweep", "--out", str(out), *TINY, *endless]
+    cmd[cmd.index("300")] = "1000000"
+    driver = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        runs = [out / "comp2_s0", out / "comp2_s1"]
+        _wait_for(lambda: all((d / "metrics.csv").is_file() and _iterations(d) for d in runs), 600, "both runs")
+        os.killpg(driver.pid, signal.SIGINT)
+        _, stderr = driver.communicate(timeout=300)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+    assert driver.returncode == 130, stderr
+    assert f"acr sweep --resume {out}" in stderr
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert {r["status"] for r in manifest["runs"].values()} == {"interrupted"}
+    assert all((d / "checkpoint.pt").is_file() and not (d / "checkpoint.tmp").exists() for d in runs)
+    _wait_for(lambda: not _session_processes(driver.pid), 30, "the sweep's Ray processes to exit")
 
 
 def test_bad_sweep_input_is_reported_without_traceback_and_exit_2(tmp_path):
