@@ -2,8 +2,8 @@
 
 A sweep folder ``DIR`` holds:
 
-    DIR/sweep.json     the manifest: the spec, and per run its status (pending, running, done,
-                       failed, interrupted), attempts, errors and result; rewritten atomically
+    DIR/sweep.json     the manifest: the spec, and per run its status (pending, queued, running,
+                       done, failed, interrupted), attempts, errors and result; rewritten atomically
                        after every change, so ``--resume`` reads exactly what was asked
     DIR/<run id>/      an ``acr train --out`` folder (metrics.csv, TensorBoard events,
                        checkpoint.pt, policy.pt and its card policy.json, the training curves)
@@ -286,7 +286,7 @@ def _drive(ray, out: Path, manifest: dict[str, Any], todo: list[str], progress: 
     task = ray.remote(num_cpus=1, max_retries=0)(train_run)
     refs = {}
     for run_id in todo:
-        runs[run_id]["status"] = "running"
+        runs[run_id]["status"] = "queued"  # until its task starts (``_show`` sees its worker.json)
         runs[run_id]["attempts"] += 1
     _save(out / MANIFEST, manifest)
     for run_id in todo:
@@ -301,7 +301,8 @@ def _drive(ray, out: Path, manifest: dict[str, Any], todo: list[str], progress: 
                 _record(ray, ref, refs[ref], runs[refs[ref]], out)
                 _save(out / MANIFEST, manifest)
                 bar.write(_ending_line(refs[ref], runs[refs[ref]]))
-            _show(bar, out, runs, todo)
+            if _show(bar, out, runs, todo):
+                _save(out / MANIFEST, manifest)
     except KeyboardInterrupt:
         bar.write("acr sweep: interrupted; stopping the running runs at their next iteration (checkpointed)")
         _cancel(ray, pending, refs, runs, out)
@@ -360,12 +361,17 @@ def _ending_line(run_id: str, run: dict[str, Any]) -> str:
     return f"{run_id}: failed at iteration {e['at_iteration']}: {e['type']}: {e['message']}"
 
 
-def _show(bar, out: Path, runs: dict[str, Any], todo: list[str]) -> None:
-    """The bar counts the runs' logged iterations; its text gives each running run's latest figures."""
+def _show(bar, out: Path, runs: dict[str, Any], todo: list[str]) -> bool:
+    """The bar counts the runs' logged iterations; its text gives each running run's latest figures.
+    Returns whether a queued run was seen to start (the manifest then changes)."""
     done = 0
     figures = []
+    started = False
     for run_id in todo:
         run = runs[run_id]
+        if run["status"] == "queued" and _started(out / run_id, run["attempts"]):
+            run["status"] = "running"
+            started = True
         row = last_metrics(out / run_id)
         if run["status"] == "done":
             done += iterations_of(run)
@@ -373,8 +379,17 @@ def _show(bar, out: Path, runs: dict[str, Any], todo: list[str]) -> None:
         done += int(row.get("iteration", 0))
         if run["status"] == "running" and row:
             figures.append(f"{run_id} R={row['episode_reward_total']:.0f} sr={row['support_rate']:.2f}")
-    counts = {s: sum(runs[r]["status"] == s for r in todo) for s in ("running", "done", "failed")}
+    counts = {s: sum(runs[r]["status"] == s for r in todo) for s in ("queued", "running", "done", "failed")}
     bar.update(max(0, min(done, bar.total) - bar.n))
     bar.set_postfix_str(
         " ".join(f"{v} {k}" for k, v in counts.items()) + (" | " if figures else "") + ", ".join(figures)
     )
+    return started
+
+
+def _started(run_dir: Path, attempt: int) -> bool:
+    """Whether this attempt's task has started: it writes worker.json first."""
+    try:
+        return json.loads((run_dir / "worker.json").read_text())["attempt"] == attempt
+    except (OSError, ValueError, KeyError):
+        return False
