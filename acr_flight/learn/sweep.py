@@ -112,8 +112,11 @@ def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:
     for algorithm, scheme, point in itertools.product(spec.algorithms, spec.schemes, points):
         settings = {**spec.settings, **point}
         train_kwargs, overrides = split_settings(settings)
-        load_config(spec.config, **overrides)  # a bad override fails now, not in every task
-        TrainArgs(scheme=scheme, **train_kwargs)
+        load_config(spec.config, **overrides)  # a bad setting fails now, not in every task
+        try:
+            TrainArgs(scheme=scheme, **train_kwargs)
+        except ValueError as e:
+            raise ConfigError(f"--set/--grid: {e}") from None
         head = f"{algorithm}_" if len(spec.algorithms) > 1 else ""
         tail = "".join(f"_{k}={v}" for k, v in point.items()).replace("/", "-")
         variant = " ".join([*([algorithm] if head else []), scheme, *(f"{k}={v}" for k, v in point.items())])
