@@ -39,16 +39,12 @@ def write_figures(results: dict[str, Any], cfg: MissionConfig, out: Path, traini
     return figures
 
 
-def _band(ax, t, r: dict[str, Any], key: str, column: int | None = None, **style) -> None:
+def _band(ax, t, r: dict[str, Any], key: str, **style) -> None:
     """``r[key]`` over t; where ``r`` is a mean across seeds (``r["interval"]``), its 95 % band too."""
-    y = np.asarray(r[key], dtype=float)
-    (line,) = ax.plot(t, y if column is None else y[:, column], **style)
+    (line,) = ax.plot(t, r[key], **style)
     band = r.get("interval", {}).get(key)
     if band is not None:
-        lo, hi = (np.asarray(b, dtype=float) for b in band)
-        if column is not None:
-            lo, hi = lo[:, column], hi[:, column]
-        ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        ax.fill_between(t, band[0], band[1], color=line.get_color(), alpha=0.2, lw=0)
 
 
 def _plot_users_per_uav(results, cfg, path):
@@ -64,8 +60,8 @@ def _plot_users_per_uav(results, cfg, path):
         for ax, name in zip(ax_row, names):
             u = np.asarray(results[name]["users_per_uav"])
             t = np.arange(1, len(u) + 1)
-            for j in range(u.shape[1]):
-                _band(ax, t, results[name], "users_per_uav", column=j, label=labels[j], ls="-" if j < m else ":")
+            for j in range(u.shape[1]):  # seven bands would hide each other: only the total has one
+                ax.plot(t, u[:, j], label=labels[j], ls="-" if j < m else ":")
             _band(ax, t, results[name], "users_surveilled", color="k", ls="--", label="all UAVs")
             ax.set(title=name, xlabel="t")
         ax_row[0].set_ylabel("users surveilled")
