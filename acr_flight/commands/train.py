@@ -29,6 +29,7 @@ def register(subparsers) -> None:
         p.add_argument(
             f"--{f.name.replace('_', '-')}", type=type(f.default), help=f"{f.metadata['help']} (default {f.default:,})"
         )
+    p.add_argument("--tensorboard", action="store_true", default=False, help="also write TensorBoard events into OUT")
     p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")
     p.set_defaults(func=run)
 
@@ -49,7 +50,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(e)) from None
     out = output_dir(args.out)
     try:
-        card = train(targs, args.config, out, resume=args.resume, progress=not args.no_progress)
+        card = train(
+            targs, args.config, out, resume=args.resume, progress=not args.no_progress, tensorboard=args.tensorboard
+        )
     except KeyboardInterrupt:
         print(f"acr: interrupted; checkpoint saved in {args.out}/checkpoint.pt (continue with --resume)")
         return 130

@@ -153,7 +153,7 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
 
     seen = []
 
-    def fake_train(targs, config_path, out, resume=False, progress=True):
+    def fake_train(targs, config_path, out, resume=False, progress=True, tensorboard=False):
         seen.append(targs)
         return {"iterations": 1, "training_wall_time_s": 0.0, "test_protocol": {"support_rate_mean_t20_40": 0.0}}
 
