@@ -202,8 +202,10 @@ class Deployment:
             self._finish({"interrupted": True, "wall_time_s": time.monotonic() - t0})
             return EXIT_INTERRUPTED
         finally:
-            self.recorder.close()
-            m.close()
+            from acr_flight.replay.tlog import read_mission_flight
+
+            m.close()  # the links first: their .tlogs complete
+            self.recorder.close(read_mission_flight(self.out, self.cfg), m.result.leader_link)
 
     def _users_known(self) -> None:
         from acr_flight.bridge.vehicle_link import LinkError

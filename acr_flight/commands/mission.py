@@ -45,6 +45,7 @@ def run_command(args: argparse.Namespace) -> int:
     from acr_flight.learn.policy import load_policy
     from acr_flight.model import MdpParams
     from acr_flight.replay.recording import MissionRecorder
+    from acr_flight.replay.tlog import read_mission_flight
 
     cfg = load_config(args.config)
     policy = load_policy(args.policy or resources.shipped_policy(args.scheme), cfg)
@@ -87,9 +88,9 @@ def run_command(args: argparse.Namespace) -> int:
             write_summary(mission.result, out, {"scheme": args.scheme, "interrupted": True})
         return 130
     finally:
-        recorder.close()
         if mission is not None:
-            mission.close()
+            mission.close()  # the links first: their .tlogs complete
+        recorder.close(read_mission_flight(out, cfg), mission.result.leader_link if mission is not None else None)
         if sim is not None:
             stop_process(sim)
     _report(result, out, args, time.monotonic() - t0)

@@ -1,161 +1,167 @@
-"""Mission recordings for the rerun viewer, on a sim-time timeline.
+"""Mission recordings (.rrd) for the rerun viewer, in the designed layout (``layout``).
 
-One ``MissionRecorder`` per mission writes ``mission.rrd``: the map, users
-coloured by the UAV that holds them, UAVs with trails, coverage circles sized by
-resolution, failed UAVs, leader links, battery and support-rate plots, and the
-action each agent took. ``read_recording`` reads a file back with rerun's own
-reader (tests and tools use it).
+``MissionRecorder`` keeps a mission's decision steps and the bridge's events as they happen
+(microseconds per step) and writes ``mission.rrd`` when it is closed: the layout's blueprint,
+the decision-step layer and, given the mission's own .tlogs (``tlog.read_flight``), the flight
+layer at telemetry rate, every decision placed on the vehicles' clock at the moment the bridge
+made it. ``write_flight_recording`` makes the same layout from .tlogs alone. ``read_recording``
+reads a file back with rerun's own reader (tests and tools use it).
 """
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Iterable
+from datetime import timedelta
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
-from acr_flight.model import ACTION_NAMES, MdpParams, World
+from acr_flight.model import MdpParams, World
+from acr_flight.replay import layout as L
+from acr_flight.replay.tlog import Flight
 
-#: One colour per UAV index (agents first); unheld users are grey, failed UAVs red.
-PALETTE = np.array(
-    [
-        [31, 119, 180],
-        [255, 127, 14],
-        [44, 160, 44],
-        [148, 103, 189],
-        [140, 86, 75],
-        [227, 119, 194],
-        [188, 189, 34],
-        [23, 190, 207],
-        [127, 127, 127],
-        [90, 60, 200],
-    ],
-    dtype=np.uint8,
-)
-UNHELD = np.array([170, 170, 170], dtype=np.uint8)
-FAILED = np.array([220, 20, 20], dtype=np.uint8)
+log = logging.getLogger(__name__)
+
+#: Chunks gather for a minute (or 4 MiB) before they are written: the default 200 ms tick made
+#: one chunk of ~1.7 kB overhead per row (1.18 MB for a 40-step mission).
+BATCHER = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=60), flush_num_bytes=4 << 20)
 
 
-def uav_colour(i: np.ndarray | int) -> np.ndarray:
-    return PALETTE[np.asarray(i) % len(PALETTE)]
+def _open(path: Path, recording_id: str, layout: L.Layout) -> rr.RecordingStream:
+    """A stream saving to ``path`` with the layout's blueprint made active: the web viewer keeps
+    a layout per application id, and a default-only blueprint would lose to one it kept."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("acr_flight", recording_id=recording_id, batcher_config=BATCHER)
+    rec.set_log_time_enabled(False)  # written after the fact: the logging wall time means nothing
+    rec.save(str(path))
+    rec.send_blueprint(layout.blueprint(), make_active=True, make_default=True)
+    layout.log_static(rec)
+    return rec
+
+
+def _close(rec: rr.RecordingStream) -> None:
+    rec.flush()
+    rec.disconnect()
 
 
 class MissionRecorder:
-    """Writes one mission to an .rrd file; safe to ``close`` more than once (Ctrl-C paths)."""
+    """Writes one mission to an .rrd file when closed; safe to ``close`` more than once (Ctrl-C paths)."""
 
     def __init__(self, path: str | Path, params: MdpParams, mission_id: str = "mission"):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.p = params
-        self.rec = rr.RecordingStream("acr_flight", recording_id=mission_id)
-        self.rec.save(str(self.path))
-        self._trails: list[list[tuple[float, float]]] = [[] for _ in range(params.num_agents)]
+        self.mission_id = mission_id
+        self.steps: list[L.StepRecord] = []
+        self.events: list[tuple[int, float, str]] = []  # (steps done, wall time, text)
         self._open = True
-        w, h = params.width_m, params.height_m
-        self.rec.log(
-            "map/bounds",
-            rr.LineStrips2D([[[0, 0], [w, 0], [w, h], [0, h], [0, 0]]], colors=[[80, 80, 80]]),
-            static=True,
-        )
 
     def log_step(
         self, t: int, world: World, support_rate: float, leader: int | None = None, actions: Iterable[int] | None = None
     ) -> None:
-        """Log one decision step of a world of one (B = 1), as it ended."""
-        rec, p = self.rec, self.p
-        m = p.num_agents
-        agent_xy, agent_alive, battery_wh = world.agent_xy[0], world.agent_alive[0], world.battery_wh[0]
-        non_agent_xy, non_agent_alive = world.non_agent_xy[0], world.non_agent_alive[0]
-        user_xy, holder = world.user_xy[0], world.holder[0]
-        agent_radius_m = p.coverage_radius_m[world.res_idx[0]]
-        rec.set_time("sim_time", duration=float(t) * p.step_s)
-        rec.set_time("step", sequence=int(t))
-        colours = np.where((holder >= 0)[:, None], uav_colour(np.maximum(holder, 0)), UNHELD)
-        rec.log("map/users", rr.Points2D(user_xy, colors=colours, radii=12.0))
-        ids = np.arange(m)
-        agent_colours = np.where(agent_alive[:, None], uav_colour(ids), FAILED)
-        rec.log(
-            "map/agents",
-            rr.Points2D(
-                agent_xy,
-                colors=agent_colours,
-                radii=30.0,
-                labels=[f"uav_{i}" + (" (leader)" if i == leader else "") for i in ids],
-            ),
+        """Keep decision step ``t`` of a world of one (B = 1), as it ended."""
+        self.steps.append(
+            L.StepRecord(
+                t=int(t),
+                wall_s=time.time(),
+                agent_xy=np.array(world.agent_xy[0], dtype=np.float64),
+                res_idx=np.array(world.res_idx[0]),
+                battery_wh=np.array(world.battery_wh[0], dtype=np.float64),
+                agent_alive=np.array(world.agent_alive[0], dtype=bool),
+                non_agent_xy=np.array(world.non_agent_xy[0], dtype=np.float64).reshape(-1, 2),
+                non_agent_alive=np.array(world.non_agent_alive[0], dtype=bool),
+                user_xy=np.array(world.user_xy[0], dtype=np.float64),
+                holder=np.array(world.holder[0]),
+                support_rate=float(support_rate),
+                leader=None if leader is None else int(leader),
+                actions=None if actions is None else np.array([int(a) for a in actions]),
+            )
         )
-        rec.log(
-            "map/coverage/agents",
-            rr.Ellipses2D(
-                centers=agent_xy[agent_alive],
-                half_sizes=np.repeat(agent_radius_m[agent_alive, None], 2, 1),
-                colors=uav_colour(ids[agent_alive]),
-            ),
-        )
-        if len(non_agent_xy):
-            k_ids = np.arange(m, m + len(non_agent_xy))
-            rec.log(
-                "map/non_agents",
-                rr.Points2D(
-                    non_agent_xy,
-                    radii=25.0,
-                    labels=[f"non_agent_{k}" for k in range(len(non_agent_xy))],
-                    colors=np.where(non_agent_alive[:, None], uav_colour(k_ids), FAILED),
-                ),
-            )
-            rec.log(
-                "map/coverage/non_agents",
-                rr.Ellipses2D(
-                    centers=non_agent_xy[non_agent_alive],
-                    half_sizes=np.full((int(non_agent_alive.sum()), 2), p.non_agent_radius_m),
-                    colors=uav_colour(k_ids[non_agent_alive]),
-                ),
-            )
-        failed = np.concatenate([agent_xy[~agent_alive], non_agent_xy[~non_agent_alive]])
-        rec.log("map/failed", rr.Points2D(failed, colors=FAILED, radii=45.0))
-        for i in range(m):
-            self._trails[i].append((float(agent_xy[i, 0]), float(agent_xy[i, 1])))
-        rec.log("map/trails", rr.LineStrips2D([np.array(tr) for tr in self._trails], colors=uav_colour(ids)))
-        if leader is not None and 0 <= leader < m:
-            senders = [i for i in range(m) if i != leader and agent_alive[i]]
-            rec.log(
-                "map/leader_links",
-                rr.Arrows2D(
-                    origins=agent_xy[senders], vectors=agent_xy[leader] - agent_xy[senders], colors=uav_colour(leader)
-                ),
-            )
-        else:
-            rec.log("map/leader_links", rr.Clear(recursive=False))
-        for i in range(m):
-            rec.log(f"plots/battery_wh/uav_{i}", rr.Scalars(float(battery_wh[i])))
-        rec.log("plots/support_rate", rr.Scalars(float(support_rate)))
-        if actions is not None:
-            for i, a in enumerate(actions):
-                rec.log(f"actions/uav_{i}", rr.TextLog(ACTION_NAMES[int(a)]))
 
     def log_event(self, t: float, text: str) -> None:
-        self.rec.set_time("sim_time", duration=float(t) * self.p.step_s)
-        self.rec.log("events", rr.TextLog(text, level=rr.TextLogLevel.WARN))
+        """An event of the bridge after ``t`` decision steps."""
+        self.events.append((int(t), time.time(), text))
 
-    def close(self) -> None:
-        if self._open:
-            self._open = False
-            self.rec.flush()
-            self.rec.disconnect()
+    def close(self, flight: Flight | None = None, leader_link: dict | None = None) -> None:
+        """Write the recording: the decision steps and events, and ``flight`` (the mission's own
+        .tlogs) for the flight layer. ``leader_link``: the mission's leader-link totals, shown
+        when the logs do not carry the leader link's frames."""
+        if not self._open:
+            return
+        self._open = False
+        t0 = time.perf_counter()
+        p = self.p
+        names = L.uav_names(p.num_agents, p.num_non_agents)
+        if flight is not None:
+            names += [v.name for v in flight.vehicles if v.name not in names]
+        layout = L.Layout(
+            names,
+            [not n.startswith("non_agent_") for n in names],
+            p.width_m,
+            p.height_m,
+            has_steps=bool(self.steps),
+            has_flight=flight is not None,
+        )
+        rec = _open(self.path, self.mission_id, layout)
+        try:
+            if flight is not None:
+                step_end_s = flight.sim_time_at([s.wall_s for s in self.steps]) if self.steps else None
+                event_s = flight.sim_time_at([w for _, w, _ in self.events]) if self.events else []
+            else:
+                step_end_s = np.array([s.t * p.step_s for s in self.steps], dtype=np.float64)
+                event_s = [t * p.step_s for t, _, _ in self.events]
+            L.log_steps(rec, layout, p, self.steps, step_end_s, flight)
+            if flight is not None:
+                L.log_flight(rec, layout, flight, step_end_s, p.step_s)
+            wall = flight is not None
+            events = [(s, t, w if wall else None, text) for s, (t, w, text) in zip(event_s, self.events)]
+            if leader_link and (flight is None or flight.link is None) and self.steps:
+                totals = ", ".join(f"{k} {v}" for k, v in leader_link.items() if isinstance(v, int))
+                events.append(
+                    (float(step_end_s[-1]), self.steps[-1].t, None, f"leader link over the mission: {totals}")
+                )
+            L.log_events(rec, events)
+        finally:
+            _close(rec)
+        log.info("%s: %d steps written in %.2f s", self.path, len(self.steps), time.perf_counter() - t0)
+
+
+def write_flight_recording(path: str | Path, flight: Flight, recording_id: str = "flight") -> Path:
+    """The layout from .tlogs alone (``tlog.read_flight``): tracks, altitude, battery, modes, messages."""
+    names = [v.name for v in flight.vehicles]
+    layout = L.Layout(
+        names,
+        [not n.startswith("non_agent_") for n in names],
+        flight.width_m,
+        flight.height_m,
+        has_steps=False,
+        has_flight=True,
+    )
+    rec = _open(Path(path), recording_id, layout)
+    try:
+        L.log_flight(rec, layout, flight)
+    finally:
+        _close(rec)
+    return Path(path)
 
 
 def read_recording(path: str | Path) -> dict[str, list[dict]]:
-    """Entity path -> rows (one dict of column -> Python value per logged row)."""
+    """Entity path -> rows (one dict of column -> Python value per logged row; times as integers:
+    nanoseconds for durations and timestamps, the index for sequences)."""
     from rerun.chunk import RrdReader
 
     out: dict[str, list[dict]] = {}
     for chunk in RrdReader(str(path)).stream():
         batch = chunk.to_record_batch()
         cols = {n: batch.column(n) for n in batch.schema.names if n not in ("log_time", "rerun.controls.RowId")}
+        temporal = {n for n, c in cols.items() if pa.types.is_temporal(c.type)}
         for row in range(batch.num_rows):
             entry = {}
             for name, col in cols.items():
                 v = col[row]
-                entry[name] = v.value if hasattr(v, "value") and name in ("sim_time",) else v.as_py()
+                entry[name] = v.value if name in temporal else v.as_py()
             out.setdefault(chunk.entity_path, []).append(entry)
     return out

@@ -65,18 +65,19 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     assert summary["leader_link"]["received"] == 3 * 5  # the three members' embeddings, every step
     rec = read_recording(out / "mission.rrd")
     for entity in (
-        "/map/bounds",
-        "/map/users",
-        "/map/agents",
-        "/map/coverage/agents",
-        "/map/trails",
-        "/map/leader_links",
+        "/map/geo/bounds",
+        "/map/geo/users",
+        "/map/geo/uav/uav_0",
+        "/map/geo/uav/non_agent_2",
+        "/map/geo/coverage",
+        "/map/geo/trail/uav_3",
+        "/map/geo/leader_link",
         "/plots/support_rate",
-        "/plots/battery_wh/uav_0",
+        "/plots/battery",
         "/actions/uav_3",
     ):
         assert entity in rec, entity
-    logged = [row["Scalars:scalars"][0] for row in rec["/plots/support_rate"]]
+    logged = [row["Scalars:scalars"][0] for row in rec["/plots/support_rate"] if "Scalars:scalars" in row]
     assert logged == pytest.approx(summary["support_rate"])
     agents = rec["/map/agents"][-1]["Points2D:positions"]
     assert len(agents) == 4 and all(0 <= x <= 2400 and 0 <= y <= 2400 for x, y in agents)

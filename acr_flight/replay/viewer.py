@@ -1,0 +1,189 @@
+"""rerun's viewers for a recording: the native window, or the web viewer served to a browser.
+
+Both run the ``rerun`` binary shipped in the rerun-sdk wheel itself, not its ``rerun`` console
+script: that is a Python wrapper around the binary, and stopping the wrapper left the binary
+running. The binary runs in its own session (a Ctrl-C reaches us, and we stop it in order),
+with SIGINT back to its default (a shell's background job starts with SIGINT ignored, and the
+ignore would survive exec) and, on Linux, told to stop should this process die first.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.parse
+import urllib.request
+from pathlib import Path
+
+
+class ViewerError(RuntimeError):
+    """The viewer could not be started (no display, a port taken, rerun exiting early)."""
+
+
+def display_available() -> bool:
+    """The native viewer needs X11 or Wayland on Linux and the BSDs (rerun's window library checks
+    the same variables, and fails after ~8 s with a winit error without them)."""
+    if sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return any(os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+    return True
+
+
+def rerun_binary() -> Path:
+    import rerun_cli
+
+    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    if not exe.is_file():
+        raise ViewerError(f"the rerun-sdk install has no viewer binary at {exe}")
+    return exe
+
+
+_LIBC = ctypes.CDLL(None) if sys.platform.startswith("linux") else None
+_PR_SET_PDEATHSIG = 1
+
+
+def _child_setup() -> None:
+    """In the child before exec: SIGINT at its default, and SIGTERM when its parent dies."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _start(args: list[str], env: dict | None = None) -> tuple[subprocess.Popen, tempfile.SpooledTemporaryFile]:
+    """The binary with ``args``, its output kept aside (a pipe nobody reads could stall it)."""
+    out = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen(
+        [str(rerun_binary()), *args],
+        stdin=subprocess.DEVNULL,
+        stdout=out,
+        stderr=subprocess.STDOUT,
+        env=env,
+        start_new_session=True,
+        preexec_fn=_child_setup,
+    )
+    return proc, out
+
+
+def stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """SIGINT (rerun's own clean exit), then SIGTERM, then SIGKILL."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _last_line(out) -> str:
+    out.seek(0)
+    lines = [line.strip() for line in out.read().splitlines() if line.strip()]
+    return lines[-1] if lines else "no output"
+
+
+def open_native(path: str | Path) -> int:
+    """The native viewer on ``path`` until its window is closed; its own server on 127.0.0.1
+    (rerun's default would be every interface), a free port if 9876 is taken."""
+    if not display_available():
+        raise ViewerError(
+            "no display (DISPLAY and WAYLAND_DISPLAY unset) for the native viewer; "
+            f"view it in a browser instead: acr replay {path} --web"
+        )
+    proc, out = _start([str(path), "--bind", "127.0.0.1", "--port", "auto"])
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        stop(proc)
+        out.close()
+
+
+def port_free(bind: str, port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind((bind, port))
+        except OSError:
+            return False
+    return True
+
+
+class WebViewer:
+    """rerun's web viewer serving one recording: the page on ``bind:port`` (HTTP) and the
+    recording on ``bind:port + 1`` (rerun's gRPC proxy, which the page connects to). Forward
+    both when tunnelling."""
+
+    def __init__(self, path: str | Path, bind: str = "127.0.0.1", port: int = 9090, open_browser: bool = False):
+        self.path, self.bind, self.port, self.grpc_port = Path(path), bind, port, port + 1
+        self.open_browser = open_browser
+        self.proc: subprocess.Popen | None = None
+        self._out = None
+
+    @property
+    def host(self) -> str:
+        """Where a browser on this machine reaches the servers."""
+        return "127.0.0.1" if self.bind in ("0.0.0.0", "::", "") else self.bind
+
+    @property
+    def url(self) -> str:
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        source = urllib.parse.quote(f"rerun+http://{h}:{self.grpc_port}/proxy", safe="")
+        return f"http://{h}:{self.port}/?url={source}"
+
+    def start(self, timeout_s: float = 60.0) -> WebViewer:
+        """Start serving; returns once the page answers and the proxy accepts connections."""
+        for p in (self.port, self.grpc_port):
+            if not port_free(self.bind, p):
+                raise ViewerError(f"port {p} on {self.bind} is taken (the viewer needs --port P and P+1): give --port")
+        env = dict(os.environ)
+        if not self.open_browser:
+            env["BROWSER"] = shutil.which("true") or "true"  # rerun opens $BROWSER otherwise
+        args = [str(self.path), "--web-viewer", "--bind", self.bind, "--port", str(self.grpc_port)]
+        self.proc, self._out = _start([*args, "--web-viewer-port", str(self.port)], env)
+        end = time.monotonic() + timeout_s
+        while True:
+            if self.proc.poll() is not None:
+                why = _last_line(self._out)
+                self.stop()
+                raise ViewerError(f"rerun exited ({self.proc.returncode}) before serving: {why}")
+            if self._answers():
+                return self
+            if time.monotonic() > end:
+                self.stop()
+                raise ViewerError(f"the web viewer did not answer within {timeout_s:.0f} s")
+            time.sleep(0.1)
+
+    def _answers(self) -> bool:
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        try:
+            with urllib.request.urlopen(f"http://{h}:{self.port}/", timeout=2) as r:
+                if r.status != 200:
+                    return False
+            with socket.create_connection((self.host, self.grpc_port), timeout=2):
+                return True
+        except OSError:
+            return False
+
+    def wait(self) -> int:
+        return self.proc.wait()
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            stop(self.proc)
+        if self._out is not None:
+            self._out.close()
+            self._out = None
+
+    def __enter__(self) -> WebViewer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
