@@ -205,7 +205,7 @@ class Deployment:
             from acr_flight.replay.tlog import read_mission_flight
 
             m.close()  # the links first: their .tlogs complete
-            self.recorder.close(read_mission_flight(self.out, self.cfg), m.result.leader_link)
+            self.recorder.close(read_mission_flight(self.out, self.cfg))
 
     def _users_known(self) -> None:
         from acr_flight.bridge.vehicle_link import LinkError

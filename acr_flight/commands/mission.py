@@ -90,7 +90,7 @@ def run_command(args: argparse.Namespace) -> int:
     finally:
         if mission is not None:
             mission.close()  # the links first: their .tlogs complete
-        recorder.close(read_mission_flight(out, cfg), mission.result.leader_link if mission is not None else None)
+        recorder.close(read_mission_flight(out, cfg))
         if sim is not None:
             stop_process(sim)
     _report(result, out, args, time.monotonic() - t0)

@@ -85,10 +85,9 @@ class MissionRecorder:
         """An event of the bridge after ``t`` decision steps."""
         self.events.append((int(t), time.time(), text))
 
-    def close(self, flight: Flight | None = None, leader_link: dict | None = None) -> None:
+    def close(self, flight: Flight | None = None) -> None:
         """Write the recording: the decision steps and events, and ``flight`` (the mission's own
-        .tlogs) for the flight layer. ``leader_link``: the mission's leader-link totals, shown
-        when the logs do not carry the leader link's frames."""
+        .tlogs, ``tlog.read_mission_flight``) for the flight layer."""
         if not self._open:
             return
         self._open = False
@@ -118,11 +117,6 @@ class MissionRecorder:
                 L.log_flight(rec, layout, flight, step_end_s, p.step_s)
             wall = flight is not None
             events = [(s, t, w if wall else None, text) for s, (t, w, text) in zip(event_s, self.events)]
-            if leader_link and (flight is None or flight.link is None) and self.steps:
-                totals = ", ".join(f"{k} {v}" for k, v in leader_link.items() if isinstance(v, int))
-                events.append(
-                    (float(step_end_s[-1]), self.steps[-1].t, None, f"leader link over the mission: {totals}")
-                )
             L.log_events(rec, events)
         finally:
             _close(rec)

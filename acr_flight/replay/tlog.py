@@ -2,11 +2,11 @@
 
 A .tlog holds every frame that crossed one link, in both directions, each after an 8-byte
 big-endian timestamp in microseconds since the Unix epoch: what QGroundControl, MAVProxy,
-Mission Planner and pymavlink write and read. ``TlogWriter`` writes one (the bridge writes one
-per vehicle link); ``read_flight`` turns one or more into a ``Flight``: each vehicle's fixes on
-the vehicles' clock, its commanded waypoints, flight modes, STATUSTEXT messages, battery and
-failure, the users the ground station briefed and the leader-link traffic per decision step.
-``layout.log_flight`` draws it.
+Mission Planner, pymavlink and the bridge write (the bridge one per vehicle link: ``uav_0.tlog``
+... ``non_agent_0.tlog`` in the mission's folder). ``read_flight`` turns one or more into a
+``Flight``: each vehicle's fixes on the vehicles' clock, its commanded waypoints, flight modes,
+STATUSTEXT messages, battery and failure, the users the ground station briefed and the
+leader-link traffic per decision step. ``layout.log_flight`` draws it.
 
 Reading is vectorised: one pass over the records in Python, then per message type one numpy
 decode with its CRC checked (pymavlink's message definitions, from the project's dialect, give
@@ -18,9 +18,6 @@ from __future__ import annotations
 
 import logging
 import re
-import struct
-import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -47,47 +44,7 @@ SEVERITY_LEVEL = {0: "CRITICAL", 1: "CRITICAL", 2: "CRITICAL", 3: "ERROR", 4: "W
 VEHICLE_NAME = re.compile(r"(uav|non_agent)_(\d+)")
 
 
-# ---------------------------------------------------------------- writing
-
-
-class TlogWriter:
-    """Writes one link's frames, both directions, as a .tlog; safe to share between threads and to
-    ``close`` more than once.
-
-    ``write(frame)`` takes the raw bytes of one MAVLink frame (``msg.get_msgbuf()`` of a message
-    received or sent) and stamps it with the wall clock (or ``wall_s``). The low two bits of
-    the stamp hold pymavlink's link id, 0 here: one file per link.
-    """
-
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
-        self._lock = threading.Lock()
-        self.frames = 0
-
-    def write(self, frame: bytes | bytearray, wall_s: float | None = None) -> None:
-        stamp = int((time.time() if wall_s is None else wall_s) * 1e6) & ~3
-        with self._lock:
-            if self._file.closed:
-                return
-            self._file.write(struct.pack(">Q", stamp) + bytes(frame))
-            self.frames += 1
-
-    def flush(self) -> None:
-        with self._lock:
-            if not self._file.closed:
-                self._file.flush()
-
-    def close(self) -> None:
-        with self._lock:
-            self._file.close()
-
-    def __enter__(self) -> TlogWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+# ---------------------------------------------------------------- a mission's logs
 
 
 def mission_tlogs(out_dir: str | Path) -> list[Path]:

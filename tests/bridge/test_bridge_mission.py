@@ -88,7 +88,8 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
         assert entity in rec, entity
     logged = [row["Scalars:scalars"][0] for row in rec["/plots/support_rate"] if "Scalars:scalars" in row]
     assert logged == pytest.approx(summary["support_rate"])
-    agents = rec["/map/agents"][-1]["Points2D:positions"]
+    agents = [[r for r in rec[f"/map/geo/uav/uav_{i}"] if r.get("Points2D:positions")][-1] for i in range(4)]
+    agents = [row["Points2D:positions"][0] for row in agents]
     assert len(agents) == 4 and all(0 <= x <= 2400 and 0 <= y <= 2400 for x, y in agents)
 
 
