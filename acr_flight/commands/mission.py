@@ -107,12 +107,14 @@ def _recorder(args: argparse.Namespace, cfg, out: Path):
 def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
     from acr_flight.bridge.mission import write_summary
     from acr_flight.replay.mission_png import plot_mission
+    from acr_flight.replay.tlog import read_mission_flight
 
     extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall}
     write_summary(result, out, extra)
     if result.steps:
         cfg = load_config(args.config)
-        plot_mission({**result.summary(), **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png")
+        flight = read_mission_flight(out, cfg)
+        plot_mission({**result.summary(), **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png", flight)
     print(
         f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, "
         f"{out}/mission.rrd, {out}/mission.png"

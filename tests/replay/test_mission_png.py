@@ -1,0 +1,29 @@
+"""``mission.png``: the non-agent UAVs from the vehicles' logs, failures as red crosses, a legend."""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image
+
+from acr_flight.replay.layout import FAILED, PALETTE
+from acr_flight.replay.mission_png import plot_mission
+from acr_flight.replay.tlog import read_mission_flight
+
+
+def _pixels(png, rgb, tol: int = 12) -> int:
+    img = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
+    return int((np.abs(img - np.asarray(rgb, dtype=np.int16)) <= tol).all(-1).sum())
+
+
+def test_mission_png_draws_non_agents_and_failures(short_flight, tmp_path):
+    out, cfg, result = short_flight
+    summary = result.summary() | {"scheme": "proposed"}
+    flight = read_mission_flight(out, cfg)
+    plain = plot_mission(summary, cfg.map.width_m, cfg.map.height_m, tmp_path / "plain.png", flight)
+    m = cfg.fleet.num_agents
+    for j in range(cfg.fleet.num_non_agents):  # a marker and a legend entry each, in the replay's colours
+        assert _pixels(plain, PALETTE[m + j]) > 40, f"non_agent_{j}"
+    assert _pixels(plain, FAILED) < 20 or any("fail" in str(e) for e in summary["events"])
+    lost = dict(summary, agent_alive=[[True] * m, [True] * m, [True, False] + [True] * (m - 2)])
+    failed = plot_mission(lost, cfg.map.width_m, cfg.map.height_m, tmp_path / "failed.png", flight)
+    assert _pixels(failed, FAILED) > _pixels(plain, FAILED) + 40  # the cross, its label and the legend's
