@@ -106,7 +106,7 @@ def _serve(web) -> int:
     print(f"serving {web.path.name}: open {web.url}", flush=True)
     if web.bind not in ("127.0.0.1", "::1", "localhost"):
         print(
-            f"  (listening on {web.bind}, ports {web.port} and {web.grpc_port}: anyone who reaches them sees it)",
+            f"  (listening on {web.bind}, ports {web.port} and {web.file_port}: anyone who reaches them sees it)",
             flush=True,
         )
     print("Ctrl-C to stop", flush=True)

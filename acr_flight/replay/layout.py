@@ -77,9 +77,10 @@ TRAIL_EVERY_S = 1.0
 VEHICLE = re.compile(r"(uav|non_agent)_\d+")
 
 
-def ui(points: float) -> rr.components.Radius:
-    """A size in UI points: the same on screen at every zoom."""
-    return rr.components.Radius.ui_points(points)
+def ui(points: float) -> float:
+    """A size in UI points: the same on screen at every zoom (``rr.components.Radius.ui_points``:
+    rerun reads a negative radius as UI points)."""
+    return -abs(float(points))
 
 
 def uav_names(num_agents: int, num_non_agents: int) -> list[str]:
@@ -156,7 +157,7 @@ class Layout:
                 ],
             ),
         )
-        middle = [events]
+        middle: list[rrb.View] = [events]
         if self.has_flight:
             cx, cy = w / 2, h / 2
             view3d = rrb.Spatial3DView(
@@ -172,7 +173,6 @@ class Layout:
                 overrides={f"/world/scene/trail/{n}": trails for n in self.names},
             )
             middle = [view3d, events]
-        plot = {"axis_x": whole}
         tabs = []
         if self.has_steps:
             tabs += [
@@ -181,30 +181,30 @@ class Layout:
                     origin="/plots",
                     contents=["/plots/support_rate", "/plots/users_held"],
                     plot_legend=rrb.PlotLegend(corner="LeftTop"),
-                    **plot,
+                    axis_x=whole,
                 ),
-                rrb.TimeSeriesView(name="Resolution [p]", origin="/plots/resolution_p", **plot),
-                rrb.TimeSeriesView(name="Leader link per step", origin="/plots/link", **plot),
+                rrb.TimeSeriesView(name="Resolution [p]", origin="/plots/resolution_p", axis_x=whole),
+                rrb.TimeSeriesView(name="Leader link per step", origin="/plots/link", axis_x=whole),
             ]
         if self.has_flight:
-            tabs.append(rrb.TimeSeriesView(name="Altitude [m]", origin="/plots/altitude", **plot))
+            tabs.append(rrb.TimeSeriesView(name="Altitude [m]", origin="/plots/altitude", axis_x=whole))
             if self.has_steps:
-                tabs.append(rrb.TimeSeriesView(name="Battery reported [%]", origin="/plots/battery_pct", **plot))
+                tabs.append(rrb.TimeSeriesView(name="Battery reported [%]", origin="/plots/battery_pct", axis_x=whole))
             else:
-                tabs.append(rrb.TimeSeriesView(name="Resolution [p]", origin="/plots/resolution_p", **plot))
-                tabs.append(rrb.TimeSeriesView(name="Leader link per step", origin="/plots/link", **plot))
+                tabs.append(rrb.TimeSeriesView(name="Resolution [p]", origin="/plots/resolution_p", axis_x=whole))
+                tabs.append(rrb.TimeSeriesView(name="Leader link per step", origin="/plots/link", axis_x=whole))
         battery = rrb.TimeSeriesView(
             name="Battery, usable [Wh]" if self.has_steps else "Battery [%]",
             origin="/plots/battery" if self.has_steps else "/plots/battery_pct",
             plot_legend=rrb.PlotLegend(corner="LeftBottom"),
-            **plot,
+            axis_x=whole,
         )
         lanes = [
             rrb.StateTimelineView(name=name, origin="/", contents=[f"/{root}/**"], time_view=whole)
             for name, root, wanted in (("Actions", "actions", self.has_steps), ("Flight modes", "modes", True))
             if wanted
         ]
-        columns = [map2d, rrb.Vertical(*middle)]
+        columns: list[rrb.Container | rrb.View] = [map2d, rrb.Vertical(*middle)]
         if tabs:  # a recording with neither steps nor a flight (a mission stopped before its first step) has no plots
             columns.append(
                 rrb.Vertical(
@@ -221,9 +221,9 @@ class Layout:
 
     def log_static(self, rec: rr.RecordingStream) -> None:
         """The map, the 3-D ground, and each UAV's colour and style, once."""
-        w, h = self.width_m, self.height_m
+        w, h = float(self.width_m), float(self.height_m)
         rec.log("map/geo", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-        outline = [[0, 0], [w, 0], [w, h], [0, h], [0, 0]]
+        outline = np.array([[0, 0], [w, 0], [w, h], [0, h], [0, 0]])
         rec.log("map/geo/bounds", rr.LineStrips2D([outline], colors=[[60, 60, 60]], radii=ui(1.5)), static=True)
         spacing = 500.0
         grid = [[[x, 0], [x, h]] for x in np.arange(spacing, w, spacing)]
@@ -238,7 +238,7 @@ class Layout:
         rec.log(
             "map/geo/corners",
             rr.Points2D(
-                [[0, 0], [w / 2, h + 0.05 * h]],
+                np.array([[0, 0], [w / 2, h + 0.05 * h]]),
                 labels=["SW (0, 0)", f"{w:g} m x {h:g} m, north up"],
                 colors=[[60, 60, 60]],
                 radii=[ui(2), ui(0)],
@@ -253,12 +253,16 @@ class Layout:
         if self.has_flight:
             rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
             rec.log("world/scene", rr.Transform3D(scale=[1.0, 1.0, ALT_SCALE]), static=True)
-            corners = [[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]]
+            corners = np.array([[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0]])
             ground = rr.Mesh3D(
                 vertex_positions=corners, triangle_indices=[[0, 1, 2], [0, 2, 3]], vertex_colors=[GROUND_3D] * 4
             )
             rec.log("world/scene/ground", ground, static=True)
-            rec.log("world/scene/bounds", rr.LineStrips3D([[*corners, corners[0]]], colors=[[60, 60, 60]]), static=True)
+            rec.log(
+                "world/scene/bounds",
+                rr.LineStrips3D([np.vstack([corners, corners[:1]])], colors=[[60, 60, 60]]),
+                static=True,
+            )
         for n, agent in zip(self.names, self.is_agent):
             self._log_uav_style(rec, n, agent)
         if self.has_steps:  # the decision steps' plots: every UAV in one entity, one series each

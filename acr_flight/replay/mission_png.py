@@ -13,11 +13,12 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from acr_flight.replay import layout as L  # noqa: E402
 
-FAILED = L.FAILED / 255.0
+FAILED = tuple((L.FAILED / 255.0).tolist())
 
 
-def _rgb(i: int) -> np.ndarray:
-    return L.PALETTE[i % len(L.PALETTE)] / 255.0
+def _rgb(i: int) -> tuple[float, float, float]:
+    r, g, b = (L.PALETTE[i % len(L.PALETTE)] / 255.0).tolist()
+    return (r, g, b)
 
 
 def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Path, flight=None) -> Path:

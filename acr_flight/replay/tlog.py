@@ -51,7 +51,7 @@ def mission_tlogs(out_dir: str | Path) -> list[Path]:
     """A mission folder's vehicle logs in vehicle order: ``uav_0.tlog`` ... then ``non_agent_0.tlog`` ..."""
 
     def order(p: Path):
-        kind, index = VEHICLE_NAME.fullmatch(p.stem).groups()
+        kind, index = VEHICLE_NAME.fullmatch(p.stem).groups()  # type: ignore[union-attr]  # filtered below
         return (kind != "uav", int(index))
 
     return sorted((p for p in Path(out_dir).glob("*.tlog") if VEHICLE_NAME.fullmatch(p.stem)), key=order)
@@ -129,7 +129,7 @@ def _message_class(name: str):
 def _payload_dtype(cls) -> np.dtype:
     """The wire layout of a message's payload (extensions included) as a numpy record."""
     tokens = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format[1:])
-    parts = []
+    parts: list[tuple] = []
     for name, (count, code) in zip(cls.ordered_fieldnames, tokens):
         n = int(count or 1)
         if code in "sc":
@@ -208,7 +208,9 @@ def read_frames(path: str | Path, names=MESSAGES) -> dict[str, Frames]:
         index = np.minimum((f[rows] + hlen[rows])[:, None] + cols, len(buf) - 1)
         payload = np.where(cols < plen[rows][:, None], buf[index], 0).astype(np.uint8)  # MAVLink 2 trims zeros
         decoded = np.ascontiguousarray(payload).view(dtype).ravel()
-        out[name] = Frames(wall_s[rows], src_system[rows], src_component[rows], {n: decoded[n] for n in dtype.names})
+        out[name] = Frames(
+            wall_s[rows], src_system[rows], src_component[rows], {n: decoded[n] for n in dtype.names or ()}
+        )
     if bad:
         log.info("%s: %d frames with a bad CRC left out", path, bad)
     return out
@@ -347,7 +349,7 @@ def read_flight(paths, cfg=None) -> Flight:
 
 
 def _names(found, cfg) -> list[str]:
-    per_file = {}
+    per_file: dict[Path, int] = {}
     for path, _, _ in found:
         per_file[path] = per_file.get(path, 0) + 1
     names: list[str | None] = []
@@ -478,23 +480,16 @@ def _waypoints(frames, sysid, clock, origin, whole_file: bool) -> dict:
     """Positions sent to the vehicle: DO_REPOSITION (COMMAND_INT or COMMAND_LONG) and
     SET_POSITION_TARGET_GLOBAL_INT with its position used; repeats (retries) left out."""
     to_me = [sysid, 0] if whole_file else [sysid]
-    walls, lats, lons, alts = [], [], [], []
     ci = frames["COMMAND_INT"]
     ci = ci.where(np.isin(ci["target_system"], to_me) & (ci["command"] == mav.MAV_CMD_DO_REPOSITION))
-    walls.append(ci.wall_s), lats.append(ci["x"].astype(np.float64)), lons.append(ci["y"].astype(np.float64))
-    alts.append(ci["z"].astype(np.float64))
     cl = frames["COMMAND_LONG"]
     cl = cl.where(np.isin(cl["target_system"], to_me) & (cl["command"] == mav.MAV_CMD_DO_REPOSITION))
-    walls.append(cl.wall_s), lats.append(cl["param5"] * 1e7), lons.append(cl["param6"] * 1e7)
-    alts.append(cl["param7"].astype(np.float64))
     sp = frames["SET_POSITION_TARGET_GLOBAL_INT"]
     sp = sp.where(np.isin(sp["target_system"], to_me) & ((sp["type_mask"] & 0b111) == 0))
-    (
-        walls.append(sp.wall_s),
-        lats.append(sp["lat_int"].astype(np.float64)),
-        lons.append(sp["lon_int"].astype(np.float64)),
-    )
-    alts.append(sp["alt"].astype(np.float64))
+    walls = [ci.wall_s, cl.wall_s, sp.wall_s]
+    lats = [ci["x"].astype(np.float64), cl["param5"] * 1e7, sp["lat_int"].astype(np.float64)]
+    lons = [ci["y"].astype(np.float64), cl["param6"] * 1e7, sp["lon_int"].astype(np.float64)]
+    alts = [ci["z"].astype(np.float64), cl["param7"].astype(np.float64), sp["alt"].astype(np.float64)]
     wall = np.concatenate(walls)
     order = np.argsort(wall, kind="stable")
     wall, lat, lon, alt = (
@@ -577,7 +572,8 @@ def _link_traffic(pairs, shared: Clock) -> LinkTraffic | None:
     """Count the leader-link chunks per step. On the link of agent i, a chunk from sender i was
     sent and any other was received (relayed by the radio); a chunk is late when it arrived more
     than ``LATE_AFTER_S`` after it was sent, missing when it was addressed and never arrived."""
-    sent, got = {}, []  # (step, kind, sender, chunk) -> (wall, target); received: (key, wall)
+    sent: dict[tuple, tuple[float, int]] = {}
+    got: list[tuple[tuple, float]] = []  # (step, kind, sender, chunk) -> (wall, target); received: (key, wall)
     for v, frames in pairs:
         match = VEHICLE_NAME.fullmatch(v.name)
         e = frames["ACR_LEADER_EMBEDDING"]

@@ -10,6 +10,7 @@ ignore would survive exec) and, on Linux, told to stop should this process die f
 from __future__ import annotations
 
 import ctypes
+import http.server
 import os
 import shutil
 import signal
@@ -17,10 +18,12 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.parse
 import urllib.request
 from pathlib import Path
+from typing import IO
 
 
 class ViewerError(RuntimeError):
@@ -55,7 +58,7 @@ def _child_setup() -> None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _start(args: list[str], env: dict | None = None) -> tuple[subprocess.Popen, tempfile.SpooledTemporaryFile]:
+def _start(args: list[str], env: dict | None = None) -> tuple[subprocess.Popen, IO[str]]:
     """The binary with ``args``, its output kept aside (a pipe nobody reads could stall it)."""
     out = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen(
@@ -116,38 +119,67 @@ def port_free(bind: str, port: int) -> bool:
     return True
 
 
+class _OneFile(http.server.SimpleHTTPRequestHandler):
+    """Serves the recording and nothing else, to the viewer's page (another port: CORS)."""
+
+    path_served: Path
+
+    def translate_path(self, path: str) -> str:
+        return str(self.path_served) if urllib.parse.urlsplit(path).path == f"/{self.path_served.name}" else ""
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, *args) -> None:  # not on the terminal the URL was printed to
+        pass
+
+
 class WebViewer:
-    """rerun's web viewer serving one recording: the page on ``bind:port`` (HTTP) and the
-    recording on ``bind:port + 1`` (rerun's gRPC proxy, which the page connects to). Forward
-    both when tunnelling."""
+    """rerun's web viewer for one recording: the page on ``bind:port`` (the ``rerun`` binary)
+    and the .rrd file on ``bind:port + 1`` (a plain HTTP server in this process), which the page
+    fetches. Forward both when tunnelling. rerun's own gRPC proxy would serve the recording as
+    well, but it keeps a core ~45 % busy even with no browser connected (rerun 0.41, measured),
+    which slowed the software-rendered viewer's start on a small machine."""
 
     def __init__(self, path: str | Path, bind: str = "127.0.0.1", port: int = 9090, open_browser: bool = False):
-        self.path, self.bind, self.port, self.grpc_port = Path(path), bind, port, port + 1
+        self.path, self.bind, self.port, self.file_port = Path(path).resolve(), bind, port, port + 1
         self.open_browser = open_browser
         self.proc: subprocess.Popen | None = None
-        self._out = None
+        self._out: IO[str] | None = None
+        self._files: http.server.ThreadingHTTPServer | None = None
 
     @property
     def host(self) -> str:
         """Where a browser on this machine reaches the servers."""
         return "127.0.0.1" if self.bind in ("0.0.0.0", "::", "") else self.bind
 
+    def _http(self, port: int) -> str:
+        return f"http://{f'[{self.host}]' if ':' in self.host else self.host}:{port}"
+
+    @property
+    def file_url(self) -> str:
+        return f"{self._http(self.file_port)}/{urllib.parse.quote(self.path.name)}"
+
     @property
     def url(self) -> str:
-        h = f"[{self.host}]" if ":" in self.host else self.host
-        source = urllib.parse.quote(f"rerun+http://{h}:{self.grpc_port}/proxy", safe="")
-        return f"http://{h}:{self.port}/?url={source}"
+        return f"{self._http(self.port)}/?url={urllib.parse.quote(self.file_url, safe='')}"
 
     def start(self, timeout_s: float = 60.0) -> WebViewer:
-        """Start serving; returns once the page answers and the proxy accepts connections."""
-        for p in (self.port, self.grpc_port):
+        """Start serving; returns once the page and the file answer."""
+        for p in (self.port, self.file_port):
             if not port_free(self.bind, p):
                 raise ViewerError(f"port {p} on {self.bind} is taken (the viewer needs --port P and P+1): give --port")
+        handler = type("RecordingHandler", (_OneFile,), {"path_served": self.path})
+        family = socket.AF_INET6 if ":" in self.bind else socket.AF_INET
+        server_class = type("Server", (http.server.ThreadingHTTPServer,), {"address_family": family})
+        self._files = server_class((self.bind, self.file_port), handler)
+        threading.Thread(target=self._files.serve_forever, name="rrd-file-server", daemon=True).start()
         env = dict(os.environ)
         if not self.open_browser:
             env["BROWSER"] = shutil.which("true") or "true"  # rerun opens $BROWSER otherwise
-        args = [str(self.path), "--web-viewer", "--bind", self.bind, "--port", str(self.grpc_port)]
-        self.proc, self._out = _start([*args, "--web-viewer-port", str(self.port)], env)
+        args = [self.file_url, "--web-viewer", "--bind", self.bind, "--web-viewer-port", str(self.port)]
+        self.proc, self._out = _start(args, env)
         end = time.monotonic() + timeout_s
         while True:
             if self.proc.poll() is not None:
@@ -162,22 +194,27 @@ class WebViewer:
             time.sleep(0.1)
 
     def _answers(self) -> bool:
-        h = f"[{self.host}]" if ":" in self.host else self.host
         try:
-            with urllib.request.urlopen(f"http://{h}:{self.port}/", timeout=2) as r:
-                if r.status != 200:
-                    return False
-            with socket.create_connection((self.host, self.grpc_port), timeout=2):
-                return True
+            for url in (f"{self._http(self.port)}/", self.file_url):
+                with urllib.request.urlopen(url, timeout=2) as r:
+                    if r.status != 200:
+                        return False
+            return True
         except OSError:
             return False
 
     def wait(self) -> int:
+        if self.proc is None:
+            raise ViewerError("the web viewer was not started")
         return self.proc.wait()
 
     def stop(self) -> None:
         if self.proc is not None:
             stop(self.proc)
+        if self._files is not None:
+            self._files.shutdown()
+            self._files.server_close()
+            self._files = None
         if self._out is not None:
             self._out.close()
             self._out = None
