@@ -55,6 +55,7 @@ EXTRAS = {
     "tqdm": "train",
     "matplotlib": "viz",
     "rerun": "viz",
+    "rerun_cli": "viz",
     "mavsdk": "px4",
     "onnx": "export",
     "onnxruntime": "onboard",

@@ -54,7 +54,7 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
     for v in non_agents:
         c = _rgb(m + int(v.name.rsplit("_", 1)[1]))
         ax_map.plot(v.xy_m[:, 0], v.xy_m[:, 1], "-", lw=0.8, color=c, zorder=4)
-        ax_map.scatter(*v.xy_m[-1], marker="^", s=70, color=c, edgecolor="k", zorder=5)
+        ax_map.scatter(*v.xy_m[-1], marker="^", s=130, color=c, edgecolor="k", zorder=5)
         handles.append(Line2D([], [], ls="", color=c, marker="^", mec="k", ms=7, label=L.short(v.name)))
         if v.failure is not None:
             _failure(ax_map, v.position_at(v.failure[0])[0], f"{L.short(v.name)} failed")

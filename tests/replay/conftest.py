@@ -240,9 +240,10 @@ HAND_WAYPOINTS = {0: [(600.0, 600.0), (600.0, 1800.0)], 1: [(1800.0, 1800.0)]}
 
 @pytest.fixture(scope="session")
 def hand_flight(tmp_path_factory):
-    """``fly_gcs`` with ``HAND_WAYPOINTS``: (folder, config, the waypoints)."""
+    """``fly_gcs`` with ``HAND_WAYPOINTS``, 45 s a leg, every non-agent UAV malfunctioning at
+    the first decision boundary (60 s: it falls silent): (folder, config, the waypoints)."""
     out = tmp_path_factory.mktemp("gcs") / "flight"
-    return out, fly_gcs(out, HAND_WAYPOINTS), HAND_WAYPOINTS
+    return out, fly_gcs(out, HAND_WAYPOINTS, leg_s=45.0, fleet__non_agent_failure_prob=1.0), HAND_WAYPOINTS
 
 
 @pytest.fixture(scope="session")

@@ -10,6 +10,10 @@ from acr_flight.replay.tlog import TlogError, mission_tlogs, read_flight
 from helpers import acr
 
 
+def by_name(flight, name: str):
+    return next(v for v in flight.vehicles if v.name == name)
+
+
 def _positions(rows) -> list:
     return [r["Points2D:positions"][0] for r in rows if r.get("Points2D:positions")]
 
@@ -33,7 +37,12 @@ def test_a_flight_reads_back_at_the_rate_the_vehicles_sent(hand_flight):
         first = np.linalg.norm(v.xy_m[0] - legs[0])
         assert np.linalg.norm(v.xy_m[-1] - legs[-1]) < first  # it flew towards its waypoints
     assert by["uav_2"].alt_m.max() == 0.0 and not len(by["uav_2"].waypoint_t_s)  # left on the ground
-    assert all(v.failure is None for v in flight.vehicles)
+    for v in flight.vehicles:  # the non-agents fell silent at 60 s, armed: failed there
+        if v.name.startswith("non_agent_"):
+            assert v.failure is not None and v.failure[0] == pytest.approx(60.0, abs=1.5), v.name
+            assert v.t_s[-1] == pytest.approx(60.0, abs=1.5)
+        else:
+            assert v.failure is None, v.name
 
 
 def test_acr_replay_saves_the_layout_from_tlogs(hand_flight, tmp_path):
@@ -52,6 +61,12 @@ def test_acr_replay_saves_the_layout_from_tlogs(hand_flight, tmp_path):
     assert np.array([b[0] for b in boxes]) == pytest.approx(np.array(waypoints[0]), abs=1.0)
     assert "TAKEOFF" in [r["StateChange:state"][0] for r in rec["/modes/uav_1"] if r.get("StateChange:state")]
     assert len(rec["/map/geo/users"]) == 1  # the users the simulator briefed, static
+    crosses = [r for r in rec["/map/geo/failed/non_agent_1"] if r.get("LineStrips2D:strips")]
+    assert len(crosses) == 1 and crosses[0]["sim_time"] == pytest.approx(
+        by_name(flight, "non_agent_1").failure[0] * 1e9
+    )
+    events = [t for r in rec["/events/vehicles"] for t in r.get("TextLog:text") or []]
+    assert any(t.startswith("non_agent_1: FAILED") for t in events)
     for entity in ("/world/scene/uav/uav_0", "/plots/altitude/uav_0", "/plots/battery_pct/uav_0", "/events/vehicles"):
         assert entity in rec, entity
 
