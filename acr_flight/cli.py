@@ -37,6 +37,7 @@ _COMMAND_MODULES = (
     "acr_flight.commands.agent",
     "acr_flight.commands.replay",
     "acr_flight.commands.deploy",
+    "acr_flight.commands.mesh",
 )
 
 

@@ -2,7 +2,7 @@
 
     python bench/fuzz.py [COUNT]        # default 100,000 datagrams against each
 
-- the bridge: VehicleLink.poll on a udpin link, then a valid HEARTBEAT and COMMAND_ACK must
+- the bridge: Vehicle.pump on a udpin link, then a valid HEARTBEAT and COMMAND_ACK must
   still be heard;
 - the simulator: one vehicle of an in-process Simulator (PX4 flavour, real-time clock, so a random
   ACR_SIM_CONTROL only asks the time), then the vehicle must still ACK a command and the world's
@@ -23,7 +23,7 @@ from collections import Counter
 
 import numpy as np
 
-from acr_flight.bridge.vehicle_link import VehicleLink
+from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_sim import Simulator
@@ -42,6 +42,7 @@ def _valid_frames(enc) -> list[bytes]:
             enc.acr_leader_embedding_encode(1, [1.0] * 32, 0, 0, 1, 1, 0, 0, 2, 32),
             enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0),
             enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90),
+            enc.gps_raw_int_encode(10**6, 3, 375000000, 1270000000, 0, 100, 100, 0, 0, 10),
             enc.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
             enc.set_position_target_global_int_encode(
                 0,
@@ -66,9 +67,10 @@ def _valid_frames(enc) -> list[bytes]:
 
 
 def fuzz_bridge(count: int, seed: int = 0) -> dict:
-    """``count`` fuzzed datagrams into a VehicleLink; then it must hear a valid HEARTBEAT and ACK."""
+    """``count`` fuzzed datagrams into a Vehicle; then it must hear a valid HEARTBEAT, a COMMAND_ACK
+    for a command it has on its way, and a position."""
     port = free_base_port(1)
-    link = VehicleLink(f"udpin:127.0.0.1:{port}", load_config())
+    link = Vehicle("uav_0", f"udpin:127.0.0.1:{port}", load_config(), users=None)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     enc = mav.MAVLink(None, srcSystem=1, srcComponent=1)
     rng, sent, handled, poll_errors = random.Random(seed), Counter(), 0, []
@@ -79,26 +81,32 @@ def fuzz_bridge(count: int, seed: int = 0) -> dict:
             sent[kind] += 1
             if n % BATCH == BATCH - 1:
                 try:
-                    handled += link.poll()
+                    handled += link.pump()
                 except Exception as e:  # the finding this bench exists for
                     poll_errors.append(repr(e))
-        handled += link.poll()
-        heard = link.telemetry.heartbeats
-        sock.sendto(_valid_frames(enc)[0], ("127.0.0.1", port))
+        handled += link.pump()
+        heard = link.state.heartbeats
+        valid = _valid_frames(enc)
+        for frame in (valid[0], valid[4], valid[2]):  # a heartbeat, a fix, a position
+            sock.sendto(frame, ("127.0.0.1", port))
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and link.state.heartbeats <= heard:
+            link.pump()
+            time.sleep(0.001)
+        land = link.commander.command_long(mav.MAV_CMD_NAV_LAND) if link.state.sysid is not None else None
         sock.sendto(
             bytes(enc.command_ack_encode(mav.MAV_CMD_NAV_LAND, mav.MAV_RESULT_IN_PROGRESS, 0, 0, 0, 0).pack(enc)),
             ("127.0.0.1", port),
         )
         deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline and not (
-            link.telemetry.heartbeats > heard and mav.MAV_CMD_NAV_LAND in link.acks
-        ):
-            link.poll()
+        while time.monotonic() < deadline and land is not None and not land.done:
+            link.pump()
             time.sleep(0.001)
         xy = link.position_xy()
         working = (
-            link.telemetry.heartbeats > heard
-            and link.acks.get(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_IN_PROGRESS
+            link.state.heartbeats > heard
+            and land is not None
+            and land.result == mav.MAV_RESULT_IN_PROGRESS
             and not poll_errors
             and xy is not None
             and bool(np.all(np.isfinite(xy)))
@@ -107,7 +115,7 @@ def fuzz_bridge(count: int, seed: int = 0) -> dict:
             "sent": sum(sent.values()),
             "by_kind": dict(sent),
             "messages_handled": handled,
-            "rejected_malformed": link.rejected_malformed,
+            "rejected_malformed": link.link.rejected_malformed,
             "poll_errors": poll_errors,
             "kept_working": working,
             "wall_s": time.monotonic() - t0,

@@ -1,9 +1,9 @@
 """The bridge's own safety layer: a geofence on every setpoint, vertical separation, preflight
 checks beyond readiness, and vehicle failsafes heard on the wire turned into mission events.
 
-The fence sits at the single point where a position leaves the bridge (``Geofence.admit``),
-whatever the backend (DO_REPOSITION, SET_POSITION_TARGET_GLOBAL_INT, MAVSDK offboard), and
-keeps a log of every setpoint it let through, so tests check what was really sent.
+The fence sits at the single point where a position leaves the bridge (``Geofence.admit``,
+called by every backend's ``goto``), and keeps a log of every setpoint it let through, so tests
+check what was really sent, and of every breach it corrected, which the mission reports.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from acr_flight.bridge.wire import mav
 from acr_flight.config import MissionConfig
 
 #: Default altitude ceiling above home: the 120 m AGL limit of EU and US small-drone rules.
@@ -49,7 +50,7 @@ class Geofence:
     min_alt_m: float = MIN_ALT_M
     max_alt_m: float = MAX_ALT_M
     log: list[Setpoint] = field(default_factory=list)
-    on_breach: object = None  # callable(text) for events; set by the mission
+    breaches: list[tuple[int, str]] = field(default_factory=list)  # (uav, what was corrected), drained by the mission
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @classmethod
@@ -65,7 +66,7 @@ class Geofence:
         """The setpoint to send: clamped into the map, at the UAV's own survey altitude.
         None (send nothing) for a non-finite position. Every admitted setpoint is logged."""
         if not all(math.isfinite(v) for v in (x_m, y_m, alt_m)):
-            self._breach(f"uav_{uav}: non-finite setpoint ({x_m}, {y_m}, {alt_m}) refused")
+            self._breach(uav, f"non-finite setpoint ({x_m}, {y_m}, {alt_m}) refused")
             return None
         own = self.survey_alt_m[uav]
         x = min(max(x_m, 0.0), self.width_m)
@@ -75,16 +76,25 @@ class Geofence:
         clamped = (x, y, alt) != (x_m, y_m, alt_m)
         if clamped:
             self._breach(
-                f"uav_{uav}: setpoint ({x_m:.1f}, {y_m:.1f}, {alt_m:.1f} m) outside the fence or "
-                f"off its survey altitude, sent as ({x:.1f}, {y:.1f}, {alt:.1f} m)"
+                uav,
+                f"setpoint ({x_m:.1f}, {y_m:.1f}, {alt_m:.1f} m) outside the fence or "
+                f"off its survey altitude, sent as ({x:.1f}, {y:.1f}, {alt:.1f} m)",
             )
         with self._lock:
             self.log.append(Setpoint(uav, x, y, alt, via, time.monotonic(), clamped))
         return x, y, alt
 
-    def _breach(self, text: str) -> None:
-        if callable(self.on_breach):
-            self.on_breach(f"geofence: {text}")
+    def _breach(self, uav: int, text: str) -> None:
+        with self._lock:
+            self.breaches.append((uav, text))
+
+    def take_breaches(self) -> list[tuple[int, str]]:
+        with self._lock:
+            out, self.breaches = self.breaches, []
+        return out
+
+    def contains_xy(self, x_m: float, y_m: float) -> bool:
+        return 0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m
 
 
 def altitude_tolerance_m(cfg: MissionConfig) -> float:
@@ -111,34 +121,49 @@ def config_problems(cfg: MissionConfig, fence: Geofence) -> list[str]:
     return out
 
 
-def vehicle_problems(links) -> list[str]:
-    """Agents already armed or off the ground: another pilot or mode has them; never take over."""
+def vehicle_problems(agents) -> list[str]:
+    """Agents already armed or off the ground (another pilot or mode has them: never take over),
+    or whose launch point lies outside the map (the mission would fence them in from outside)."""
     out = []
-    for i, link in enumerate(links):
-        tel = link.telemetry
-        if tel.armed or tel.rel_alt_m > AIRBORNE_M:
+    for v in agents:
+        st = v.state
+        alt = st.rel_alt_m or 0.0
+        if st.armed or alt > AIRBORNE_M:
             out.append(
-                f"uav_{i}: already {'armed' if tel.armed else 'airborne'} "
-                f"(mode {link.mode_name() or tel.custom_mode}, {tel.rel_alt_m:.1f} m): "
-                f"land and disarm it first"
+                f"{v.name}: already {'armed' if st.armed else 'airborne'} (mode {st.mode}, {alt:.1f} m): "
+                "land and disarm it first"
             )
     return out
 
 
-#: Modes a vehicle falls into on its own failsafes (offboard loss, battery, geofence, link loss).
-FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "BRAKE", "LOITER", "AUTO.RTL", "AUTO.LAND"})
+def outside_problems(agents, fence: Geofence) -> list[str]:
+    out = []
+    for v in agents:
+        xy = v.position_xy()
+        if xy is not None and not fence.contains_xy(float(xy[0]), float(xy[1])):
+            out.append(
+                f"{v.name}: at ({xy[0]:.0f}, {xy[1]:.0f}) m, outside the {fence.width_m:.0f} x {fence.height_m:.0f} m "
+                "mission area: take off from inside it"
+            )
+    return out
+
+
+#: Modes a vehicle falls into on its own failsafes (battery, geofence, link loss), as mavutil names them.
+FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "BRAKE", "AUTO_RTL", "POSCTL", "ALTCTL"})
 
 
 class FailsafeWatch:
-    """Turns what the vehicles report on their own into mission events: a mode change the bridge
-    did not command, a HEARTBEAT in EMERGENCY/FLIGHT_TERMINATION, and STATUSTEXT lines."""
+    """Turns what the agents report on their own into mission events: a mode change the bridge
+    did not command, a HEARTBEAT in EMERGENCY/FLIGHT_TERMINATION, and STATUSTEXT of warning
+    severity or worse heard once the mission has begun (boot chatter is only logged)."""
 
-    def __init__(self, num_agents: int):
-        self.flight_mode: list[str | None] = [None] * num_agents  # the mode the bridge flies each agent in
-        self.commanded: list[set[str]] = [set() for _ in range(num_agents)]
-        self.last_mode: list[str | None] = [None] * num_agents
-        self.failed_seen = [False] * num_agents
-        self.texts_seen = [0] * num_agents
+    def __init__(self, agents, events):
+        self.agents, self.events = agents, events
+        self.flight_mode: list[str | None] = [None] * len(agents)  # the mode the bridge flies each agent in
+        self.commanded: list[set[str]] = [set() for _ in agents]
+        self.last_mode: list[str | None] = [None] * len(agents)
+        self.failed_seen = [False] * len(agents)
+        self.texts_seen = [len(v.state.texts) for v in agents]
 
     def expect(self, i: int, mode: str) -> None:
         """The bridge itself put agent i into ``mode`` (or asked for it): not a failsafe."""
@@ -148,16 +173,17 @@ class FailsafeWatch:
         self.flight_mode[i] = mode
         self.commanded[i] = {mode}
 
-    def observe(self, links, step: int, event) -> None:
-        for i, link in enumerate(links):
-            tel = link.telemetry
-            if tel.failed and not self.failed_seen[i]:
+    def observe(self, step: int) -> None:
+        for i, v in enumerate(self.agents):
+            st = v.state
+            if st.emergency and not self.failed_seen[i]:
                 self.failed_seen[i] = True
-                event(f"step {step}: uav_{i} vehicle failure (HEARTBEAT in emergency): masked")
-            for text in tel.statustext[self.texts_seen[i] :]:
-                event(f"step {step}: uav_{i} says: {text}")
-            self.texts_seen[i] = len(tel.statustext)
-            mode = link.mode_name()
+                self.events.add("vehicle_failure", "vehicle failure (HEARTBEAT in emergency): masked", step, v.name)
+            for t in st.texts[self.texts_seen[i] :]:
+                if t.severity <= mav.MAV_SEVERITY_WARNING:
+                    self.events.add("vehicle_says", t.text, step, v.name)
+            self.texts_seen[i] = len(st.texts)
+            mode = st.mode
             if mode is None or mode == self.last_mode[i]:
                 continue
             self.last_mode[i] = mode
@@ -166,4 +192,6 @@ class FailsafeWatch:
                 and mode not in self.commanded[i]
                 and (mode in FAILSAFE_MODES or mode != self.flight_mode[i])
             ):
-                event(f"step {step}: uav_{i} vehicle failsafe: mode {mode} (flown in {self.flight_mode[i]})")
+                self.events.add(
+                    "failsafe", f"vehicle failsafe: mode {mode} (flown in {self.flight_mode[i]})", step, v.name
+                )

@@ -6,13 +6,19 @@ precision is lost, so the policy flown is bit-for-bit the policy trained.
 Lost or late chunks never hang a step: the leader averages the vectors that
 arrived whole by its deadline, and a member that misses the mean falls back
 (``Policy.act_agent`` with no mean: the DNN path, or a zero message for a
-CommNet). Both are counted.
+CommNet). Both are counted, and so is every step the leader decided on a partial or
+an empty mean.
+
+The chunks travel on the radio mesh (``mesh.MeshLink``), never through an autopilot.
+Deadlines run in the waiting vehicle's own time (``clock.Deadline``), with a wall
+bound for lockstep, where that time stands still while the bridge decides.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,16 +31,16 @@ MEAN_FROM_LEADER = mav.ACR_EMBEDDING_MEAN_FROM_LEADER
 
 
 def send_vector(
-    conn, vector: np.ndarray, *, step: int, sender: int, kind: int, target_system: int, layer: int = 1
+    link, vector: np.ndarray, *, step: int, sender: int, kind: int, target_system: int, layer: int = 1
 ) -> int:
-    """Send one vector as chunks on a pymavlink connection; returns the number of chunks."""
+    """Send one vector as chunks on a link (anything with a pymavlink ``mav``); returns the number of chunks."""
     v = np.asarray(vector, dtype=np.float32).ravel()
     n = max(1, math.ceil(len(v) / EMBEDDING_CHUNK_FLOATS))
     for c in range(n):
         part = v[c * EMBEDDING_CHUNK_FLOATS : (c + 1) * EMBEDDING_CHUNK_FLOATS]
         values = np.zeros(EMBEDDING_CHUNK_FLOATS, dtype=np.float32)
         values[: len(part)] = part
-        conn.mav.acr_leader_embedding_send(
+        link.mav.acr_leader_embedding_send(
             step=step,
             values=values.tolist(),
             target_system=target_system,
@@ -75,33 +81,48 @@ class LinkStats:
     received: int = 0
     missing_at_deadline: int = 0  # embeddings the leader did not have by its deadline
     fallbacks: int = 0  # members that acted without the leader's mean
+    partial_mean_steps: list[int] = field(default_factory=list)  # the leader averaged some, not all
+    empty_mean_steps: list[int] = field(default_factory=list)  # the leader ran CommNet on no mean
     round_trip_s: list[float] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        return {
+            "sent_chunks": self.sent,
+            "received": self.received,
+            "missing_at_deadline": self.missing_at_deadline,
+            "fallbacks": self.fallbacks,
+            "partial_means": len(self.partial_mean_steps),
+            "empty_means": len(self.empty_mean_steps),
+            "partial_mean_steps": self.partial_mean_steps,
+            "empty_mean_steps": self.empty_mean_steps,
+            "round_trip_p50_s": _pct(self.round_trip_s, 50),
+            "round_trip_p99_s": _pct(self.round_trip_s, 99),
+        }
+
+
+def _pct(xs: list[float], q: float) -> float | None:
+    return float(np.percentile(xs, q)) if xs else None
 
 
 def collect(
-    links, reassemblers, wanted: dict[int, set], step: int, kind: int, deadline_s: float, pump
-) -> dict[int, dict[int, np.ndarray]]:
-    """Pump every link until each receiver ``r`` has vectors from all of ``wanted[r]``, or the deadline.
-
-    ``links[r].embeddings`` are the raw messages heard on receiver r's link.
-    Returns receiver -> sender -> vector.
-    """
-    got: dict[int, dict[int, np.ndarray]] = {r: {} for r in wanted}
-    end = time.monotonic() + deadline_s
+    mesh, reassembler: Reassembler, wanted: set[int], step: int, kind: int, deadline, pump: Callable[[], None]
+) -> dict[int, np.ndarray]:
+    """Pump until the chunks heard on ``mesh`` make whole vectors from every sender in ``wanted``
+    for ``step`` and ``kind``, or ``deadline`` (a ``clock.Deadline``) expires; sender -> vector."""
+    got: dict[int, np.ndarray] = {}
     while True:
         pump()
-        for r in wanted:
-            link = links[r]
-            for msg in link.embeddings:
-                done = reassemblers[r].feed(msg)
-                if done is not None:
-                    (s, k, sender), vec = done
-                    if s == step and k == kind and sender in wanted[r]:
-                        got[r][sender] = vec
-            link.embeddings.clear()
-        if all(set(got[r]) >= wanted[r] for r in wanted) or time.monotonic() >= end:
+        for msg in mesh.inbox.embeddings:
+            done = reassembler.feed(msg)
+            if done is not None:
+                (s, k, sender), vec = done
+                if s == step and k == kind and sender in wanted:
+                    got[sender] = vec
+        mesh.inbox.embeddings.clear()
+        reassembler.drop_before(step)
+        if set(got) >= wanted or deadline.expired():
             return got
-        time.sleep(0.0005)
+        time.sleep(0.0002)
 
 
 # ---------------------------------------------------------------- one decision step of the scheme
@@ -113,44 +134,48 @@ def next_leader(alive: np.ndarray) -> int:
     return int(np.flatnonzero(alive)[0])
 
 
-def member_send(policy, link, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
+def member_send(policy, mesh, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
     """A member's part before the leader decides: send its embedding h1 to the leader."""
     stats.sent += send_vector(
-        link.conn, policy.message(obs), step=step, sender=me, kind=TO_LEADER, target_system=leader_sysid
+        mesh, policy.message(obs), step=step, sender=me, kind=TO_LEADER, target_system=leader_sysid
     )
 
 
 def leader_act(
     policy,
-    link,
+    mesh,
     reassembler: Reassembler,
     obs: np.ndarray,
     step: int,
     me: int,
     members: list[int],
     member_sysids: dict[int, int],
-    deadline_s: float,
+    deadline,
     pump,
     stats: LinkStats,
 ) -> int:
     """The leader's part: average the members' embeddings that arrived by the deadline (eq. 15),
     act on them with the CommNet, and send the mean back - to everyone (proposed), or to each
     member the mean of the others, the leader's own message included (comp1)."""
-    got = collect([link], [reassembler], {0: set(members)}, step, TO_LEADER, deadline_s, pump)[0]
+    got = collect(mesh, reassembler, set(members), step, TO_LEADER, deadline, pump)
     stats.received += len(got)
     stats.missing_at_deadline += len(set(members) - set(got))
+    if not got:
+        stats.empty_mean_steps.append(step)
+    elif len(got) < len(members):
+        stats.partial_mean_steps.append(step)
     mean = np.mean(list(got.values()), axis=0) if got else None
     action = policy.act_agent(obs, mean, leader=True)
     if policy.scheme == "proposed":
         if mean is not None:
-            send_vector(link.conn, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
+            send_vector(mesh, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
         return action
     vectors = {**got, me: policy.message(obs, leader=True)}
     for i in members:
         others = [v for s, v in vectors.items() if s != i]
         if others:
             send_vector(
-                link.conn,
+                mesh,
                 np.mean(others, axis=0),
                 step=step,
                 sender=me,
@@ -162,12 +187,12 @@ def leader_act(
 
 def member_act(
     policy,
-    link,
+    mesh,
     reassembler: Reassembler,
     obs: np.ndarray,
     step: int,
     leader: int,
-    deadline_s: float,
+    deadline,
     pump,
     stats: LinkStats,
 ) -> int:
@@ -175,7 +200,7 @@ def member_act(
     waits for the leader's mean until the deadline, else falls back to a zero message."""
     if policy.scheme == "proposed":
         return policy.act_agent(obs)
-    got = collect([link], [reassembler], {0: {leader}}, step, MEAN_FROM_LEADER, deadline_s, pump)[0]
+    got = collect(mesh, reassembler, {leader}, step, MEAN_FROM_LEADER, deadline, pump)
     if leader not in got:
         stats.fallbacks += 1
     return policy.act_agent(obs, got.get(leader))

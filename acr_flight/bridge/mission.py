@@ -1,40 +1,81 @@
 """A surveillance mission flown through MAVLink: the env's decision loop, fed by telemetry.
 
-Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code)
--> policy, with the leader link over MAVLink -> a reposition alpha or beta away
-(clipped to the map) or a camera resolution command -> wait one step of sim
-time -> ``model.score_step`` on what the vehicles then report. The bridge never
-touches the simulator: it hears and commands vehicles only over the wire, so
-the same loop flies real PX4 or ArduPilot vehicles.
+``Mission.run`` = ``prepare`` (heartbeats, streams, readiness in vehicle time, preflight:
+nothing armed yet, so a problem refuses with ``Refused``) -> ``take_off`` -> ``fly`` (every
+decision step) -> ``come_home``. Any exception after arming holds every agent and brings it home
+(``emergency``) before it propagates.
+
+Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code) -> policy, with
+the leader link over the radio mesh -> a move alpha or beta away (clipped to the map) or a
+camera resolution command, sent to every agent at once, then their ACKs collected -> one step of
+the vehicles' own time -> ``model.score_step`` on what the vehicles then report. The bridge never
+touches a simulator: it hears and commands vehicles only over the wire, so the same loop flies
+real PX4 or ArduPilot vehicles.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from acr_flight import model
-from acr_flight.bridge import leader_link
+from acr_flight.bridge import battery, leader_link
+from acr_flight.bridge.backends import BACKENDS
+from acr_flight.bridge.clock import Deadline
+from acr_flight.bridge.commander import MAX_TRIES, Pending, mode_params
 from acr_flight.bridge.estimation import UserMap
-from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, altitude_tolerance_m, config_problems, vehicle_problems
-from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
+from acr_flight.bridge.events import EventLog
+from acr_flight.bridge.failsafe import (
+    FailsafeWatch,
+    Geofence,
+    altitude_tolerance_m,
+    config_problems,
+    outside_problems,
+    vehicle_problems,
+)
+from acr_flight.bridge.fleet import Fleet
+from acr_flight.bridge.homecoming import Homecoming
+from acr_flight.bridge.mesh import MeshHub, MeshLink
+from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
+from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
+from acr_flight.bridge.wire import LinkError
 from acr_flight.config import MissionConfig
 from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
-from acr_flight.replay.recording import MissionRecorder
 
-#: A vehicle silent for this long in sim time is lost.
-HEARTBEAT_LOST_S = 3.0
+if TYPE_CHECKING:
+    from acr_flight.replay.recording import MissionRecorder
+
+log = logging.getLogger(__name__)
+
 #: A vehicle reported this close to its waypoint is taken to be on it (see ``on_waypoints``).
 ON_WAYPOINT_M = 2.0
 #: Moves fly this much above the cruise speed, so that one, with its acceleration and braking,
 #: ends inside its decision step (alpha is exactly one minute at cruise). The power model is
 #: flat above cruise, so the energy of a step is unchanged.
 MOVE_SPEED_FACTOR = 1.1
+#: How long (wall) the bridge waits for every vehicle's first heartbeat: a simulator just started
+#: on a loaded host takes tens of seconds to speak.
+CONNECT_TIMEOUT_S = 60.0
+#: How long (each vehicle's own time) the bridge waits for GPS, EKF and home before refusing.
+READY_TIMEOUT_S = 120.0
+#: How long (vehicle time) a camera has to send CAMERA_INFORMATION once asked.
+CAMERA_WAIT_S = 3.0
+#: Tries (RESEND_S apart) of a parameter the flight backend can do without.
+OPTIONAL_PARAM_TRIES = 2
+#: Leader-link deadlines: vehicle time running free; wall time in lockstep, where it stands still.
+LEADER_DEADLINE_S = 0.5
+
+
+class Refused(LinkError):
+    """Preflight said no: nothing was armed."""
 
 
 def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: MissionConfig) -> np.ndarray:
@@ -49,77 +90,64 @@ def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: M
     return np.where(on[..., None], waypoint_xy, measured_xy)
 
 
-def command_action(
-    p: model.MdpParams,
-    cfg: MissionConfig,
-    link: VehicleLink,
-    index: int,
-    xy: np.ndarray,
-    res_idx: int,
-    action: int,
-    pump,
-) -> tuple[np.ndarray, int, float]:
-    """Fly one agent's action: a reposition alpha or beta away (clipped to the map, at the agent's
-    own survey altitude) or a camera resolution command. Returns the agent's new waypoint, its
-    resolution index and the distance the MDP says it flies (``model.apply_actions``)."""
+def plan_action(p: model.MdpParams, xy: np.ndarray, res_idx: int, action: int) -> tuple[np.ndarray, int, float]:
+    """An agent's action as the MDP has it (``model.apply_actions``): its new waypoint, resolution
+    index and the distance it flies."""
     target, new_res, flown = model.apply_actions(
-        p, xy[None, None], np.array([[res_idx]]), np.array([[True]]), np.array([[action]])
+        p, np.asarray(xy)[None, None], np.array([[res_idx]]), np.array([[True]]), np.array([[action]])
     )
-    if action >= 8:
-        if new_res[0, 0] != res_idx:
-            pct = 100.0 * new_res[0, 0] / max(p.num_resolutions - 1, 1)
-            link.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_RANGE, pct, pump=pump)
-    else:
-        link.goto(
-            *target[0, 0],
-            cfg.survey_altitude_of(index),
-            speed_mps=MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps,
-            pump=pump,
-        )
     return target[0, 0], int(new_res[0, 0]), float(flown[0, 0])
 
 
-class Clock:
-    """Sim time as the vehicles report it; in lockstep, the bridge advances it."""
+def command_action(
+    p: model.MdpParams, cfg: MissionConfig, v: Vehicle, index: int, xy: np.ndarray, res_idx: int, action: int
+) -> tuple[np.ndarray, int, float, Pending | None]:
+    """Send one agent's action: a move at its own survey altitude, or a camera resolution. Returns
+    ``plan_action``'s figures and the command on its way (None: nothing needed an answer)."""
+    target, new_res, flown = plan_action(p, xy, res_idx, action)
+    pending = None
+    if action >= 8:
+        if new_res != res_idx:
+            pending = v.camera.set_resolution(new_res)
+    else:
+        speed = MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
+        pending = v.flight.goto(*target, cfg.survey_altitude_of(index), speed)
+    return target, new_res, flown, pending
 
-    def __init__(self, links: list[VehicleLink], lockstep: bool, pump):
-        self.links, self.lockstep, self.pump = links, lockstep, pump
 
-    def now_s(self) -> float:
-        return max(link.telemetry.sim_time_s for link in self.links)
+def agent_problems(v: Vehicle, require_camera: bool = False) -> list[str]:
+    """What keeps one agent on the ground whatever the others do: no battery above the reserve,
+    no mode to fly or come home in, no camera where one is required."""
+    problems = []
+    if v.battery_wh() <= 0.0:
+        problems.append(f"{v.name}: no usable battery above the {v.cfg.energy.reserve_wh} Wh reserve")
+    for mode in (v.flight.flight_mode, "RTL", "LAND"):
+        try:
+            mode_params(v.state, mode)
+        except LinkError as e:
+            problems.append(f"{v.name}: {e}")
+    if require_camera and v.camera.component is None:
+        problems.append(f"{v.name}: no MAVLink camera answered (CAMERA_INFORMATION), and --require-camera")
+    return problems
 
-    def advance(self, seconds: float, timeout_s: float = 30.0) -> float:
-        """Let ``seconds`` of sim time pass. In lockstep, ask for it and wait until every link
-        has said it got there (ACR_SIM_TIME), so no link's telemetry lags behind; a link that
-        stays silent (cut) is waited for one second at most."""
-        target = self.now_s() + seconds
-        beats = [link.telemetry.heartbeats for link in self.links]
-        start = time.monotonic()
-        end = start + (timeout_s if self.lockstep else seconds * 2 + timeout_s)
-        asked = -1.0
-        heard = [l for l in self.links if l.heartbeat_age_s(self.now_s()) <= HEARTBEAT_LOST_S]
-        while True:
-            if self.lockstep and time.monotonic() - asked > 0.25:  # every link, again: one may be cut or lossy
-                asked = time.monotonic()
-                for link in self.links:
-                    link.conn.mav.acr_sim_control_send(
-                        advance_to_us=int(round(target * 1e6)), advance_by_us=0, target_system=0
-                    )
-            self.pump()
-            reached = self.now_s() >= target - 1e-6
-            if reached and (
-                not self.lockstep
-                or all(link.telemetry.sim_time_s >= target - 1e-6 for link in heard)
-                or time.monotonic() - start > 1.0
-            ):
-                if self.lockstep:  # a burst's messages may arrive in any order: date its heartbeat at its end
-                    for link, n in zip(self.links, beats):
-                        if link.telemetry.heartbeats > n:
-                            link.telemetry.heartbeat_sim_s = target
-                return self.now_s()
-            if time.monotonic() > end:
-                raise LinkError(f"sim time did not reach {target:.1f} s (at {self.now_s():.1f} s)")
-            time.sleep(0.0005)
+
+def apply_settings(fleet: Fleet, agents: list[Vehicle], cfg: MissionConfig) -> list[str]:
+    """Set each agent's backend parameters (its own return altitude, the speed); returns the
+    required ones that would not take."""
+    speed = MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
+    requests = []
+    for v in agents:
+        for name, value, required in v.flight.settings(cfg.survey_altitude_of(v.flight.uav), speed):
+            requests.append((v, v.param(name, value, MAX_TRIES if required else OPTIONAL_PARAM_TRIES), required))
+    fleet.settle([r for _, r, _ in requests])
+    problems = []
+    for v, r, required in requests:
+        if not r.accepted:
+            if required:
+                problems.append(f"{v.name}: {r.outcome()}")
+            else:
+                log.info("%s: %s (optional)", v.name, r.outcome())
+    return problems
 
 
 @dataclass
@@ -132,18 +160,26 @@ class MissionResult:
     holder: list[list[int]] = field(default_factory=list)
     rewards: list[list[float]] = field(default_factory=list)
     actions: list[list[int]] = field(default_factory=list)
-    energy_wh: list[float] = field(default_factory=list)
+    energy_wh: list[float] = field(default_factory=list)  # per agent, the model's, whole mission
+    energy_model_wh: list[list[float]] = field(default_factory=list)  # per step, per agent: e^b + e^c
+    energy_measured_wh: list[list[float | None]] = field(default_factory=list)  # per step, per agent
     battery_wh: list[list[float]] = field(default_factory=list)
     agent_xy: list[list[list[float]]] = field(default_factory=list)  # per step, per agent, where it ended
     agent_alive: list[list[bool]] = field(default_factory=list)
     user_xy: list[list[float]] = field(default_factory=list)  # the users' last known positions
     leader: list[int | None] = field(default_factory=list)
-    events: list[str] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)  # records {kind, step, uav, text}
     decision_overhead_s: list[float] = field(default_factory=list)
     leader_link: dict = field(default_factory=dict)
 
     def record(
-        self, world: World, out: model.StepOutcome, actions, leader: int | None, recorder: MissionRecorder | None = None
+        self,
+        world: World,
+        out: model.StepOutcome,
+        actions,
+        leader: int | None,
+        recorder: MissionRecorder | None = None,
+        measured_wh: list[float | None] | None = None,
     ) -> None:
         """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``)."""
         m, alive = len(actions), world.agent_alive[0]
@@ -155,6 +191,8 @@ class MissionResult:
         self.holder.append(out.holder[0].tolist())
         self.rewards.append(out.rewards.total[0].tolist())
         self.actions.append([int(a) for a in actions])
+        self.energy_model_wh.append((world.energy.flight_wh[0] + world.energy.camera_wh[0]).round(4).tolist())
+        self.energy_measured_wh.append(measured_wh if measured_wh is not None else [None] * m)
         self.battery_wh.append(world.battery_wh[0].tolist())
         self.agent_xy.append(world.agent_xy[0].round(2).tolist())
         self.agent_alive.append(alive.tolist())
@@ -168,7 +206,7 @@ class MissionResult:
 
 
 class Mission:
-    """M agent links (commanded) and K watched non-agent links (read-only)."""
+    """M agent vehicles (commanded) and K watched non-agent vehicles (read-only)."""
 
     def __init__(
         self,
@@ -178,190 +216,286 @@ class Mission:
         watch_urls: list[str],
         *,
         lockstep: bool,
+        autopilot: str = "px4",
         seed: int = 0,
         scheme: str | None = None,
         recorder: MissionRecorder | None = None,
         fixed_actions: list[list[int]] | None = None,
-        leader_deadline_s: float = 0.5,
+        leader_deadline_s: float = LEADER_DEADLINE_S,
         signing_key: bytes | None = None,
-        control=None,
         fence: Geofence | None = None,
+        mesh_url: str | None = None,
+        tlog_dir: Path | None = None,
+        require_camera: bool = False,
+        ready_timeout_s: float = READY_TIMEOUT_S,
     ):
-        """``control``: a backend that takes off and flies the agents instead of pymavlink
-        (``px4_offboard.Px4Offboard``); ``fence`` defaults to the map and altitude limits."""
+        """``mesh_url``: the radio mesh's hub (a simulator's, ``acr mesh``'s); None starts one in
+        this process. ``tlog_dir``: where each vehicle link's .tlog goes (None: not written)."""
         self.cfg, self.policy = cfg, policy
         self.p = model.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
+        if autopilot not in BACKENDS:
+            raise ValueError(f"unknown autopilot {autopilot!r}: px4 or ardupilot")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
-        self.users = UserMap(cfg.sim.detection_noise_sigma_m)
-        self.agents = [
-            VehicleLink(u, cfg, self.users, signing_key=signing_key, link_id=i) for i, u in enumerate(agent_urls)
-        ]
-        self.watched = [
-            VehicleLink(u, cfg, signing_key=signing_key, link_id=len(agent_urls) + k) for k, u in enumerate(watch_urls)
-        ]
-        self.fence = fence or Geofence.from_config(cfg)
-        self.fence.on_breach = self.event
-        for i, link in enumerate(self.agents):
-            link.index, link.fence = i, self.fence
-        self.control = control
-        self.failsafes = FailsafeWatch(self.p.num_agents)
-        self.links = self.agents + self.watched
-        self.clock = Clock(self.links, lockstep, self.pump)
-        self.rng = np.random.default_rng(seed)
+        self.autopilot, self.lockstep, self.signing_key = autopilot, lockstep, signing_key
         self.recorder = recorder
+        self.result = MissionResult()
+        self.events = EventLog(recorder, self.result.events)
+        self.users = UserMap(cfg.sim.detection_noise_sigma_m)
+        self.fence = fence or Geofence.from_config(cfg)
+        self.require_camera, self.ready_timeout_s = require_camera, ready_timeout_s
         self.fixed_actions = fixed_actions
         self.leader_deadline_s = leader_deadline_s
-        self.result = MissionResult()
+        self.rng = np.random.default_rng(seed)
         self.stats = leader_link.LinkStats()
-        self.reassemblers = [leader_link.Reassembler() for _ in self.agents]
-        self.lost = np.zeros(self.p.num_agents, dtype=bool)
-        self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
+        self.hub = None
+        self.fleet: Fleet | None = None
+        agents, watched = [], []
+        try:
+            backend = BACKENDS[autopilot]
+            for i, url in enumerate(agent_urls):
+                agents.append(
+                    Vehicle(
+                        f"uav_{i}",
+                        url,
+                        cfg,
+                        users=self.users,
+                        backend=partial(backend, fence=self.fence, uav=i),
+                        signing_key=signing_key,
+                        link_id=i,
+                        tlog=tlog_dir / f"uav_{i}.tlog" if tlog_dir else None,
+                        lockstep=lockstep,
+                    )
+                )
+            for k, url in enumerate(watch_urls):
+                watched.append(
+                    Vehicle(
+                        f"non_agent_{k}",
+                        url,
+                        cfg,
+                        users=None,
+                        signing_key=signing_key,
+                        link_id=len(agent_urls) + k,
+                        tlog=tlog_dir / f"non_agent_{k}.tlog" if tlog_dir else None,
+                        lockstep=lockstep,
+                    )
+                )
+            if mesh_url is None:
+                self.hub = MeshHub(seed=seed).start()
+                mesh_url = self.hub.url
+        except BaseException:
+            for v in agents + watched:
+                v.close()
+            raise
+        self.mesh_url = mesh_url
+        self.agents, self.watched = agents, watched
+        self.fleet = Fleet(agents, watched, lockstep, on_change=self._liveness_changed)
+        self.meshes: list[MeshLink] = []  # one per agent, made once its system id is known
+        self.failsafes = FailsafeWatch(agents, self.events)
+        self.reassemblers = [leader_link.Reassembler() for _ in agents]
+        self.masked = np.zeros(self.p.num_agents, dtype=bool)  # lost or fixless: out of the CommNet
         self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
+        self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
+        self.armed_any = False  # past the point where an exception must bring the fleet home
+        self.unaccounted: list[str] = []
+        self._non_agents_known: set[int] = set()  # watched or briefed at least once
 
-    # ------------------------------------------------------------ plumbing
+    @property
+    def links(self) -> list[Vehicle]:
+        return self.fleet.vehicles
 
     def pump(self) -> None:
-        for link in self.links:
-            link.poll()
+        self.fleet.pump()
 
-    def event(self, text: str) -> None:
-        self.result.events.append(text)
-        if self.recorder is not None:
-            self.recorder.log_event(self.result.steps, text)
+    def _liveness_changed(self, v: Vehicle, lost: bool) -> None:
+        self.events.add("lost" if lost else "heard_again", "lost (nothing heard)" if lost else "heard again",
+                        self.result.steps, v.name)  # fmt: skip
 
-    def _wait(self, cond, what: str, sim_timeout_s: float, tick_s: float = 1.0) -> None:
-        """Let sim time pass (in ticks) until ``cond()``; fail after ``sim_timeout_s``."""
-        start = self.clock.now_s()
-        while not cond():
-            if self.clock.now_s() - start > sim_timeout_s:
-                raise LinkError(f"timed out waiting for {what}")
-            if self.clock.lockstep:
-                self.clock.advance(tick_s)
-            else:
-                self.pump()
-                time.sleep(0.01)
+    # ------------------------------------------------------------ before arming
 
-    # ------------------------------------------------------------ start and end
+    def prepare(
+        self, connect_timeout_s: float = CONNECT_TIMEOUT_S, briefing: list | None = None, dry_run: bool = False
+    ) -> None:
+        """Heartbeats, streams, readiness and preflight; raises ``Refused`` with nothing armed."""
+        self.connect(connect_timeout_s)
+        self.wait_ready()
+        if briefing is not None:
+            for uid, xy in enumerate(briefing):
+                self.users.observe(uid, xy, 0.0)
+            self.events.add("briefing", f"{len(briefing)} users from the operator's briefing")
+        self.preflight(dry_run)
 
-    def connect(self, timeout_s: float = 15.0) -> None:
-        """Wait for every vehicle's heartbeat and position, and every agent's GPS fix report."""
+    def connect(self, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        """Every vehicle's first HEARTBEAT (wall clock), its streams, the mesh, cameras and packs."""
         end = time.monotonic() + timeout_s
         while True:
-            if self.clock.lockstep:
-                self.clock.links[0].conn.mav.acr_sim_control_send(0, 200_000, 0)  # 0.2 s: let them talk
-            time.sleep(0.02)
             self.pump()
-            missing = [
-                l.url
-                for l in self.links
-                if l.telemetry.sysid is None
-                or l.telemetry.xy is None
-                or (l in self.agents and l.telemetry.fix_type is None)
-            ]
+            missing = [v for v in self.links if v.state.sysid is None]
             if not missing:
-                return
+                break
             if time.monotonic() > end:
-                raise LinkError(f"no heartbeat and position within {timeout_s:.0f} s from: {', '.join(missing)}")
+                raise Refused(
+                    f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(f"{v.name} ({v.url})" for v in missing)
+                )
+            time.sleep(0.01)
+        for v in self.agents:
+            if v.state.autopilot != v.flight.autopilot:
+                raise Refused(
+                    f"{v.name} ({v.url}) is a {v.autopilot_name or f'MAV_AUTOPILOT {v.state.autopilot}'} vehicle, "
+                    f"not {self.autopilot}: give --autopilot {v.autopilot_name}"
+                )
+        self.fleet.settle([p for v in self.links for p in v.request_streams()])
+        for v in self.links:
+            refused = v.fall_back_to_data_streams()
+            if refused:
+                log.info("%s: intervals refused for %s: asked by REQUEST_DATA_STREAM", v.name, ", ".join(refused))
+        for i, v in enumerate(self.agents):
+            mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key, link_id=64 + i)
+            self.meshes.append(mesh)
+            self.fleet.add_mesh(mesh)
+        self.fleet.settle([v.camera.discover() for v in self.agents])
+        capacity = [v.param(CAPACITY_PARAM[v.state.autopilot], tries=OPTIONAL_PARAM_TRIES) for v in self.agents]
+        self.fleet.wait(
+            lambda: all(v.camera.component is not None for v in self.agents),
+            "cameras",
+            CAMERA_WAIT_S,
+            tick_s=0.5,
+            quiet=True,
+        )
+        self.fleet.settle(capacity)
+        for v, r in zip(self.agents, capacity):
+            v.learn_capacity(r.value_read if r.accepted else None)
+        self.fleet.settle([p for v in self.agents for p in v.camera.request_status()])
 
-    def preflight(self) -> None:
-        """Refuse to fly, before arming anything, when a vehicle is not ready."""
+    def wait_ready(self) -> None:
+        """GPS fix, home, EKF (and PX4's pre-arm checks) of every agent, a position of every watched
+        vehicle, within ``ready_timeout_s`` of each one's own time."""
+
+        def ready() -> bool:
+            return all(not v.ready_problems() for v in self.agents) and all(
+                w.position_xy() is not None for w in self.watched
+            )
+
+        if self.fleet.wait(ready, "readiness", self.ready_timeout_s, self.links, tick_s=0.5, quiet=True):
+            return
         problems = []
-        for i, link in enumerate(self.agents):
-            if (link.telemetry.fix_type or 0) < 3:
-                problems.append(f"uav_{i}: no 3D position fix (fix_type {link.telemetry.fix_type})")
-            if link.battery_wh() <= 0.0:
-                problems.append(f"uav_{i}: no usable battery above the {self.cfg.energy.reserve_wh} Wh reserve")
-            for mode in ("RTL", "LAND"):
-                try:
-                    link.mode_params(mode)
-                except LinkError as e:
-                    problems.append(str(e))
-        problems += vehicle_problems(self.agents) + config_problems(self.cfg, self.fence)
+        for v in self.agents:
+            if v.ready_problems():
+                texts = v.state.last_texts(2)
+                problems.append(
+                    f"{v.name}: {'; '.join(v.ready_problems())} after {self.ready_timeout_s:.0f} s of its time"
+                    + (f" (it says: {' | '.join(texts)})" if texts else "")
+                )
+        problems += [f"{w.name}: no position (GPS fix) to watch" for w in self.watched if w.position_xy() is None]
+        raise Refused("preflight failed:\n  " + "\n  ".join(problems))
+
+    def preflight(self, dry_run: bool = False) -> None:
+        """Refuse to fly, before arming anything, when a vehicle or the config is not fit; then
+        (unless a dry run) set each agent's return altitude and speed."""
+        problems = []
+        for v in self.agents:
+            problems += agent_problems(v, self.require_camera)
+            self.events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)
+        problems += vehicle_problems(self.agents) + outside_problems(self.agents, self.fence)
+        problems += config_problems(self.cfg, self.fence)
+        if not problems:
+            problems += self._users_problems()
+        if not problems and not dry_run:
+            problems += apply_settings(self.fleet, self.agents, self.cfg)
         if problems:
-            raise LinkError("preflight failed:\n  " + "\n  ".join(problems))
+            raise Refused("preflight failed:\n  " + "\n  ".join(problems))
+
+    def _users_problems(self) -> list[str]:
+        """The users' positions: the operator's briefing, or the ground station's on the mesh
+        (it briefs once per decision step, so one step of waiting is enough)."""
+        n = self.p.num_users
+        if self.fleet.wait(
+            lambda: len(self.users.tracks) >= n, "briefing", self.p.step_s + 5.0, tick_s=1.0, quiet=True
+        ):
+            return []
+        return [
+            f"users unknown: {len(self.users.tracks)} of {n} briefed within {self.p.step_s + 5:.0f} s: "
+            "give --briefing FILE, or a --mesh with a ground station"
+        ]
+
+    # ------------------------------------------------------------ flying
 
     def take_off(self) -> None:
-        if self.control is not None:
-            self.control.take_off(self)
-            return
-        for i, link in enumerate(self.agents):
-            link.arm_and_take_off(self.cfg.survey_altitude_of(i), pump=self.pump)
-        tol_m = altitude_tolerance_m(self.cfg)
-        self._wait(
-            lambda: all(
-                abs(l.telemetry.rel_alt_m - self.cfg.survey_altitude_of(i)) < tol_m for i, l in enumerate(self.agents)
-            ),
-            "take-off to survey altitude",
-            120.0,
+        """Arm and climb every agent at once, each to its own survey altitude."""
+        self.armed_any = True
+        tol = altitude_tolerance_m(self.cfg)
+        climbs = [TakeOff(v, self.cfg.survey_altitude_of(i), tol) for i, v in enumerate(self.agents)]
+        self.fleet.wait(
+            lambda: all(c.done for c in climbs),
+            "take-off",
+            ARM_TIMEOUT_S + CLIMB_TIMEOUT_S,
+            tick_s=1.0,
+            quiet=True,
+            on_tick=lambda: [c.step() for c in climbs],
         )
-        # PX4 leaves its TAKEOFF mode for LOITER by itself once up: fly in the mode it settles in.
-        try:
-            self._wait(lambda: all(l.mode_name() != "TAKEOFF" for l in self.agents), "take-off mode to end", 10.0)
-        except LinkError as e:
-            self.event(str(e))
-        for i, link in enumerate(self.agents):
-            self.failsafes.fly_in(i, link.mode_name())
-        self.event("all agents at survey altitude")
-
-    def land(self) -> None:
-        for i, link in enumerate(self.agents):
-            if self.lost[i] or self.returning[i] or link.telemetry.failed:
-                continue
-            self.failsafes.expect(i, "RTL")
-            try:
-                link.rtl(pump=self.pump)
-            except LinkError as e:
-                self.event(f"uav_{i}: RTL not acknowledged ({e})")
-        try:
-            self._wait(
-                lambda: all(
-                    not l.telemetry.armed for i, l in enumerate(self.agents) if not (self.lost[i] or l.telemetry.failed)
-                ),
-                "landing",
-                600.0,
-                tick_s=5.0,
-            )
-            self.event("all agents landed")
-        except LinkError as e:
-            self.event(str(e))
-
-    # ------------------------------------------------------------ the decision loop
+        errors = [c.error or f"{c.v.name}: take-off unfinished ({c.phase})" for c in climbs if c.phase != "done"]
+        if errors:
+            raise LinkError("take-off failed: " + "; ".join(errors))
+        for i, v in enumerate(self.agents):
+            self.failsafes.fly_in(i, v.flight.flight_mode)
+        self.events.add("airborne", "all agents at survey altitude")
 
     def snapshot(self, t: int, energy: Energy, holder: np.ndarray | None = None) -> World:
         """The world as the latest telemetry has it (B = 1; agents on their waypoints, see
         ``on_waypoints``), after ``t`` steps whose last cost ``energy``; ``holder`` is the
         allocation to carry (None: nobody held yet)."""
         p = self.p
-        now = self.clock.now_s()
-        for i, link in enumerate(self.agents):
-            if not self.lost[i] and not link.telemetry.failed and not self._heard_recently(link, now):
-                self.lost[i] = True
-                self.event(f"step {self.result.steps}: uav_{i} lost (no heartbeat), masked")
-        measured = on_waypoints(np.stack([l.position_xy() for l in self.agents]), self.waypoint_xy, self.cfg)
-        alive = [
-            not l.telemetry.failed and not self.lost[i] and not self.returning[i] for i, l in enumerate(self.agents)
-        ]
-        non_xy = np.stack([l.position_xy() for l in self.watched]) if self.watched else np.zeros((0, 2))
+        for i, v in enumerate(self.agents):
+            if not self.masked[i] and (self.fleet.lost(v) or not v.state.has_fix):
+                self.masked[i] = True
+                why = "lost (nothing heard)" if self.fleet.lost(v) else f"no GPS fix (fix_type {v.state.fix_type})"
+                self.events.add("masked", f"{why}: masked", self.result.steps, v.name)
+        xy = np.stack([v.position_xy() for v in self.agents])
+        alive = ~self.masked & ~self.returning & np.array([not v.state.emergency for v in self.agents])
+        non_xy, non_alive = self._non_agents()
         return World(
             t=np.array([t]),
-            agent_xy=measured[None],
-            res_idx=np.array([[l.telemetry.resolution_index for l in self.agents]]),
-            battery_wh=np.array([[l.battery_wh() for l in self.agents]]),
-            agent_alive=np.array([alive]),
+            agent_xy=on_waypoints(xy, self.waypoint_xy, self.cfg)[None],
+            res_idx=np.array([[v.camera.resolution_index for v in self.agents]]),
+            battery_wh=np.array([[v.battery_wh() for v in self.agents]]),
+            agent_alive=alive[None],
             energy=energy,
             non_agent_xy=non_xy[None],
-            non_agent_alive=np.array([[self._heard_recently(l, now) for l in self.watched]], dtype=bool).reshape(1, -1),
+            non_agent_alive=non_alive[None],
             user_xy=self.users.positions(p.num_users)[None],
             holder=np.full((1, p.num_users), -1) if holder is None else holder,
         )
 
-    def _heard_recently(self, link: VehicleLink, now_s: float) -> bool:
-        return link.heartbeat_age_s(now_s) <= HEARTBEAT_LOST_S
+    def _non_agents(self) -> tuple[np.ndarray, np.ndarray]:
+        """The non-agent UAVs from their own links (--watch), else from the ground station's
+        ACR_UAV_BRIEFING; one known by neither is masked, never given a made-up position."""
+        k = self.p.num_non_agents
+        xy, alive = np.zeros((k, 2)), np.zeros(k, dtype=bool)
+        if self.watched:
+            for j, w in enumerate(self.watched):
+                if w.position_xy() is not None:
+                    xy[j] = w.position_xy()
+                alive[j] = not self.fleet.lost(w) and not w.state.emergency
+            self._non_agents_known.update(range(k))
+            return xy, alive
+        briefed = {}
+        for m in self.meshes + self.agents:
+            briefed.update(m.inbox.uav_briefing)
+        for j in range(k):
+            if j in briefed:
+                xy[j], alive[j] = (briefed[j].x_m, briefed[j].y_m), bool(briefed[j].alive)
+                self._non_agents_known.add(j)
+        if k and not briefed:
+            self.events.add("non_agents", f"the {k} non-agent UAVs are neither watched nor briefed: masked", once=True)
+        return xy, alive
+
+    def _deadline(self, i: int) -> Deadline:
+        wall = self.leader_deadline_s if self.lockstep else 10 * self.leader_deadline_s + 1.0
+        return Deadline(self.agents[i].state.clock, self.leader_deadline_s, wall)
 
     def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:
-        """Every agent's action; the leader link's messages really cross the MAVLink links."""
+        """Every agent's action; the leader link's chunks really cross the radio mesh."""
         m = self.p.num_agents
         if self.fixed_actions is not None:
             return np.asarray(self.fixed_actions[t - 1])
@@ -372,48 +506,47 @@ class Mission:
             return np.array([pol.act_agent(obs[i]) for i in range(m)])
         t0 = time.monotonic()
         members = [i for i in range(m) if alive[i] and i != leader]
-        ll, links, dl = leader_link, self.agents, self.leader_deadline_s
+        sysids = {i: self.agents[i].state.sysid for i in range(m)}
         for i in members:
-            ll.member_send(pol, links[i], obs[i], t, i, links[leader].target, self.stats)
+            leader_link.member_send(pol, self.meshes[i], obs[i], t, i, sysids[leader], self.stats)
         actions = np.full(m, 8)
-        actions[leader] = ll.leader_act(
+        actions[leader] = leader_link.leader_act(
             pol,
-            links[leader],
+            self.meshes[leader],
             self.reassemblers[leader],
             obs[leader],
             t,
             leader,
             members,
-            {i: links[i].target for i in members},
-            dl,
+            sysids,
+            self._deadline(leader),
             self.pump,
             self.stats,
         )
         for i in members:
-            actions[i] = ll.member_act(
-                pol, links[i], self.reassemblers[i], obs[i], t, leader, dl, self.pump, self.stats
+            actions[i] = leader_link.member_act(
+                pol, self.meshes[i], self.reassemblers[i], obs[i], t, leader, self._deadline(i), self.pump, self.stats
             )
         self.stats.round_trip_s.append(time.monotonic() - t0)
         return actions
 
-    def send_actions(self, actions: np.ndarray, snap: World) -> np.ndarray:
-        """Fly every live agent's action; returns the waypoints (M, 2)."""
+    def send_actions(self, t: int, actions: np.ndarray, snap: World) -> np.ndarray:
+        """Send every live agent's action at once, then collect the ACKs; returns the waypoints (M, 2)."""
         targets = snap.agent_xy[0].copy()
-        for i, link in enumerate(self.agents):
+        pendings = []
+        for i, v in enumerate(self.agents):
             if snap.agent_alive[0, i]:
-                try:
-                    targets[i], _, _ = command_action(
-                        self.p,
-                        self.cfg,
-                        link,
-                        i,
-                        snap.agent_xy[0, i],
-                        int(snap.res_idx[0, i]),
-                        int(actions[i]),
-                        self.pump,
-                    )
-                except LinkError as e:  # retries are bounded: the mission goes on without this command
-                    self.event(f"step {self.result.steps + 1}: uav_{i} command dropped ({e})")
+                targets[i], _, _, pending = command_action(
+                    self.p, self.cfg, v, i, snap.agent_xy[0, i], int(snap.res_idx[0, i]), int(actions[i])
+                )
+                pendings.append((v, pending))
+        self.fleet.settle([pending for _, pending in pendings])
+        for v, pending in pendings:
+            refusal = v.camera.settle()
+            if refusal is not None:
+                self.events.add("camera", f"camera refused: {refusal}: resolution unchanged", t, v.name)
+            elif pending is not None and not pending.accepted:
+                self.events.add("command", f"command dropped ({pending.outcome()})", t, v.name)
         return targets
 
     def fly(self) -> MissionResult:
@@ -425,103 +558,180 @@ class Mission:
         holder = model.allocate_world(p, snap)
         energy = snap.energy
         if leader is not None:
-            self.event(f"step 0: leader is uav_{leader}")
+            self.events.add("leader", f"leader is uav_{leader}", 0)
         for t in range(1, p.num_steps + 1):
             t_start = time.perf_counter()
             self.pump()
             self._battery_failsafe(t)
-            self.failsafes.observe(self.agents, t, self.event)
+            self._report(t)
             snap = self.snapshot(t - 1, energy, holder)
             alive = snap.agent_alive[0]
             if not alive.any():
-                self.event(f"step {t}: no agent left")
+                self.events.add("end", "no agent left", t)
                 break
             if leader is not None and not alive[leader]:
                 old, leader = leader, leader_link.next_leader(alive)
-                self.event(f"step {t}: leader uav_{old} out, uav_{leader} takes over as leader")
+                self.events.add("leader", f"leader uav_{old} out, uav_{leader} takes over as leader", t)
             actions = self.choose_actions(t, model.observe(p, snap)[0], alive, leader)
-            targets = self.send_actions(actions, snap)
+            targets = self.send_actions(t, actions, snap)
             res.decision_overhead_s.append(time.perf_counter() - t_start)
-            self.clock.advance(p.step_s)
+            consumed_before = [v.consumed_wh() for v in self.agents]
+            self.fleet.sleep(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
-            try:
-                self._wait(
-                    lambda: all(
-                        np.linalg.norm(l.position_xy() - targets[i]) < 0.5
-                        or l.telemetry.failed
-                        or not self._heard_recently(l, self.clock.now_s())
-                        for i, l in enumerate(self.agents)
-                        if alive[i]
-                    ),
-                    "agents to reach their step targets",
-                    0.25 * p.step_s,
-                    tick_s=1.0,
-                )
-            except LinkError as e:  # scored where they report (see on_waypoints); the mission goes on
-                self.event(f"step {t}: {e}")
+            arrived = self.fleet.wait(
+                lambda: all(
+                    np.linalg.norm(v.position_xy() - targets[i]) < 0.5 or v.state.emergency or self.fleet.lost(v)
+                    for i, v in enumerate(self.agents)
+                    if alive[i]
+                ),
+                "agents to reach their step targets",
+                0.25 * p.step_s,
+                quiet=True,
+            )
+            if not arrived:  # scored where they report (see on_waypoints); the mission goes on
+                self.events.add("late", "agents not at their step targets after a quarter step more", t)
             after = self.snapshot(t, energy)
             flown = np.linalg.norm(after.agent_xy - snap.agent_xy, axis=-1)
             after.energy = energy = Energy(*model.step_energy_wh(p, flown, after.res_idx, snap.agent_alive))
             out = model.score_step(p, after, snap.agent_alive)
             after.holder = holder = out.holder
-            self._record(after, out, actions, leader)
-        res.energy_wh = [float(p.battery_wh - l.battery_wh()) for l in self.agents]
-        res.leader_link = {
-            "sent_chunks": self.stats.sent,
-            "received": self.stats.received,
-            "missing_at_deadline": self.stats.missing_at_deadline,
-            "fallbacks": self.stats.fallbacks,
-            "round_trip_p50_s": _pct(self.stats.round_trip_s, 50),
-            "round_trip_p99_s": _pct(self.stats.round_trip_s, 99),
-        }
+            measured = [energy_delta_wh(v.consumed_wh(), c0) for v, c0 in zip(self.agents, consumed_before)]
+            res.record(after, out, actions, leader, self.recorder, measured)
+            self._non_agent_events(after)
+        res.energy_wh = np.sum(res.energy_model_wh, axis=0).round(4).tolist() if res.energy_model_wh else [0.0] * m
+        res.leader_link = self.stats.summary()
         return res
 
     def _battery_failsafe(self, t: int) -> None:
         """An agent whose usable energy is spent (the env's drop-out) flies home on its reserve
-        and leaves the CommNet."""
-        for i, link in enumerate(self.agents):
-            if self.returning[i] or link.telemetry.failed or self.lost[i]:
+        (RTL, at its own return altitude) and leaves the CommNet."""
+        for i, v in enumerate(self.agents):
+            if self.returning[i] or self.masked[i] or v.state.emergency or v.battery_wh() > 0.0:
                 continue
-            if link.battery_wh() <= 0.0:
-                self.returning[i] = True
-                self.event(f"step {t}: uav_{i} battery at reserve: RTL, masked")
-                self.failsafes.expect(i, "RTL")
-                try:
-                    link.rtl(pump=self.pump)
-                except LinkError as e:
-                    self.event(f"step {t}: uav_{i} RTL not acknowledged ({e})")
+            self.returning[i] = True
+            self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
+            self.failsafes.expect(i, "RTL")
+            rtl = v.flight.rtl()
+            if self.fleet.settle([rtl]):
+                self.events.add("command", f"RTL not acknowledged ({rtl.outcome()})", t, v.name)
 
-    def _record(self, world: World, out: model.StepOutcome, actions, leader) -> None:
-        self.result.record(world, out, actions, leader, self.recorder)
-        for k in range(len(self.watched)):
-            if not world.non_agent_alive[0, k] and f"non_agent_{k} failed" not in " ".join(self.result.events):
-                self.event(f"step {int(world.t[0])}: non_agent_{k} failed (heartbeat lost)")
+    def _report(self, t: int) -> None:
+        self.failsafes.observe(t)
+        for uav, text in self.fence.take_breaches():
+            self.events.add("geofence", text, t, f"uav_{uav}")
+
+    def _non_agent_events(self, world: World) -> None:
+        for k in np.flatnonzero(~world.non_agent_alive[0]):
+            if int(k) in self._non_agents_known:
+                self.events.add(
+                    "non_agent_failed", "failed (heartbeat lost)", int(world.t[0]), f"non_agent_{k}", once=True
+                )
+
+    # ------------------------------------------------------------ coming home
+
+    def come_home(self) -> list[str]:
+        """Every agent over its home at its own altitude, then down, one landing column at a time;
+        returns the names of those unaccounted for."""
+        for i in range(self.p.num_agents):
+            self.failsafes.expect(i, "LAND")
+            self.failsafes.expect(i, "RTL")
+        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, altitude_tolerance_m(self.cfg),
+                          self.result.steps)  # fmt: skip
+        self.unaccounted = [v.name for v in home.run()]
+        return self.unaccounted
+
+    def emergency(self, why: str) -> list[str]:
+        """After an exception with agents armed: hold every heard armed agent where it is, then
+        bring the fleet home. A second Ctrl-C stops watching; the vehicles fly on by themselves."""
+        self.events.add("emergency", f"{why}: hold, then home", self.result.steps)
+        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        try:
+            holds = [v.flight.hold(speed) for v in self.agents if v.state.armed and not self.fleet.lost(v)]
+            self.fleet.settle(holds)
+            return self.come_home()
+        except KeyboardInterrupt:
+            self.events.add("emergency", "stopped watching the return home")
+        except LinkError as e:  # the links themselves failed: every agent's own RTL is all that is left
+            self.events.add("emergency", f"return home not watched ({e}): RTL sent to every agent")
+            for v in self.agents:
+                v.flight.rtl()
+            self.pump()
+        self.unaccounted = [v.name for v in self.agents if v.state.armed or self.fleet.lost(v)]
+        return self.unaccounted
 
     def run(self, land: bool = True) -> MissionResult:
-        """Connect, preflight, take off, fly every decision step, and (by default) come home."""
-        self.connect()
-        self.preflight()
-        self.take_off()
-        result = self.fly()
+        """Prepare, take off, fly every decision step, and (by default) come home."""
+        self.prepare()
+        try:
+            self.take_off()
+            self.fly()
+        except BaseException as e:
+            why = "interrupted by the operator" if isinstance(e, KeyboardInterrupt) else f"{type(e).__name__}: {e}"
+            self.emergency(why)
+            raise
         if land:
-            self.land()
-        return result
+            self.come_home()
+        return self.result
+
+    # ------------------------------------------------------------ dry run
+
+    def dry_run(self) -> list[str]:
+        """The first decision, computed on the policy alone (no leader-link traffic) and listed as
+        the commands it would send; nothing is sent."""
+        p = self.p
+        snap = self.snapshot(0, Energy.zeros(1, p.num_agents))
+        snap.holder = model.allocate_world(p, snap)
+        obs = model.observe(p, snap)
+        leader = np.array([int(self.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0])
+        actions = self.policy.act(obs, snap.agent_alive, leader)[0]
+        would = []
+        for i, v in enumerate(self.agents):
+            alt = self.cfg.survey_altitude_of(i)
+            would.append(f"{v.name}: arm, take off to {alt:.0f} m ({v.flight.name})")
+            target, new_res, _ = plan_action(p, snap.agent_xy[0, i], int(snap.res_idx[0, i]), int(actions[i]))
+            if actions[i] >= 8:
+                would.append(f"{v.name}: camera to {p.resolutions_p[new_res]}p (action {actions[i]})")
+            else:
+                x, y, a = self.fence.admit(i, *target, alt, "dry-run")
+                would.append(f"{v.name}: setpoint ({x:.1f}, {y:.1f}) m at {a:.0f} m (action {actions[i]})")
+        for line in would:
+            self.events.add("dry_run", f"not sent: {line}")
+        return would
+
+    # ------------------------------------------------------------ the record
+
+    def summary(self) -> dict:
+        """summary.json's content: the result, the events, and how battery and camera were read."""
+        return {
+            **self.result.summary(),
+            "unaccounted": self.unaccounted,
+            "battery": {
+                "mapping": battery.MAPPING,
+                "source": {v.name: v.gauge.source(v.state.battery) for v in self.agents},
+                "capacity_mah": {v.name: v.gauge.capacity_mah for v in self.agents},
+            },
+            "camera": {v.name: v.camera.describe() for v in self.agents},
+            "tlogs": sorted(str(v.link.tlog.path) for v in self.links if v.link.tlog is not None),
+            "rejected_signature": sum(v.link.rejected_signature for v in self.links),
+        }
 
     def close(self) -> None:
-        if self.control is not None:
-            self.control.close()
-        for link in self.links:
-            link.close()
+        if self.fleet is not None:
+            self.fleet.close()
+        if self.hub is not None:
+            self.hub.stop()
 
 
-def _pct(xs: list[float], q: float) -> float | None:
-    return float(np.percentile(xs, q)) if xs else None
+def energy_delta_wh(now: float | None, before: float | None) -> float | None:
+    """A step's measured energy from the consumed energy at its ends (None where unknown)."""
+    return None if now is None or before is None else round(now - before, 4)
 
 
-def write_summary(result: MissionResult, out_dir: Path, extra: dict | None = None) -> Path:
+def write_summary(summary: dict, out_dir: Path, extra: dict | None = None) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "summary.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({**result.summary(), **(extra or {})}, indent=1))
+    tmp.write_text(json.dumps({**summary, **(extra or {})}, indent=1))
     tmp.replace(path)
     return path

@@ -1,38 +1,61 @@
 """One UAV's onboard agent (its companion computer), for missions flown as separate processes.
 
-The agent owns its own vehicle's MAVLink link and nothing else. What it knows
-of the fleet it hears: the other agents' ACR_AGENT_STATE over the radio mesh,
-the non-agent UAVs and the users from the ground station's briefings. With that
-it builds the very observation the env builds (``model.observe``), runs its part
-of the scheme - the leader's CommNet on the mean of the members' embeddings, or
-a member's DNN - with the embeddings crossing process boundaries as
-ACR_LEADER_EMBEDDING, and flies its action.
+The agent owns its own vehicle's MAVLink link and its radio on the mesh, nothing else. What it
+knows of the fleet it hears on the mesh: the other agents' ACR_AGENT_STATE, and the ground
+station's briefings of the users and the non-agent UAVs. With that it builds the very
+observation the env builds (``model.observe``), runs its part of the scheme - the leader's
+CommNet on the mean of the members' embeddings, or a member's DNN - with the embeddings crossing
+process boundaries as ACR_LEADER_EMBEDDING, and flies its action.
 
-Steps are the ground station's decision steps (the simulator's, in sim time).
-The agents form up first: each announces the first step it can fly, and the
-mission starts one step after the latest. A leader that goes silent is replaced
-within the step by the lowest-index agent still heard, which every agent
-computes alike.
+Steps are the ground station's decision steps (its briefings). The agents form up first: each
+announces the first step it can fly, and the mission starts one step after the latest. A leader
+that goes silent is replaced within the step by the lowest-index agent still heard, which every
+agent computes alike. At the end each flies over its home at its own altitude and lands once
+every agent below it in its landing column has said it landed (or went silent).
 """
 
 from __future__ import annotations
 
 import json
-import time
+import logging
+import math
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link
+from acr_flight.bridge.backends import BACKENDS
+from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
-from acr_flight.bridge.mission import command_action, on_waypoints
-from acr_flight.bridge.vehicle_link import LinkError, VehicleLink, mav
+from acr_flight.bridge.events import EventLog
+from acr_flight.bridge.failsafe import Geofence, altitude_tolerance_m, outside_problems, vehicle_problems
+from acr_flight.bridge.fleet import Fleet
+from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
+from acr_flight.bridge.mesh import MeshLink
+from acr_flight.bridge.mission import (
+    MOVE_SPEED_FACTOR,
+    READY_TIMEOUT_S,
+    MissionResult,
+    agent_problems,
+    apply_settings,
+    command_action,
+    energy_delta_wh,
+    on_waypoints,
+)
+from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
+from acr_flight.bridge.vehicle import Vehicle
+from acr_flight.bridge.wire import LinkError, mav
 from acr_flight.config import MissionConfig
 from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
 
+log = logging.getLogger(__name__)
+
 NO_ACTION = 255
+#: Each agent's deadline (its own vehicle time) for the others' states and for the leader link.
+EXCHANGE_DEADLINE_S = 3.0
 
 
 class OnboardAgent:
@@ -43,112 +66,136 @@ class OnboardAgent:
         index: int,
         url: str,
         *,
+        mesh_url: str,
+        autopilot: str = "px4",
         leader: int | None,
         report: Path,
-        state_deadline_s: float = 0.3,
-        leader_deadline_s: float = 0.3,
+        signing_key: bytes | None = None,
+        tlog: Path | None = None,
+        deadline_s: float = EXCHANGE_DEADLINE_S,
     ):
         self.cfg, self.policy, self.index = cfg, policy, index
         self.p = model.MdpParams.from_config(cfg)
         self.scheme = policy.scheme
         self.leader = None if self.scheme == "comp2" else leader
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
-        self.link = VehicleLink(url, cfg, self.users, source_system=200 + index)
+        self.fence = Geofence.from_config(cfg)
+        self.vehicle = Vehicle(
+            f"uav_{index}",
+            url,
+            cfg,
+            users=self.users,
+            backend=partial(BACKENDS[autopilot], fence=self.fence, uav=index),
+            signing_key=signing_key,
+            tlog=tlog,
+        )
+        self.fleet = Fleet([self.vehicle], [], lockstep=False)
+        self.mesh_url, self.signing_key = mesh_url, signing_key
+        self.mesh: MeshLink | None = None
         self.report = Path(report)
-        self.state_deadline_s, self.leader_deadline_s = state_deadline_s, leader_deadline_s
+        self.deadline_s = deadline_s
         self.reassembler = leader_link.Reassembler()
         self.stats = leader_link.LinkStats()
+        self.events = EventLog()
         self.waypoint: np.ndarray | None = None
         self.e_b = self.e_c = 0.0
         self.returning = False
-        self.events: list[str] = []
+        self.landed = False
 
     # ------------------------------------------------------------ plumbing
 
     def pump(self) -> None:
-        self.link.poll()
+        self.fleet.pump()
 
-    def _until(self, cond, what: str, timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        while not cond():
-            if time.monotonic() > end:
-                raise LinkError(f"uav_{self.index}: timed out waiting for {what}")
-            self.pump()
-            time.sleep(0.002)
+    @property
+    def briefing_step(self) -> int:
+        return max(self.vehicle.inbox.briefing_step, self.mesh.inbox.briefing_step if self.mesh else -1)
+
+    def _deadline(self) -> Deadline:
+        return Deadline(self.vehicle.state.clock, self.deadline_s, 10 * self.deadline_s + 2.0)
 
     def _write(self, record: dict) -> None:
         with self.report.open("a") as f:
             f.write(json.dumps(record) + "\n")
 
     def _own_xy(self) -> np.ndarray:
-        return on_waypoints(self.link.position_xy(), self.waypoint, self.cfg)
+        return on_waypoints(self.vehicle.position_xy(), self.waypoint, self.cfg)
 
     def _broadcast_state(self, step: int, ready_step: int = 0, action: int = NO_ACTION) -> None:
         xy = self._own_xy()
         flags = mav.ACR_AGENT_RETURNING if self.returning else mav.ACR_AGENT_OPERATING
-        self.link.conn.mav.acr_agent_state_send(
+        if self.landed:
+            flags |= mav.ACR_AGENT_LANDED
+        self.mesh.mav.acr_agent_state_send(
             step=step,
             ready_step=ready_step,
             x_m=float(xy[0]),
             y_m=float(xy[1]),
-            battery_wh=float(self.link.battery_wh()),
+            battery_wh=float(self.vehicle.battery_wh()),
             e_b_wh=float(self.e_b),
             e_c_wh=float(self.e_c),
             target_system=0,
             target_component=0,
             sender=self.index,
-            resolution_index=self.link.telemetry.resolution_index,
+            resolution_index=self.vehicle.camera.resolution_index,
             flags=flags,
             action=action,
         )
 
     # ------------------------------------------------------------ start
 
-    def form_up(self, timeout_s: float = 120.0) -> int:
-        """Connect, take off, and agree with the other agents on the first step; returns it.
+    def prepare(self, connect_timeout_s: float = 60.0) -> None:
+        """Heartbeat, streams, the mesh, readiness and this agent's preflight; nothing armed yet."""
+        v = self.vehicle
+        self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
+        if v.state.sysid is None:
+            raise LinkError(f"{v.name}: no heartbeat from {v.url}")
+        if v.state.autopilot != v.flight.autopilot:
+            raise LinkError(f"{v.name}: {v.url} is a {v.autopilot_name} vehicle, not the autopilot given")
+        self.fleet.settle(v.request_streams())
+        v.fall_back_to_data_streams()
+        self.mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key)
+        self.fleet.add_mesh(self.mesh)
+        self.fleet.settle([v.camera.discover()])
+        if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
+            raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
+        problems = agent_problems(v) + vehicle_problems([v]) + outside_problems([v], self.fence)
+        problems = problems or apply_settings(self.fleet, [v], self.cfg)
+        if problems:
+            raise LinkError("preflight failed: " + "; ".join(problems))
+        self.fleet.settle(v.camera.request_status())
+
+    def take_off(self) -> None:
+        climb = TakeOff(self.vehicle, self.cfg.survey_altitude_of(self.index), altitude_tolerance_m(self.cfg))
+        self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
+        if climb.phase != "done":
+            raise LinkError(climb.error or f"{self.vehicle.name}: take-off unfinished ({climb.phase})")
+
+    def form_up(self) -> int:
+        """Agree with the other agents on the first step; returns it.
 
         The first step is one after the latest agent's ready step. An agent that has heard
-        everyone goes on announcing its ready step until that first step comes, so a peer
-        that missed its first announcements (datagrams do get lost) still hears it in time.
+        everyone goes on announcing its ready step until that first step comes, so a peer that
+        missed its first announcements (datagrams do get lost) still hears it in time.
         """
-        tel = self.link.telemetry
-        self._until(
-            lambda: tel.sysid is not None and tel.xy is not None and tel.fix_type is not None,
-            "heartbeat, position and GPS fix report",
-            timeout_s,
-        )
-        if self.link.telemetry.fix_type < 3 or self.link.battery_wh() <= 0:
-            raise LinkError(
-                f"uav_{self.index}: preflight failed (fix {self.link.telemetry.fix_type}, "
-                f"battery {self.link.battery_wh():.1f} Wh usable)"
-            )
-        alt = self.cfg.survey_altitude_of(self.index)
-        self.link.arm_and_take_off(alt, pump=self.pump)
-        self._until(lambda: abs(self.link.telemetry.rel_alt_m - alt) < 1.0, "take-off", timeout_s)
-        ready = self.link.telemetry.briefing_step + 1
+        ready = self.briefing_step + 1
         m = self.p.num_agents
-        end = time.monotonic() + timeout_s
         start = None
-        while True:
+
+        def formed() -> bool:
+            nonlocal start
             self._broadcast_state(0, ready_step=ready)
-            self.pump()
-            peers = {i: s for i, s in self.link.peer_states.items() if s.step == 0}
+            peers = {i: s for i, s in self.mesh.inbox.peer_states.items() if s.step == 0}
             if start is None and len(peers) + 1 >= m:
                 start = max([ready] + [s.ready_step for s in peers.values()]) + 1
-                if self.link.telemetry.briefing_step >= start:
+                if self.briefing_step >= start:
                     raise LinkError(f"uav_{self.index}: formed up too late for step {start}")
-                end = time.monotonic() + 30.0 + 4 * self.p.step_s  # as long as run() waits for a step
-            if start is not None and self.link.telemetry.briefing_step >= start:
-                return start
-            if time.monotonic() > end:
-                if start is not None:
-                    raise LinkError(f"uav_{self.index}: timed out waiting for ground-station step {start}")
-                later = {i: s.step for i, s in sorted(self.link.peer_states.items()) if s.step != 0}
-                raise LinkError(
-                    f"uav_{self.index}: only heard agents {sorted(peers)} while forming up"
-                    + (f" (and these already flying, at steps {later})" if later else "")
-                )
-            time.sleep(0.05)
+            return start is not None and self.briefing_step >= start
+
+        if not self.fleet.wait(formed, "the other agents", 4 * self.p.step_s + 120.0, quiet=True, tick_s=0.05):
+            heard = sorted(i for i, s in self.mesh.inbox.peer_states.items() if s.step == 0)
+            raise LinkError(f"uav_{self.index}: only heard agents {heard} while forming up")
+        return start
 
     # ------------------------------------------------------------ one decision step
 
@@ -160,20 +207,20 @@ class OnboardAgent:
         res = np.zeros(m, dtype=np.int64)
         alive = np.zeros(m, dtype=bool)
         battery = np.zeros(m)
-        for i, s in self.link.peer_states.items():
+        for i, s in self.mesh.inbox.peer_states.items():
             if s.step == t and 0 <= i < m:
                 xy[i] = (s.x_m, s.y_m)
                 res[i] = s.resolution_index
                 alive[i] = bool(s.flags & mav.ACR_AGENT_OPERATING)
                 battery[i] = s.battery_wh
-        i = self.index
-        xy[i], res[i], alive[i] = self._own_xy(), self.link.telemetry.resolution_index, not self.returning
-        battery[i] = self.link.battery_wh()
+        i, v = self.index, self.vehicle
+        xy[i], res[i], alive[i] = self._own_xy(), v.camera.resolution_index, not self.returning
+        battery[i] = v.battery_wh()
         energy = Energy.zeros(1, m)
         energy.flight_wh[0, i], energy.camera_wh[0, i] = self.e_b, self.e_c
         na_xy = np.zeros((k, 2))
         na_alive = np.zeros(k, dtype=bool)
-        for j, b in self.link.uav_briefing.items():
+        for j, b in {**v.inbox.uav_briefing, **self.mesh.inbox.uav_briefing}.items():
             if 0 <= j < k:
                 na_xy[j] = (b.x_m, b.y_m)
                 na_alive[j] = bool(b.alive)
@@ -197,43 +244,38 @@ class OnboardAgent:
         pol, me, lead = self.policy, self.index, self.leader
         if lead is None:
             return pol.act_agent(obs)
+        peers = self.mesh.inbox.peer_states
         if me != lead:
-            leader_link.member_send(pol, self.link, obs, t, me, lead + 1, self.stats)
+            leader_sysid = peers[lead].get_srcSystem() if lead in peers else 0
+            leader_link.member_send(pol, self.mesh, obs, t, me, leader_sysid, self.stats)
             return leader_link.member_act(
-                pol, self.link, self.reassembler, obs, t, lead, self.leader_deadline_s, self.pump, self.stats
+                pol, self.mesh, self.reassembler, obs, t, lead, self._deadline(), self.pump, self.stats
             )
         members = [int(i) for i in np.flatnonzero(alive) if i != lead]
+        sysids = {i: peers[i].get_srcSystem() if i in peers else 0 for i in members}
         return leader_link.leader_act(
-            pol,
-            self.link,
-            self.reassembler,
-            obs,
-            t,
-            me,
-            members,
-            {i: i + 1 for i in members},
-            self.leader_deadline_s,
-            self.pump,
-            self.stats,
+            pol, self.mesh, self.reassembler, obs, t, me, members, sysids, self._deadline(), self.pump, self.stats
         )
 
     def step(self, t: int) -> None:
-        p = self.p
-        if not self.returning and self.link.battery_wh() <= 0:
+        p, v = self.p, self.vehicle
+        if not self.returning and v.battery_wh() <= 0:
             self.returning = True
-            self.events.append(f"step {t}: uav_{self.index} battery at reserve: RTL, masked")
-            self.link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+            self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
+            self.fleet.settle([v.flight.rtl()])
         self._broadcast_state(t)
         m = p.num_agents
-        end = time.monotonic() + self.state_deadline_s
-        while sum(s.step >= t for s in self.link.peer_states.values()) < m - 1 and time.monotonic() < end:
-            self.pump()
-            time.sleep(0.001)
+        self.fleet.wait(
+            lambda: sum(s.step >= t for s in self.mesh.inbox.peer_states.values()) >= m - 1,
+            "the other agents' states",
+            self.deadline_s,
+            quiet=True,
+        )
         snap = self._fleet_picture(t)
         alive = snap.agent_alive[0]
         if self.leader is not None and not alive[self.leader] and alive.any():
             old, self.leader = self.leader, leader_link.next_leader(alive)
-            self.events.append(f"step {t}: leader uav_{old} out, uav_{self.leader} takes over as leader")
+            self.events.add("leader", f"leader uav_{old} out, uav_{self.leader} takes over as leader", t)
         me = self.index
         record = {
             "t": t,
@@ -241,8 +283,9 @@ class OnboardAgent:
             "x_m": float(snap.agent_xy[0, me, 0]),
             "y_m": float(snap.agent_xy[0, me, 1]),
             "res_idx": int(snap.res_idx[0, me]),
-            "battery_wh": float(self.link.battery_wh()),
-            "alive": bool(alive[self.index]),
+            "battery_wh": float(v.battery_wh()),
+            "consumed_wh": v.consumed_wh(),
+            "alive": bool(alive[me]),
             "e_b_wh": self.e_b,
             "e_c_wh": self.e_c,
             "leader": self.leader,
@@ -251,14 +294,20 @@ class OnboardAgent:
             "non_agent_alive": snap.non_agent_alive[0].tolist(),
             "user_xy": snap.user_xy[0].tolist(),
         }
-        if not alive[self.index] or t > p.num_steps:
+        if not alive[me] or t > p.num_steps:
             self._write({**record, "action": None})
             return
         obs = model.observe(p, snap)
         action = self._act(t, obs[0, me], alive)
-        self.waypoint, new_res, flown = command_action(
-            p, self.cfg, self.link, me, snap.agent_xy[0, me], int(snap.res_idx[0, me]), action, self.pump
+        self.waypoint, new_res, flown, pending = command_action(
+            p, self.cfg, v, me, snap.agent_xy[0, me], int(snap.res_idx[0, me]), action
         )
+        if self.fleet.settle([pending]):
+            self.events.add("command", f"command dropped ({pending.outcome()})", t, v.name)
+        refusal = v.camera.settle()
+        if refusal is not None:
+            self.events.add("camera", f"camera refused: {refusal}: resolution unchanged", t, v.name)
+            new_res = v.camera.resolution_index
         eb, ec = model.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
         self.e_b, self.e_c = float(eb[0]), float(ec[0])
         self._write({**record, "action": int(action)})
@@ -268,42 +317,68 @@ class OnboardAgent:
     def run(self) -> None:
         self.report.parent.mkdir(parents=True, exist_ok=True)
         self.report.write_text("")
-        start = self.form_up()
-        for t in range(1, self.p.num_steps + 2):  # T steps, then one look at where the last one ended
-            k = start + t - 1
-            self._until(
-                lambda: self.link.telemetry.briefing_step >= k, f"ground-station step {k}", 30.0 + 4 * self.p.step_s
+        self.prepare()
+        try:
+            self.take_off()
+            start = self.form_up()
+            for t in range(1, self.p.num_steps + 2):  # T steps, then one look at where the last one ended
+                k = start + t - 1
+                self.fleet.wait(lambda: self.briefing_step >= k, f"ground-station step {k}", 2 * self.p.step_s + 30.0)
+                self.step(t)
+        finally:
+            self._write(
+                {"t": "end", "uav": self.index, "events": self.events.records, "leader_link": self.stats.summary()}
             )
-            self.step(t)
-        self._write(
-            {
-                "t": "end",
-                "uav": self.index,
-                "events": self.events,
-                "leader_link": {
-                    "sent_chunks": self.stats.sent,
-                    "received": self.stats.received,
-                    "missing_at_deadline": self.stats.missing_at_deadline,
-                    "fallbacks": self.stats.fallbacks,
-                },
-            }
-        )
-        if not self.returning:
-            self.link.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, pump=self.pump)
+            self.land()
+
+    def land(self) -> None:
+        """Over home at its own altitude, then down once every agent below it in its landing column
+        has said it landed (or has been silent for a step): the distributed form of
+        ``homecoming``. The vehicle's own RTL if its link fails."""
+        v, alt = self.vehicle, self.cfg.survey_altitude_of(self.index)
+        self.returning = True
+        home = v.state.home.xy
+        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        try:
+            self.fleet.settle([v.flight.goto(*home, alt, speed, via="home")])
+
+            def over_home() -> bool:
+                self._broadcast_state(self.p.num_steps + 2)
+                return math.dist(v.position_xy(), home) < OVER_HOME_M
+
+            self.fleet.wait(over_home, "home", 600.0, tick_s=0.2)
+
+            def column_clear() -> bool:
+                self._broadcast_state(self.p.num_steps + 2)
+                return all(
+                    s.flags & mav.ACR_AGENT_LANDED
+                    or s.sender > self.index  # higher agents fly higher (survey altitudes rise with the index)
+                    or math.dist((s.x_m, s.y_m), home) > PAD_SEPARATION_M
+                    for s in self.mesh.inbox.peer_states.values()
+                )
+
+            self.fleet.wait(column_clear, "the agents below to land", self.p.step_s, quiet=True, tick_s=0.2)
+            self.fleet.settle([v.flight.land()])
+            self.fleet.wait(lambda: not v.state.armed, "landing", 600.0)
+            self.landed = True
+            for _ in range(20):  # say it a few times: datagrams get lost
+                self._broadcast_state(self.p.num_steps + 2)
+                self.fleet.sleep(0.5)
+        except LinkError as e:
+            log.warning("%s: landing not watched (%s): RTL", v.name, e)
+            v.flight.rtl()
+            self.pump()
 
     def close(self) -> None:
-        self.link.close()
+        self.fleet.close()
 
 
-def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
+def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -> MissionResult:
     """Score a distributed mission from its agents' reports, with the env's own ``score_step``.
 
-    Each agent wrote, per step t, its state as the step opened and the action
-    it took; the state at t + 1 is where step t ended. Returns a
-    ``MissionResult`` like the central loop's.
+    Each agent wrote, per step t, its state as the step opened and the action it took; the state
+    at t + 1 is where step t ended. Returns a ``MissionResult`` like the central loop's.
     """
-    from acr_flight.bridge.mission import MissionResult
-
     p, m = model.MdpParams.from_config(cfg), cfg.fleet.num_agents
     rows: dict[int, dict[int, dict]] = {}
     result = MissionResult()
@@ -314,7 +389,8 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
             if r["t"] == "end":
                 result.events.extend(r["events"])
                 for key, n in r["leader_link"].items():
-                    link_totals[key] = link_totals.get(key, 0) + n
+                    if isinstance(n, int):
+                        link_totals[key] = link_totals.get(key, 0) + n
             else:
                 rows.setdefault(r["t"], {})[r["uav"]] = r
     steps = sorted(t for t in rows if t + 1 in rows)
@@ -344,11 +420,13 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None):
         world.holder = out.holder
         actions = [before[i]["action"] if i in before and before[i]["action"] is not None else 8 for i in range(m)]
         leader = next((r["leader"] for r in before.values() if r["action"] is not None), None)
-        result.record(world, out, actions, leader, recorder)
-    if steps:
-        last = rows[steps[-1] + 1]
-        result.energy_wh = [
-            float(p.battery_wh - last[i]["battery_wh"]) if i in last else float(p.battery_wh) for i in range(m)
+        measured = [
+            energy_delta_wh(after[i].get("consumed_wh"), before[i].get("consumed_wh"))
+            if i in after and i in before
+            else None
+            for i in range(m)
         ]
+        result.record(world, out, actions, leader, recorder, measured)
+    result.energy_wh = np.sum(result.energy_model_wh, axis=0).round(4).tolist() if steps else [0.0] * m
     result.leader_link = link_totals
     return result

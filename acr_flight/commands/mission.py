@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import subprocess
 import sys
 import time
@@ -11,6 +12,8 @@ from pathlib import Path
 from acr_flight import resources
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.launch import free_base_port, start_simulator, stop_process
+
+log = logging.getLogger(__name__)
 
 
 def register(sub) -> None:
@@ -21,18 +24,26 @@ def register(sub) -> None:
     run.add_argument("config", nargs="?", default=str(PAPER_CONFIG), help="mission config (YAML)")
     run.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default="proposed")
     run.add_argument("--policy", help="policy file (default: policies/<scheme>.pt)")
-    run.add_argument("--out", required=True, help="output folder for mission.rrd and summary.json")
+    run.add_argument("--out", required=True, help="output folder for mission.rrd, summary.json and the .tlogs")
     run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
     run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
+    run.add_argument("--mesh", help="MAVLink URL of the radio mesh's hub (default: a hub run by this process)")
+    run.add_argument(
+        "--briefing",
+        help='YAML or JSON {"users": [[x_m, y_m], ...]} in map metres (default: the ground station\'s)',
+    )
     run.add_argument("--seed", type=int, default=0)
     run.add_argument(
-        "--autopilot", choices=("px4", "ardupilot"), default="px4", help="flavour of the simulator this command starts"
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default="px4",
+        help="the endpoints' autopilot, or the flavour of the simulator this command starts",
     )
     run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
     run.add_argument(
         "--distributed",
         action="store_true",
-        help="one `acr agent` process per UAV, the leader link crossing between them over MAVLink "
+        help="one `acr agent` process per UAV, the leader link crossing between them over the radio mesh "
         "(the simulator then runs free at --speedup)",
     )
     run.add_argument("--speedup", type=float, default=40.0, help="sim seconds per wall second with --distributed")
@@ -40,51 +51,80 @@ def register(sub) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from acr_flight.bridge.mission import Mission, write_summary
-    from acr_flight.bridge.vehicle_link import LinkError
+    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls
     from acr_flight.learn.policy import load_policy
-    from acr_flight.model import MdpParams
-    from acr_flight.replay.recording import MissionRecorder
 
     cfg = load_config(args.config)
     policy = load_policy(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
+    if args.distributed and args.endpoints:
+        raise ConfigError("--distributed starts its own simulator; give no --endpoints")
+    agents, watch = urls(args.endpoints), urls(args.watch)
+    if args.mesh:
+        urls(args.mesh)
+    if args.endpoints and len(agents) != cfg.fleet.num_agents:
+        raise ConfigError(f"the config has {cfg.fleet.num_agents} agents but {len(agents)} endpoints were given")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    briefing = load_briefing(args.briefing) if args.briefing else None
+    install_sigterm()
+    if args.distributed:
+        return _run_distributed(args, cfg, policy.scheme, out)
+    return _run_central(args, cfg, policy, out, agents, watch, briefing)
+
+
+def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
+    from acr_flight.bridge.mission import Mission, write_summary
+    from acr_flight.bridge.wire import LinkError
+    from acr_flight.model import MdpParams
+    from acr_flight.replay.recording import MissionRecorder
+
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     sim = None
-    if args.endpoints:
-        agents = args.endpoints.split(",")
-        watch = args.watch.split(",") if args.watch else []
-        lockstep = False
-    else:
+    if not agents:
         base = args.base_port or free_base_port(m + k)
         sim = start_simulator(args.config, base, args.seed, args.autopilot)
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
-        lockstep = True
     recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
-    if args.distributed:
-        if args.endpoints:
-            raise ConfigError("--distributed starts its own simulator; give no --endpoints")
-        return _run_distributed(args, cfg, policy.scheme, out, recorder)
     mission = None
+    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
     t0 = time.monotonic()
     try:
-        mission = Mission(cfg, policy, agents, watch, lockstep=lockstep, seed=args.seed, recorder=recorder)
-        result = mission.run()
-    except LinkError as e:
+        mission = Mission(
+            cfg,
+            policy,
+            agents,
+            watch,
+            lockstep=sim is not None,
+            autopilot=args.autopilot,
+            seed=args.seed,
+            recorder=recorder,
+            mesh_url=args.mesh,
+            tlog_dir=out,
+        )
+        mission.prepare(briefing=briefing)
+        mission.take_off()
+        mission.fly()
+        mission.come_home()
+    except Exception as e:  # after arming every failure, a bug included, brings the fleet home
+        if not isinstance(e, LinkError):
+            log.exception("internal error")
         print(f"acr mission: {e}", file=sys.stderr)
         if mission is not None:
-            write_summary(mission.result, out, {"error": str(e), "scheme": args.scheme})
-        return 1
+            if mission.armed_any:
+                mission.emergency(f"failure: {e}")
+            write_summary(mission.summary(), out, {**extra, "error": str(e)})
+        return 2 if mission is None or not mission.armed_any else 1
     except KeyboardInterrupt:
-        print("acr mission: interrupted; returning the fleet home", file=sys.stderr)
+        print("acr mission: interrupted; bringing the fleet home", file=sys.stderr)
         if mission is not None:
-            mission.event("interrupted by the operator: RTL")
-            mission.land()
-            write_summary(mission.result, out, {"scheme": args.scheme, "interrupted": True})
+            if mission.armed_any:
+                mission.emergency("interrupted by the operator")
+            write_summary(mission.summary(), out, {**extra, "interrupted": True})
         return 130
     finally:
         recorder.close()
@@ -92,35 +132,46 @@ def run_command(args: argparse.Namespace) -> int:
             mission.close()
         if sim is not None:
             stop_process(sim)
-    _report(result, out, args, time.monotonic() - t0)
-    return 0
+    _report(mission.summary(), out, {**extra, "wall_time_s": time.monotonic() - t0}, cfg)
+    return 3 if mission.unaccounted else 0
 
 
-def _report(result, out: Path, args: argparse.Namespace, wall: float) -> None:
+def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
     from acr_flight.bridge.mission import write_summary
     from acr_flight.replay.mission_png import plot_mission
 
-    extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": wall}
-    write_summary(result, out, extra)
-    if result.steps:
-        cfg = load_config(args.config)
-        plot_mission({**result.summary(), **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png")
+    write_summary(summary, out, extra)
+    if summary["steps"]:
+        plot_mission({**summary, **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png")
     print(
-        f"mission: {args.scheme}, {result.steps} steps, {wall:.1f} s wall -> {out}/summary.json, "
-        f"{out}/mission.rrd, {out}/mission.png"
+        f"mission: {extra['scheme']}, {summary['steps']} steps, {extra.get('wall_time_s', 0):.1f} s wall -> "
+        f"{out}/summary.json, {out}/mission.rrd, {out}/mission.png"
     )
     print(f"{'t':>3} {'support':>8} {'res (p)':>8}  users per agent")
-    for t in range(0, result.steps, max(1, result.steps // 8)):
-        print(f"{t + 1:3d} {result.support_rate[t]:8.2f} {result.mean_resolution[t]:8.0f}  {result.users_per_agent[t]}")
-    for e in result.events:
-        print(f"  event: {e}")
+    for t in range(0, summary["steps"], max(1, summary["steps"] // 8)):
+        print(
+            f"{t + 1:3d} {summary['support_rate'][t]:8.2f} {summary['mean_resolution'][t]:8.0f}  "
+            f"{summary['users_per_agent'][t]}"
+        )
+    for e in summary["events"]:
+        print(f"  event: {_event_line(e)}")
+    if summary.get("unaccounted"):
+        print(f"  unaccounted for (not seen landed): {', '.join(summary['unaccounted'])}")
 
 
-def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
-    """Start the simulator free-running and one ``acr agent`` per UAV, then score their reports."""
+def _event_line(e: dict) -> str:
+    where = " ".join(x for x in (f"step {e['step']}" if e.get("step") is not None else "", e.get("uav") or "") if x)
+    return f"{where}: {e['text']}" if where else e["text"]
+
+
+def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
+    """Start the simulator free-running, a mesh hub, and one ``acr agent`` per UAV; score their reports."""
     import numpy as np
 
+    from acr_flight.bridge.mesh import MeshHub
     from acr_flight.bridge.onboard import merge_reports
+    from acr_flight.model import MdpParams
+    from acr_flight.replay.recording import MissionRecorder
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base = args.base_port or free_base_port(m + k)
@@ -128,6 +179,8 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
     policy = args.policy or str(resources.shipped_policy(scheme))
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
+    hub = MeshHub(seed=args.seed).start() if args.mesh is None else None
+    mesh_url = args.mesh or hub.url
     sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)
     agents = []
     try:
@@ -143,6 +196,10 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
                         str(i),
                         "--endpoint",
                         f"udpin:127.0.0.1:{base + i}",
+                        "--mesh",
+                        mesh_url,
+                        "--autopilot",
+                        args.autopilot,
                         "--policy",
                         policy,
                         "--config",
@@ -151,6 +208,8 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
                         str(leader),
                         "--report",
                         str(reports[i]),
+                        "--tlog",
+                        str(out / f"uav_{i}.tlog"),
                     ],
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.PIPE,
@@ -158,8 +217,9 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
                 )
             )
         failed = []
+        budget = 300 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup
         for i, proc in enumerate(agents):
-            _, err = proc.communicate(timeout=120 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup)
+            _, err = proc.communicate(timeout=budget)
             if proc.returncode != 0:
                 failed.append(f"uav_{i}: {err.strip().splitlines()[-1] if err.strip() else proc.returncode}")
     except KeyboardInterrupt:
@@ -170,9 +230,15 @@ def _run_distributed(args, cfg, scheme: str, out: Path, recorder) -> int:
             if proc.poll() is None:
                 stop_process(proc)
         stop_process(sim)
-    result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
-    recorder.close()
-    result.events.append(f"step 0: leader is uav_{leader}")
-    result.events.extend(f"agent failed: {f}" for f in failed)
-    _report(result, out, args, time.monotonic() - t0)
+        if hub is not None:
+            hub.stop()
+    recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{scheme}-{args.seed}")
+    try:
+        result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
+    finally:
+        recorder.close()
+    result.events.insert(0, {"kind": "leader", "step": 0, "uav": None, "text": f"leader is uav_{leader}"})
+    result.events.extend({"kind": "agent_failed", "step": None, "uav": None, "text": f} for f in failed)
+    extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": time.monotonic() - t0, "distributed": True}
+    _report(result.summary(), out, extra, cfg)
     return 1 if failed else 0

@@ -2,7 +2,7 @@
 <!-- The acr-flight MAVLink dialect: the simulator, the bridge and deployed vehicles meet on
      these messages (ids 45000-45099). Regenerate acr.py with `python -m acr_flight.dialect`. -->
 <mavlink>
-  <include>common.xml</include>
+  <include>ardupilotmega.xml</include>
   <version>3</version>
   <dialect>0</dialect>
   <enums>
@@ -21,7 +21,10 @@
         <description>The agent is flying the mission (alive, not returning).</description>
       </entry>
       <entry value="2" name="ACR_AGENT_RETURNING">
-        <description>The agent left the mission (battery reserve, failsafe) and returns home.</description>
+        <description>The agent left the mission (battery reserve, failsafe, its end) and returns home.</description>
+      </entry>
+      <entry value="4" name="ACR_AGENT_LANDED">
+        <description>The agent is on the ground and disarmed: the next in its landing column may descend.</description>
       </entry>
     </enum>
   </enums>

@@ -33,6 +33,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
             [f"udpin:127.0.0.1:{base + m + j}" for j in range(k)],
             lockstep=True,
+            autopilot=autopilot,
             seed=seed,
         )
         try:

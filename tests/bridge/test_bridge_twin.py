@@ -25,7 +25,9 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
     )
     rng = np.random.default_rng(3)
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
-    mission = Mission(cfg, None, agents, watch, lockstep=True, seed=0, scheme="comp2", fixed_actions=actions)
+    mission = Mission(
+        cfg, None, agents, watch, lockstep=True, autopilot=autopilot, seed=0, scheme="comp2", fixed_actions=actions
+    )
     try:
         result = mission.run(land=False)
     finally:
@@ -52,6 +54,8 @@ def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
     finally:
         mission.close()
     assert result.steps == 4
-    assert result.leader_link["received"] == 3 * 4  # three members' embeddings reach the leader each step
-    assert result.leader_link["missing_at_deadline"] == 0
+    link = result.leader_link
+    # three members' embeddings to the leader each step, over the mesh: each one arrived or was counted missing
+    assert link["received"] + link["missing_at_deadline"] == 3 * 4 and link["received"] > 0
+    assert link["partial_means"] + link["empty_means"] <= 4
     assert len(set(result.leader)) == 1

@@ -45,17 +45,16 @@ class SimFleet:
         ).start()
         self.agents = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m)]
         self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
-        self.mavsdk = [f"udpout://127.0.0.1:{self.world.local_base_port + i}" for i in range(m)]
         self.autopilot, self.lockstep = autopilot, lockstep
 
-    def deploy(self, out: Path, policy: Path, *extra: str) -> tuple[int, dict, list[dict]]:
-        """``acr deploy`` in this process; returns (exit code, summary.json, setpoints.json)."""
+    def deploy(self, out: Path, policy: Path, *extra: str, brief: bool = True) -> tuple[int, dict, list[dict]]:
+        """``acr deploy`` in this process; returns (exit code, summary.json, setpoints.json).
+        ``brief``: hand it the users' positions as an operator's briefing file."""
         briefing = out.parent / f"briefing-{self.base}.json"
         briefing.write_text(json.dumps({"users": self.world.users_xy.tolist()}))
         argv = [
             "deploy",
-            "--briefing",
-            str(briefing),
+            *(["--briefing", str(briefing)] if brief else []),
             "--config",
             str(self.config_path),
             "--endpoints",
@@ -106,6 +105,11 @@ def sim_fleet(tmp_path):
     yield start
     for f in fleets:
         f.world.stop()
+
+
+def kinds(summary: dict, kind: str, uav: str | None = None) -> list[dict]:
+    """summary.json's events of one kind (and UAV)."""
+    return [e for e in summary.get("events", []) if e["kind"] == kind and (uav is None or e["uav"] == uav)]
 
 
 def assert_no_battery_emptied_in_air(fleet: SimFleet) -> None:

@@ -8,7 +8,7 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import assert_no_battery_emptied_in_air
+from conftest import assert_no_battery_emptied_in_air, kinds
 
 from helpers import assert_fenced, write_policy
 
@@ -17,19 +17,18 @@ LEADER = int(np.random.default_rng(SEED).integers(4))  # the mission's first dra
 #: Agents reach survey altitude at about 22 s sim time; decision steps start there, 60 s apart.
 MID_MISSION_S = 100.0
 
+CUT = (LEADER + 1) % 4
+#: scenario -> (config overrides, the event (kind, uav) it must produce)
 SCENARIOS = {
-    "non_agent_malfunctions": ({"fleet__non_agent_failure_prob": 0.5}, "non_agent_"),
-    "agent_link_cut": (
-        {"sim__link_cuts": [{"vehicle": (LEADER + 1) % 4, "at_s": MID_MISSION_S}]},
-        f"uav_{(LEADER + 1) % 4} lost (no heartbeat)",
-    ),
-    "leader_killed": ({}, "takes over as leader"),
+    "non_agent_malfunctions": ({"fleet__non_agent_failure_prob": 0.5}, ("non_agent_failed", None)),
+    "agent_link_cut": ({"sim__link_cuts": [{"vehicle": CUT, "at_s": MID_MISSION_S}]}, ("lost", f"uav_{CUT}")),
+    "leader_killed": ({}, ("vehicle_failure", f"uav_{LEADER}")),
     "battery_fault": (
         {"sim__battery_faults": [{"vehicle": 2, "at_s": MID_MISSION_S, "drop_wh": 95.0}]},
-        "uav_2 battery at reserve: RTL, masked",
+        ("battery", "uav_2"),
     ),
-    "gps_noise": ({"sim__gps_noise_sigma_m": 3.0}, "all agents landed"),
-    "packet_loss_all_links": ({"sim__packet_loss_pct": 10.0}, "all agents landed"),
+    "gps_noise": ({"sim__gps_noise_sigma_m": 3.0}, ("landed", None)),
+    "packet_loss_all_links": ({"sim__packet_loss_pct": 10.0}, ("landed", None)),
 }
 
 
@@ -54,22 +53,23 @@ def test_fault_mission_goes_on_inside_the_fence(sim_fleet, tmp_path, autopilot, 
     if scenario == "leader_killed":
         _kill_at(fleet.world, LEADER, MID_MISSION_S)
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
-    rc, summary, setpoints = fleet.deploy(
-        tmp_path / "out", policy, "--seed", str(SEED), *(["--control", "mavlink"] if autopilot == "px4" else [])
-    )
-    assert rc == 0, summary.get("error")
+    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--seed", str(SEED))
+    # a cut link's vehicle is never seen landed: unaccounted for (exit 3), the rest land
+    assert rc == (3 if scenario == "agent_link_cut" else 0), summary.get("error")
     assert summary["steps"] == 4
-    assert any(expected in e for e in summary["events"]), summary["events"]
+    assert kinds(summary, *expected), summary["events"]
     assert_fenced(setpoints, fleet.cfg, summary)
     assert_no_battery_emptied_in_air(fleet)
+    if scenario == "agent_link_cut":
+        assert summary["unaccounted"] == [f"uav_{CUT}"]
     if scenario == "leader_killed":
         assert summary["leader"][0] == LEADER and summary["leader"][-1] != LEADER
-        assert any(f"uav_{LEADER} vehicle failure" in e for e in summary["events"])
+        assert any("takes over as leader" in e["text"] for e in kinds(summary, "leader"))
 
 
-def test_px4_mavsdk_offboard_stream_with_battery_fault_and_gps_noise(sim_fleet, tmp_path):
-    """The MAVSDK backend against a sim at --speedup 10 (a setpoint stream needs running time):
-    the stream at 50 Hz wall is 5 Hz of sim time, above PX4's 2 Hz, so OFFBOARD is never lost."""
+def test_px4_free_running_sim_with_battery_fault_and_gps_noise(sim_fleet, tmp_path):
+    """PX4 flown by DO_REPOSITION against a sim running free at 10x: steps last their 60 s of the
+    vehicles' own time, no offboard stream exists to be lost, and the battery fault sends uav_1 home."""
     fleet = sim_fleet(
         "px4",
         seed=3,
@@ -80,15 +80,11 @@ def test_px4_mavsdk_offboard_stream_with_battery_fault_and_gps_noise(sim_fleet, 
         sim__battery_faults=[{"vehicle": 1, "at_s": MID_MISSION_S, "drop_wh": 95.0}],
     )
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
-    rc, summary, setpoints = fleet.deploy(
-        tmp_path / "out", policy, "--mavsdk-endpoints", ",".join(fleet.mavsdk), "--setpoint-hz", "50"
-    )
+    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy)
     assert rc == 0, summary.get("error")
-    assert summary["steps"] == 4 and summary["control"] == "mavsdk"
-    assert {s["via"] for s in setpoints} == {"mavsdk offboard"}
+    assert summary["steps"] == 4
+    assert {s["via"] for s in setpoints} <= {"Px4Reposition: goto", "Px4Reposition: home"}
     assert_fenced(setpoints, fleet.cfg, summary)
-    assert all(n > 100 for n in summary["offboard_streamed"])
-    assert any("uav_1 battery at reserve: RTL, masked" in e for e in summary["events"])
-    assert not any("vehicle failsafe" in e for e in summary["events"]), summary["events"]
-    assert all("offboard setpoints lost" not in ev for ev in fleet.vehicle_events())
+    assert kinds(summary, "battery", "uav_1")
+    assert not kinds(summary, "failsafe"), summary["events"]
     assert_no_battery_emptied_in_air(fleet)

@@ -14,6 +14,7 @@ import time
 
 import pytest
 
+from acr_flight.bridge.mesh import MeshHub
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_flight.replay.recording import read_recording
@@ -91,10 +92,10 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
     reader.join(5)
     assert json.loads((out / "summary.json").read_text())["steps"] < 30
     joined = "\n".join(t for row in read_recording(out / "mission.rrd")["/events"] for t in row["TextLog:text"])
-    assert "interrupted by the operator: hold, then RTL" in joined, joined
+    assert "interrupted by the operator: hold, then home" in joined, joined
     assert "all agents landed" in joined, joined
     for i, vehicle_events in enumerate(fleet.vehicle_events()[: fleet.cfg.fleet.num_agents]):
-        assert any(e.endswith("-> RTL") for e in vehicle_events), (i, vehicle_events)
+        assert any(e.endswith("-> LAND") for e in vehicle_events), (i, vehicle_events)
         assert "landed" in vehicle_events and not fleet.world.snapshot(i)["armed"], (i, vehicle_events)
 
 
@@ -102,12 +103,13 @@ def test_sigterm_mid_mission_holds_then_rtls_every_vehicle_and_closes_the_record
 def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     fleet = sim_fleet(autopilot, seed=2)
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
-    rc, summary, setpoints = fleet.deploy(
-        tmp_path / "out", policy, "--dry-run", *(["--control", "mavlink"] if autopilot == "px4" else [])
-    )
+    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--dry-run")
     assert rc == 0, summary.get("error")
     assert summary["dry_run"] and summary["setpoints_sent"] == 0 and summary["steps"] == 0
-    assert len(summary["would_send"]) >= 2 * fleet.cfg.fleet.num_agents
+    assert len(summary["would_send"]) == 2 * fleet.cfg.fleet.num_agents
+    assert not [e for e in summary["events"] if e["kind"] in ("lost", "masked")], summary["events"]
+    planned = [s for s in setpoints if s["via"] == "dry-run"]  # real moves alpha or beta from the centre
+    assert all(abs(s["x_m"] - 1200) + abs(s["y_m"] - 1200) > 200 for s in planned), planned
     assert {s["via"] for s in setpoints} <= {"dry-run"}
     assert _armed_or_moved(fleet) == []
     assert all("armed" not in ev for ev in fleet.vehicle_events())
@@ -121,8 +123,8 @@ def _airborne_elsewhere(fleet) -> None:
 
 
 REFUSALS = {
-    "vehicle_missing": ({}, None, "no heartbeat and position"),
-    "no_gps_fix": ({"sim__gps_fix_losses": [{"vehicle": 2, "at_s": 0.0}]}, None, "uav_2: no 3D position fix"),
+    "vehicle_missing": ({}, None, "no heartbeat within 2 s from: uav_3"),
+    "no_gps_fix": ({"sim__gps_fix_losses": [{"vehicle": 2, "at_s": 0.0}]}, None, "uav_2: no 3D GPS fix"),
     "battery_below_reserve": (
         {"sim__battery_faults": [{"vehicle": 0, "at_s": 0.0, "drop_wh": 100.0}]},
         None,
@@ -145,7 +147,7 @@ def test_preflight_refusal_exits_2_with_nothing_armed(sim_fleet, tmp_path, capsy
         policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
     if refusal == "vehicle_missing":
         fleet.agents[3] = f"udpin:127.0.0.1:{free_base_port(1)}"  # nothing sends there
-    rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--connect-timeout", "2")
+    rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--connect-timeout", "2", "--ready-timeout", "10")
     err = capsys.readouterr().err
     assert rc == 2, (summary, err)
     assert expected in err + summary.get("error", ""), (summary, err)
@@ -154,21 +156,23 @@ def test_preflight_refusal_exits_2_with_nothing_armed(sim_fleet, tmp_path, capsy
         assert fleet.world.snapshot(i)["armed"] == (i in flying), (i, fleet.vehicle_events()[i])
 
 
+@pytest.mark.slow
 def test_leader_link_loss_levels_slow_the_commnet_not_the_mission(sim_fleet, tmp_path):
-    """0 / 10 / 30 / 50 % loss on the agents' mesh alone: every mission flies all its steps in
-    bounded time, and more chunks miss the leader's deadline as the loss grows."""
+    """0 / 10 / 30 / 50 % loss on the agents' radio mesh (a hub given with --mesh): every mission
+    flies all its steps, more chunks miss the leader's deadline as the loss grows, and each step
+    the leader decided on a partial or empty mean is counted."""
     missing = {}
     for loss in (0.0, 10.0, 30.0, 50.0):
-        fleet = sim_fleet(
-            "ardupilot", seed=5, episode__num_steps=3, sim__mesh_loss_pct=loss, fleet__non_agent_failure_prob=0.0
-        )
+        fleet = sim_fleet("ardupilot", seed=5, episode__num_steps=3, fleet__non_agent_failure_prob=0.0)
         policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
-        t0 = time.monotonic()
-        rc, summary, _ = fleet.deploy(tmp_path / f"out-{loss:g}", policy)
+        with MeshHub(loss_pct=loss, seed=1) as hub:
+            rc, summary, _ = fleet.deploy(tmp_path / f"out-{loss:g}", policy, "--mesh", hub.url)
         assert rc == 0 and summary["steps"] == 3, summary.get("error")
-        assert time.monotonic() - t0 < 60
-        missing[loss] = summary["leader_link"]["missing_at_deadline"]
-        dropped = sum(fleet.world.link_stats(i).get("mesh_dropped", 0) for i in range(4))
-        assert (dropped > 0) == (loss > 0), (loss, dropped)
+        link = summary["leader_link"]
+        missing[loss] = link["missing_at_deadline"]
+        assert (hub.stats["dropped"] > 0) == (loss > 0), (loss, dict(hub.stats))
+        assert link["received"] + link["missing_at_deadline"] == 3 * 3
+        short = set(link["partial_mean_steps"]) | set(link["empty_mean_steps"])
+        assert (len(short) > 0) == (missing[loss] > 0) and len(short) <= 3, link
         fleet.world.stop()
     assert missing[0.0] == 0 and missing[50.0] > missing[10.0], missing

@@ -1,6 +1,6 @@
 """The bridge's own input: with a signing key it drops unsigned, wrong-key and replayed frames
 (commands' ACKs, telemetry and leader-link messages alike), keys never print, and random or
-mutated frames never break VehicleLink.poll."""
+mutated frames never break Vehicle.pump."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge.keys import SigningKey, load_signing_key
-from acr_flight.bridge.vehicle_link import VehicleLink
+from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.commands.mission import free_base_port
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
@@ -33,7 +33,7 @@ def _sender(key: bytes | None, sysid: int = 1, link_id: int = 0):
 
 def _link(key: bytes | None):
     port = free_base_port(1)
-    link = VehicleLink(f"udpin:127.0.0.1:{port}", load_config(), signing_key=key, link_id=0)
+    link = Vehicle("uav_0", f"udpin:127.0.0.1:{port}", load_config(), users=None, signing_key=key, link_id=0)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     return link, sock, ("127.0.0.1", port)
 
@@ -69,17 +69,17 @@ def test_signed_bridge_rejects_unsigned_wrong_key_and_replayed_frames():
         sock.sendto(hb_signed, addr)
         sock.sendto(emb_signed, addr)
         for _ in range(50):
-            link.poll()
-        assert link.telemetry.failed and len(link.embeddings) == 1  # the signed originals pass
-        link.telemetry.failed = False
-        link.embeddings.clear()
-        before = link.rejected_signature
+            link.pump()
+        assert link.state.emergency and len(link.inbox.embeddings) == 1  # the signed originals pass
+        heartbeats = link.state.heartbeats
+        link.inbox.embeddings.clear()
+        before = link.link.rejected_signature
         sock.sendto(hb_signed, addr)  # replayed
         sock.sendto(emb_signed, addr)
         for _ in range(50):
-            link.poll()
-        assert not link.telemetry.failed and link.embeddings == []
-        assert before == 4 and link.rejected_signature == 6  # 2 unsigned + 2 wrong key, then 2 replays
+            link.pump()
+        assert link.state.heartbeats == heartbeats and len(link.inbox.embeddings) == 0
+        assert before == 4 and link.link.rejected_signature == 6  # 2 unsigned + 2 wrong key, then 2 replays
     finally:
         sock.close()
         link.close()
@@ -103,6 +103,7 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
         *_frames(enc),
         enc.global_position_int_encode(1000, 375000000, 1270000000, 50000, 50000, 0, 0, 0, 0).pack(enc),
         enc.battery_status_encode(0, 0, 0, 2000, [3700] * 10, 100, -1, 3600, 90).pack(enc),
+        enc.gps_raw_int_encode(10**6, 3, 375000000, 1270000000, 0, 100, 100, 0, 0, 10).pack(enc),
     ]
     try:
         for n in range(3000):
@@ -116,14 +117,15 @@ def test_fuzzed_frames_never_break_vehicle_link_poll():
                 f = f[: rng.randrange(1, len(f))]
             sock.sendto(bytes(f), addr)
             if n % 200 == 0:
-                link.poll()
-        link.poll()
-        heard = link.telemetry.heartbeats
+                link.pump()
+        link.pump()
+        heard = link.state.heartbeats
         sock.sendto(valid[0], addr)  # each datagram parses on its own: one copy is enough
-        sock.sendto(valid[2], addr)
+        sock.sendto(valid[4], addr)  # a 3D fix, so that
+        sock.sendto(valid[2], addr)  # this position counts
         for _ in range(50):
-            link.poll()
-        assert link.telemetry.sysid == 1 and link.telemetry.heartbeats == heard + 1
+            link.pump()
+        assert link.state.sysid == 1 and link.state.heartbeats == heard + 1
         assert link.position_xy() is not None and np.all(np.isfinite(link.position_xy()))
     finally:
         sock.close()

@@ -1,6 +1,7 @@
-"""The simulator's fault knobs and behaviours issue 7's tests rely on: a leader-link relay that
-rejects unsigned, wrong-key and replayed frames; loss on the mesh alone; a GPS fix loss; and a
-DO_CHANGE_SPEED that sticks across later setpoints, as on PX4 and ArduPilot."""
+"""The radio mesh the leader link travels on (a hub that relays; members that reject unsigned,
+wrong-key and replayed frames; loss on the copies alone), and the simulator's behaviours the
+deploy tests rely on: a GPS fix loss, and a DO_CHANGE_SPEED that sticks across later setpoints,
+as on PX4 and ArduPilot."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import time
 
 import pytest
 
+from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.dialect import mavlink_module
 from acr_sim.mavlink_link import signing_timestamp_now
 from acr_sim.telemetry import gps_raw_int
@@ -29,69 +31,55 @@ def _embedding(enc, target_sysid: int) -> bytes:
     return bytes(enc.acr_leader_embedding_encode(1, [0.5] * 32, target_sysid, 0, 0, 1, 0, 0, 2, 32).pack(enc))
 
 
-def _received_embeddings(sock: socket.socket) -> int:
-    rx, n = mav.MAVLink(None), 0  # no key: signatures are the sender's business here, not checked
-    while True:
-        try:
-            data = sock.recv(65535)
-        except (BlockingIOError, TimeoutError):
-            return n
-        rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
-        n += sum(m.get_type() == "ACR_LEADER_EMBEDDING" for m in rx.parse_buffer(data) or [])
+def _member(hub: MeshHub, sysid: int, key: bytes | None, link_id: int) -> MeshLink:
+    return MeshLink(hub.url, sysid, None, 60.0, signing_key=key, link_id=link_id)
 
 
-def _settled_stats(world, done, timeout_s: float = 3.0) -> dict:
-    """Vehicle 0's link counters once ``done(stats)`` holds (the world's thread reads the socket)."""
+def _pump_until(links, done, timeout_s: float = 3.0) -> None:
     deadline = time.monotonic() + timeout_s
-    while not done(stats := world.link_stats(0)) and time.monotonic() < deadline:
-        time.sleep(0.01)
-    return stats
+    while not done() and time.monotonic() < deadline:
+        for link in links:
+            link.pump()
+        time.sleep(0.005)
 
 
-@pytest.fixture
-def agent1_port(sim_fleet):
-    """A lockstep world with signing, and a socket standing in for agent 1's bridge (its base port)."""
-    fleet = sim_fleet("px4", signing_key=KEY)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", fleet.base + 1))
-    sock.settimeout(0.3)
-    yield fleet, sock
-    sock.close()
+def test_signed_mesh_members_take_only_signed_fresh_leader_link_frames():
+    """The hub relays bytes untouched; each member's link checks signatures itself, so unsigned,
+    wrong-key and replayed chunks die at the receiver."""
+    with MeshHub() as hub:
+        receiver = _member(hub, 1, KEY, 0)
+        sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            _pump_until([receiver], lambda: len(hub.members) >= 1)
+            good = _embedding(_encoder(KEY, sysid=2), target_sysid=1)
+            for frame in (_embedding(_encoder(None), 1), _embedding(_encoder(bytes(32)), 1), good, good):
+                sender.sendto(frame, (hub.host, hub.port))  # unsigned, wrong key, signed, the signed one replayed
+            _pump_until([receiver], lambda: receiver.link.rejected_signature >= 3)
+            assert len(receiver.inbox.embeddings) == 1 and receiver.link.rejected_signature == 3
+            assert hub.stats["relayed"] >= 4
+        finally:
+            sender.close()
+            receiver.close()
 
 
-def test_signed_sim_relays_only_signed_fresh_leader_link_frames(agent1_port):
-    fleet, sock = agent1_port
-    to_agent0 = ("127.0.0.1", fleet.world.local_base_port)
-    good = _embedding(_encoder(KEY), target_sysid=2)
-    for frame in (_embedding(_encoder(None), 2), _embedding(_encoder(bytes(32)), 2), good, good):
-        sock.sendto(frame, to_agent0)  # unsigned, wrong key, signed, the signed one replayed
-    stats = _settled_stats(
-        fleet.world,
-        lambda s: (
-            s.get("rx_frames", 0)
-            + sum(s.get(k, 0) for k in ("rejected_unsigned", "rejected_bad_signature", "rejected_replay"))
-            >= 4
-        ),
-    )
-    assert (stats["rejected_unsigned"], stats["rejected_bad_signature"], stats["rejected_replay"]) == (1, 1, 1)
-    assert stats["relayed"] == 1
-    assert _received_embeddings(sock) == 1
-
-
-def test_mesh_loss_drops_relayed_frames_only(sim_fleet):
-    fleet = sim_fleet("px4", sim__mesh_loss_pct=50.0)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        enc = _encoder(None)
-        for n in range(400):
-            sock.sendto(_embedding(enc, 2), ("127.0.0.1", fleet.world.local_base_port))
-            if n % 50 == 49:
-                time.sleep(0.01)  # within the loopback socket's buffer
-        stats = _settled_stats(fleet.world, lambda s: s.get("relayed", 0) + s.get("mesh_dropped", 0) >= 400)
-        assert stats["relayed"] + stats["mesh_dropped"] == 400 and 140 < stats["mesh_dropped"] < 260, stats
-        assert stats.get("tx_dropped", 0) == 0  # the vehicle's own telemetry is untouched
-    finally:
-        sock.close()
+def test_mesh_hub_loss_drops_copies_only():
+    with MeshHub(loss_pct=50.0, seed=3) as hub:
+        a, b = _member(hub, 1, None, 0), _member(hub, 2, None, 1)
+        try:
+            _pump_until([a, b], lambda: len(hub.members) >= 2)
+            relayed0 = hub.stats["relayed"] + hub.stats["dropped"]
+            for n in range(400):
+                a.mav.send(a.mav.acr_leader_embedding_encode(1, [0.5] * 32, 2, 0, 0, 1, 0, 0, 2, 32))
+                if n % 50 == 49:
+                    b.pump()
+                    time.sleep(0.01)  # within the loopback socket's buffer
+            _pump_until([b], lambda: hub.stats["relayed"] + hub.stats["dropped"] >= relayed0 + 400)
+            b.pump()
+            assert 140 < hub.stats["dropped"] < 260, dict(hub.stats)
+            assert len(b.inbox.embeddings) + hub.stats["dropped"] >= 400 - 5  # copies lost only at the hub
+        finally:
+            a.close()
+            b.close()
 
 
 def test_gps_fix_loss_reports_no_fix_and_refuses_to_arm(sim_fleet):

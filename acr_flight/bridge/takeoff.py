@@ -1,0 +1,114 @@
+"""One agent's way from the ground to its survey altitude, stepped by the fleet's loop so every
+agent takes off at once, each on its own clock.
+
+Mode, then arm, retried every ``ARM_RETRY_S`` of the vehicle's time for at most
+``ARM_TIMEOUT_S`` (both stacks refuse until their estimators are ready); take-off is sent the
+moment the arm is accepted, because an armed vehicle left on the ground disarms itself after
+about 10 s of its time (FINDINGS 1.4, 3.5), and a vehicle that disarms before it climbs is armed
+again, a bounded number of times. A refusal quotes the vehicle's STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from acr_flight.bridge.commander import Pending, result_name
+
+log = logging.getLogger(__name__)
+
+ARM_RETRY_S = 1.0
+ARM_TIMEOUT_S = 120.0
+CLIMB_TIMEOUT_S = 240.0
+MAX_REARMS = 3
+#: Higher than this above home is off the ground (GPS altitude noise reaches a few metres).
+AIRBORNE_M = 2.0
+
+
+class TakeOff:
+    def __init__(self, vehicle, alt_m: float, tolerance_m: float):
+        self.v, self.alt_m, self.tolerance_m = vehicle, alt_m, tolerance_m
+        self.backend = vehicle.flight
+        self.phase = "mode"
+        self.error: str | None = None
+        self.pending: Pending | None = None
+        self.refusals = 0
+        self.rearms = 0
+        self.start_s = self.v.state.clock.now_s
+        self.phase_s = self.start_s
+        self.texts_from_s = self.start_s
+        self.next_try_s = self.start_s
+
+    @property
+    def done(self) -> bool:
+        return self.phase in ("done", "failed")
+
+    def _enter(self, phase: str) -> None:
+        self.phase, self.phase_s, self.pending = phase, self.v.state.clock.now_s, None
+
+    def _fail(self, why: str) -> None:
+        texts = self.v.state.last_texts(3, since_s=self.texts_from_s)
+        self.error = f"{self.v.name}: {why}" + (f"; it says: {' | '.join(texts)}" if texts else "")
+        self.phase = "failed"
+
+    def step(self) -> None:
+        if self.done:
+            return
+        st, now = self.v.state, self.v.state.clock.now_s
+        if self.phase == "mode":
+            if st.mode == self.backend.arm_mode:
+                self.v.commander.cancel(self.pending)
+                self._enter("arm")
+            elif self._may_try(now):
+                if self.pending is not None and now - self.phase_s > ARM_TIMEOUT_S:
+                    self._fail(f"mode {self.backend.arm_mode} refused ({self.pending.outcome()})")
+                    return
+                self.pending = self.v.commander.set_mode(self.backend.arm_mode)
+        if self.phase == "arm":
+            if st.armed or (self.pending is not None and self.pending.accepted):
+                self.v.commander.cancel(self.pending)
+                self._enter("climb")
+                self.pending = self.backend.take_off(self.alt_m)
+                return
+            if self._may_try(now):
+                if self.pending is not None:
+                    self.refusals += 1
+                    if now - self.phase_s > ARM_TIMEOUT_S:
+                        self._fail(
+                            f"arming refused {self.refusals} times in {now - self.phase_s:.0f} s of its time "
+                            f"(last: {result_name(self.pending.result)})"
+                        )
+                        return
+                self.pending = self.backend.arm()
+        if self.phase == "climb":
+            self._climb(st, now)
+
+    def _may_try(self, now: float) -> bool:
+        """No command on its way, and (after a refusal) ARM_RETRY_S of the vehicle's time since the last."""
+        if self.pending is None:
+            self.next_try_s = now + ARM_RETRY_S
+            return True
+        if self.pending.done and now >= self.next_try_s:
+            self.next_try_s = now + ARM_RETRY_S
+            return True
+        return False
+
+    def _climb(self, st, now: float) -> None:
+        alt = st.rel_alt_m or 0.0
+        if alt > AIRBORNE_M:
+            self.v.commander.cancel(self.pending)  # climbing is the answer
+        if abs(alt - self.alt_m) < self.tolerance_m and st.mode == self.backend.flight_mode:
+            self._enter("done")
+            log.info("%s at %.1f m after %.1f s of its time", self.v.name, alt, now - self.start_s)
+            return
+        p = self.pending
+        refused = p is not None and p.done and not p.accepted and not p.cancelled
+        if (not st.armed and alt < AIRBORNE_M and now - self.phase_s > 2.0) or (refused and alt < AIRBORNE_M):
+            self.rearms += 1
+            if self.rearms > MAX_REARMS:
+                self._fail(f"disarmed on the ground {self.rearms} times before climbing")
+                return
+            log.warning("%s: not climbing (%s): arming again", self.v.name, p.outcome() if p else "disarmed")
+            self._enter("mode")
+            return
+        if now - self.phase_s > CLIMB_TIMEOUT_S:
+            self._fail(f"at {alt:.1f} m, not {self.alt_m:.0f} m, {CLIMB_TIMEOUT_S:.0f} s of its time after take-off")

@@ -1,0 +1,188 @@
+"""One vehicle as the bridge sees it, split as MAVSDK splits a System into plugins: the link
+(``wire``), its telemetry (``telemetry``: state and decoder), the project's messages heard on it
+(``inbox``), commands (``commander``), parameters (``params``), its camera (``camera``), its
+battery mapped onto the MDP's budget (``battery``), and the way it flies (``backends``, chosen
+at construction from the autopilot; None for a watched non-agent, which is never commanded).
+
+``pump`` reads the link and moves every command and parameter request on; nothing here blocks.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from acr_flight.bridge.battery import BatteryGauge, consumed_wh
+from acr_flight.bridge.camera import Camera
+from acr_flight.bridge.commander import MAX_TRIES, Commander, Pending
+from acr_flight.bridge.estimation import UserMap
+from acr_flight.bridge.inbox import AcrInbox
+from acr_flight.bridge.params import ParamRequest
+from acr_flight.bridge.telemetry import TelemetryDecoder, VehicleState
+from acr_flight.bridge.wire import MavlinkConnection, mav
+from acr_flight.config import MissionConfig
+
+log = logging.getLogger(__name__)
+
+#: What the bridge reads, and how often (Hz of the vehicle's time). HEARTBEAT, STATUSTEXT and
+#: COMMAND_ACK come unasked. ArduPilot sends none of these until asked (FINDINGS 1.2).
+STREAMS_HZ = {
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+}
+ARDUPILOT_STREAMS_HZ = {mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0}
+#: The lockstep simulator's clock report (the project's own message, on request like any other).
+LOCKSTEP_STREAMS_HZ = {mav.MAVLINK_MSG_ID_ACR_SIM_TIME: 1.0}
+#: Where SET_MESSAGE_INTERVAL is refused: the REQUEST_DATA_STREAM group that carries the message.
+DATA_STREAM_OF = {
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: mav.MAV_DATA_STREAM_POSITION,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: mav.MAV_DATA_STREAM_EXTENDED_STATUS,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: mav.MAV_DATA_STREAM_EXTENDED_STATUS,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: mav.MAV_DATA_STREAM_EXTRA3,
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: mav.MAV_DATA_STREAM_EXTRA3,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: mav.MAV_DATA_STREAM_EXTRA3,
+}
+#: PX4's onboard link streams ~1500 messages/s of wall time at 4x, which swamps a Python
+#: bridge; those of these it sends are turned off first (FINDINGS 3.2).
+PX4_UNNEEDED_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
+#: The capacity parameter of the first battery, in mAh.
+CAPACITY_PARAM = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "BATT_CAPACITY", mav.MAV_AUTOPILOT_PX4: "BAT1_CAPACITY"}
+AUTOPILOT_NAMES = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mav.MAV_AUTOPILOT_PX4: "px4"}
+
+
+class Vehicle:
+    """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``backend``: a
+    ``backends.FlightBackend`` class for an agent, None for a watched vehicle."""
+
+    def __init__(
+        self,
+        name: str,
+        url: str,
+        cfg: MissionConfig,
+        *,
+        users: UserMap | None,
+        backend=None,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        tlog: Path | None = None,
+        lockstep: bool = False,
+    ):
+        self.name, self.cfg, self.lockstep = name, cfg, lockstep
+        self.link = MavlinkConnection(url, signing_key=signing_key, link_id=link_id, tlog=tlog)
+        self.state = VehicleState()
+        self.inbox = AcrInbox(users, cfg.episode.step_s)
+        self.commander = Commander(self.link, self.state, name)
+        self.decoder = TelemetryDecoder(
+            self.state,
+            cfg.map.origin,
+            cfg.sim.gps_noise_sigma_m,
+            self.commander.on_ack,
+            self.inbox.handlers(),
+            on_reboot=self.request_streams,
+            label=name,
+        )
+        self.camera = Camera(self.commander, self.state, len(cfg.camera.resolutions_p))
+        self.gauge = BatteryGauge.from_config(cfg)
+        self.requests: list[ParamRequest] = []
+        self.stream_requests: dict[int, Pending] = {}  # message id -> its SET_MESSAGE_INTERVAL
+        self.flight = backend(self) if backend is not None else None
+
+    @property
+    def url(self) -> str:
+        return self.link.given_url
+
+    @property
+    def autopilot_name(self) -> str | None:
+        return AUTOPILOT_NAMES.get(self.state.autopilot)
+
+    # ------------------------------------------------------------ the link
+
+    def pump(self) -> int:
+        """Handle every message waiting; move commands and parameter requests on."""
+        msgs = self.link.receive()
+        for msg in msgs:
+            self.decoder.feed(msg)
+        self.commander.service()
+        if self.requests:
+            for r in self.requests:
+                r.service()
+            self.requests = [r for r in self.requests if not r.done]
+        return len(msgs)
+
+    def param(self, name: str, value: float | None = None, tries: int = MAX_TRIES) -> ParamRequest:
+        """Read a parameter, and set it to ``value`` if given and different."""
+        request = ParamRequest(self.link, self.state, name, value, tries)
+        self.requests.append(request)
+        return request
+
+    def request_streams(self) -> list[Pending]:
+        """Ask for every message the bridge reads at its rate, one SET_MESSAGE_INTERVAL per id
+        (they queue: an ACK names only the command). Again after a reboot."""
+        px4 = self.state.autopilot == mav.MAV_AUTOPILOT_PX4
+        pendings = [self._interval(i, -1) for i in PX4_UNNEEDED_STREAMS if px4 and i in self.state.seen_ids]
+        rates = dict(STREAMS_HZ)
+        if self.state.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            rates.update(ARDUPILOT_STREAMS_HZ)
+        if self.lockstep:
+            rates.update(LOCKSTEP_STREAMS_HZ)
+        self.stream_requests = {msg_id: self._interval(msg_id, 1e6 / hz) for msg_id, hz in rates.items()}
+        return pendings + list(self.stream_requests.values())
+
+    def _interval(self, msg_id: int, interval_us: float) -> Pending:
+        return self.commander.command_long(
+            mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, what=f"interval of message {msg_id}"
+        )
+
+    def fall_back_to_data_streams(self) -> list[str]:
+        """For each message whose interval the vehicle refused, REQUEST_DATA_STREAM its group (at
+        the rate asked); returns the refused messages' names."""
+        refused, groups = [], {}
+        for msg_id, p in self.stream_requests.items():
+            if p.done and not p.accepted and msg_id in DATA_STREAM_OF:
+                refused.append(mav.mavlink_map[msg_id].msgname)
+                group = DATA_STREAM_OF[msg_id]
+                groups[group] = max(groups.get(group, 0.0), STREAMS_HZ.get(msg_id, 1.0))
+        for group, hz in groups.items():
+            self.link.mav.request_data_stream_send(self.state.sysid or 0, 1, group, int(max(hz, 1)), 1)
+        return refused
+
+    # ------------------------------------------------------------ what the mission reads
+
+    def position_xy(self):
+        return self.state.position_xy()
+
+    def battery_wh(self) -> float:
+        """Usable energy above the reserve, on the MDP's budget (see ``battery``)."""
+        return self.gauge.usable_wh(self.state.battery)
+
+    def consumed_wh(self) -> float | None:
+        return consumed_wh(self.state.battery)
+
+    def learn_capacity(self, capacity_mah: float | None) -> None:
+        """The pack's capacity parameter as read (ArduPilot defaults to 3300 mAh; PX4 SIH says -1)."""
+        if capacity_mah is not None and capacity_mah > 0:
+            self.gauge.capacity_mah = capacity_mah
+
+    def ready_problems(self) -> list[str]:
+        """What the vehicle still lacks to fly a position mode (FINDINGS 1.4, 3.3)."""
+        st = self.state
+        out = []
+        if not st.has_fix:
+            out.append(f"no 3D GPS fix (fix_type {st.fix_type}, {st.satellites or 0} satellites)")
+        if st.home is None:
+            out.append("no home position")
+        if st.ekf_ready is False:
+            out.append(f"EKF has no absolute position (flags {st.ekf_flags:#x})")
+        if st.autopilot == mav.MAV_AUTOPILOT_PX4 and st.prearm_ok is False:
+            out.append("pre-arm checks failing")
+        if st.track is None and st.has_fix:
+            out.append("no position report")
+        return out
+
+    def close(self) -> None:
+        self.link.close()

@@ -1,0 +1,341 @@
+"""The bridge's parts one at a time, each on real sockets where it has one: URLs, the geofence,
+the leader link's chunks, waypoints, clocks and deadlines, liveness, telemetry decoding, the
+battery mapping, parameter encodings, the commander, the failsafe watch and landing columns.
+
+A scripted vehicle (a UDP socket and a pymavlink encoder) plays the autopilot's side."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from acr_flight.bridge import leader_link
+from acr_flight.bridge.battery import BatteryGauge, consumed_wh
+from acr_flight.bridge.clock import Deadline, VehicleClock
+from acr_flight.bridge.events import EventLog
+from acr_flight.bridge.failsafe import FailsafeWatch, Geofence
+from acr_flight.bridge.fleet import LOST_AFTER_S, Fleet
+from acr_flight.bridge.homecoming import _Agent, _groups
+from acr_flight.bridge.mesh import MeshHub, MeshLink
+from acr_flight.bridge.mission import on_waypoints
+from acr_flight.bridge.params import decode, encode
+from acr_flight.bridge.telemetry import Battery
+from acr_flight.bridge.vehicle import Vehicle
+from acr_flight.bridge.wire import UrlError, normalise_url
+from acr_flight.config import load_config
+from acr_flight.dialect import mavlink_module
+from acr_flight.geo import map_to_geodetic
+from acr_flight.launch import free_base_port
+
+mav = mavlink_module()
+CFG = load_config()
+
+
+class Scripted:
+    """The autopilot's end of a link: sends as system ``sysid``, reads what the bridge sends."""
+
+    def __init__(self, port: int, sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA):
+        self.addr = ("127.0.0.1", port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.autopilot = autopilot
+
+    def send(self, msg, component: int = 1) -> None:
+        self.enc.srcComponent = component
+        self.sock.sendto(bytes(msg.pack(self.enc)), self.addr)
+
+    def heartbeat(self, custom_mode: int = 4, armed: bool = False) -> None:
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        self.send(self.enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, self.autopilot, base, custom_mode, 4))
+
+    def at(self, time_s: float, x: float = 1200.0, y: float = 1200.0, fix: int = 3, alt_m: float = 0.0) -> None:
+        lat, lon = map_to_geodetic(CFG.map.origin, x, y)
+        la, lo = int(round(lat * 1e7)), int(round(lon * 1e7))
+        t_us = int(time_s * 1e6)
+        self.send(self.enc.gps_raw_int_encode(t_us, fix, la, lo, 0, 100, 100, 0, 0, 10))
+        self.send(self.enc.global_position_int_encode(int(time_s * 1e3), la, lo, 0, int(alt_m * 1e3), 0, 0, 0, 0))
+
+    def received(self) -> list:
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except BlockingIOError:
+                return out
+            out += [m for m in mav.MAVLink(None).parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def vehicle():
+    """A Vehicle on a free udpin port and the scripted autopilot talking to it."""
+    made = []
+
+    def make(name: str = "uav_0", sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA):
+        port = free_base_port(1)
+        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None)
+        s = Scripted(port, sysid, autopilot)
+        made.append((v, s))
+        s.heartbeat()
+        pump(v, lambda: v.state.sysid == sysid)
+        return v, s
+
+    yield make
+    for v, s in made:
+        v.close()
+        s.close()
+
+
+def pump(v, cond, timeout_s: float = 3.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        assert time.monotonic() < deadline, "condition never held"
+        v.pump()
+        time.sleep(0.002)
+
+
+# ---------------------------------------------------------------- URLs
+
+
+@pytest.mark.parametrize(
+    "given,expected",
+    [
+        ("udpin:0.0.0.0:14540", "udpin:0.0.0.0:14540"),
+        ("udpin://0.0.0.0:14540", "udpin:0.0.0.0:14540"),
+        ("udp://:14540", "udpin:0.0.0.0:14540"),
+        ("udpout://127.0.0.1:14580", "udpout:127.0.0.1:14580"),
+        ("tcp:127.0.0.1:5760", "tcp:127.0.0.1:5760"),
+        ("tcpout://127.0.0.1:5760", "tcp:127.0.0.1:5760"),
+        ("serial:///dev/ttyUSB0:57600", "/dev/ttyUSB0,57600"),
+        ("/dev/ttyACM0,115200", "/dev/ttyACM0,115200"),
+    ],
+)
+def test_urls_in_pymavlink_or_mavsdk_spelling_name_the_same_link(given, expected):
+    assert normalise_url(given) == expected
+
+
+@pytest.mark.parametrize(
+    "bad", ["", "14540", "http://x:1", "udpin:0.0.0.0:port", "udpout::14540", "tcp::5760", "udp:1:0"]
+)
+def test_bad_urls_are_one_line_errors(bad):
+    with pytest.raises(UrlError) as e:
+        normalise_url(bad)
+    assert "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------- geofence, waypoints
+
+
+def test_geofence_clamps_into_the_map_pins_each_agents_altitude_and_refuses_nan():
+    fence = Geofence.from_config(CFG)
+    assert fence.admit(0, 1200.0, 1200.0, 50.2, "t") == (1200.0, 1200.0, 50.2)
+    assert fence.admit(1, -30.0, 2500.0, 70.0, "t") == (0.0, 2400.0, 55.0)  # uav_1 flies at 55 m
+    assert fence.admit(2, math.nan, 0.0, 60.0, "t") is None
+    assert [s.clamped for s in fence.log] == [False, True]
+    assert [uav for uav, _ in fence.take_breaches()] == [1, 2] and fence.take_breaches() == []
+
+
+def test_on_waypoints_snaps_only_nearby_reports():
+    way = np.array([[100.0, 100.0], [500.0, 500.0]])
+    got = on_waypoints(np.array([[101.5, 100.0], [510.0, 500.0]]), way, CFG)
+    assert got.tolist() == [[100.0, 100.0], [510.0, 500.0]]
+
+
+# ---------------------------------------------------------------- leader link chunks
+
+
+def test_vectors_cross_the_mesh_bit_exact_in_chunks_and_reassemble_in_any_order():
+    rng = np.random.default_rng(0)
+    vec = rng.normal(size=64).astype(np.float32)
+    with MeshHub() as hub:
+        a = MeshLink(hub.url, 1, None, 60.0)
+        b = MeshLink(hub.url, 2, None, 60.0, link_id=1)
+        try:
+            pump(b, lambda: (a.pump(), len(hub.members) >= 2)[1])
+            assert leader_link.send_vector(a, vec, step=3, sender=0, kind=0, target_system=2) == 2
+            pump(b, lambda: len(b.inbox.embeddings) >= 2)
+            chunks = list(b.inbox.embeddings)
+        finally:
+            a.close()
+            b.close()
+    r = leader_link.Reassembler()
+    assert r.feed(chunks[1]) is None  # the second chunk first
+    (step, kind, sender), got = r.feed(chunks[0])
+    assert (step, kind, sender) == (3, 0, 0) and got.tobytes() == vec.tobytes()
+    r.feed(chunks[0])  # a half vector of step 3, then nothing more of it
+    r.drop_before(4)
+    assert r.parts == {}
+
+
+# ---------------------------------------------------------------- clocks
+
+
+def test_vehicle_clock_is_monotone_and_sees_reboots():
+    c = VehicleClock()
+    for ms in (1000, 9000, 8500):  # a late message is not a step back in time
+        assert not c.observe(ms)
+    assert c.now_s == 9.0
+    assert c.observe(10) and c.reboots == 1 and c.now_s == 0.01
+
+
+def test_deadline_expires_by_the_vehicles_time_or_the_wall():
+    c = VehicleClock()
+    c.observe(0)
+    d = Deadline(c, vehicle_s=2.0, wall_s=60.0)
+    c.observe(1500)
+    assert not d.expired()
+    c.observe(2100)
+    assert d.expired()
+    assert Deadline(c, vehicle_s=1e9, wall_s=0.0).expired()  # lockstep: time stands still, the wall ends it
+
+
+# ---------------------------------------------------------------- telemetry, liveness
+
+
+def test_positions_count_only_with_a_3d_fix_and_real_coordinates(vehicle):
+    v, s = vehicle()
+    s.at(1.0, fix=1)
+    s.send(s.enc.global_position_int_encode(1500, 0, 0, 0, 0, 0, 0, 0, 0))
+    s.send(s.enc.system_time_encode(0, 2000))
+    pump(v, lambda: v.state.clock.now_s >= 2.0)
+    assert v.position_xy() is None and v.ready_problems()[0].startswith("no 3D GPS fix")
+    s.at(3.0, 800.0, 900.0, fix=3)
+    pump(v, lambda: v.position_xy() is not None)
+    assert v.position_xy() == pytest.approx([800.0, 900.0], abs=0.05)
+
+
+def test_ekf_flags_gate_readiness(vehicle):
+    v, s = vehicle()
+    s.send(s.enc.ekf_status_report_encode(mav.EKF_CONST_POS_MODE | 0x33F, 0, 0, 0, 0, 0))
+    pump(v, lambda: v.state.ekf_flags is not None)
+    assert v.state.ekf_ready is False
+    s.send(s.enc.ekf_status_report_encode(0x33F, 0, 0, 0, 0, 0))
+    pump(v, lambda: v.state.ekf_ready)
+
+
+def test_statustext_chunks_reassemble_and_lose_px4s_event_tab(vehicle):
+    v, s = vehicle()
+    s.send(s.enc.statustext_encode(2, b"Arming denied: Resolve system health failures firs", 7, 0))
+    s.send(s.enc.statustext_encode(2, b"t\t", 7, 1))
+    s.send(s.enc.statustext_encode(6, b"Arm: Need Position Estimate", 0, 0))
+    pump(v, lambda: len(v.state.texts) == 2)
+    assert [t.text for t in v.state.texts] == [
+        "Arming denied: Resolve system health failures first",
+        "Arm: Need Position Estimate",
+    ]
+
+
+def test_a_silent_vehicle_is_lost_once_the_others_move_on_and_back_when_heard(vehicle):
+    a, sa = vehicle("uav_0", 1)
+    b, sb = vehicle("uav_1", 2)
+    fleet = Fleet([a, b], [], lockstep=True)
+    changes = []
+    fleet.on_change = lambda v, lost: changes.append((v.name, lost))
+    t = 0.0
+    for _ in range(30):
+        t += 0.5
+        sa.send(sa.enc.system_time_encode(0, int(t * 1e3)))  # uav_1 says nothing
+        fleet.pump()
+        time.sleep(0.1)
+    assert t > LOST_AFTER_S and changes == [("uav_1", True)] and fleet.lost(b)
+    sb.send(sb.enc.system_time_encode(0, 1000))
+    pump(b, lambda: (fleet.pump(), not fleet.lost(b))[1])
+    assert changes[-1] == ("uav_1", False)
+
+
+# ---------------------------------------------------------------- battery, parameters
+
+
+def test_battery_maps_the_pack_fraction_above_the_reserve_onto_the_budget():
+    gauge = BatteryGauge(battery_wh=100.0, reserve_wh=20.0, capacity_mah=10000.0)
+    # mAh against the capacity: 40 % used of a pack whose reserve share is 1/6
+    b = Battery(remaining_pct=60.0, consumed_mah=4000.0, consumed_wh=None, voltage_v=12.6, current_a=28.0)
+    assert gauge.usable_wh(b) == pytest.approx(100.0 * (0.6 - 1 / 6) / (5 / 6))
+    assert gauge.source(b) == "mAh / capacity" and consumed_wh(b) == pytest.approx(4.0 * 12.6)
+    # a capacity that disagrees with the vehicle's own percentage is not used
+    assert BatteryGauge(100.0, 20.0, 120.0).source(b) == "battery_remaining"
+    # PX4 SIH: a percentage only, energy unknown; at the reserve it reads 0
+    px4 = Battery(remaining_pct=17.0)
+    assert BatteryGauge(100.0, 20.0).usable_wh(px4) == pytest.approx(0.0, abs=0.5) and consumed_wh(px4) is None
+    assert BatteryGauge(100.0, 20.0).usable_wh(Battery()) == 100.0  # nothing reported: the budget
+
+
+def test_px4_integer_parameters_travel_bytewise_ardupilots_as_values():
+    raw = encode(45, mav.MAV_PARAM_TYPE_INT32, bytewise=True)
+    assert raw != 45.0 and decode(raw, mav.MAV_PARAM_TYPE_INT32, bytewise=True) == 45
+    assert encode(610, mav.MAV_PARAM_TYPE_INT16, bytewise=False) == 610.0
+    assert decode(55.5, mav.MAV_PARAM_TYPE_REAL32, bytewise=True) == 55.5
+
+
+# ---------------------------------------------------------------- commands
+
+
+def test_commands_queue_per_id_match_acks_by_component_and_are_resent_until_answered(vehicle):
+    v, s = vehicle()
+    first = v.commander.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 2e5)
+    second = v.commander.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 24, 5e5)
+    zoom = v.commander.command_long(mav.MAV_CMD_SET_CAMERA_ZOOM, 0, 50, component=100)
+    sent = []
+    pump(v, lambda: (sent.extend(s.received()), len([m for m in sent if m.get_type() == "COMMAND_LONG"]) >= 2)[1])
+    assert [(m.command, m.param1) for m in sent if m.get_type() == "COMMAND_LONG"] == [(511, 33), (531, 0)]
+    ack = s.enc.command_ack_encode
+    s.send(ack(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.MAV_RESULT_UNSUPPORTED, 0, 0, 245, 191), component=1)  # not the camera
+    s.send(ack(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_RESULT_ACCEPTED, 0, 0, 245, 191))
+    pump(v, lambda: first.done)
+    assert first.accepted and not zoom.done and not second.done
+    # the second interval was sent once its turn came; its ACK is lost, so it goes again, confirmation 1
+    pump(
+        v,
+        lambda: (sent.extend(s.received()), sum(m.get_type() == "COMMAND_LONG" and m.param1 == 24 for m in sent) >= 2)[
+            1
+        ],
+        6.0,
+    )
+    assert [m.confirmation for m in sent if m.get_type() == "COMMAND_LONG" and m.param1 == 24] == [0, 1]
+    s.send(ack(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.MAV_RESULT_DENIED, 0, 0, 245, 191), component=100)
+    pump(v, lambda: zoom.done)
+    assert zoom.result == mav.MAV_RESULT_DENIED and "DENIED" in zoom.outcome()
+
+
+# ---------------------------------------------------------------- failsafes, landing columns
+
+
+def test_failsafe_watch_reports_uncommanded_modes_and_warnings_heard_in_flight(vehicle):
+    v, s = vehicle()
+    s.send(s.enc.statustext_encode(6, b"GPS 1: detected u-blox", 0, 0))  # boot chatter
+    pump(v, lambda: len(v.state.texts) == 1)
+    events = EventLog()
+    watch = FailsafeWatch([v], events)
+    watch.fly_in(0, "GUIDED")
+    s.heartbeat(custom_mode=4, armed=True)  # GUIDED: as flown
+    s.send(s.enc.statustext_encode(4, b"Battery 1 is low", 0, 0))
+    pump(v, lambda: len(v.state.texts) == 2)
+    watch.observe(3)
+    s.heartbeat(custom_mode=6, armed=True)  # RTL, not commanded
+    pump(v, lambda: v.state.mode == "RTL")
+    watch.observe(4)
+    assert [(e.kind, e.step, e.text) for e in events.events] == [
+        ("vehicle_says", 3, "Battery 1 is low"),
+        ("failsafe", 4, "vehicle failsafe: mode RTL (flown in GUIDED)"),
+    ]
+
+
+def test_agents_on_one_launch_pad_share_a_landing_column(vehicle):
+    agents = []
+    for i, east in enumerate((0.0, 3.0, 20.0)):
+        v, s = vehicle(f"uav_{i}", i + 1)
+        lat, lon = map_to_geodetic(CFG.map.origin, 1200.0 + east, 1200.0)
+        s.send(s.enc.home_position_encode(int(lat * 1e7), int(lon * 1e7), 30000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0))
+        pump(v, lambda: v.state.home is not None)
+        agents.append(_Agent(v, CFG.survey_altitude_of(i)))
+    groups = sorted(sorted(a.v.name for a in g) for g in _groups(agents))
+    assert groups == [["uav_0", "uav_1"], ["uav_2"]]
+    assert agents[0].v.state.home.amsl_m == 30.0
