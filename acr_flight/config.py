@@ -137,12 +137,21 @@ class SimConfig(_Strict):
     max_yaw_rate_dps: float = Field(90.0, gt=0)
     ground_station_sysid: int = Field(250, ge=1, le=255)
     packet_loss_pct: float = Field(0.0, ge=0, le=100)
-    #: Loss on the agents' radio mesh alone (the leader link's relay), on top of packet_loss_pct.
+    #: Loss on the radio mesh (the simulator's mesh hub: leader link, agent states, briefings).
     mesh_loss_pct: float = Field(0.0, ge=0, le=100)
     latency_ms: float = Field(0.0, ge=0)
     link_cuts: tuple[LinkFault, ...] = ()
     battery_faults: tuple[BatteryFault, ...] = ()
     gps_fix_losses: tuple[GpsFixLoss, ...] = ()
+    #: Vehicle seconds to a 3D GPS fix, to home (ArduPilot: the EKF origin) and to a position estimate
+    #: good enough to arm; None: as the real stack (ArduPilot 10 / 20 / 40 s, PX4 2 / 3 / 5 s).
+    gps_fix_after_s: float | None = Field(None, ge=0)
+    home_after_s: float | None = Field(None, ge=0)
+    ekf_ready_after_s: float | None = Field(None, ge=0)
+    #: Each vehicle carries a MAVLink camera (component 100); false: none, as on a vehicle without one.
+    camera: bool = True
+    #: The agents' launch pads lie this far apart along the east, centred on the map.
+    pad_spacing_m: float = Field(10.0, ge=0)
 
 
 class MissionConfig(_Strict):

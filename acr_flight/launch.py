@@ -14,17 +14,17 @@ from acr_flight.config import ConfigError
 
 
 def free_base_port(count: int) -> int:
-    """A port P with P .. P+count-1 and the simulator's own P+1000 .. P+1000+count-1 all free
-    on 127.0.0.1 (checked by binding each)."""
+    """A port P with P .. P+count-1, the simulator's own P+1000 .. P+1000+count-1 and its mesh
+    hub's P+2000 all free on 127.0.0.1 (checked by binding each)."""
     for _ in range(200):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             base = s.getsockname()[1]
-        if base + 1000 + count >= 65535:
+        if base + 2000 >= 65535 or base + 1000 + count >= 65535:
             continue
         try:
             with ExitStack() as stack:
-                for port in [*range(base, base + count), *range(base + 1000, base + 1000 + count)]:
+                for port in [*range(base, base + count), *range(base + 1000, base + 1000 + count), base + 2000]:
                     sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
                     sock.bind(("127.0.0.1", port))
             return base

@@ -58,3 +58,8 @@ sim:
   link_cuts: []
   battery_faults: []
   gps_fix_losses: []
+  gps_fix_after_s: null  # warm-up in vehicle seconds; null: as the real stack
+  home_after_s: null     #   (ArduPilot 10 / 20 / 40 s, PX4 2 / 3 / 5 s)
+  ekf_ready_after_s: null
+  camera: true           # each vehicle carries a MAVLink camera (component 100)
+  pad_spacing_m: 10.0    # the agents' launch pads, this far apart along the east

@@ -26,7 +26,10 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "sim",
         help="run the kinematic multirotor simulator that speaks MAVLink 2 (PX4 or ArduPilot)",
-        description="Vehicle i (system id i+1) sends to 127.0.0.1:(P+i); agents first, then non-agent UAVs.",
+        description=(
+            "Vehicle i (system id i+1) sends to 127.0.0.1:(P+i); agents first, then non-agent UAVs. "
+            "The radio mesh (leader link, ground-station briefings) is a UDP hub of its own."
+        ),
     )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
     clock = p.add_mutually_exclusive_group()
@@ -35,6 +38,7 @@ def register(subparsers) -> None:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
     p.add_argument("--local-base-port", type=int, default=None, help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
+    p.add_argument("--mesh-port", type=int, default=None, help="the mesh hub's UDP port; default P+2000")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
@@ -44,7 +48,7 @@ def register(subparsers) -> None:
         type=float,
         default=None,
         metavar="PCT",
-        help="percent of leader-link (agent-to-agent mesh) frames lost, on top of --packet-loss",
+        help="percent of datagrams the mesh hub loses (each copy to each member on its own)",
     )
     p.add_argument("--latency-ms", type=float, default=None, help="added one-way latency, sim ms")
     p.add_argument(
@@ -107,6 +111,7 @@ def run(args) -> int:
             autopilot=args.autopilot,
             base_port=args.base_port,
             local_base_port=args.local_base_port,
+            mesh_port=args.mesh_port,
             lockstep=args.lockstep,
             speedup=args.speedup,
             seed=args.seed,
@@ -115,13 +120,18 @@ def run(args) -> int:
     except SimError as e:
         print(f"acr sim: error: {e}", file=sys.stderr)
         return 2
-    for e in world.endpoints()[:-1]:
+    *vehicles, mesh = world.endpoints()
+    for e in vehicles:
         print(
             f"sysid {e['sysid']:3d} {e['role']:<9} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
-            f"from 127.0.0.1:{e['local_port']}",
+            f"from 127.0.0.1:{e['local_port']}{'' if e['camera'] else ' (no camera)'}",
             flush=True,
         )
-    print(f"sysid {world.ground.srcSystem:3d} ground station: briefings on every agent's link", flush=True)
+    print(
+        f"mesh hub on 127.0.0.1:{mesh['port']}: join with udpout:127.0.0.1:{mesh['port']}; "
+        f"ground station sysid {mesh['sysid']} briefs there",
+        flush=True,
+    )
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
     print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
     if threading.current_thread() is threading.main_thread():

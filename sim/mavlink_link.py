@@ -1,14 +1,17 @@
-"""One vehicle's (or the ground station's) UDP link: MAVLink 2 framing, signing, faults.
+"""One vehicle's UDP link: MAVLink 2 framing and signing through pymavlink, loss, latency, a cut.
 
-Each datagram is parsed on its own, so a truncated or garbled frame can never swallow the
-next one. With a signing key every outgoing frame is signed and every incoming frame must
-carry a valid signature with a fresh timestamp; the rest are dropped and counted by reason.
+Every component on the vehicle (the autopilot, its camera) sends through the link with its own
+encoder (``encoder(compid)``: its own sequence numbers and signing timestamps). Each datagram is
+parsed by a fresh pymavlink parser, so a truncated or garbled frame can never swallow the next
+one; with a signing key the parsers share one ``MAVLinkSigning`` state, and pymavlink itself
+drops unsigned frames, wrong signatures and replays (counted here as ``rejected_unsigned`` and
+``rejected_signature``).
 """
 
 from __future__ import annotations
 
-import hashlib
 import heapq
+import logging
 import random
 import socket
 import time
@@ -18,6 +21,7 @@ from collections.abc import Iterator
 from acr_flight.dialect import mavlink_module
 
 mav = mavlink_module()
+log = logging.getLogger(__name__)
 
 #: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00 UTC.
 _SIGNING_EPOCH_S = 1420070400
@@ -59,13 +63,23 @@ def bind_udp(port: int) -> socket.socket:
     return sock
 
 
+def encoder(sysid: int, compid: int, signing_key: bytes | None, link_id: int = 0):
+    """A pymavlink encoder for one component, signing with ``signing_key`` if given."""
+    enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    if signing_key is not None:
+        enc.signing.secret_key = signing_key
+        enc.signing.sign_outgoing = True
+        enc.signing.link_id = link_id
+        enc.signing.timestamp = signing_timestamp_now()
+    return enc
+
+
 class Link:
     """A MAVLink endpoint: sends to 127.0.0.1:remote_port and to whoever talked to it."""
 
     def __init__(
         self,
         sysid: int,
-        compid: int,
         local_port: int,
         remote_port: int,
         signing_key: bytes | None,
@@ -76,27 +90,30 @@ class Link:
     ):
         self.sock = bind_udp(local_port)
         self.local_port = local_port
+        self.sysid = sysid
         self.peers: list[tuple[str, int]] = [("127.0.0.1", remote_port)]
-        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self._rx = mav.MAVLink(None)
-        self._rx.robust_parsing = True
         self.key = signing_key
+        self.mav = self.encoder(1)  # the autopilot's
+        self._rx_signing = mav.MAVLinkSigning()
         if signing_key is not None:
-            self.mav.signing.secret_key = signing_key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = signing_timestamp_now()
-        self._last_stamp: dict[tuple[int, int, int], int] = {}
+            self._rx_signing.secret_key = signing_key
+            self._rx_signing.timestamp = signing_timestamp_now()
         self.rng = fault_rng
         self.loss = packet_loss_pct / 100.0
         self.latency_s = latency_s
         self.cut_at_s = cut_at_s
         self.now_s = 0.0
-        self._delayed: list[tuple[float, int, bytes | None, bytes]] = []  # (due, seq, out addr?, data)
+        self._delayed: list[tuple[float, int, bytes, bytes]] = []  # (due, seq, "tx"/"rx", data)
         self._seq = 0
         self._out: list[bytes] = []
         self._out_len = 0
         self.stats: Counter[str] = Counter()
+        #: world time of the last GCS heartbeat heard here (PX4 sends STATUSTEXT only then)
+        self.gcs_heard_s: float | None = None
+        self.asked_sim_time = False  # a client here sent ACR_SIM_CONTROL
+
+    def encoder(self, compid: int):
+        return encoder(self.sysid, compid, self.key)
 
     # ------------------------------------------------------------ faults
 
@@ -108,8 +125,9 @@ class Link:
 
     # ------------------------------------------------------------ sending
 
-    def send(self, msg) -> None:
-        self.send_bytes(msg.pack(self.mav))
+    def send(self, msg, enc=None) -> None:
+        """Pack ``msg`` with ``enc`` (a component's encoder; default the autopilot's) and send it."""
+        self.send_bytes(msg.pack(enc or self.mav))
 
     def send_bytes(self, data: bytes) -> None:
         if self._lost():
@@ -181,40 +199,22 @@ class Link:
             yield from self.decode(data)
 
     def decode(self, data: bytes) -> Iterator[object]:
-        """Parse one datagram from scratch; never raises."""
-        rx = self._rx
-        rx.buf = bytearray()
-        rx.buf_index = 0
-        rx.expected_length = mav.HEADER_LEN_V1 + 2
-        rx.have_prefix_error = False
+        """Parse one datagram with a fresh parser; never raises."""
+        rx = mav.MAVLink(None)
+        rx.robust_parsing = True
+        rx.signing = self._rx_signing
         try:
             msgs = rx.parse_buffer(data) or []
         except Exception:
             self.stats["rx_bad"] += 1
             return
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
+            if m.get_type() != "BAD_DATA":
+                self.stats["rx_frames"] += 1
+                yield m
+            elif m.reason == "Invalid signature":
+                d = m.data
+                signed = len(d) > 2 and d[0] == mav.PROTOCOL_MARKER_V2 and d[2] & mav.MAVLINK_IFLAG_SIGNED
+                self.stats["rejected_signature" if signed else "rejected_unsigned"] += 1
+            else:
                 self.stats["rx_bad"] += 1
-                continue
-            if self.key is not None and not self._signature_ok(m):
-                continue
-            self.stats["rx_frames"] += 1
-            yield m
-
-    def _signature_ok(self, m) -> bool:
-        buf = bytes(m.get_msgbuf())
-        if not (buf[0] == mav.PROTOCOL_MARKER_V2 and buf[2] & mav.MAVLINK_IFLAG_SIGNED and len(buf) > 13):
-            self.stats["rejected_unsigned"] += 1
-            return False
-        link_id = buf[-13]
-        stamp = int.from_bytes(buf[-12:-6], "little")
-        digest = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
-        if digest != buf[-6:]:
-            self.stats["rejected_bad_signature"] += 1
-            return False
-        stream = (m.get_srcSystem(), m.get_srcComponent(), link_id)
-        if stamp <= self._last_stamp.get(stream, 0):
-            self.stats["rejected_replay"] += 1
-            return False
-        self._last_stamp[stream] = stamp
-        return True

@@ -13,16 +13,15 @@ import math
 from dataclasses import dataclass
 
 from acr_flight.geo import geodetic_to_map
-from acr_sim import camera
 from acr_sim.flavour import Nav, mav
 
-_RELATIVE_FRAMES = {
+RELATIVE_FRAMES = {
     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     mav.MAV_FRAME_GLOBAL_TERRAIN_ALT,
     mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
 }
-_ABSOLUTE_FRAMES = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
+ABSOLUTE_FRAMES = {mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT}
 
 
 @dataclass
@@ -55,9 +54,9 @@ def item_target(v, it: Item) -> tuple[float, float, float]:
     if it.x != 0 or it.y != 0:
         x, y = geodetic_to_map(v.world.origin, it.x / 1e7, it.y / 1e7)
     if not math.isnan(it.z):
-        if it.frame in _ABSOLUTE_FRAMES:
+        if it.frame in ABSOLUTE_FRAMES:
             z = it.z - v.home_amsl_m
-        elif it.frame in _RELATIVE_FRAMES:
+        elif it.frame in RELATIVE_FRAMES:
             z = it.z
     return x, y, z
 
@@ -174,10 +173,10 @@ class Mission:
     def _begin(self, v, it: Item) -> None:
         c = it.command
         if c in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_LOITER_UNLIM):
-            v._go(*item_target(v, it))
+            v._go(*item_target(v, it), v.leg_speed())
         elif c == mav.MAV_CMD_NAV_TAKEOFF:
             x, y, _ = (float(a) for a in v.pos)
-            v._go(x, y, item_target(v, it)[2])
+            v._go(x, y, item_target(v, it)[2], v.param_si("cruise_mps"))
         elif c == mav.MAV_CMD_NAV_LAND:
             x, y, _ = item_target(v, it)
             v._start_descent(x, y)
@@ -186,8 +185,8 @@ class Mission:
             v.set_mode("RTL")
         elif c == mav.MAV_CMD_DO_CHANGE_SPEED:
             v.set_speed(it.param2)
-        elif c == mav.MAV_CMD_SET_CAMERA_ZOOM:
-            camera.zoom(v, int(it.param1), it.param2)
+        elif c == mav.MAV_CMD_SET_CAMERA_ZOOM and v.camera is not None:
+            v.camera.zoom(int(it.param1), it.param2)
 
     def _reached(self, v, it: Item) -> bool:
         c = it.command

@@ -11,7 +11,7 @@ import math
 
 from acr_flight.geo import geodetic_to_map
 from acr_sim.flavour import mav
-from acr_sim.mission import _ABSOLUTE_FRAMES, _RELATIVE_FRAMES
+from acr_sim.mission import ABSOLUTE_FRAMES, RELATIVE_FRAMES
 
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111000
@@ -37,12 +37,12 @@ def handle(v, msg) -> None:
         if not mask & _IGNORE_POS and _finite(msg.x, msg.y, msg.z):
             pos = (ox + msg.y, oy + msg.x, oz - msg.z)
     else:
-        if msg.coordinate_frame not in _ABSOLUTE_FRAMES | _RELATIVE_FRAMES:
+        if msg.coordinate_frame not in ABSOLUTE_FRAMES | RELATIVE_FRAMES:
             v.link.stats["setpoint_bad_frame"] += 1
             return
         if not mask & _IGNORE_POS and _finite(msg.alt):
             x, y = geodetic_to_map(v.world.origin, msg.lat_int / 1e7, msg.lon_int / 1e7)
-            alt = msg.alt - v.home_amsl_m if msg.coordinate_frame in _ABSOLUTE_FRAMES else msg.alt
+            alt = msg.alt - v.home_amsl_m if msg.coordinate_frame in ABSOLUTE_FRAMES else msg.alt
             pos = (x, y, alt)
     if not mask & _IGNORE_VEL and _finite(msg.vx, msg.vy, msg.vz):
         vel = (msg.vy, msg.vx, -msg.vz)  # NED -> east, north, up

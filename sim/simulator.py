@@ -1,14 +1,21 @@
 """The simulated world: M agents, K non-agent UAVs, the users, a ground station, one event loop.
 
-One thread services every socket and ticks the fleet's physics at a fixed dt, either against
-the wall clock times ``speedup`` or, in lockstep, only when asked (``advance`` or an
-ACR_SIM_CONTROL frame). The world's random draws follow the ACR environment's order
-(``sample_layout`` at creation, ``draw_failures`` at every decision-step boundary), so a
-world with seed s has the env's users and non-agent failures for seed s.
+Each vehicle is an autopilot (``autopilot.Autopilot``, PX4 or ArduCopter flavour) over the
+fleet's physics (``physics.Fleet``), with its own UDP link, its own clock (time_boot_ms starts at
+a boot offset of its own, so clocks cannot be compared across vehicles) and, unless
+``sim.camera`` is off, a camera component. The vehicles relay nothing between their links: the
+leader link and the ground station's briefings travel on the mesh hub (``mesh.MeshHub``).
+
+One thread services every socket and ticks the physics at a fixed dt, either against the wall
+clock times ``speedup`` or, in lockstep, only when asked (``advance`` or an ACR_SIM_CONTROL
+frame, in world time, answered by ACR_SIM_TIME). The world's random draws follow the ACR
+environment's order (``sample_layout`` at creation, ``draw_failures`` at every decision-step
+boundary), so a world with seed s has the env's users and non-agent failures for seed s.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 import selectors
@@ -20,28 +27,33 @@ import numpy as np
 
 from acr_flight.config import MissionConfig, load_config
 from acr_flight.model import MdpParams, draw_failures, sample_layout
-from acr_sim import commands, offboard
-from acr_sim.flavour import FLAVOURS, mav
-from acr_sim.mavlink_link import Link, SimError, parse_signing_key, signing_timestamp_now
+from acr_sim import camera, commands, offboard
+from acr_sim.autopilot import Autopilot
+from acr_sim.estimator import Estimator
+from acr_sim.flavour import FLAVOURS, Flavour, Warmup, mav
+from acr_sim.mavlink_link import Link, SimError, parse_signing_key
+from acr_sim.mesh import GroundStation, MeshHub
 from acr_sim.mission import Mission
-from acr_sim.params import Params, defaults
-from acr_sim.telemetry import DEFAULT_RATES_HZ, Streams, emit
-from acr_sim.vehicle import Fleet, Vehicle
+from acr_sim.params import Params, autopilot_defaults
+from acr_sim.physics import Fleet
+from acr_sim.telemetry import Streams, emit
+
+log = logging.getLogger(__name__)
 
 PHYSICS_DT_S = 0.1
-#: Default offset of the vehicles' own (local) ports above the base port.
+#: Default offsets of the vehicles' own (local) ports and of the mesh hub above the base port.
 LOCAL_PORT_OFFSET = 1000
-GROUND_STATION_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER
+MESH_PORT_OFFSET = 2000
 _MAX_TICKS_PER_WAKE = 50
 #: In lockstep an idle world still sends a HEARTBEAT this often (wall seconds), so clients
 #: listening with udpin learn each vehicle's address before they can ask for time.
 LOCKSTEP_ANNOUNCE_S = 0.5
-
-
 #: The most sim time one ACR_SIM_CONTROL request may advance the world by.
 MAX_LOCKSTEP_ADVANCE_US = 3600 * 1_000_000
-#: Frames an agent sends to other agents over the telemetry radio mesh, relayed by target_system.
-MESH_MESSAGES = frozenset({"ACR_LEADER_EMBEDDING", "ACR_AGENT_STATE"})
+#: Each vehicle's clock reads up to this much at the world's start (s).
+BOOT_OFFSET_MAX_S = 100.0
+#: The ground station repeats its latest briefing this often (sim s), for members that join late.
+BRIEFING_REPEAT_S = 5.0
 
 
 def _mission_message(v, msg) -> None:
@@ -51,7 +63,7 @@ def _mission_message(v, msg) -> None:
 
 def _param_message(v, msg) -> None:
     if getattr(msg, "target_system", 0) in (0, v.sysid):
-        v.params.handle(v, msg)
+        v.params.handle(msg, v.link.send, v.link.mav)
 
 
 def _set_mode_message(v, msg) -> None:
@@ -65,9 +77,9 @@ def _set_mode_message(v, msg) -> None:
 
 
 def _timesync(v, msg) -> None:
-    """Answer TIMESYNC requests with sim time, so a client's clock offset follows the sim."""
+    """Answer TIMESYNC requests with the vehicle's own clock (ns)."""
     if msg.tc1 == 0:
-        v.link.send(v.link.mav.timesync_encode(int(v.now_s * 1e9), msg.ts1))
+        v.link.send(v.link.mav.timesync_encode(int(v.clock_s * 1e9), msg.ts1))
 
 
 def _setup_signing(v, msg) -> None:
@@ -77,6 +89,7 @@ def _setup_signing(v, msg) -> None:
 _DISPATCH = {
     "COMMAND_LONG": commands.handle,
     "COMMAND_INT": commands.handle,
+    "REQUEST_DATA_STREAM": commands.request_data_stream,
     "SET_MODE": _set_mode_message,
     "SET_POSITION_TARGET_LOCAL_NED": offboard.handle,
     "SET_POSITION_TARGET_GLOBAL_INT": offboard.handle,
@@ -98,12 +111,30 @@ _DISPATCH = {
         )
     },
 }
+_CAMERA_KINDS = frozenset({"COMMAND_LONG", "COMMAND_INT", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+
+
+def resolve_warmup(flavour: Flavour, sim) -> Warmup:
+    """The config's warm-up times, each defaulting to the flavour's; a default is moved where it
+    would come before an earlier given time or after a later one (fix <= home <= ready)."""
+    order = ("gps_fix_s", "home_s", "ready_s")
+    given = dict(zip(order, (sim.gps_fix_after_s, sim.home_after_s, sim.ekf_ready_after_s)))
+    out = {}
+    for i, key in enumerate(order):
+        if given[key] is not None:
+            out[key] = given[key]
+            continue
+        lo = max((given[k] for k in order[:i] if given[k] is not None), default=0.0)
+        hi = min((given[k] for k in order[i + 1 :] if given[k] is not None), default=math.inf)
+        out[key] = min(max(getattr(flavour.warmup, key), lo), hi)
+    if not out["gps_fix_s"] <= out["home_s"] <= out["ready_s"]:
+        raise SimError("sim warm-up times must come in order: gps_fix_after_s <= home_after_s <= ekf_ready_after_s")
+    return Warmup(**out)
 
 
 class Simulator:
-    """Vehicle i (system id i + 1, component 1) sends to 127.0.0.1:(base_port + i) from its
-    own socket 127.0.0.1:(local_base_port + i); the ground station (system id
-    cfg.sim.ground_station_sysid, component 190) speaks on every agent's link."""
+    """Vehicle i (system id i + 1, component 1, camera component 100) sends to 127.0.0.1:(base_port + i)
+    from its own socket 127.0.0.1:(local_base_port + i); the mesh hub listens on 127.0.0.1:mesh_port."""
 
     def __init__(
         self,
@@ -111,6 +142,7 @@ class Simulator:
         autopilot: str = "px4",
         base_port: int = 14540,
         local_base_port: int | None = None,
+        mesh_port: int | None = None,
         lockstep: bool = False,
         speedup: float = 1.0,
         seed: int = 0,
@@ -124,8 +156,10 @@ class Simulator:
         if isinstance(signing_key, str):
             signing_key = parse_signing_key(signing_key)
         self.flavour = FLAVOURS[autopilot]
+        self.warmup = resolve_warmup(self.flavour, self.cfg.sim)
         self.base_port = base_port
         self.local_base_port = base_port + LOCAL_PORT_OFFSET if local_base_port is None else local_base_port
+        self.mesh_port = base_port + MESH_PORT_OFFSET if mesh_port is None else mesh_port
         self.lockstep = lockstep
         self.speedup = speedup
         self.signing_key = signing_key
@@ -150,9 +184,14 @@ class Simulator:
         self.dt_us = int(PHYSICS_DT_S * 1e6)
         self._battery_faults = sorted((f.at_s, f.vehicle, f.drop_wh) for f in sim.battery_faults)
         self._gps_fix_losses = sorted((f.at_s, f.vehicle) for f in sim.gps_fix_losses)
-        self.mesh_loss_pct = sim.mesh_loss_pct
-        self._mesh_rng = random.Random(f"{seed}-mesh")
-        self._build(seed)
+        self.links: list[Link] = []
+        self.hub: MeshHub | None = None
+        try:
+            self._build(seed)
+        except SimError:
+            self.close()
+            raise
+        self._next_brief_s = 0.0
         self._apply_due_faults(0.0)
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -162,7 +201,7 @@ class Simulator:
     # ------------------------------------------------------------ construction
 
     def _build(self, seed: int) -> None:
-        cfg, p, sim = self.cfg, self.p, self.cfg.sim
+        cfg, p, sim, flavour = self.cfg, self.p, self.cfg.sim, self.flavour
         m, k = p.num_agents, p.num_non_agents
         n = m + k
         self.fleet = fleet = Fleet(
@@ -173,75 +212,66 @@ class Simulator:
             sim.max_yaw_rate_dps,
             capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh,
         )
-        home = np.array([p.width_m / 2, p.height_m / 2])
         cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
         for c in list(cuts) + [f.vehicle for f in (*sim.battery_faults, *sim.gps_fix_losses)]:
             if not 0 <= c < n:
                 raise SimError(f"fault names vehicle {c}, but the world has vehicles 0..{n - 1}")
-        self.vehicles: list[Vehicle] = []
-        self.links: list[Link] = []
-        try:
-            for i in range(n):
-                alt = cfg.survey_altitude_of(i) if i < m else cfg.fleet.survey_altitude_m
-                v = Vehicle(
-                    i,
-                    i + 1,
-                    self.flavour,
-                    fleet,
-                    home,
-                    cfg.map.origin.alt_m,
-                    Params(defaults(self.flavour, cfg, i + 1, alt)),
-                )
-                v.world, v.mission, v.streams = self, Mission(), Streams(DEFAULT_RATES_HZ)
-                v.link = Link(
-                    i + 1,
-                    1,
-                    self.local_base_port + i,
-                    self.base_port + i,
-                    self.signing_key,
-                    random.Random(f"{seed}-link-{i}"),
-                    sim.packet_loss_pct,
-                    sim.latency_ms / 1000.0,
-                    cuts.get(i),
-                )
-                self.links.append(v.link)
-                self.vehicles.append(v)
-        except SimError:
-            self.close()
-            raise
-        self.ground = self._ground_station(sim.ground_station_sysid)
-        fleet.pos[:, :2] = home
+        centre = np.array([p.width_m / 2, p.height_m / 2])
+        #: one launch pad per agent, sim.pad_spacing_m apart along the east, centred on the map
+        homes = [centre + ((j - (m - 1) / 2) * sim.pad_spacing_m, 0.0) for j in range(m)] + list(self.non_agent_xy)
+        clock_rng = random.Random(f"{seed}-clock")
+        self.vehicles: list[Autopilot] = []
+        for i in range(n):
+            warmup = self.warmup if i < m else Warmup(0.0, 0.0, 0.0)  # non-agents have flown for a while
+            params = Params(autopilot_defaults(flavour, cfg, i + 1), flavour.int_params)
+            v = Autopilot(
+                i,
+                i + 1,
+                flavour,
+                fleet,
+                homes[i],
+                cfg.map.origin.alt_m,
+                params,
+                Estimator(warmup),
+                boot_offset_s=clock_rng.uniform(0.0, BOOT_OFFSET_MAX_S),
+            )
+            v.world, v.mission, v.streams = self, Mission(), Streams(flavour.unasked_hz, defaults_hz=flavour.unasked_hz)
+            v.link = Link(
+                i + 1,
+                self.local_base_port + i,
+                self.base_port + i,
+                self.signing_key,
+                random.Random(f"{seed}-link-{i}"),
+                sim.packet_loss_pct,
+                sim.latency_ms / 1000.0,
+                cuts.get(i),
+            )
+            self.links.append(v.link)
+            if sim.camera:
+                v.camera = camera.Camera(v, streams_unasked=flavour.name == "px4")
+            self.vehicles.append(v)
+            fleet.pos[i, :2] = homes[i]
+        self.hub = MeshHub(self.mesh_port, random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0)
+        self.ground = GroundStation(sim.ground_station_sysid, self.hub, self.signing_key)
         fleet.target[:] = fleet.pos
         na_res = np.flatnonzero(p.resolutions_p == p.non_agent_resolution_p)
         for j in range(k):
             v = self.vehicles[m + j]
-            fleet.pos[m + j] = (*self.non_agent_xy[j], cfg.fleet.survey_altitude_m)
+            fleet.pos[m + j, 2] = cfg.fleet.survey_altitude_m
             fleet.armed[m + j] = True
             fleet.res_idx[m + j] = na_res[0] if na_res.size else 0
             v.mode = self.flavour.by_name(self.flavour.hold_mode)
             v.hold_here()
 
-    def _ground_station(self, sysid: int):
-        """The ground-station component's MAVLink encoder. Its frames travel on the agents' own
-        links (from their sockets): pymavlink's udpin answers the last sender's address, so a
-        second source socket on a vehicle's port would steal the client's uplink."""
-        gs = mav.MAVLink(None, srcSystem=sysid, srcComponent=GROUND_STATION_COMPID)
-        if self.signing_key is not None:
-            gs.signing.secret_key = self.signing_key
-            gs.signing.sign_outgoing = True
-            gs.signing.link_id = 1
-            gs.signing.timestamp = signing_timestamp_now()
-        return gs
-
     @property
     def num_agents(self) -> int:
         return self.p.num_agents
 
-    def is_non_agent(self, v: Vehicle) -> bool:
+    def is_non_agent(self, v: Autopilot) -> bool:
         return v.index >= self.p.num_agents
 
     def endpoints(self) -> list[dict]:
-        """One entry per vehicle and the ground station: who sends where, from which port."""
+        """One entry per vehicle, then the mesh hub: who sends where, from which port."""
         out = [
             {
                 "sysid": v.sysid,
@@ -249,18 +279,11 @@ class Simulator:
                 "flavour": self.flavour.name,
                 "port": self.base_port + v.index,
                 "local_port": v.link.local_port,
+                "camera": v.camera is not None,
             }
             for v in self.vehicles
         ]
-        out.append(
-            {
-                "sysid": self.ground.srcSystem,
-                "role": "ground-station",
-                "flavour": "gcs",
-                "port": self.base_port,
-                "local_port": self.local_base_port,
-            }
-        )
+        out.append({"sysid": self.ground.sysid, "role": "mesh", "flavour": "hub", "port": self.mesh_port})
         return out
 
     # ------------------------------------------------------------ running
@@ -273,9 +296,16 @@ class Simulator:
             self._sim0_us = self.now_us
             with self._lock:
                 self._emit_all()
-                self._brief()
             self._thread = threading.Thread(target=self._run, name="acr-sim", daemon=True)
             self._thread.start()
+            log.info(
+                "%s world: %d vehicles from port %d, mesh hub on %d, %s",
+                self.flavour.name,
+                len(self.vehicles),
+                self.base_port,
+                self.mesh_port,
+                "lockstep" if self.lockstep else f"speedup {self.speedup:g}x",
+            )
         return self
 
     def stop(self) -> None:
@@ -286,8 +316,10 @@ class Simulator:
         self.close()
 
     def close(self) -> None:
-        for link in getattr(self, "links", []):
+        for link in self.links:
             link.close()
+        if self.hub is not None:
+            self.hub.close()
 
     def __enter__(self) -> Simulator:
         return self.start()
@@ -314,6 +346,10 @@ class Simulator:
         with self._lock:
             return dict(self.links[i].stats)
 
+    def mesh_stats(self) -> dict:
+        with self._lock:
+            return dict(self.hub.stats)
+
     def call(self, fn, *args):
         """Run ``fn(*args)`` under the world's lock (for tests and tools poking at state)."""
         with self._lock:
@@ -321,14 +357,18 @@ class Simulator:
 
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
-        for link in self.links:
-            sel.register(link.sock, selectors.EVENT_READ, link)
+        for v in self.vehicles:
+            sel.register(v.link.sock, selectors.EVENT_READ, v)
+        sel.register(self.hub.sock, selectors.EVENT_READ, None)
         try:
             while not self._stop.is_set():
                 ready = sel.select(self._timeout_s())
                 with self._lock:
                     for key, _ in ready:
-                        self._service(key.data)
+                        if key.data is None:
+                            self.hub.receive()
+                        else:
+                            self._service(key.data)
                     if not self.lockstep:
                         self._run_clock()
                     elif time.monotonic() >= self._next_announce:
@@ -360,13 +400,16 @@ class Simulator:
             ticks += 1
 
     def _advance_to(self, target_us: int) -> None:
-        """Lockstep advance: physics at dt, then each due stream once, then ACR_SIM_TIME everywhere."""
+        """Lockstep advance: physics at dt, then each due stream once, then ACR_SIM_TIME (on every
+        link in the PX4 world, on the links that asked for time in the ArduPilot world)."""
         while self.now_us < target_us:
             self._tick(min(self.dt_us, target_us - self.now_us))
         self._emit_all()
         self._flush_delayed()
+        everywhere = self.flavour.name == "px4"
         for link in self.links:
-            link.send(link.mav.acr_sim_time_encode(self.now_us))
+            if everywhere or link.asked_sim_time:
+                link.send(link.mav.acr_sim_time_encode(self.now_us))
         self._flush_links()
 
     # ------------------------------------------------------------ one tick
@@ -380,12 +423,15 @@ class Simulator:
         for v in self.vehicles:
             v.now_s = now
             v.link.now_s = now
-            if v.busy():
+            if not v.silent and v.busy(now):
                 v.update(now)
+        self.hub.now_s = now
         step = int(math.floor(now / self.p.step_s + 1e-9))
         while self.step_k < step:
             self.step_k += 1
             self._decision_boundary()
+        if now >= self._next_brief_s:
+            self._brief()
 
     def _apply_due_faults(self, now_s: float) -> None:
         """Battery and GPS faults whose time has come (those at 0 s before the first report)."""
@@ -407,65 +453,62 @@ class Simulator:
         self._brief()
 
     def _brief(self) -> None:
-        """Once per decision step on every agent's link: ACR_USER_BRIEFING with every user's last
-        known position, and ACR_UAV_BRIEFING with each non-agent UAV as the ground station hears it
-        (silent once it malfunctioned)."""
-        n, k, m = len(self.users_xy), self.p.num_non_agents, self.num_agents
-        frames = [
-            self.ground.acr_user_briefing_encode(self.step_k, float(x), float(y), uid, n).pack(self.ground)
-            for uid, (x, y) in enumerate(self.users_xy)
-        ]
-        for j in range(k):
-            v = self.vehicles[m + j]
-            x, y = v.pos[:2]
-            frames.append(
-                self.ground.acr_uav_briefing_encode(self.step_k, float(x), float(y), j, int(not v.silent), k).pack(
-                    self.ground
-                )
-            )
-        for data in frames:
-            for link in self.links[:m]:
-                link.send_bytes(data)
+        """The ground station's briefing on the mesh: every user, and each non-agent as it hears it."""
+        non_agents = [(*v.pos[:2], not v.silent) for v in self.vehicles[self.num_agents :]]
+        self.ground.brief(self.step_k, self.users_xy, non_agents)
+        self._next_brief_s = self.now_s + BRIEFING_REPEAT_S
 
     def _emit_all(self) -> None:
         for v in self.vehicles:
-            if not v.silent:
-                names = v.streams.due(v.now_s)
-                if names:
-                    emit(v, names)
+            if v.silent:
+                continue
+            names = v.streams.due(v.now_s)
+            if names:
+                emit(v, names)
+            if v.camera is not None:
+                v.camera.emit_due(v.now_s)
 
     def _flush_links(self) -> None:
         for link in self.links:
             link.flush()
 
     def _flush_delayed(self) -> None:
-        for link in self.links:
-            for data in link.flush_delayed():
-                for msg in link.decode(data):
-                    self._on_message(link, msg)
+        self.hub.flush_delayed()
+        for v in self.vehicles:
+            for data in v.link.flush_delayed():
+                for msg in v.link.decode(data):
+                    self._on_message(v, msg)
 
     # ------------------------------------------------------------ incoming
 
-    def _service(self, link: Link) -> None:
-        for msg in link.receive():
-            self._on_message(link, msg)
+    def _service(self, v: Autopilot) -> None:
+        for msg in v.link.receive():
+            self._on_message(v, msg)
 
-    def _on_message(self, link: Link, msg) -> None:
+    def _on_message(self, v: Autopilot, msg) -> None:
+        """Route a frame to the vehicle's components by target_component (0: all of them)."""
+        link = v.link
         try:
             kind = msg.get_type()
             if kind == "ACR_SIM_CONTROL":
+                link.asked_sim_time = True
                 self._sim_control(link, msg)
                 return
-            v = self.vehicles[self.links.index(link)]
-            if kind in MESH_MESSAGES:
-                self._route(v, msg)
+            if v.silent:
                 return
-            handler = _DISPATCH.get(kind)
-            if handler is not None and not v.silent:
-                handler(v, msg)
+            if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+                link.gcs_heard_s = self.now_s
+            target = getattr(msg, "target_component", None)
+            if v.camera is not None and kind in _CAMERA_KINDS and target in (0, camera.COMPID):
+                v.camera.handle(msg)
+            if target in (None, 0, 1):
+                handler = _DISPATCH.get(kind)
+                if handler is not None:
+                    handler(v, msg)
         except Exception:  # a hostile frame must never stop the world
             self.errors += 1
             link.stats["handler_errors"] += 1
+            log.debug("handler error on sysid %d", v.sysid, exc_info=True)
 
     def _sim_control(self, link: Link, msg) -> None:
         if self.lockstep:
@@ -476,22 +519,3 @@ class Simulator:
             self._advance_to(max(target, self.now_us))
         else:
             link.send(link.mav.acr_sim_time_encode(self.now_us))
-
-    def _route(self, v: Vehicle, msg) -> None:
-        """The telemetry radio mesh: relay agent-to-agent frames (MESH_MESSAGES) between agents' links.
-
-        ``mesh_loss_pct`` drops relayed frames on the mesh alone (each copy to each receiver on
-        its own), so leader-link loss can be studied without also losing commands and telemetry.
-        """
-        m = self.num_agents
-        if v.index >= m:
-            return
-        data = bytes(msg.get_msgbuf())
-        targets = [j for j in range(m) if j != v.index] if msg.target_system == 0 else [msg.target_system - 1]
-        for j in targets:
-            if 0 <= j < m and j != v.index:
-                if self.mesh_loss_pct > 0 and self._mesh_rng.random() * 100.0 < self.mesh_loss_pct:
-                    v.link.stats["mesh_dropped"] += 1
-                    continue
-                self.links[j].send_bytes(data)
-                v.link.stats["relayed"] += 1

@@ -1,34 +1,23 @@
-"""Telemetry streams: what each vehicle sends unasked, at rates in sim time.
+"""Telemetry: the autopilot's messages and the streams that carry them, at rates in sim time.
 
-Rates are per message name and follow SET_MESSAGE_INTERVAL. A stream is due at most once per
-world tick, so a long lockstep advance sends each stream once (the latest state) instead of
-flooding the client with every message it would have sent in real time.
+What is sent unasked is the flavour's (``Flavour.unasked_hz``: PX4 streams everything, ArduPilot
+only HEARTBEAT and TIMESYNC); SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM change the rates per
+message. A stream is due at most once per world tick, so a long lockstep advance sends each
+stream once (the latest state) instead of flooding the client with every message it would have
+sent in real time. Encoders return None where the real stack sends nothing (no position before a
+GPS fix on PX4, no home before it is set). STATUSTEXT goes out as each flavour sends it.
 """
 
 from __future__ import annotations
 
 import math
 
-from acr_sim import camera
-from acr_sim.flavour import Nav, mav
+from acr_sim.estimator import EKF_USABLE
+from acr_sim.flavour import Nav, apm, mav
 
-#: Default stream rates, Hz (PX4-like; positions at 10 Hz).
-DEFAULT_RATES_HZ = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 1.0,
-    "BATTERY_STATUS": 1.0,
-    "GLOBAL_POSITION_INT": 10.0,
-    "LOCAL_POSITION_NED": 10.0,
-    "ATTITUDE": 10.0,
-    "EXTENDED_SYS_STATE": 1.0,
-    "HOME_POSITION": 0.5,
-    "GPS_RAW_INT": 1.0,
-    "SYSTEM_TIME": 1.0,
-    "VFR_HUD": 1.0,
-    "MISSION_CURRENT": 1.0,
-    "ACR_CAMERA_STATUS": 1.0,
-    "ACR_USER_DETECTION": 1.0,
-}
+#: PX4 counts a GCS as connected for this long (vehicle s) after its last HEARTBEAT.
+GCS_TIMEOUT_S = 3.0
+_TEXT_BYTES = 50
 
 _SENSORS = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -38,17 +27,21 @@ _SENSORS = (
     | mav.MAV_SYS_STATUS_SENSOR_GPS
     | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mav.MAV_SYS_STATUS_PREARM_CHECK
 )
-#: A 4S lithium pack: 16.8 V full, 13.2 V empty, linear in state of charge.
-_CELLS, _V_FULL, _V_EMPTY = 4, 4.2, 3.3
+#: Where ArduPilot's SITL GPS puts a vehicle before its fix (deg; measured 37.117, 125.703 for a
+#: home at 37.5, 127.0): a position no bridge may take for the vehicle's.
+_FIXLESS_OFFSET_DEG = (-0.383, -1.297)
 
 
 class Streams:
     """Per-message intervals and next due times (sim seconds)."""
 
-    def __init__(self, rates_hz: dict[str, float]):
-        self.default_s = {n: 1.0 / r for n, r in rates_hz.items()}
-        self.interval_s = dict(self.default_s)
+    def __init__(self, rates_hz: dict[str, float], defaults_hz: dict[str, float] | None = None):
+        """``rates_hz``: what is sent from the start; ``defaults_hz``: the rates an interval of 0
+        ("default") restores (those of ``rates_hz`` unless given)."""
+        self.default_s = {n: 1.0 / r for n, r in (rates_hz if defaults_hz is None else defaults_hz).items()}
+        self.interval_s = {n: 1.0 / r for n, r in rates_hz.items()}
         self.next_s = {n: 0.0 for n in self.interval_s}
         self.soonest_s = 0.0
 
@@ -64,19 +57,16 @@ class Streams:
         self.soonest_s = min(self.next_s.values(), default=math.inf)
         return out
 
-    def set_interval(self, name: str, interval_us: float, now_s: float) -> bool:
-        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else microseconds."""
-        if name not in ENCODERS:
-            return False
-        if interval_us < 0:
+    def set_interval(self, name: str, interval_us: float, now_s: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 the default (off if none), else us."""
+        interval_s = self.default_s.get(name) if interval_us == 0 else interval_us / 1e6
+        if interval_us < 0 or interval_s is None:
             self.interval_s.pop(name, None)
             self.next_s.pop(name, None)
         else:
-            dflt = self.default_s.get(name, 1.0)
-            self.interval_s[name] = dflt if interval_us == 0 else interval_us / 1e6
+            self.interval_s[name] = interval_s
             self.next_s[name] = now_s
         self.soonest_s = min(self.next_s.values(), default=math.inf)
-        return True
 
     def interval_us(self, name: str) -> int:
         return int(self.interval_s[name] * 1e6) if name in self.interval_s else -1
@@ -95,13 +85,29 @@ def reported_position(v) -> tuple[float, float, float]:
     return float(x), float(y), float(z)
 
 
-def battery_fraction(v) -> float:
+def estimated_position(v) -> tuple[float, float, float]:
+    """What the estimator believes: the GPS position while there is a fix, else the last one
+    (a vehicle that lost its fix reports where it was, stale)."""
+    if v.estimator.has_fix(v.now_s) or v.last_fixed_pos is None:
+        v.last_fixed_pos = reported_position(v)
+    return v.last_fixed_pos
+
+
+def pack_capacity_mah(v) -> float:
+    return v.params[v.flavour.capacity_param]
+
+
+def battery_used_mah(v) -> float:
     f = v.fleet
-    return float(f.energy_wh[v.index] / f.capacity_wh)
+    return (f.capacity_wh - f.energy_wh[v.index]) / v.flavour.battery_volts * 1000.0
 
 
-def _volts(v) -> float:
-    return _CELLS * (_V_EMPTY + (_V_FULL - _V_EMPTY) * battery_fraction(v))
+def battery_remaining_pct(v) -> int:
+    """As ArduPilot's analog monitor computes it: mAh used against the capacity parameter."""
+    capacity = pack_capacity_mah(v)
+    if capacity <= 0:
+        return -1
+    return int(round(min(max(100.0 * (1.0 - battery_used_mah(v) / capacity), 0.0), 100.0)))
 
 
 def _heading_cdeg(v) -> int:
@@ -114,6 +120,21 @@ def system_status(v) -> int:
     if v.fleet.energy_wh[v.index] < v.world.reserve_wh:
         return mav.MAV_STATE_CRITICAL
     return mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
+
+
+def statustext(v, severity: int, text: str) -> None:
+    """Send a text as the flavour does: PX4 only to a link that heard a GCS heartbeat lately, with
+    its trailing tab and in 50-byte chunks (one id per text); ArduPilot always, one frame."""
+    link, f = v.link, v.flavour
+    if f.statustext_needs_gcs and (link.gcs_heard_s is None or v.now_s - link.gcs_heard_s > GCS_TIMEOUT_S):
+        return
+    data = (text + f.text_suffix).encode()
+    if len(data) <= _TEXT_BYTES or not f.text_suffix:
+        link.send(link.mav.statustext_encode(severity, data[:_TEXT_BYTES], 0, 0))
+        return
+    v.text_id = v.text_id % 0xFFFF + 1
+    for seq, start in enumerate(range(0, len(data), _TEXT_BYTES)):
+        link.send(link.mav.statustext_encode(severity, data[start : start + _TEXT_BYTES], v.text_id, seq))
 
 
 # ---------------------------------------------------------------- encoders
@@ -131,16 +152,25 @@ def heartbeat(v):
 
 
 def sys_status(v):
-    volts = _volts(v)
+    """The pre-arm bit is PX4's own verdict; ArduPilot's reflects STABILIZE's checks and turns
+    healthy once home is set, while arming in GUIDED is still refused (as measured)."""
+    volts = v.flavour.battery_volts
     amps = v.fleet.power_w[v.index] / volts
+    t = v.now_s
+    healthy = _SENSORS
+    if not v.estimator.has_fix(t):
+        healthy &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
+    prearm_ok = v.estimator.home_set(t) if v.flavour.name == "ardupilot" else v.arm_check() is None
+    if not prearm_ok:
+        healthy &= ~mav.MAV_SYS_STATUS_PREARM_CHECK
     return v.link.mav.sys_status_encode(
         _SENSORS,
         _SENSORS,
-        0 if v.failed else _SENSORS,
+        0 if v.failed else healthy,
         200,
         int(volts * 1000),
         int(amps * 100),
-        int(round(battery_fraction(v) * 100)),
+        battery_remaining_pct(v),
         0,
         0,
         0,
@@ -151,8 +181,10 @@ def sys_status(v):
 
 
 def battery_status(v):
+    """An analog monitor's report: constant voltage, current, mAh and energy (hJ) used, and the
+    remaining percentage of the capacity parameter."""
     f, i = v.fleet, v.index
-    volts = _volts(v)
+    volts = v.flavour.battery_volts
     used_wh = f.capacity_wh - f.energy_wh[i]
     power = f.power_w[i]
     remaining_s = int(f.energy_wh[i] * 3600 / power) if power > 0 else 0
@@ -163,16 +195,23 @@ def battery_status(v):
         32767,
         [int(volts * 1000)] + [65535] * 9,
         int(power / volts * 100),
-        int(used_wh / volts * 1000),
+        int(battery_used_mah(v)),
         int(used_wh * 36),
-        int(round(battery_fraction(v) * 100)),
+        battery_remaining_pct(v),
         remaining_s,
         mav.MAV_BATTERY_CHARGE_STATE_FAILED if v.failed else mav.MAV_BATTERY_CHARGE_STATE_OK,
     )
 
 
 def global_position_int(v):
-    x, y, z = reported_position(v)
+    """PX4 sends none without a fix; ArduPilot sends zeros until its EKF has an origin. Then the
+    estimate (stale once the fix is lost)."""
+    t, est = v.now_s, v.estimator
+    if not (est.home_set(t) if v.flavour.name == "ardupilot" else est.has_fix(t)):
+        if v.flavour.name == "px4":
+            return None
+        return v.link.mav.global_position_int_encode(v.boot_ms(), 0, 0, 0, 0, 0, 0, 0, _heading_cdeg(v))
+    x, y, z = estimated_position(v)
     lat, lon = v.lat_lon_e7(x, y)
     vx_e, vy_n, vz_u = v.fleet.vel[v.index]
     return v.link.mav.global_position_int_encode(
@@ -189,7 +228,9 @@ def global_position_int(v):
 
 
 def local_position_ned(v):
-    x, y, z = reported_position(v)
+    if not v.estimator.home_set(v.now_s):
+        return None
+    x, y, z = estimated_position(v)
     vx_e, vy_n, vz_u = v.fleet.vel[v.index]
     hx, hy = v.home
     return v.link.mav.local_position_ned_encode(v.boot_ms(), y - hy, x - hx, -z, vy_n, vx_e, -vz_u)
@@ -210,6 +251,8 @@ def extended_sys_state(v):
 
 
 def home_position(v):
+    if not v.estimator.home_set(v.now_s):
+        return None
     lat, lon = v.lat_lon_e7(*v.home)
     return v.link.mav.home_position_encode(
         lat,
@@ -222,29 +265,49 @@ def home_position(v):
         0.0,
         0.0,
         0.0,
-        int(v.now_s * 1e6),
+        int(v.clock_s * 1e6),
     )
 
 
+def gps_global_origin(v):
+    if not v.estimator.home_set(v.now_s):
+        return None
+    lat, lon = v.lat_lon_e7(*v.home)
+    return v.link.mav.gps_global_origin_encode(lat, lon, int(v.home_amsl_m * 1000), int(v.clock_s * 1e6))
+
+
 def gps_raw_int(v):
+    """Fixed: the flavour's fix type. Before: nothing usable (ArduPilot's SITL reports fix_type 1
+    with a few satellites and a wrong position once the receiver answers)."""
+    t, est = v.now_s, v.estimator
     x, y, z = reported_position(v)
     lat, lon = v.lat_lon_e7(x, y)
+    alt_mm = int((v.home_amsl_m + z) * 1000)
     speed = math.hypot(*v.fleet.vel[v.index, :2])
     cog = int(round(math.degrees(math.atan2(v.fleet.vel[v.index, 0], v.fleet.vel[v.index, 1])) * 100)) % 36000
     acc_mm = int(max(v.world.gps_sigma_m, 0.3) * 1000)
-    fix, satellites = (mav.GPS_FIX_TYPE_3D_FIX, 14) if v.gps_fix else (mav.GPS_FIX_TYPE_NO_FIX, 0)
+    if est.has_fix(t):
+        fix, satellites = v.flavour.gps_fix_type, 10
+    elif est.gps_detected(t) and v.flavour.name == "ardupilot" and est.fix_lost_s is None:
+        fix, satellites, acc_mm = mav.GPS_FIX_TYPE_NO_FIX, 3, 99_999
+        lat += int(_FIXLESS_OFFSET_DEG[0] * 1e7)
+        lon += int(_FIXLESS_OFFSET_DEG[1] * 1e7)
+    else:
+        fix, satellites, lat, lon, alt_mm, acc_mm = mav.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 0, 99_999
+        if not est.gps_detected(t):
+            fix = mav.GPS_FIX_TYPE_NO_GPS
     return v.link.mav.gps_raw_int_encode(
-        int(v.now_s * 1e6),
+        int(v.clock_s * 1e6),
         fix,
         lat,
         lon,
-        int((v.home_amsl_m + z) * 1000),
+        alt_mm,
         80,
         120,
         int(speed * 100),
         cog,
         satellites,
-        int((v.home_amsl_m + z) * 1000),
+        alt_mm,
         acc_mm,
         acc_mm,
         100,
@@ -253,8 +316,20 @@ def gps_raw_int(v):
     )
 
 
+def ekf_status_report(v):
+    """ArduPilot's EKF3: uninitialised, then holding a constant position, then usable (0x33f)."""
+    flags = v.estimator.ekf_flags(v.now_s)
+    var = 0.05 if flags == EKF_USABLE else 0.9
+    return apm.MAVLink_ekf_status_report_message(flags, var, var, var, 0.02, 0.02, 0.0)
+
+
 def system_time(v):
     return v.link.mav.system_time_encode(v.world.epoch_us + int(v.now_s * 1e6), v.boot_ms())
+
+
+def timesync(v):
+    """ArduPilot asks the ground station for its clock every 10 s (ts1: its own, in ns)."""
+    return v.link.mav.timesync_encode(0, int(v.clock_s * 1e9))
 
 
 def vfr_hud(v):
@@ -270,6 +345,24 @@ def mission_current(v):
     return v.mission.current_message(v)
 
 
+def autopilot_version(v):
+    return v.link.mav.autopilot_version_encode(
+        _CAPABILITIES, (1 << 24) | (15 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x1209, 0x5741, 1000 + v.sysid
+    )
+
+
+_CAPABILITIES = (
+    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+
 ENCODERS = {
     "HEARTBEAT": heartbeat,
     "SYS_STATUS": sys_status,
@@ -279,20 +372,19 @@ ENCODERS = {
     "ATTITUDE": attitude,
     "EXTENDED_SYS_STATE": extended_sys_state,
     "HOME_POSITION": home_position,
+    "GPS_GLOBAL_ORIGIN": gps_global_origin,
     "GPS_RAW_INT": gps_raw_int,
+    "EKF_STATUS_REPORT": ekf_status_report,
     "SYSTEM_TIME": system_time,
+    "TIMESYNC": timesync,
     "VFR_HUD": vfr_hud,
     "MISSION_CURRENT": mission_current,
-    "ACR_CAMERA_STATUS": camera.status,
-    "ACR_USER_DETECTION": camera.detections,
+    "AUTOPILOT_VERSION": autopilot_version,
 }
-
-#: MAVLink message id -> stream name, for SET_MESSAGE_INTERVAL and REQUEST_MESSAGE.
-BY_ID = {getattr(mav, "MAVLINK_MSG_ID_" + name): name for name in ENCODERS}
 
 
 def emit(v, names) -> None:
     for name in names:
         out = ENCODERS[name](v)
-        for msg in out if isinstance(out, list) else (out,):
-            v.link.send(msg)
+        if out is not None:
+            v.link.send(out)
