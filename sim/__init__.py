@@ -1,8 +1,17 @@
-"""A kinematic multirotor simulator that speaks MAVLink 2 like a PX4 or ArduPilot vehicle.
+"""A kinematic multirotor simulator that speaks MAVLink 2 like a PX4 or ArduPilot vehicle, and is no
+more forgiving than the real stacks (issue 13: tests/autopilot/test_conformance.py checks it).
 
-``from acr_sim import Simulator``: ``Simulator(cfg, autopilot="px4", base_port=14540, lockstep=True,
-seed=0, signing_key=None)``, then ``start()`` / ``advance(seconds)`` / ``stop()`` or use it as
-a context manager. It never imports the bridge; the two meet on the wire.
+``from acr_sim import Simulator``: ``Simulator(cfg, autopilot="px4", base_port=14540, mesh_port=None,
+lockstep=True, seed=0, signing_key=None)``, then ``start()`` / ``advance(seconds)`` / ``stop()`` or use
+it as a context manager. Vehicle i (system id i+1) sends to 127.0.0.1:(base_port+i); the radio mesh
+(leader link, ground-station briefings) is a UDP hub on 127.0.0.1:mesh_port (default base_port+2000).
+It never imports the bridge; the two meet on the wire.
+
+Layout: ``physics`` (the vehicles' kinematics and packs), ``autopilot`` (modes, arming, take-off,
+RTL, speeds), ``estimator`` (GPS and EKF warm-up), ``flavour`` (what PX4 and ArduPilot do
+differently, as data), ``telemetry`` and ``commands`` (the autopilot's messages), ``camera`` (the
+camera component), ``params``, ``mission``, ``offboard`` (setpoints), ``mavlink_link`` (one link
+per vehicle), ``mesh`` (the mesh hub and the ground station), ``simulator`` (the world and its loop).
 """
 
 from acr_sim.mavlink_link import SimError

@@ -56,8 +56,15 @@ class Autopilot:
         home_amsl_m: float,
         params,
         estimator: Estimator,
-        boot_offset_s: float = 0.0,
+        boot_offset_s: float,
+        world,
+        link,
+        streams,
+        mission,
     ):
+        """``world``: the simulator (users, origin, noise); ``link``: the vehicle's
+        ``mavlink_link.Link``; ``streams``: its ``telemetry.Streams``; ``mission``: its
+        ``mission.Mission``."""
         self.index = index
         self.sysid = sysid
         self.flavour = flavour
@@ -89,11 +96,8 @@ class Autopilot:
         self._next_prearm_text_s = PREARM_TEXT_EVERY_S
         self._next_check_s = 0.0
         self._was_airborne = False
-        self.mission = None  # set by the world: sim.mission.Mission
-        self.world = None  # set by the world: users, origin, noise
-        self.link = None  # set by the world: sim.mavlink_link.Link
-        self.streams = None  # set by the world: sim.telemetry.Streams
-        self.camera = None  # set by the world: sim.camera.Camera, or None without one
+        self.world, self.link, self.streams, self.mission = world, link, streams, mission
+        self.camera = None  # the world adds its camera.Camera (which needs the vehicle), unless it has none
 
     # ------------------------------------------------------------ clock and frames
 
@@ -422,8 +426,13 @@ class Autopilot:
     # ------------------------------------------------------------ per-tick logic
 
     def busy(self, now_s: float) -> bool:
-        """Whether ``update`` has anything to do this tick."""
-        return self.armed or now_s >= self._next_check_s
+        """Whether ``update`` has anything to do this tick (a vehicle hovering in a hold or guided
+        mode has nothing to do)."""
+        if now_s >= self._next_check_s:
+            return True
+        if not self.armed:
+            return False
+        return not self.airborne or self.phase != "" or self.mode.nav in (Nav.OFFBOARD, Nav.RTL, Nav.MISSION)
 
     def update(self, now_s: float) -> None:
         self.now_s = now_s

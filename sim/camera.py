@@ -119,10 +119,8 @@ class Camera:
                 self.send(msg)
 
     def handle(self, msg) -> None:
-        """Messages for component 100 (or broadcast to the vehicle's components)."""
-        if getattr(msg, "target_system", 0) not in (0, self.v.sysid) or self.v.silent:
-            return
-        if getattr(msg, "target_component", 0) not in (0, COMPID):
+        """Messages the world routed to component 100 (or broadcast to the vehicle's components)."""
+        if getattr(msg, "target_system", 0) not in (0, self.v.sysid):
             return
         kind = msg.get_type()
         if kind in ("COMMAND_LONG", "COMMAND_INT"):

@@ -80,7 +80,7 @@ def _set_mode(v, c: Cmd) -> int:
     main mode (param2) and sub mode (param3)."""
     if not _int(c.p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return mav.MAV_RESULT_UNSUPPORTED
-    if v.flavour.name == "px4":
+    if v.flavour.split_custom_mode:
         custom = (_int(c.p[1]) << 16) | (_int(c.p[2]) << 24)
     else:
         custom = _int(c.p[1])
@@ -89,7 +89,7 @@ def _set_mode(v, c: Cmd) -> int:
 
 def set_custom_mode(v, custom_mode: int) -> int:
     mode = v.flavour.by_custom(custom_mode)
-    if mode is None and v.flavour.name == "px4" and custom_mode >> 16 & 0xFF == 4 and custom_mode >> 24 == 0:
+    if mode is None and v.flavour.split_custom_mode and custom_mode >> 16 & 0xFF == 4 and custom_mode >> 24 == 0:
         mode = v.flavour.by_name("LOITER")  # AUTO without a sub mode
     return mav.MAV_RESULT_UNSUPPORTED if mode is None else v.set_mode(mode.name)
 

@@ -70,6 +70,9 @@ class Flavour:
     param_defaults: dict[str, float]
     #: parameters PX4 sends as INT32, bytewise in PARAM_VALUE's float
     int_params: frozenset[str]
+    sysid_param: str
+    #: DO_SET_MODE carries PX4's main mode in param2 and its sub mode in param3 (ArduPilot: param2 only)
+    split_custom_mode: bool
     capacity_param: str  # the pack capacity in mAh
     battery_volts: float  # the simulated analog monitor's (constant) pack voltage
     #: modes arming is allowed in (ArduCopter refuses AUTO, RTL and LAND)
@@ -77,8 +80,16 @@ class Flavour:
     mission_skips_home: bool  # ArduPilot's mission item 0 is home
     warmup: Warmup
     gps_fix_type: int  # GPS_RAW_INT fix_type once fixed (ArduPilot's SITL GPS reports RTK fixed)
+    #: ArduPilot's SITL receiver reports fix_type 1 with a wrong position before its fix
+    fixless_gps_position: bool
+    #: GLOBAL_POSITION_INT before home: ArduPilot sends zeros until its EKF origin; PX4 none until the fix
+    zero_position_until_home: bool
+    #: ArduPilot's SYS_STATUS pre-arm bit reflects STABILIZE's checks: healthy once home is set
+    prearm_bit_from_home: bool
     #: streams sent without any request (name -> Hz); ArduPilot sends HEARTBEAT and TIMESYNC only
     unasked_hz: dict[str, float]
+    #: the simulator's own messages (camera status, detections, ACR_SIM_TIME) sent unasked too
+    sim_messages_unasked: bool
     #: stream names SET_MESSAGE_INTERVAL accepts; the rest get ``interval_refusal``
     streamable: frozenset[str]
     interval_refusal: int
@@ -111,9 +122,6 @@ class Flavour:
 
     def by_custom(self, custom_mode: int) -> Mode | None:
         return next((m for m in self.modes if m.custom_mode == custom_mode), None)
-
-    def param(self, key: str) -> str:
-        return self.param_names[key][0]
 
 
 #: Streams the simulator can send (telemetry.ENCODERS' names), with their MAVLink ids.
@@ -212,13 +220,19 @@ PX4 = Flavour(
         "COM_OBL_RC_ACT": 0.0,
     },
     int_params=frozenset({"MAV_SYS_ID", "RTL_CONE_ANG", "COM_OBL_RC_ACT"}),
+    sysid_param="MAV_SYS_ID",
+    split_custom_mode=True,
     capacity_param="BAT1_CAPACITY",
     battery_volts=16.2,
     arm_modes=frozenset(m.name for m in _PX4_MODES if m.nav not in (Nav.RTL, Nav.LAND)),
     mission_skips_home=False,
     warmup=Warmup(gps_fix_s=2.0, home_s=3.0, ready_s=5.0),
     gps_fix_type=mav.GPS_FIX_TYPE_3D_FIX,
+    fixless_gps_position=False,
+    zero_position_until_home=False,
+    prearm_bit_from_home=False,
     unasked_hz=_PX4_RATES_HZ,
+    sim_messages_unasked=True,
     streamable=frozenset(set(_PX4_RATES_HZ) - {"HEARTBEAT"} | {"TIMESYNC", "GPS_GLOBAL_ORIGIN", "STATUSTEXT"}),
     interval_refusal=mav.MAV_RESULT_FAILED,
     accepted_silent_ids=frozenset(),
@@ -309,13 +323,19 @@ ARDUPILOT = Flavour(
         "DISARM_DELAY": 10.0,
     },
     int_params=frozenset(),
+    sysid_param="SYSID_THISMAV",
+    split_custom_mode=False,
     capacity_param="BATT_CAPACITY",
     battery_volts=12.6,
     arm_modes=frozenset({"STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD", "BRAKE"}),
     mission_skips_home=True,
     warmup=Warmup(gps_fix_s=10.0, home_s=20.0, ready_s=40.0),
     gps_fix_type=mav.GPS_FIX_TYPE_RTK_FIXED,
+    fixless_gps_position=True,
+    zero_position_until_home=True,
+    prearm_bit_from_home=True,
     unasked_hz={"HEARTBEAT": 1.0, "TIMESYNC": 0.1},
+    sim_messages_unasked=False,
     streamable=frozenset(set(STREAM_IDS) - {"STATUSTEXT"}),
     interval_refusal=mav.MAV_RESULT_DENIED,
     accepted_silent_ids=frozenset({mav.MAVLINK_MSG_ID_CAMERA_INFORMATION}),

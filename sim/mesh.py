@@ -101,6 +101,8 @@ class GroundStation:
 
     def brief(self, step_k: int, users_xy, non_agents) -> None:
         """``non_agents``: (x, y, alive) of each non-agent UAV."""
+        if not self.hub.members:
+            return
         enc, n, k = self.enc, len(users_xy), len(non_agents)
         frames = [
             enc.acr_user_briefing_encode(step_k, float(x), float(y), uid, n).pack(enc)

@@ -28,8 +28,7 @@ def autopilot_defaults(flavour: Flavour, cfg, sysid: int) -> dict[str, float]:
     """The stack's real defaults, the system id, and the pack capacity (mAh at the simulated
     monitor's voltage) of the config's battery_wh + reserve_wh."""
     capacity_mah = (cfg.energy.battery_wh + cfg.energy.reserve_wh) / flavour.battery_volts * 1000.0
-    sysid_param = "MAV_SYS_ID" if flavour.name == "px4" else "SYSID_THISMAV"
-    return {sysid_param: float(sysid), flavour.capacity_param: round(capacity_mah)} | flavour.param_defaults
+    return {flavour.sysid_param: float(sysid), flavour.capacity_param: round(capacity_mah)} | flavour.param_defaults
 
 
 def _as_int_bits(value: float) -> float:

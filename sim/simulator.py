@@ -222,21 +222,7 @@ class Simulator:
         clock_rng = random.Random(f"{seed}-clock")
         self.vehicles: list[Autopilot] = []
         for i in range(n):
-            warmup = self.warmup if i < m else Warmup(0.0, 0.0, 0.0)  # non-agents have flown for a while
-            params = Params(autopilot_defaults(flavour, cfg, i + 1), flavour.int_params)
-            v = Autopilot(
-                i,
-                i + 1,
-                flavour,
-                fleet,
-                homes[i],
-                cfg.map.origin.alt_m,
-                params,
-                Estimator(warmup),
-                boot_offset_s=clock_rng.uniform(0.0, BOOT_OFFSET_MAX_S),
-            )
-            v.world, v.mission, v.streams = self, Mission(), Streams(flavour.unasked_hz, defaults_hz=flavour.unasked_hz)
-            v.link = Link(
+            link = Link(
                 i + 1,
                 self.local_base_port + i,
                 self.base_port + i,
@@ -246,9 +232,24 @@ class Simulator:
                 sim.latency_ms / 1000.0,
                 cuts.get(i),
             )
-            self.links.append(v.link)
+            self.links.append(link)
+            v = Autopilot(
+                i,
+                i + 1,
+                flavour,
+                fleet,
+                homes[i],
+                cfg.map.origin.alt_m,
+                Params(autopilot_defaults(flavour, cfg, i + 1), flavour.int_params),
+                Estimator(self.warmup if i < m else Warmup(0.0, 0.0, 0.0)),  # non-agents have flown a while
+                clock_rng.uniform(0.0, BOOT_OFFSET_MAX_S),
+                world=self,
+                link=link,
+                streams=Streams(flavour.unasked_hz),
+                mission=Mission(),
+            )
             if sim.camera:
-                v.camera = camera.Camera(v, streams_unasked=flavour.name == "px4")
+                v.camera = camera.Camera(v, streams_unasked=flavour.sim_messages_unasked)
             self.vehicles.append(v)
             fleet.pos[i, :2] = homes[i]
         self.hub = MeshHub(self.mesh_port, random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0)
@@ -406,9 +407,8 @@ class Simulator:
             self._tick(min(self.dt_us, target_us - self.now_us))
         self._emit_all()
         self._flush_delayed()
-        everywhere = self.flavour.name == "px4"
         for link in self.links:
-            if everywhere or link.asked_sim_time:
+            if self.flavour.sim_messages_unasked or link.asked_sim_time:
                 link.send(link.mav.acr_sim_time_encode(self.now_us))
         self._flush_links()
 

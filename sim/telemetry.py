@@ -160,7 +160,7 @@ def sys_status(v):
     healthy = _SENSORS
     if not v.estimator.has_fix(t):
         healthy &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
-    prearm_ok = v.estimator.home_set(t) if v.flavour.name == "ardupilot" else v.arm_check() is None
+    prearm_ok = v.estimator.home_set(t) if v.flavour.prearm_bit_from_home else v.arm_check() is None
     if not prearm_ok:
         healthy &= ~mav.MAV_SYS_STATUS_PREARM_CHECK
     return v.link.mav.sys_status_encode(
@@ -206,11 +206,11 @@ def battery_status(v):
 def global_position_int(v):
     """PX4 sends none without a fix; ArduPilot sends zeros until its EKF has an origin. Then the
     estimate (stale once the fix is lost)."""
-    t, est = v.now_s, v.estimator
-    if not (est.home_set(t) if v.flavour.name == "ardupilot" else est.has_fix(t)):
-        if v.flavour.name == "px4":
-            return None
-        return v.link.mav.global_position_int_encode(v.boot_ms(), 0, 0, 0, 0, 0, 0, 0, _heading_cdeg(v))
+    t, est, zeros = v.now_s, v.estimator, v.flavour.zero_position_until_home
+    if not (est.home_set(t) if zeros else est.has_fix(t)):
+        return (
+            v.link.mav.global_position_int_encode(v.boot_ms(), 0, 0, 0, 0, 0, 0, 0, _heading_cdeg(v)) if zeros else None
+        )
     x, y, z = estimated_position(v)
     lat, lon = v.lat_lon_e7(x, y)
     vx_e, vy_n, vz_u = v.fleet.vel[v.index]
@@ -288,7 +288,7 @@ def gps_raw_int(v):
     acc_mm = int(max(v.world.gps_sigma_m, 0.3) * 1000)
     if est.has_fix(t):
         fix, satellites = v.flavour.gps_fix_type, 10
-    elif est.gps_detected(t) and v.flavour.name == "ardupilot" and est.fix_lost_s is None:
+    elif est.gps_detected(t) and v.flavour.fixless_gps_position and est.fix_lost_s is None:
         fix, satellites, acc_mm = mav.GPS_FIX_TYPE_NO_FIX, 3, 99_999
         lat += int(_FIXLESS_OFFSET_DEG[0] * 1e7)
         lon += int(_FIXLESS_OFFSET_DEG[1] * 1e7)

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from acr_flight import model
 from acr_flight.learn.networks import build_nets
@@ -21,6 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER = str(paper_config())
 #: A MAVLink 2 signing key for tests.
 KEY = bytes(range(1, 33))
+#: The simulator's warm-up shortened (vehicle s) for tests that are not about it; the real-like
+#: defaults are ArduPilot 10 / 20 / 40 s and PX4 2 / 3 / 5 s to fix, home and ready.
+QUICK_WARMUP = {"gps_fix_after_s": 1.0, "home_after_s": 1.5, "ekf_ready_after_s": 2.0}
 
 
 def acr(*args, timeout=120):
@@ -49,3 +53,17 @@ def assert_fenced(setpoints: list[dict], cfg, summary: dict) -> None:
     for s in setpoints:
         assert 0 <= s["x_m"] <= cfg.map.width_m and 0 <= s["y_m"] <= cfg.map.height_m, s
         assert s["alt_m"] == pytest.approx(cfg.survey_altitude_of(s["uav"]), abs=0.5), s
+
+
+_APM = apm.MAVLink(None)
+
+
+def decoded(msg):
+    """ArduPilot's own messages (EKF_STATUS_REPORT) decoded even where the project's dialect lacks them
+    (pymavlink gives them as UNKNOWN_<id>); a no-op once acr.xml includes ardupilotmega."""
+    if not msg.get_type().startswith("UNKNOWN_"):
+        return msg
+    try:
+        return _APM.decode(bytearray(msg.get_msgbuf()))
+    except apm.MAVError:
+        return msg

@@ -249,11 +249,13 @@ class Scenario:
         return self._ack(key, "COMPONENT_ARM_DISARM", 1)
 
     def _auto_disarm(self) -> None:
+        """Armed and left on the ground: vehicle seconds from the arm ACK to the disarmed HEARTBEAT
+        (the heartbeat is 1 Hz, so +0-1 s)."""
         c, r = self.c, self.record
         n = len(c.texts)
         if self._arm("arm") == 0:
-            self._wait(lambda: c.armed, 5, "armed")
             armed_at = c.vehicle_s
+            self._wait(lambda: c.armed, 5, "armed")
             self._wait(lambda: not c.armed, 30, "auto-disarm")
             r["auto_disarm_after_s"] = round(c.vehicle_s - armed_at, 1)
         r["arm_texts"] = self._texts_since(n)
@@ -370,7 +372,7 @@ def _superset_of(needed: set[str]):
 _COMMON = {
     "armed_before_ready": False,
     "arm": ACCEPTED,
-    "auto_disarm_after_s": _within(9.0, 13.0),
+    "auto_disarm_after_s": _within(9.5, 13.0),  # 10 s (DISARM_DELAY, COM_DISARM_PRFLT), +1 s on PX4
     "arm_for_takeoff": ACCEPTED,
     "takeoff": ACCEPTED,
     "takeoff_alt_m": _near(TAKEOFF_M, 1.5),

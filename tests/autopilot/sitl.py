@@ -552,7 +552,8 @@ class Px4Fleet(SitlFleet):
 class Client:
     """Just enough pymavlink for tests against a vehicle: the latest message of each type from the
     autopilot (component 1), reassembled STATUSTEXTs, COMMAND_ACKs by command, the vehicle's own
-    clock (its ``time_boot_ms``), and a GCS HEARTBEAT every ``GCS_HEARTBEAT_S`` of wall time."""
+    clock (its ``time_boot_ms``), and a GCS HEARTBEAT every ``GCS_HEARTBEAT_S`` of wall time from
+    a thread of its own (so that a busy test never lets PX4's sim-time GCS time-out lapse)."""
 
     def __init__(self, url: str, sysid: int, exited=lambda: False, describe=lambda: "vehicle", dialect="ardupilotmega"):
         self.sysid = sysid
@@ -572,7 +573,11 @@ class Client:
         self.positions_before_home: set[tuple[int, int]] = set()
         self.vehicle_s = 0.0
         self._chunks: dict[int, list[str]] = {}
-        self._hb_wall = 0.0
+        self._heard = threading.Event()  # the vehicle has spoken: a udpin link knows where to send
+        self._closed = threading.Event()
+        self._beat_enc = mavutil.mavlink.MAVLink(None, srcSystem=250, srcComponent=190)  # its own sequence
+        self._beat = threading.Thread(target=self._beat_loop, name="gcs-heartbeat", daemon=True)
+        self._beat.start()
 
     heartbeat = property(lambda self: self.last.get("HEARTBEAT"))
     home = property(lambda self: self.last.get("HOME_POSITION"))
@@ -598,16 +603,20 @@ class Client:
         self.seen = set()
 
     def hello(self) -> None:
-        """A GCS heartbeat now (a udpin link can answer only once the vehicle has spoken)."""
-        self._hb_wall = time.monotonic()
-        self.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+        """A GCS heartbeat now."""
+        frame = self._beat_enc.heartbeat_encode(6, 8, 0, 0, 0).pack(self._beat_enc)  # MAV_TYPE_GCS, INVALID
+        with contextlib.suppress(OSError):
+            self.conn.write(frame)
+
+    def _beat_loop(self) -> None:
+        self._heard.wait()
+        while not self._closed.wait(GCS_HEARTBEAT_S):
+            self.hello()
 
     def pump(self, seconds: float = 0.0) -> None:
         end = time.monotonic() + seconds
         n = 0
         while True:
-            if time.monotonic() - self._hb_wall > GCS_HEARTBEAT_S:
-                self.hello()
             msg = self.conn.recv_match(blocking=False)
             if msg is None:
                 if time.monotonic() >= end:
@@ -620,6 +629,7 @@ class Client:
                 return  # a link that never drains must not hold us here
 
     def _handle(self, msg) -> None:
+        self._heard.set()
         kind = msg.get_type()
         if msg.get_srcSystem() != self.sysid or kind == "BAD_DATA":
             return
@@ -728,6 +738,9 @@ class Client:
             self.pump(0.5)
 
     def close(self) -> None:
+        self._closed.set()
+        self._heard.set()
+        self._beat.join(timeout=2)
         with contextlib.suppress(OSError):
             self.conn.close()
 

@@ -4,7 +4,7 @@ against ``acr sim`` in both flavours and against the real ArduCopter and PX4 SIT
 Each record must match what the real stacks answered (``conformance.EXPECTED``: message sets
 before and after requests, the ACK result of each command the bridge uses, mode transitions,
 refusals before ready); where both a sim and its real stack ran, the sim must never accept what
-the real stack refused. The real stacks run at 5x (ArduPilot) and 4x (PX4), the sim at 20x.
+the real stack refused. The real stacks run at 5x (ArduPilot) and 4x (PX4), the sim at 10x.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from acr_sim import Simulator
 log = logging.getLogger(__name__)
 
 HOME_AMSL_M = sitl.DEFAULT_HOME[2]
-SIM_SPEEDUP = 20.0
+SIM_SPEEDUP = 10.0
 #: ArduPilot at 5x leaves the scenario ~20 s of its 40-s warm-up for the refusals on a loaded host.
 REAL_SPEEDUP = {"ardupilot": 5.0, "px4": 4.0}
 _records: dict[tuple[str, str], dict] = {}

@@ -41,9 +41,9 @@ def test_mavutil_connection_uses_the_dialect():
         conn.close()
 
 
-def test_geodetic_round_trip_and_scale():
+def test_geodetic_round_trip():
+    """The sim and the bridge share acr_flight.geo; its accuracy is geo's own test."""
     origin = load_config().map.origin
     lat, lon = map_to_geodetic(origin, 2400.0, 1200.0)
     x, y = geodetic_to_map(origin, lat, lon)
     assert math.isclose(x, 2400.0, abs_tol=1e-6) and math.isclose(y, 1200.0, abs_tol=1e-6)
-    assert math.isclose((lat - origin.lat_deg) * 111319.49, 1200.0, rel_tol=1e-4)

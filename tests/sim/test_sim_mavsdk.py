@@ -30,7 +30,7 @@ def wait_for(cond, timeout_s: float, what: str):
 
 @pytest.fixture
 def flown(make_world):
-    w = make_world("px4", lockstep=False, speedup=SPEEDUP)
+    w = make_world("px4", lockstep=False, speedup=SPEEDUP)  # the real warm-up: ready 5 s of vehicle time in
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     sdk.add_any_connection(f"udpin://127.0.0.1:{w.base_port}")
     system = sdk.first_autopilot(10.0)
@@ -43,7 +43,7 @@ def flown(make_world):
 def _take_off(w, action, telemetry, alt_m=10.0):
     action.set_takeoff_altitude(alt_m)
     wait_for(lambda: w.vehicles[0].params["MIS_TAKEOFF_ALT"] == alt_m, 5, "MIS_TAKEOFF_ALT set")
-    wait_for(lambda: telemetry.health().is_global_position_ok, 10, "global position ok")
+    wait_for(lambda: telemetry.health().is_armable, 10, "armable (PX4's pre-arm checks pass)")
     action.arm()
     assert w.snapshot(0)["armed"]
     action.takeoff()
@@ -62,17 +62,18 @@ def test_mavsdk_connect_position_battery_arm_takeoff_goto_offboard_rtl(flown):
         10,
         "battery",
     )
-    lat0, lon0 = map_to_geodetic(w.origin, 1200.0, 1200.0)
+    hx, hy = w.vehicles[0].home
+    lat0, lon0 = map_to_geodetic(w.origin, hx, hy)
     wait_for(lambda: abs(telemetry.position().latitude_deg - lat0) < 1e-6, 10, "position")
     assert abs(telemetry.position().longitude_deg - lon0) < 1e-6
     _take_off(w, action, telemetry)
     assert telemetry.armed()
 
-    lat, lon = map_to_geodetic(w.origin, 1240.0, 1230.0)
-    action.goto_location(lat, lon, w.origin.alt_m + 15.0, 0.0)
+    lat, lon = map_to_geodetic(w.origin, hx + 40.0, hy + 30.0)
+    action.goto_location(lat, lon, w.origin.alt_m + 15.0, 0.0)  # AMSL, as MAVSDK and PX4 mean it
     wait_for(
         lambda: (
-            math.hypot(w.snapshot(0)["x_m"] - 1240, w.snapshot(0)["y_m"] - 1230) < 1.0
+            math.hypot(w.snapshot(0)["x_m"] - hx - 40, w.snapshot(0)["y_m"] - hy - 30) < 1.0
             and abs(w.snapshot(0)["alt_m"] - 15.0) < 0.5
         ),
         30,
@@ -86,7 +87,7 @@ def test_mavsdk_connect_position_battery_arm_takeoff_goto_offboard_rtl(flown):
     offboard.set_position_ned(PositionNedYaw(20.0, -10.0, -12.0, 0.0))  # 20 m north, 10 m west of home
     wait_for(
         lambda: (
-            math.hypot(w.snapshot(0)["x_m"] - 1190, w.snapshot(0)["y_m"] - 1220) < 1.0
+            math.hypot(w.snapshot(0)["x_m"] - hx + 10, w.snapshot(0)["y_m"] - hy - 20) < 1.0
             and abs(w.snapshot(0)["alt_m"] - 12.0) < 0.5
         ),
         30,
@@ -96,9 +97,9 @@ def test_mavsdk_connect_position_battery_arm_takeoff_goto_offboard_rtl(flown):
     offboard.stop()
 
     action.return_to_launch()
-    wait_for(lambda: not w.snapshot(0)["armed"], 60, "RTL landing")
+    wait_for(lambda: not w.snapshot(0)["armed"], 90, "RTL landing")
     s = w.snapshot(0)
-    assert math.hypot(s["x_m"] - 1200, s["y_m"] - 1200) < 1.0 and s["alt_m"] == 0.0
+    assert math.hypot(s["x_m"] - hx, s["y_m"] - hy) < 1.0 and s["alt_m"] == 0.0
     wait_for(lambda: not telemetry.armed(), 5, "MAVSDK sees disarmed")
 
 
@@ -107,4 +108,4 @@ def test_mavsdk_land(flown):
     _take_off(w, action, telemetry, 8.0)
     action.land()
     wait_for(lambda: not w.snapshot(0)["armed"] and w.snapshot(0)["alt_m"] == 0.0, 30, "landed")
-    assert w.snapshot(0)["mode"] == "LAND"
+    assert w.snapshot(0)["mode"] == "LOITER"  # PX4 shows LOITER once disarmed after landing

@@ -1,4 +1,5 @@
-"""MAVLink 2 signing (unsigned, wrong-key and replayed frames ignored and counted) and a fuzz test."""
+"""MAVLink 2 signing through pymavlink (unsigned, wrong-key and replayed frames ignored and counted)
+and a fuzz test."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import time
 
 from acr_flight.dialect import mavlink_module
 from acr_sim.mavlink_link import signing_timestamp_now
+from helpers import QUICK_WARMUP
 
 mav = mavlink_module()
 KEY = bytes(range(32))
@@ -21,7 +23,8 @@ def _signed(conn, key: bytes) -> None:
 
 
 def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):
-    w = make_world("px4", signing_key=KEY.hex())
+    w = make_world("px4", signing_key=KEY.hex(), sim=QUICK_WARMUP)
+    w.advance(5.0)  # ready to arm: only the signatures stand in the way
     g = make_world.gcs(w, 0)
     hb = g.wait_until(lambda m: m.get_type() == "HEARTBEAT")[-1]
     assert hb.get_msgbuf()[2] & mav.MAVLINK_IFLAG_SIGNED  # the vehicle signs what it sends
@@ -33,7 +36,7 @@ def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):
     _signed(g.conn, bytes(32))
     g.conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     time.sleep(0.3)
-    assert not w.snapshot(0)["armed"] and w.link_stats(0)["rejected_bad_signature"] >= 1
+    assert not w.snapshot(0)["armed"] and w.link_stats(0)["rejected_signature"] >= 1
     # The right key: accepted (time control must be signed too, so step() works again).
     _signed(g.conn, KEY)
     g.step(0.5)
@@ -49,7 +52,7 @@ def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):
     sock.sendto(frame, ("127.0.0.1", w.vehicles[0].link.local_port))
     g.step(0.5)
     sock.close()
-    assert not w.snapshot(0)["armed"] and w.link_stats(0)["rejected_replay"] >= 1
+    assert not w.snapshot(0)["armed"] and w.link_stats(0)["rejected_signature"] >= 2
     # SETUP_SIGNING from the network is refused, even when signed.
     g.conn.mav.setup_signing_send(1, 1, [0] * 32, 0)
     g.step(0.5)
@@ -58,9 +61,10 @@ def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):
 
 
 def test_fuzzed_frames_never_stop_a_vehicle(make_world):
-    w = make_world("px4")
+    w = make_world("px4", sim=QUICK_WARMUP)
     g = make_world.gcs(w, 0)
     g.hello()
+    g.wait_ready()
     assert g.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     assert g.command(mav.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 7) == 0
     rng = random.Random(1234)
@@ -105,6 +109,6 @@ def test_fuzzed_frames_never_stop_a_vehicle(make_world):
     g.step(20)
     assert w._thread is not None and w._thread.is_alive()
     assert w.link_stats(0)["rx_bad"] > 100
-    g.conn.mav.param_request_read_send(1, 1, b"MAV_SYS_ID", -1)
-    assert g.wait_until(lambda m: m.get_type() == "PARAM_VALUE")[-1].param_value == 1.0
-    assert g.last(g.step(1.0), "HEARTBEAT").autopilot == mav.MAV_AUTOPILOT_PX4
+    g.conn.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
+    assert g.wait_until(lambda m: m.get_type() == "PARAM_VALUE")[-1].param_id == "MIS_TAKEOFF_ALT"
+    assert g.last(g.step(1.0), "HEARTBEAT", component=1).autopilot == mav.MAV_AUTOPILOT_PX4

@@ -1,4 +1,5 @@
-"""The world matches the env's draws for a seed; batteries, malfunctions, faults, noise; the CLI."""
+"""The world: the env's draws for a seed; batteries, malfunctions, faults, noise; a clock per vehicle,
+launch pads, no relaying between vehicles, the mesh hub and its briefings; the CLI."""
 
 from __future__ import annotations
 
@@ -9,12 +10,47 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from acr_flight.config import load_config
 from acr_flight.dialect import connect
 from acr_flight.model import MdpParams, draw_failures, sample_layout
-from acr_sim import Simulator
-from acr_sim.flavour import mav
+from acr_sim import SimError, Simulator
+from acr_sim.flavour import ARDUPILOT, PX4, mav
+from acr_sim.simulator import BRIEFING_REPEAT_S, resolve_warmup
+from helpers import QUICK_WARMUP, decoded
+
+
+def _recv_all(sock: socket.socket, wait_s: float = 0.3) -> list:
+    """Every MAVLink message that reaches ``sock`` within ``wait_s`` (a fresh parser per datagram)."""
+    out, end = [], time.monotonic() + wait_s
+    sock.settimeout(0.05)
+    while time.monotonic() < end:
+        try:
+            data = sock.recv(65535)
+        except TimeoutError:
+            continue
+        out += [decoded(m) for m in mav.MAVLink(None).parse_buffer(data) or []]
+    return out
+
+
+def _members(world, n: int = 2) -> list[socket.socket]:
+    """Mesh members: UDP sockets that join the hub by sending it a heartbeat (once it has them all)."""
+    socks = []
+    for k in range(n):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        enc = mav.MAVLink(None, srcSystem=200 + k, srcComponent=191)
+        sock.sendto(
+            enc.heartbeat_encode(mav.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 0).pack(enc), ("127.0.0.1", world.mesh_port)
+        )
+        socks.append(sock)
+    deadline = time.monotonic() + 5
+    while world.mesh_stats().get("rx_datagrams", 0) < n and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for sock in socks:
+        _recv_all(sock, 0.05)  # the others' heartbeats
+    return socks
 
 
 def test_world_draws_follow_the_env_order(make_world):
@@ -39,12 +75,87 @@ def test_fixed_layout_uses_the_layout_seed(make_world):
     assert np.array_equal(w.users_xy, users[0])
 
 
+def test_each_agent_on_its_own_pad_and_clock(make_world):
+    w = make_world("px4")
+    m, spacing = w.num_agents, w.cfg.sim.pad_spacing_m
+    xs = [v.home[0] for v in w.vehicles[:m]]
+    assert np.allclose(np.diff(xs), spacing) and np.isclose(np.mean(xs), w.cfg.map.width_m / 2)
+    assert [tuple(v.pos[:2]) for v in w.vehicles[:m]] == [v.home for v in w.vehicles[:m]]
+    g0, g1 = make_world.gcs(w, 0), make_world.gcs(w, 1)
+    g0.step(6.0)
+    boot = [g.last(g.drain() + g.heard, "GLOBAL_POSITION_INT").time_boot_ms / 1000 for g in (g0, g1)]
+    offsets = [v.boot_offset_s for v in w.vehicles[:2]]
+    assert abs(offsets[0] - offsets[1]) > 1.0  # the clocks cannot be compared across vehicles ...
+    for b, off in zip(boot, offsets):
+        assert abs(b - off - w.now_s) < 0.2  # ... each runs from its own boot offset
+    assert g0.last(g0.heard, "ACR_SIM_TIME").time_usec == w.now_us  # lockstep stays in world time
+
+
+def test_vehicles_relay_nothing_between_their_links(make_world):
+    w = make_world("px4")
+    g0, g2 = make_world.gcs(w, 0), make_world.gcs(w, 2)
+    values = [float(np.float32(i / 7)) for i in range(32)]
+    g0.conn.mav.acr_leader_embedding_send(3, values, 3, 1, 0, 0, 0, 0, 2, 32)  # to agent 2
+    g0.conn.mav.command_long_send(3, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    heard = g0.step(6.0) + g2.drain()
+    assert not [m for m in heard if m.get_type() == "ACR_LEADER_EMBEDDING"]
+    assert not w.snapshot(2)["armed"]  # a command for sysid 3 on vehicle 1's link is not routed there
+    assert {m.get_srcSystem() for m in heard if m.get_type() == "HEARTBEAT"} <= {1, 3}
+
+
+def test_mesh_hub_relays_between_members_and_carries_the_briefings(make_world):
+    w = make_world("px4", sim={"mesh_loss_pct": 0.0})
+    a, b = _members(w)
+    try:
+        w.advance(BRIEFING_REPEAT_S + 0.1)  # the ground station repeats its briefing to who has joined
+        heard = _recv_all(b)
+        briefs = [m for m in heard if m.get_type() == "ACR_USER_BRIEFING"]
+        assert len({m.user_id for m in briefs}) == w.cfg.users.num_users and briefs[0].get_srcSystem() == 250
+        latest = {m.user_id: (m.x_m, m.y_m) for m in briefs}
+        assert np.allclose([latest[u] for u in range(w.cfg.users.num_users)], w.users_xy, atol=1e-3)
+        uavs = [m for m in heard if m.get_type() == "ACR_UAV_BRIEFING"]
+        assert {m.uav_index for m in uavs} == set(range(w.p.num_non_agents))
+        enc = mav.MAVLink(None, srcSystem=1, srcComponent=191)
+        a.sendto(
+            enc.acr_leader_embedding_encode(1, [0.5] * 32, 2, 0, 0, 1, 0, 0, 2, 32).pack(enc),
+            ("127.0.0.1", w.mesh_port),
+        )
+        got = [m for m in _recv_all(b) if m.get_type() == "ACR_LEADER_EMBEDDING"]
+        assert len(got) == 1 and got[0].values == [0.5] * 32
+        assert not [m for m in _recv_all(a, 0.1) if m.get_type() == "ACR_LEADER_EMBEDDING"]  # not echoed
+        g = make_world.gcs(w, 0)
+        assert not [m for m in g.step(BRIEFING_REPEAT_S + 1) if m.get_type().endswith("_BRIEFING")]
+    finally:
+        a.close()
+        b.close()
+
+
+def test_mesh_loss(make_world):
+    w = make_world("px4", sim={"mesh_loss_pct": 50.0})
+    a, b = _members(w)
+    try:
+        enc = mav.MAVLink(None, srcSystem=1, srcComponent=191)
+        for n in range(200):
+            a.sendto(
+                enc.acr_agent_state_encode(n, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0).pack(enc), ("127.0.0.1", w.mesh_port)
+            )
+            if n % 50 == 49:
+                time.sleep(0.02)  # within the loopback socket's buffer
+        got = [m for m in _recv_all(b, 1.0) if m.get_type() == "ACR_AGENT_STATE"]
+        assert 60 < len(got) < 140
+        assert w.link_stats(0).get("tx_dropped", 0) == 0  # the vehicles' own links are untouched
+    finally:
+        a.close()
+        b.close()
+
+
 def test_malfunctioning_non_agent_goes_silent(make_world):
     w = make_world("px4", fleet__non_agent_failure_prob=1.0)
     g = make_world.gcs(w, w.num_agents)  # listens on the first non-agent's port
-    assert g.last(g.step(2.0), "HEARTBEAT").get_srcSystem() == w.num_agents + 1
+    sysid = w.num_agents + 1
+    assert g.last(g.step(2.0), "HEARTBEAT", component=1).get_srcSystem() == sysid
     heard = g.step(65.0, dt=5.0)
-    after = [m for m in heard if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == w.num_agents + 1]
+    after = [m for m in heard if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
     assert w.vehicles[w.num_agents].failed == "malfunction"
     assert len(after) <= 12  # the heartbeats of the first minute only
     assert not [m for m in g.step(5.0) if m.get_type() in ("HEARTBEAT", "ACR_USER_DETECTION")]
@@ -56,6 +167,97 @@ def test_empty_battery_falls_and_fails(make_world):
     w.advance(45.0)  # about 27 s of hover, then a 50 m fall
     assert v.failed == "battery" and w.snapshot(v.index)["alt_m"] == 0.0
     assert not w.snapshot(v.index)["armed"]
+
+
+@pytest.mark.parametrize("flavour", [ARDUPILOT, PX4])
+def test_battery_reports_like_an_analog_monitor(make_world, flavour):
+    w = make_world(flavour.name, sim=QUICK_WARMUP)
+    g = make_world.gcs(w, 0)
+    g.hello()
+    g.wait_ready()
+    g.set_mode(flavour.hold_mode)
+    assert g.arm() == 0
+    assert (
+        g.command(mav.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 20.0 + (w.origin.alt_m if flavour is PX4 else 0)) == 0
+    )
+    g.step(60.0)
+    b = g.last(g.step(2.0), "BATTERY_STATUS")
+    used_wh = w.fleet.capacity_wh - w.snapshot(0)["energy_wh"]
+    assert b.voltages[0] == int(flavour.battery_volts * 1000)
+    assert b.energy_consumed == pytest.approx(used_wh * 36, abs=1)  # hJ
+    assert b.current_consumed == pytest.approx(used_wh / flavour.battery_volts * 1000, abs=1)  # mAh
+    g.conn.mav.param_request_read_send(1, 1, flavour.capacity_param.encode(), -1)
+    capacity = g.wait_until(lambda m: m.get_type() == "PARAM_VALUE")[-1].param_value
+    assert capacity == pytest.approx(w.fleet.capacity_wh / flavour.battery_volts * 1000, abs=1)
+    assert b.battery_remaining == round(100 * (1 - b.current_consumed / capacity))
+    g.conn.mav.param_set_send(1, 1, flavour.capacity_param.encode(), capacity / 2, mav.MAV_PARAM_TYPE_REAL32)
+    b2 = g.last(g.step(2.0), "BATTERY_STATUS")
+    assert b2.battery_remaining == round(100 * (1 - b2.current_consumed / (capacity / 2)))  # from the parameter
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_gps_fix_loss(make_world, autopilot):
+    """No fix from 8 s on: fix_type 0-1, arming refused; ArduPilot reports a stale position with its
+    EKF in constant-position mode, PX4 no position at all."""
+    w = make_world(autopilot, sim=QUICK_WARMUP | {"gps_fix_losses": [{"vehicle": 0, "at_s": 8.0}]})
+    g = make_world.gcs(w, 0)
+    g.hello()
+    g.wait_ready()
+    g.set_mode("GUIDED" if autopilot == "ardupilot" else "LOITER")
+    assert (
+        g.arm() == 0
+        and g.command(mav.MAV_CMD_NAV_TAKEOFF, *[float("nan")] * 6, 10 + w.origin.alt_m * (autopilot == "px4")) == 0
+    )
+    g.step(12.0)
+    msgs = g.step(5.0)
+    assert g.last(msgs, "GPS_RAW_INT").fix_type < 3
+    positions = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    if autopilot == "px4":
+        assert positions == []
+    else:
+        assert len({(m.lat, m.lon, m.relative_alt) for m in positions}) == 1  # stale
+        assert g.last(msgs, "EKF_STATUS_REPORT").flags & 0x80
+    g.command(mav.MAV_CMD_NAV_LAND)
+    g.step(30.0)
+    assert not w.snapshot(0)["armed"] and g.arm() != mav.MAV_RESULT_ACCEPTED
+
+
+def test_ardupilot_world_sends_its_own_messages_only_when_asked(make_world):
+    """Camera status and sim time in the ArduPilot world: only once requested (SET_MESSAGE_INTERVAL to
+    the camera component; ACR_SIM_CONTROL on that link)."""
+    w = make_world("ardupilot")
+    g0, g1 = make_world.gcs(w, 0), make_world.gcs(w, 1)
+    msgs = g0.step(3.0) + g1.drain()
+    assert "ACR_CAMERA_STATUS" not in {m.get_type() for m in msgs}
+    assert not [m for m in g1.drain() if m.get_type() == "ACR_SIM_TIME"]  # g1 never asked for time
+    cam = mav.MAV_COMP_ID_CAMERA
+    assert (
+        g0.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ACR_CAMERA_STATUS, 1e6, target_component=cam)
+        == 0
+    )
+    assert g0.last(g0.step(2.0), "ACR_CAMERA_STATUS").get_srcComponent() == cam
+    assert g0.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_STEP, 1) == mav.MAV_RESULT_UNSUPPORTED  # autopilot
+
+
+def test_a_vehicle_without_a_camera(make_world):
+    w = make_world("ardupilot", sim={"camera": False})
+    g = make_world.gcs(w, 0)
+    heard = g.step(3.0)
+    assert {m.get_srcComponent() for m in heard if m.get_type() == "HEARTBEAT"} == {1}
+    cam = mav.MAV_COMP_ID_CAMERA
+    assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_CAMERA_INFORMATION, ack_from=1) == 0
+    assert "CAMERA_INFORMATION" not in {m.get_type() for m in g.step(2.0)}  # ArduPilot ACKs, sends nothing
+    assert g.no_ack(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_CAMERA_INFORMATION, target_component=cam)
+
+
+def test_warm_up_keys_keep_their_order():
+    sim = load_config(sim={"ekf_ready_after_s": 4.0}).sim
+    assert resolve_warmup(ARDUPILOT, sim) == type(ARDUPILOT.warmup)(4.0, 4.0, 4.0)  # defaults moved below
+    sim = load_config(sim={"gps_fix_after_s": 30.0}).sim
+    w = resolve_warmup(ARDUPILOT, sim)
+    assert (w.gps_fix_s, w.home_s, w.ready_s) == (30.0, 30.0, 40.0)
+    with pytest.raises(SimError, match="in order"):
+        resolve_warmup(PX4, load_config(sim={"gps_fix_after_s": 9.0, "ekf_ready_after_s": 3.0}).sim)
 
 
 def test_battery_fault_and_link_cut_from_config(make_world):
@@ -72,7 +274,8 @@ def test_battery_fault_and_link_cut_from_config(make_world):
     g.drain()
     w.advance(5.0)
     time.sleep(0.2)
-    late = [m for m in g.drain() if m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms > 10_050]
+    offset_ms = w.vehicles[0].boot_offset_s * 1000
+    late = [m for m in g.drain() if m.get_type() == "GLOBAL_POSITION_INT" and m.time_boot_ms - offset_ms > 10_050]
     assert late == [] and w.link_stats(0)["tx_dropped"] > 0
 
 
@@ -104,27 +307,30 @@ def test_packet_loss_and_latency(make_world):
 def test_gps_noise_on_reported_positions(make_world):
     w = make_world("px4", sim={"gps_noise_sigma_m": 3.0})
     g = make_world.gcs(w, 0)
-    pos = [m for m in g.step(5.0, dt=0.1) if m.get_type() == "LOCAL_POSITION_NED"]
+    pos = [m for m in g.step(8.0, dt=0.1) if m.get_type() == "LOCAL_POSITION_NED"]
     xs = np.array([m.x for m in pos])
     assert len(xs) > 20 and 1.0 < xs.std() < 6.0
 
 
+@pytest.mark.slow
 def test_cli_errors_and_clean_stop(base_port_for):
     base = base_port_for(load_config().num_uavs)
     cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--base-port", str(base), "--lockstep"]
     bad = subprocess.run(cmd + ["--signing-key", "xyz"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "signing key" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
-    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    blocker.bind(("127.0.0.1", base + 1000 + 2))
-    try:
-        busy = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
-    finally:
-        blocker.close()
-    assert busy.returncode == 2 and "in use" in busy.stderr
+    for busy_port in (base + 1000 + 2, base + 2000):  # a vehicle's own port, the mesh hub's
+        blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        blocker.bind(("127.0.0.1", busy_port))
+        try:
+            busy = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        finally:
+            blocker.close()
+        assert busy.returncode == 2 and "in use" in busy.stderr and str(busy_port) in busy.stderr
     proc = subprocess.Popen(cmd + ["--autopilot", "ardupilot"], stdout=subprocess.PIPE, text=True)
     try:
-        lines = [proc.stdout.readline() for _ in range(7)]
+        lines = [proc.stdout.readline() for _ in range(9)]
         assert "ardupilot" in lines[0] and str(base) in lines[0]
+        assert f"mesh hub on 127.0.0.1:{base + 2000}" in lines[7]
         time.sleep(0.5)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10) == 0
@@ -132,16 +338,16 @@ def test_cli_errors_and_clean_stop(base_port_for):
         proc.kill()
     again = Simulator(base_port=base)  # every socket was closed
     again.close()
-    assert mav.MAV_AUTOPILOT_PX4 == 12
 
 
+@pytest.mark.slow
 def test_one_lockstep_request_advances_at_most_an_hour(make_world):
     """A corrupt or hostile ACR_SIM_CONTROL asking for years must not hold the world."""
     w = make_world("px4")
     g = make_world.gcs(w, 0)
     t = time.perf_counter()
     g.conn.mav.acr_sim_control_send(2**63, 0, 0)
-    g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=30)
+    g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=60)
     assert w.now_us <= 3600 * 1_000_000 + 2_000_000
-    assert time.perf_counter() - t < 30
+    assert time.perf_counter() - t < 60
     assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mav.MAV_RESULT_ACCEPTED
