@@ -122,6 +122,8 @@ def _message_interval(v, c: Cmd, set_it: bool) -> int:
         return mav.MAV_RESULT_ACCEPTED
     if set_it:
         v.streams.set_interval(name, c.p[1], v.now_s)
+        if name == "ACR_SIM_TIME":
+            v.link.asked_sim_time = True  # and after every lockstep advance
     else:
         v.link.send(v.link.mav.message_interval_encode(msg_id, v.streams.interval_us(name)))
     return mav.MAV_RESULT_ACCEPTED

@@ -88,7 +88,8 @@ class Flavour:
     prearm_bit_from_home: bool
     #: streams sent without any request (name -> Hz); ArduPilot sends HEARTBEAT and TIMESYNC only
     unasked_hz: dict[str, float]
-    #: the simulator's own messages (camera status, detections, ACR_SIM_TIME) sent unasked too
+    #: the simulator's own messages (camera status, detections, ACR_SIM_TIME) sent unasked too;
+    #: else only once asked (SET_MESSAGE_INTERVAL, and ACR_SIM_CONTROL for the time)
     sim_messages_unasked: bool
     #: stream names SET_MESSAGE_INTERVAL accepts; the rest get ``interval_refusal``
     streamable: frozenset[str]
@@ -143,6 +144,7 @@ STREAM_IDS = {
     "GPS_GLOBAL_ORIGIN": mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
     "EXTENDED_SYS_STATE": mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
     "STATUSTEXT": mav.MAVLINK_MSG_ID_STATUSTEXT,
+    "ACR_SIM_TIME": mav.MAVLINK_MSG_ID_ACR_SIM_TIME,  # the simulator's own clock, no real stack's
 }
 STREAM_BY_ID = {i: name for name, i in STREAM_IDS.items()}
 
@@ -233,7 +235,9 @@ PX4 = Flavour(
     prearm_bit_from_home=False,
     unasked_hz=_PX4_RATES_HZ,
     sim_messages_unasked=True,
-    streamable=frozenset(set(_PX4_RATES_HZ) - {"HEARTBEAT"} | {"TIMESYNC", "GPS_GLOBAL_ORIGIN", "STATUSTEXT"}),
+    streamable=frozenset(
+        set(_PX4_RATES_HZ) - {"HEARTBEAT"} | {"TIMESYNC", "GPS_GLOBAL_ORIGIN", "STATUSTEXT", "ACR_SIM_TIME"}
+    ),
     interval_refusal=mav.MAV_RESULT_FAILED,
     accepted_silent_ids=frozenset(),
     request_refusal=mav.MAV_RESULT_DENIED,

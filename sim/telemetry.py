@@ -341,6 +341,11 @@ def vfr_hud(v):
     )
 
 
+def acr_sim_time(v):
+    """The world's (lockstep) clock."""
+    return v.link.mav.acr_sim_time_encode(v.world.now_us)
+
+
 def mission_current(v):
     return v.mission.current_message(v)
 
@@ -380,6 +385,7 @@ ENCODERS = {
     "VFR_HUD": vfr_hud,
     "MISSION_CURRENT": mission_current,
     "AUTOPILOT_VERSION": autopilot_version,
+    "ACR_SIM_TIME": acr_sim_time,
 }
 
 

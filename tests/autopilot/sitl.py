@@ -8,8 +8,9 @@ temporary folder, on collision-free ports and instance ids, stopped by PID on ev
 
 The stacks are found through ACR_ARDUPILOT_SITL (the arducopter binary; copter.parm is taken from
 the same folder) and ACR_PX4_SITL (the folder holding bin/px4 and etc/). ``missing(stack)`` gives
-the one-line reason a stack cannot be used (tests marked ``autopilot`` skip with it); a stack that
-is configured but does not start raises ``SitlError`` (the test fails).
+the one-line reason a stack is not configured (tests marked ``autopilot`` skip with it); a stack
+that is configured but does not start, or is not where the variable says, raises ``SitlError``
+(the test fails).
 
 Ports (measured, see FINDINGS.md of issue 13):
 - ArduCopter instance I binds TCP 5760+10I, 5762+10I, 5763+10I and UDP 5501+10I. SERIAL0 is put on
@@ -69,26 +70,27 @@ class SitlError(RuntimeError):
 
 
 def missing(stack: str) -> str | None:
-    """Why ``stack`` ('ardupilot' or 'px4') cannot be used here, in one line; None if it can."""
-    if stack == "ardupilot":
-        path = os.environ.get(ENV_ARDUPILOT)
-        if not path:
-            return f"{ENV_ARDUPILOT} is not set (path of the arducopter SITL binary)"
-        return None if os.access(path, os.X_OK) else f"{ENV_ARDUPILOT}={path} is not an executable"
-    path = os.environ.get(ENV_PX4)
-    if not path:
-        return f"{ENV_PX4} is not set (folder with bin/px4 and etc/)"
-    return None if os.access(Path(path) / "bin" / "px4", os.X_OK) else f"{ENV_PX4}={path} has no executable bin/px4"
+    """Why ``stack`` ('ardupilot' or 'px4') is not configured here, in one line; None if it is. A
+    configured path that does not hold the stack is not 'missing': starting it fails (SitlError)."""
+    env, what = (
+        (ENV_ARDUPILOT, "path of the arducopter SITL binary")
+        if stack == "ardupilot"
+        else (ENV_PX4, "folder with bin/px4 and etc/")
+    )
+    return None if os.environ.get(env) else f"{env} is not set ({what})"
 
 
 def available(stack: str) -> bool:
     return missing(stack) is None
 
 
-def _configured(env: str) -> str:
+def _configured(env: str, exe: str = "") -> str:
+    """The path in ``env`` (with ``exe`` below it an executable), or SitlError."""
     path = os.environ.get(env)
     if not path:
         raise SitlError(f"{env} is not set")
+    if not os.access(Path(path) / exe if exe else path, os.X_OK):
+        raise SitlError(f"{env}={path}: no executable {exe or 'file'} there")
     return path
 
 
@@ -488,7 +490,7 @@ class Px4Fleet(SitlFleet):
         thin_streams: bool = True,
         **kw,
     ):
-        self.px4_root = Path(root or _configured(ENV_PX4))
+        self.px4_root = Path(root or _configured(ENV_PX4, "bin/px4"))
         self.rc_lines = tuple(rc_lines)
         if thin_streams:  # onboard mode's 100 Hz ATTITUDE etc. cost a Python client ~1500 msgs/s at 4x
             thin = tuple(f"mavlink stream -u {{local}} -s {name} -r {rate}" for name, rate in PX4_THIN_RATES)

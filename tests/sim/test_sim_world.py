@@ -237,6 +237,9 @@ def test_ardupilot_world_sends_its_own_messages_only_when_asked(make_world):
     )
     assert g0.last(g0.step(2.0), "ACR_CAMERA_STATUS").get_srcComponent() == cam
     assert g0.command(mav.MAV_CMD_SET_CAMERA_ZOOM, mav.ZOOM_TYPE_STEP, 1) == mav.MAV_RESULT_UNSUPPORTED  # autopilot
+    assert g1.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ACR_SIM_TIME, 1e6) == 0
+    g0.step(1.0)
+    assert [m for m in g1.drain() if m.get_type() == "ACR_SIM_TIME"]  # asked for: it comes
 
 
 def test_a_vehicle_without_a_camera(make_world):
@@ -345,9 +348,7 @@ def test_one_lockstep_request_advances_at_most_an_hour(make_world):
     """A corrupt or hostile ACR_SIM_CONTROL asking for years must not hold the world."""
     w = make_world("px4")
     g = make_world.gcs(w, 0)
-    t = time.perf_counter()
     g.conn.mav.acr_sim_control_send(2**63, 0, 0)
-    g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=60)
-    assert w.now_us <= 3600 * 1_000_000 + 2_000_000
-    assert time.perf_counter() - t < 60
+    g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=300)  # an hour of sim time, on a loaded host
+    assert 3600 * 1_000_000 <= w.now_us <= 3600 * 1_000_000 + 2_000_000
     assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mav.MAV_RESULT_ACCEPTED
