@@ -1,30 +1,28 @@
-"""Start N ArduCopter SITL or N PX4 SITL (SIH) vehicles for tests, each in its own temporary folder,
-with collision-free ports and instance ids, wait until each is ready to arm, hand out one pymavlink URL
-per vehicle, and stop them by PID (context manager; cleanup on exceptions, atexit and SIGTERM).
+"""Real autopilots for tests: N ArduCopter SITL or N PX4 SITL (SIH) vehicles, each in its own
+temporary folder, on collision-free ports and instance ids, stopped by PID on every exit path.
 
     from sitl import ArduPilotFleet, Px4Fleet
     with ArduPilotFleet(4, speedup=10, homes=[...], params=[{"RTL_ALT": 5000}, ...]) as fleet:
         fleet.wait_ready()            # GPS 3D fix, home, EKF (ArduPilot) / pre-arm bit (PX4), test-arm
         urls = fleet.urls             # e.g. ["udpin:127.0.0.1:24562", ...]
 
-The stacks are found through ACR_ARDUPILOT_SITL (path of the arducopter binary; copter.parm is taken
-from the same folder) and ACR_PX4_SITL (folder holding bin/px4 and etc/). ``available()`` says
-whether a stack is there (tests marked ``autopilot`` skip otherwise).
+The stacks are found through ACR_ARDUPILOT_SITL (the arducopter binary; copter.parm is taken from
+the same folder) and ACR_PX4_SITL (the folder holding bin/px4 and etc/). ``missing(stack)`` gives
+the one-line reason a stack is not configured (tests marked ``autopilot`` skip with it); a stack
+that is configured but does not start, or is not where the variable says, raises ``SitlError``
+(the test fails).
 
-Port rules used here (measured, see FINDINGS.md):
-- ArduCopter instance I binds TCP 5760+10I (SERIAL0, unless --serial0 moves it), 5762+10I, 5763+10I
-  (SERIAL1/2) and UDP 5501+10I (RC input). SERIAL0 is put on UDP: ``--serial0 udpclient:127.0.0.1:P``,
-  so the vehicle boots without waiting for a TCP client and sends to P; the bridge uses
-  ``udpin:127.0.0.1:P`` (replies go to the vehicle's source port).
-- PX4 instance I: the stock px4-rc.mavlink sends the API link to 14540+I (14549 for every I >= 10)
-  and a GCS link to 14550, and binds 14580+I, 18570+I, 14280+I, 13030+I, 19450+I. This module puts
-  its own ``px4-rc.mavlink`` first on PATH (rcS sources it by name through PATH), which starts
-  only the API link: ``mavlink start -x -u L -r 4000000 -f -m onboard -o P`` with L and P chosen
-  free here. Nothing is sent to the shared 14549/14550. URL: ``udpin:127.0.0.1:P``.
-- PX4 takes /tmp/px4_lock-I and /tmp/px4-sock-I; instance ids are drawn from 20..39 by default
-  and skipped while another process holds them.
-- The px4-* helper links of bin/ may be plain 3-byte files (a copy that lost its symlinks):
-  rcS then fails ("px4-param: Permission denied"). A private folder of symlinks is made and run.
+Ports (measured, see FINDINGS.md of issue 13):
+- ArduCopter instance I binds TCP 5760+10I, 5762+10I, 5763+10I and UDP 5501+10I. SERIAL0 is put on
+  UDP (``--serial0 udpclient:127.0.0.1:P``): the vehicle boots without waiting for a client and
+  sends to P; a client uses ``udpin:127.0.0.1:P`` (replies go to the vehicle's source port).
+- PX4 instance I takes /tmp/px4_lock-I and /tmp/px4-sock-I and, with the stock rc, sends to the
+  shared 14549/14550. A private ``px4-rc.mavlink`` first on PATH (rcS sources it by name) starts
+  only the API link, ``mavlink start -x -u L -r 4000000 -f -m onboard -o P``, with L and P chosen
+  free here. URL: ``udpin:127.0.0.1:P``.
+- Instance ids come from 20..39, held with flock'ed files between our own fleets, and skipped
+  while their ports are busy or another PX4 holds the id. PX4's bin/px4-* helpers may be plain
+  3-byte files (a copy that lost its symlinks), so a private folder of real symlinks is run.
 """
 
 from __future__ import annotations
@@ -32,6 +30,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import fcntl
+import logging
 import math
 import os
 import shutil
@@ -41,16 +40,27 @@ import subprocess
 import tempfile
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402  (after MAVLINK20: pymavlink reads it at import)
+
+log = logging.getLogger(__name__)
 
 ENV_ARDUPILOT = "ACR_ARDUPILOT_SITL"
 ENV_PX4 = "ACR_PX4_SITL"
 LOCK_DIR = Path(tempfile.gettempdir()) / "acr_sitl_locks"
 DEFAULT_INSTANCES = range(20, 40)
-#: UDP ports for the vehicles' links are taken from here (not the 14540-14560 that PX4, MAVSDK,
-#: QGroundControl and `acr sim` use by default).
+#: The vehicles' link ports come from here (not 14540-14560, which PX4, MAVSDK, QGroundControl
+#: and ``acr sim`` use by default).
 LINK_PORT_BASE = 24500
+#: The map centre of the paper's mission (WGS-84), 30 m above the sea so that AMSL / relative
+#: altitude mistakes show.
+DEFAULT_HOME = (37.510811, 127.013573, 30.0, 0.0)
+
+GCS_HEARTBEAT_S = 0.05  # PX4 sends STATUSTEXT only to links that heard a GCS heartbeat lately (sim time)
 
 _LIVE: set[SitlFleet] = set()
 
@@ -59,27 +69,28 @@ class SitlError(RuntimeError):
     """A SITL instance could not be started, or did not become ready in time."""
 
 
+def missing(stack: str) -> str | None:
+    """Why ``stack`` ('ardupilot' or 'px4') is not configured here, in one line; None if it is. A
+    configured path that does not hold the stack is not 'missing': starting it fails (SitlError)."""
+    env, what = (
+        (ENV_ARDUPILOT, "path of the arducopter SITL binary")
+        if stack == "ardupilot"
+        else (ENV_PX4, "folder with bin/px4 and etc/")
+    )
+    return None if os.environ.get(env) else f"{env} is not set ({what})"
+
+
 def available(stack: str) -> bool:
-    """Whether the environment points at a usable stack ('ardupilot' or 'px4')."""
-    try:
-        if stack == "ardupilot":
-            return os.access(_ardupilot_binary(), os.X_OK)
-        return os.access(Path(_px4_root()) / "bin" / "px4", os.X_OK)
-    except SitlError:
-        return False
+    return missing(stack) is None
 
 
-def _ardupilot_binary() -> str:
-    path = os.environ.get(ENV_ARDUPILOT)
+def _configured(env: str, exe: str = "") -> str:
+    """The path in ``env`` (with ``exe`` below it an executable), or SitlError."""
+    path = os.environ.get(env)
     if not path:
-        raise SitlError(f"{ENV_ARDUPILOT} is not set (path of the arducopter SITL binary)")
-    return path
-
-
-def _px4_root() -> str:
-    path = os.environ.get(ENV_PX4)
-    if not path:
-        raise SitlError(f"{ENV_PX4} is not set (folder with bin/px4 and etc/)")
+        raise SitlError(f"{env} is not set")
+    if not os.access(Path(path) / exe if exe else path, os.X_OK):
+        raise SitlError(f"{env}={path}: no executable {exe or 'file'} there")
     return path
 
 
@@ -171,6 +182,9 @@ class Vehicle:
     def pid(self) -> int | None:
         return self.proc.pid if self.proc else None
 
+    def exited(self) -> bool:
+        return self.proc is not None and self.proc.poll() is not None
+
     def log_tail(self, n: int = 30) -> str:
         try:
             return "\n".join((self.workdir / "sitl.log").read_text(errors="replace").splitlines()[-n:])
@@ -211,10 +225,9 @@ class SitlFleet:
             raise ValueError("n must be at least 1")
         self.n, self.speedup, self.nice, self.keep_dirs = n, float(speedup), nice, keep_dirs
         self.instance_pool = list(instances)
-        default_home = (37.5108, 127.0136, 0.0, 0.0)
         if homes is None:  # one launch pad per vehicle, spacing_m apart towards the east
-            lat, lon, alt, yaw = default_home
-            homes = [_offset(lat, lon, 0.0, k * spacing_m) + (alt, yaw) for k in range(n)]
+            lat, lon, alt, yaw = DEFAULT_HOME
+            homes = [offset(lat, lon, 0.0, k * spacing_m) + (alt, yaw) for k in range(n)]
         homes = [tuple(h) + (0.0,) * (4 - len(h)) for h in homes]
         if len(homes) != n:
             raise ValueError(f"{len(homes)} homes for {n} vehicles")
@@ -227,7 +240,6 @@ class SitlFleet:
         self._stopped = False
         self._lock = threading.Lock()
 
-    # -- context manager
     def __enter__(self):
         try:
             self.start()
@@ -245,17 +257,37 @@ class SitlFleet:
         return [v.url for v in self.vehicles]
 
     def start(self) -> SitlFleet:
+        """``allocate()`` then ``spawn()``."""
+        return self.allocate().spawn()
+
+    def allocate(self) -> SitlFleet:
+        """Take instance ids, ports and folders (the URLs are known from here on): a client may bind
+        its link before ``spawn()``, so that it hears the vehicle from its first message."""
         _install_handlers()
         _LIVE.add(self)
         try:
             for k in range(self.n):
-                v = self._allocate(k)
-                self.vehicles.append(v)
-                self._spawn(v)
+                self.vehicles.append(self._allocate(k))
         except BaseException:
             self.stop()
             raise
         return self
+
+    def spawn(self) -> SitlFleet:
+        try:
+            for v in self.vehicles:
+                self._spawn(v)
+        except BaseException:
+            self.stop()
+            raise
+        log.info("%s fleet started: %s", self.kind, [(v.instance, v.pid, v.url) for v in self.vehicles])
+        return self
+
+    def _allocate(self, k: int) -> Vehicle:
+        raise NotImplementedError
+
+    def _spawn(self, v: Vehicle) -> None:
+        raise NotImplementedError
 
     def _take_instance(self, extra_check) -> tuple[int, _Lock]:
         for i in self.instance_pool:
@@ -280,24 +312,21 @@ class SitlFleet:
         raise SitlError(f"no free UDP port from {start}")
 
     def _popen(self, v: Vehicle, argv: list[str], env: dict | None = None) -> None:
-        log = open(v.workdir / "sitl.log", "wb")
         cmd = (["nice", "-n", str(self.nice)] if self.nice else []) + argv
-        try:
+        with open(v.workdir / "sitl.log", "wb") as out:
             v.proc = subprocess.Popen(
                 cmd,
                 cwd=v.workdir,
                 env=env,
                 stdin=subprocess.DEVNULL,
-                stdout=log,
+                stdout=out,
                 stderr=subprocess.STDOUT,
                 start_new_session=True,
             )
-        finally:
-            log.close()
         (v.workdir / "cmdline").write_text(" ".join(cmd) + "\n")
 
-    # -- stopping
     def stop(self, timeout_s: float = 5.0) -> None:
+        """SIGTERM to each vehicle's own process group (by PID), SIGKILL after ``timeout_s``."""
         with self._lock:
             if self._stopped:
                 return
@@ -324,18 +353,53 @@ class SitlFleet:
     def alive(self) -> list[bool]:
         return [v.proc is not None and v.proc.poll() is None for v in self.vehicles]
 
-    # -- readiness
     def wait_ready(self, timeout_s: float = 120.0, test_arm: bool = True) -> list[dict]:
         """Wait (wall clock, all vehicles in parallel) until each vehicle is ready to arm; with
         ``test_arm`` prove it by arming and disarming once. Returns what was measured per vehicle."""
-        from concurrent.futures import ThreadPoolExecutor
-
         with ThreadPoolExecutor(max_workers=self.n) as pool:
-            results = list(pool.map(lambda v: self._wait_one(v, timeout_s, test_arm), self.vehicles))
-        return results
+            return list(pool.map(lambda v: self._wait_one(v, timeout_s, test_arm), self.vehicles))
 
     def _wait_one(self, v: Vehicle, timeout_s: float, test_arm: bool) -> dict:
+        c = Client(v.url, v.sysid, exited=v.exited, describe=lambda: f"vehicle {v.index} (instance {v.instance})")
+        try:
+            t0 = time.monotonic()
+            c.wait(lambda: c.heartbeat is not None, 30, "first HEARTBEAT")
+            out = {"first_heartbeat_wall_s": time.monotonic() - t0}
+            self._streams(c)
+            c.wait(lambda: c.ready(self.kind), timeout_s, "GPS 3D fix, home and a usable position estimate")
+            out.update(ready_wall_s=time.monotonic() - t0, ready_vehicle_s=c.vehicle_s)
+            if test_arm:
+                if self.kind == "ardupilot":
+                    c.command(COMMAND["DO_SET_MODE"], 1, 4)  # GUIDED
+                out.update(c.arm_until_accepted(timeout_s - (time.monotonic() - t0)))
+                out["armed_wall_s"] = time.monotonic() - t0
+                c.command(COMMAND["COMPONENT_ARM_DISARM"], 0)
+                c.wait(lambda: not c.armed, 10, "disarm")
+            v.ready = out
+            return out
+        finally:
+            c.close()
+
+    def _streams(self, c: Client) -> None:
         raise NotImplementedError
+
+
+#: The MAV_CMD numbers used here (pymavlink's names without the prefix).
+COMMAND = {
+    "NAV_RETURN_TO_LAUNCH": 20,
+    "NAV_LAND": 21,
+    "NAV_TAKEOFF": 22,
+    "DO_SET_MODE": 176,
+    "DO_CHANGE_SPEED": 178,
+    "DO_REPOSITION": 192,
+    "COMPONENT_ARM_DISARM": 400,
+    "GET_MESSAGE_INTERVAL": 510,
+    "SET_MESSAGE_INTERVAL": 511,
+    "REQUEST_MESSAGE": 512,
+    "SET_CAMERA_ZOOM": 531,
+}
+#: What a bridge reads, with the rates (Hz) asked of ArduPilot by SET_MESSAGE_INTERVAL.
+ARDUPILOT_STREAMS_HZ = {33: 4, 24: 2, 1: 2, 147: 1, 193: 2, 242: 1, 2: 2, 245: 1}
 
 
 class ArduPilotFleet(SitlFleet):
@@ -353,10 +417,10 @@ class ArduPilotFleet(SitlFleet):
         model: str = "+",
         **kw,
     ):
-        super().__init__(n, speedup, **kw)
-        self.binary = binary or _ardupilot_binary()
+        self.binary = binary or _configured(ENV_ARDUPILOT)
         self.defaults = defaults or str(Path(self.binary).with_name("copter.parm"))
         self.model = model
+        super().__init__(n, speedup, **kw)
 
     def _allocate(self, k: int) -> Vehicle:
         def ports_free(i: int) -> bool:
@@ -366,16 +430,10 @@ class ArduPilotFleet(SitlFleet):
         port, plock = self._take_udp_port(LINK_PORT_BASE + 2 * i)
         wd = self.root / f"vehicle{k}-I{i}"
         wd.mkdir(parents=True)
+        ports = {"link": port, "serial1_tcp": 5762 + 10 * i, "serial2_tcp": 5763 + 10 * i}
+        observer = f"tcp:127.0.0.1:{ports['serial1_tcp']}"
         return Vehicle(
-            k,
-            i,
-            i + 1,
-            f"udpin:127.0.0.1:{port}",
-            wd,
-            self.homes[k],
-            {"link": port, "serial1_tcp": 5762 + 10 * i, "serial2_tcp": 5763 + 10 * i},
-            locks=[ilock, plock],
-            observer_url=f"tcp:127.0.0.1:{5762 + 10 * i}",
+            k, i, i + 1, f"udpin:127.0.0.1:{port}", wd, self.homes[k], ports, locks=[ilock, plock], observer_url=observer
         )
 
     def _spawn(self, v: Vehicle) -> None:
@@ -385,59 +443,39 @@ class ArduPilotFleet(SitlFleet):
             extra.write_text("".join(f"{k} {val}\n" for k, val in self.params[v.index].items()))
             defaults.append(str(extra))
         lat, lon, alt, yaw = v.home
-        self._popen(
-            v,
-            [
-                self.binary,
-                "--model",
-                self.model,
-                "--speedup",
-                f"{self.speedup:g}",
-                "--defaults",
-                ",".join(defaults),
-                "-I",
-                str(v.instance),
-                "--sysid",
-                str(v.sysid),
-                "--home",
-                f"{lat:.8f},{lon:.8f},{alt:.2f},{yaw:.1f}",
-                "-w",
-                "--serial0",
-                f"udpclient:127.0.0.1:{v.ports['link']}",
-            ],
-        )
+        # fmt: off
+        self._popen(v, [
+            self.binary, "--model", self.model, "--speedup", f"{self.speedup:g}",
+            "--defaults", ",".join(defaults), "-I", str(v.instance), "--sysid", str(v.sysid),
+            "--home", f"{lat:.8f},{lon:.8f},{alt:.2f},{yaw:.1f}", "-w",
+            "--serial0", f"udpclient:127.0.0.1:{v.ports['link']}",
+        ])
+        # fmt: on
 
-    def _wait_one(self, v: Vehicle, timeout_s: float, test_arm: bool) -> dict:
-        m = _Mav(v.url, v.sysid)
-        try:
-            t0 = time.monotonic()
-            m.wait(lambda: m.heartbeat is not None, 30, v, "first HEARTBEAT")
-            for msg_id, hz in ((33, 4), (24, 2), (1, 2), (193, 2), (242, 1), (2, 2)):
-                m.command(511, msg_id, 1e6 / hz)  # MAV_CMD_SET_MESSAGE_INTERVAL
-            out = {"first_heartbeat_wall_s": time.monotonic() - t0}
+    def _streams(self, c: Client) -> None:
+        for msg_id, hz in ARDUPILOT_STREAMS_HZ.items():
+            c.command(COMMAND["SET_MESSAGE_INTERVAL"], msg_id, 1e6 / hz)
 
-            def ekf_ok():
-                e = m.last.get("EKF_STATUS_REPORT")
-                # ATTITUDE|VEL_HORIZ|POS_HORIZ_ABS|PRED_POS_HORIZ_ABS set, CONST_POS_MODE (0x80) clear
-                return e is not None and (e.flags & 0x213) == 0x213 and not e.flags & 0x80
 
-            m.wait(
-                lambda: m.fix_type >= 3 and m.home is not None and ekf_ok(),
-                timeout_s,
-                v,
-                "GPS 3D fix, home and EKF position",
-            )
-            out.update(ekf_ready_wall_s=time.monotonic() - t0, ekf_ready_sim_s=m.sim_s)
-            if test_arm:
-                m.command(176, 1, 4)  # MAV_CMD_DO_SET_MODE GUIDED
-                out.update(m.arm_until_accepted(timeout_s - (time.monotonic() - t0), v))
-                out["armed_wall_s"] = time.monotonic() - t0
-                m.command(400, 0)  # disarm again
-                m.wait(lambda: not m.armed, 10, v, "disarm")
-            v.ready = out
-            return out
-        finally:
-            m.close()
+#: PX4 streams turned off in px4-rc.mavlink when thin_streams (onboard mode sends them at 10-100 Hz).
+PX4_STREAMS_OFF = (
+    "ATTITUDE ATTITUDE_QUATERNION HIGHRES_IMU ODOMETRY LOCAL_POSITION_NED ALTITUDE ATTITUDE_TARGET DISTANCE_SENSOR "
+    "POSITION_TARGET_LOCAL_NED POSITION_TARGET_GLOBAL_INT SERVO_OUTPUT_RAW_0 VFR_HUD NAV_CONTROLLER_OUTPUT RC_CHANNELS "
+    "WIND_COV ESC_INFO ESC_STATUS TIMESYNC OPTICAL_FLOW_RAD DEBUG DEBUG_VECT DEBUG_FLOAT_ARRAY NAMED_VALUE_FLOAT"
+).split()
+#: Stream rates (Hz) written into px4-rc.mavlink when thin_streams: what a bridge needs, the rest off.
+PX4_THIN_RATES = (
+    *((name, 0) for name in PX4_STREAMS_OFF),
+    ("GLOBAL_POSITION_INT", 5),
+    ("GPS_RAW_INT", 2),
+    ("SYS_STATUS", 2),
+    ("EXTENDED_SYS_STATE", 2),
+    ("BATTERY_STATUS", 1),
+    ("HOME_POSITION", 0.5),
+    ("SYSTEM_TIME", 1),
+)
+#: PX4 onboard-mode streams a bridge does not need (ATTITUDE 100 Hz, HIGHRES_IMU 50 Hz, ...).
+PX4_NOISY_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
 
 
 class Px4Fleet(SitlFleet):
@@ -457,15 +495,13 @@ class Px4Fleet(SitlFleet):
         observer: bool = False,
         **kw,
     ):
-        super().__init__(n, speedup, **kw)
-        self.px4_root = Path(root or _px4_root())
+        self.px4_root = Path(root or _configured(ENV_PX4, "bin/px4"))
         self.rc_lines = tuple(rc_lines)
         self.observer = observer  # a second (normal-mode) MAVLink link per vehicle: ``Vehicle.observer_url``
         if thin_streams:  # onboard mode's 100 Hz ATTITUDE etc. cost a Python client ~1500 msgs/s at 4x
-            self.rc_lines = (
-                tuple(f"mavlink stream -u {{local}} -s {name} -r {rate}" for name, rate in PX4_THIN_RATES)
-                + self.rc_lines
-            )
+            thin = tuple(f"mavlink stream -u {{local}} -s {name} -r {rate}" for name, rate in PX4_THIN_RATES)
+            self.rc_lines = thin + self.rc_lines
+        super().__init__(n, speedup, **kw)
         self.bindir = self.root / "bin"
         self._make_bindir()
 
@@ -485,16 +521,8 @@ class Px4Fleet(SitlFleet):
         local, llock = self._take_udp_port(remote + 1)
         wd = self.root / f"vehicle{k}-i{i}"
         (wd / "rc").mkdir(parents=True)
-        v = Vehicle(
-            k,
-            i,
-            i + 1,
-            f"udpin:127.0.0.1:{remote}",
-            wd,
-            self.homes[k],
-            {"link": remote, "px4_local": local},
-            locks=[ilock, rlock, llock],
-        )
+        ports = {"link": remote, "px4_local": local}
+        v = Vehicle(k, i, i + 1, f"udpin:127.0.0.1:{remote}", wd, self.homes[k], ports, locks=[ilock, rlock, llock])
         if self.observer:
             o_remote, orlock = self._take_udp_port(local + 1)
             o_local, ollock = self._take_udp_port(o_remote + 1)
@@ -509,12 +537,10 @@ class Px4Fleet(SitlFleet):
             "#!/bin/sh",
             "# written by sitl.py: the API link only, to a port chosen for this vehicle",
             f"mavlink start -x -u {local} -r 4000000 -f -m onboard -o {remote}",
+            *(ln.format(local=local, remote=remote) for ln in self.rc_lines),
         ]
         if self.observer:
-            lines.append(
-                f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m normal -o {v.ports['observer']}"
-            )
-        lines += [ln.format(local=local, remote=remote) for ln in self.rc_lines]
+            lines.append(f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m normal -o {v.ports['observer']}")
         (v.workdir / "rc" / "px4-rc.mavlink").write_text("\n".join(lines) + "\n")
         lat, lon, alt, _ = v.home
         env = dict(os.environ)
@@ -531,97 +557,44 @@ class Px4Fleet(SitlFleet):
             env[f"PX4_PARAM_{name}"] = str(value)
         self._popen(v, [str(self.bindir / "px4"), "-i", str(v.instance), "-d", str(self.px4_root / "etc")], env)
 
-    def _wait_one(self, v: Vehicle, timeout_s: float, test_arm: bool) -> dict:
-        m = _Mav(v.url, v.sysid, gcs_heartbeat=True)
-        try:
-            t0 = time.monotonic()
-            m.wait(lambda: m.heartbeat is not None, 30, v, "first HEARTBEAT")
-            # the onboard link streams ~1500 messages/s of wall time at 4x; keep what is needed
-            for msg_id in PX4_NOISY_STREAMS:
-                m.command(511, msg_id, -1, wait=False)
-            m.command(511, 33, 250000)
-            out = {"first_heartbeat_wall_s": time.monotonic() - t0}
-
-            def prearm_ok():
-                s = m.last.get("SYS_STATUS")
-                return s is not None and bool(s.onboard_control_sensors_health & 0x10000000)
-
-            m.wait(
-                lambda: m.fix_type >= 3 and m.home is not None and prearm_ok(),
-                timeout_s,
-                v,
-                "GPS 3D fix, home and the pre-arm bit",
-            )
-            out.update(prearm_ok_wall_s=time.monotonic() - t0, prearm_ok_sim_s=m.sim_s)
-            if test_arm:
-                out.update(m.arm_until_accepted(timeout_s - (time.monotonic() - t0), v))
-                out["armed_wall_s"] = time.monotonic() - t0
-                m.command(400, 0)
-                m.wait(lambda: not m.armed, 10, v, "disarm")
-            v.ready = out
-            return out
-        finally:
-            m.close()
+    def _streams(self, c: Client) -> None:
+        for msg_id in PX4_NOISY_STREAMS:
+            c.command(COMMAND["SET_MESSAGE_INTERVAL"], msg_id, -1, wait=False)
+        c.command(COMMAND["SET_MESSAGE_INTERVAL"], 33, 250000)
 
 
-#: Stream rates (Hz) written into px4-rc.mavlink when thin_streams: what a bridge needs, the rest off.
-PX4_THIN_RATES = (
-    ("ATTITUDE", 0),
-    ("ATTITUDE_QUATERNION", 0),
-    ("HIGHRES_IMU", 0),
-    ("ODOMETRY", 0),
-    ("LOCAL_POSITION_NED", 0),
-    ("ALTITUDE", 0),
-    ("ATTITUDE_TARGET", 0),
-    ("DISTANCE_SENSOR", 0),
-    ("POSITION_TARGET_LOCAL_NED", 0),
-    ("POSITION_TARGET_GLOBAL_INT", 0),
-    ("SERVO_OUTPUT_RAW_0", 0),
-    ("VFR_HUD", 0),
-    ("NAV_CONTROLLER_OUTPUT", 0),
-    ("RC_CHANNELS", 0),
-    ("WIND_COV", 0),
-    ("ESC_INFO", 0),
-    ("ESC_STATUS", 0),
-    ("TIMESYNC", 0),
-    ("OPTICAL_FLOW_RAD", 0),
-    ("DEBUG", 0),
-    ("DEBUG_VECT", 0),
-    ("DEBUG_FLOAT_ARRAY", 0),
-    ("NAMED_VALUE_FLOAT", 0),
-    ("GLOBAL_POSITION_INT", 5),
-    ("GPS_RAW_INT", 2),
-    ("SYS_STATUS", 2),
-    ("EXTENDED_SYS_STATE", 2),
-    ("BATTERY_STATUS", 1),
-    ("HOME_POSITION", 0.5),
-    ("SYSTEM_TIME", 1),
-)
-#: PX4 onboard-mode streams a bridge does not need (ATTITUDE 100 Hz, HIGHRES_IMU 50 Hz, ...).
-PX4_NOISY_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
+# ------------------------------------------------------------------ a small MAVLink client
 
 
-# ------------------------------------------------------------------ a minimal MAVLink client
+class Client:
+    """Just enough pymavlink for tests against a vehicle: the latest message of each type from the
+    autopilot (component 1), reassembled STATUSTEXTs, COMMAND_ACKs by command, the vehicle's own
+    clock (its ``time_boot_ms``), and a GCS HEARTBEAT every ``GCS_HEARTBEAT_S`` of wall time from
+    a thread of its own (so that a busy test never lets PX4's sim-time GCS time-out lapse)."""
 
-
-class _Mav:
-    """Just enough pymavlink for readiness: latest messages, sim time, COMMAND_LONG with ACK."""
-
-    def __init__(self, url: str, sysid: int, gcs_heartbeat: bool = False):
-        os.environ.setdefault("MAVLINK20", "1")
-        from pymavlink import mavutil
-
+    def __init__(self, url: str, sysid: int, exited=lambda: False, describe=lambda: "vehicle", dialect="ardupilotmega"):
         self.sysid = sysid
         self.conn = mavutil.mavlink_connection(
-            url, dialect="ardupilotmega", source_system=250, source_component=190, autoreconnect=False
+            url, dialect=dialect, source_system=250, source_component=190, autoreconnect=False
         )
         self.mav = self.conn.mav
+        self.exited, self.describe = exited, describe
         self.last: dict = {}
-        self.texts: list[str] = []
-        self.acks: dict[int, int] = {}
-        self.sim_s = 0.0
-        self.gcs_heartbeat = gcs_heartbeat  # PX4 sends STATUSTEXT only to links that hear a GCS heartbeat
-        self._hb_wall = 0.0
+        self.by_component: dict[tuple[int, str], object] = {}  # (component, type) -> latest
+        self.seen: set[str] = set()  # message types from the autopilot since the last ``forget_seen``
+        self.texts: list[tuple[float, int, str]] = []  # (vehicle s, severity, text)
+        self.acks: dict[tuple[int, int], int] = {}  # (component, command) -> result
+        self.modes: list[int] = []  # the autopilot's custom_mode, each change in turn
+        self.heartbeats = 0
+        #: (lat, lon) of each GLOBAL_POSITION_INT heard before any HOME_POSITION
+        self.positions_before_home: set[tuple[int, int]] = set()
+        self.vehicle_s = 0.0
+        self._chunks: dict[int, list[str]] = {}
+        self._heard = threading.Event()  # the vehicle has spoken: a udpin link knows where to send
+        self._closed = threading.Event()
+        self._beat_enc = mavutil.mavlink.MAVLink(None, srcSystem=250, srcComponent=190)  # its own sequence
+        self._beat = threading.Thread(target=self._beat_loop, name="gcs-heartbeat", daemon=True)
+        self._beat.start()
 
     heartbeat = property(lambda self: self.last.get("HEARTBEAT"))
     home = property(lambda self: self.last.get("HOME_POSITION"))
@@ -632,86 +605,159 @@ class _Mav:
         g = self.last.get("GPS_RAW_INT")
         return g.fix_type if g else 0
 
+    def ready(self, stack: str) -> bool:
+        """A usable position: 3D fix, home, and the EKF flags (ArduPilot) or the pre-arm bit (PX4)."""
+        if self.fix_type < 3 or self.home is None:
+            return False
+        if stack == "ardupilot":
+            e = self.last.get("EKF_STATUS_REPORT")
+            # ATTITUDE|VEL_HORIZ|POS_HORIZ_ABS|PRED_POS_HORIZ_ABS set, CONST_POS_MODE (0x80) clear
+            return e is not None and (e.flags & 0x213) == 0x213 and not e.flags & 0x80
+        s = self.last.get("SYS_STATUS")
+        return s is not None and bool(s.onboard_control_sensors_health & 0x10000000)
+
+    def forget_seen(self) -> None:
+        self.seen = set()
+
+    def hello(self) -> None:
+        """A GCS heartbeat now."""
+        frame = self._beat_enc.heartbeat_encode(6, 8, 0, 0, 0).pack(self._beat_enc)  # MAV_TYPE_GCS, INVALID
+        with contextlib.suppress(OSError):
+            self.conn.write(frame)
+
+    def _beat_loop(self) -> None:
+        self._heard.wait()
+        while not self._closed.wait(GCS_HEARTBEAT_S):
+            self.hello()
+
     def pump(self, seconds: float = 0.0) -> None:
         end = time.monotonic() + seconds
         n = 0
         while True:
-            if self.gcs_heartbeat and time.monotonic() - self._hb_wall > 0.5:
-                self._hb_wall = time.monotonic()
-                self.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
             msg = self.conn.recv_match(blocking=False)
             if msg is None:
                 if time.monotonic() >= end:
                     return
-                time.sleep(0.005)
+                time.sleep(0.003)
                 continue
             n += 1
-            if msg.get_srcSystem() == self.sysid and msg.get_type() != "BAD_DATA":
-                kind = msg.get_type()
-                if kind == "HEARTBEAT" and msg.get_srcComponent() != 1:
-                    continue
-                self.last[kind] = msg
-                tb = getattr(msg, "time_boot_ms", None)
-                if tb is not None:
-                    self.sim_s = max(self.sim_s, tb / 1e3)
-                if kind == "COMMAND_ACK":
-                    self.acks[msg.command] = msg.result
-                elif kind == "STATUSTEXT":
-                    self.texts.append(msg.text)
+            self._handle(msg)
             if n % 200 == 0 and time.monotonic() > end + 0.05:
-                return
+                return  # a link that never drains must not hold us here
 
-    def wait(self, cond, timeout_s: float, v: Vehicle, what: str) -> None:
+    def _handle(self, msg) -> None:
+        self._heard.set()
+        kind = msg.get_type()
+        if msg.get_srcSystem() != self.sysid or kind == "BAD_DATA":
+            return
+        comp = msg.get_srcComponent()
+        self.by_component[(comp, kind)] = msg
+        if kind == "COMMAND_ACK":
+            self.acks[(comp, msg.command)] = msg.result
+        if comp != 1:
+            return
+        self.seen.add(kind)
+        self.last[kind] = msg
+        if kind == "GLOBAL_POSITION_INT" and "HOME_POSITION" not in self.last:
+            self.positions_before_home.add((msg.lat, msg.lon))
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None:
+            self.vehicle_s = max(self.vehicle_s, tb / 1e3)
+        if kind == "TIMESYNC" and msg.tc1 == 0:  # the vehicle's own request carries its clock (ns)
+            self.vehicle_s = max(self.vehicle_s, msg.ts1 / 1e9)
+        elif kind == "HEARTBEAT":
+            self.heartbeats += 1
+            if not self.modes or self.modes[-1] != msg.custom_mode:
+                self.modes.append(msg.custom_mode)
+        elif kind == "STATUSTEXT":
+            self._text(msg)
+
+    def _text(self, msg) -> None:
+        """Texts over 50 characters come in chunks (same id, chunk_seq 0, 1, ...); PX4 ends its
+        texts with a tab (also sent as an event)."""
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        if getattr(msg, "id", 0):
+            parts = self._chunks.setdefault(msg.id, [])
+            parts.append(text)
+            if len(text) == 50:
+                return
+            text = "".join(self._chunks.pop(msg.id))
+        self.texts.append((self.vehicle_s, msg.severity, text.rstrip("\t")))
+
+    def wait(self, cond, timeout_s: float, what: str) -> None:
+        """Pump until ``cond()`` (wall-clock bound); fail naming the vehicle and its last texts."""
         deadline = time.monotonic() + timeout_s
         while not cond():
-            if v.proc is not None and v.proc.poll() is not None:
-                raise SitlError(
-                    f"vehicle {v.index} (instance {v.instance}) exited with {v.proc.returncode} "
-                    f"while waiting for {what}:\n{v.log_tail()}"
-                )
+            if self.exited():
+                raise SitlError(f"{self.describe()} exited while waiting for {what}")
             if time.monotonic() > deadline:
                 raise SitlError(
-                    f"vehicle {v.index} (instance {v.instance}): no {what} within {timeout_s:.0f} s "
-                    f"(last STATUSTEXT: {self.texts[-3:]})"
+                    f"{self.describe()}: no {what} within {timeout_s:.0f} s wall "
+                    f"(last STATUSTEXT: {[t for _, _, t in self.texts[-3:]]})"
                 )
-            self.pump(0.05)
+            self.pump(0.03)
 
-    def command(self, cmd: int, *params: float, wait: bool = True, timeout_s: float = 1.5, tries: int = 3):
+    def wait_vehicle_s(self, seconds: float, timeout_s: float = 60.0) -> None:
+        """Let ``seconds`` of the vehicle's own time pass (by its time_boot_ms and TIMESYNC)."""
+        end = self.vehicle_s + seconds
+        self.wait(lambda: self.vehicle_s >= end, timeout_s, f"{seconds:g} s of vehicle time")
+
+    def wait_heartbeats(self, n: int, timeout_s: float = 60.0) -> None:
+        """Let n heartbeats pass (1 Hz of vehicle time on both stacks), where no message carries a clock."""
+        end = self.heartbeats + n
+        self.wait(lambda: self.heartbeats >= end, timeout_s, f"{n} heartbeats")
+
+    def command(
+        self, cmd: int, *params: float, component: int = 1, wait: bool = True, timeout_s: float = 5.0, tries: int = 1
+    ) -> int | None:
+        """COMMAND_LONG; returns the ACK's result from ``component``, or None if none came."""
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(tries):
-            self.acks.pop(cmd, None)
-            self.mav.command_long_send(self.sysid, 1, cmd, attempt, *p)
+            self.acks.pop((component, cmd), None)
+            self.mav.command_long_send(self.sysid, component, cmd, attempt, *p)
             if not wait:
                 return None
             end = time.monotonic() + timeout_s
             while time.monotonic() < end:
-                self.pump(0.02)
-                if cmd in self.acks:
-                    return self.acks.pop(cmd)
+                self.pump(0.01)
+                if (component, cmd) in self.acks:
+                    return self.acks.pop((component, cmd))
         return None
 
-    def arm_until_accepted(self, timeout_s: float, v: Vehicle) -> dict:
+    def command_int(
+        self, cmd: int, frame: int, p1_4, lat_e7: int, lon_e7: int, z: float, timeout_s: float = 5.0
+    ) -> int | None:
+        self.acks.pop((1, cmd), None)
+        self.mav.command_int_send(self.sysid, 1, frame, cmd, 0, 0, *p1_4, lat_e7, lon_e7, z)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            self.pump(0.01)
+            if (1, cmd) in self.acks:
+                return self.acks.pop((1, cmd))
+        return None
+
+    def arm_until_accepted(self, timeout_s: float) -> dict:
         deadline = time.monotonic() + max(timeout_s, 5.0)
         refusals = 0
         first_text = len(self.texts)
         while True:
-            result = self.command(400, 1, timeout_s=1.0, tries=1)
+            result = self.command(COMMAND["COMPONENT_ARM_DISARM"], 1, timeout_s=2.0)
             if result == 0:
-                self.wait(lambda: self.armed, 10, v, "armed HEARTBEAT")
-                return {
-                    "arm_refusals": refusals,
-                    "armed_sim_s": self.sim_s,
-                    "texts_while_arming": sorted(set(self.texts[first_text:]))[:5],
-                }
+                self.wait(lambda: self.armed, 10, "armed HEARTBEAT")
+                texts = sorted({t for _, _, t in self.texts[first_text:]})[:5]
+                return {"arm_refusals": refusals, "armed_vehicle_s": self.vehicle_s, "texts_while_arming": texts}
             refusals += 1
             if time.monotonic() > deadline:
                 raise SitlError(
-                    f"vehicle {v.index}: arming refused {refusals} times (MAV_RESULT {result}); "
-                    f"last STATUSTEXT: {self.texts[-3:]}"
+                    f"{self.describe()}: arming refused {refusals} times (MAV_RESULT {result}); "
+                    f"last STATUSTEXT: {[t for _, _, t in self.texts[-3:]]}"
                 )
             self.pump(0.5)
 
     def close(self) -> None:
+        self._closed.set()
+        self._heard.set()
+        self._beat.join(timeout=2)
         with contextlib.suppress(OSError):
             self.conn.close()
 
@@ -762,7 +808,7 @@ def _install_handlers() -> None:
         signal.signal(sig, handler)
 
 
-def _offset(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float, float]:
+def offset(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float, float]:
     """A point north_m / east_m from (lat, lon), on the WGS-84 ellipsoid's local radii."""
     a, f = 6378137.0, 1 / 298.257223563
     e2 = f * (2 - f)
@@ -770,19 +816,3 @@ def _offset(lat: float, lon: float, north_m: float, east_m: float) -> tuple[floa
     rn = a / math.sqrt(1 - e2 * s * s)
     rm = a * (1 - e2) / (1 - e2 * s * s) ** 1.5
     return lat + math.degrees(north_m / rm), lon + math.degrees(east_m / (rn * math.cos(math.radians(lat))))
-
-
-if __name__ == "__main__":  # smoke test: python sitl.py ardupilot|px4 [N]
-    import json
-    import sys
-
-    stack = sys.argv[1] if len(sys.argv) > 1 else "ardupilot"
-    n = int(sys.argv[2]) if len(sys.argv) > 2 else 1
-    cls = ArduPilotFleet if stack == "ardupilot" else Px4Fleet
-    t = time.monotonic()
-    with cls(n) as fleet:
-        print("urls:", fleet.urls, "pids:", [v.pid for v in fleet.vehicles])
-        print(json.dumps(fleet.wait_ready(), indent=1, default=str))
-        cpu = [round(v.cpu_seconds(), 1) for v in fleet.vehicles]
-        print(f"ready after {time.monotonic() - t:.1f} s wall; cpu s: {cpu}")
-    print("stopped; alive:", fleet.alive())
