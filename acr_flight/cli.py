@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from acr_flight.config import ConfigError
@@ -13,6 +14,11 @@ def build_parser() -> argparse.ArgumentParser:
         prog="acr",
         description="Train, simulate, fly and replay cooperative CommNet multi-UAV surveillance (ACR).",
     )
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument(
+        "-v", "--verbose", action="count", default=0, help="log progress (-v) or debug detail (-vv) to stderr"
+    )
+    loud.add_argument("-q", "--quiet", action="store_true", help="log errors only (default: warnings and errors)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for register in _registrars():
@@ -21,8 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _registrars():
-    """Each module exposes ``register(subparsers)`` and imports what it runs only when it runs,
-    so ``acr --help`` stays fast."""
+    """Each module exposes ``register(subparsers)`` and imports what it runs only when it runs, so
+    ``acr --help`` stays fast, an install without an extra still lists every command, and ``acr
+    agent`` never imports torch."""
     from importlib import import_module
 
     return [import_module(name).register for name in _COMMAND_MODULES]
@@ -38,16 +45,47 @@ _COMMAND_MODULES = (
     "acr_flight.commands.replay",
     "acr_flight.commands.deploy",
     "acr_flight.commands.mesh",
+    "acr_flight.commands.export",
 )
+
+#: The pyproject extra that installs each optional package a command may need.
+EXTRAS = {
+    "torch": "train",
+    "gymnasium": "train",
+    "pettingzoo": "train",
+    "tqdm": "train",
+    "matplotlib": "viz",
+    "rerun": "viz",
+    "mavsdk": "px4",
+    "onnx": "export",
+    "onnxruntime": "onboard",
+}
+
+
+def configure_logging(verbose: int, quiet: bool) -> None:
+    """One stderr handler on the root logger, set once per process: warnings by default, -v info,
+    -vv debug, -q errors only. Only our own packages get more detailed than warnings, so -vv is
+    not drowned in third-party debug output."""
+    level = logging.ERROR if quiet else {0: logging.WARNING, 1: logging.INFO}.get(verbose, logging.DEBUG)
+    logging.basicConfig(level=max(level, logging.WARNING), format="%(levelname)s %(name)s: %(message)s")
+    for ours in ("acr_flight", "acr_sim"):
+        logging.getLogger(ours).setLevel(level)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(args.verbose, args.quiet)
     try:
         return int(args.func(args) or 0)
     except ConfigError as e:
         print(f"acr: {e}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as e:
+        extra = EXTRAS.get((e.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(f"acr {args.command}: needs {e.name}, not installed: pip install 'acr-flight[{extra}]'", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("acr: interrupted", file=sys.stderr)

@@ -47,10 +47,10 @@ from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
 from acr_flight.bridge.wire import LinkError
 from acr_flight.config import MissionConfig
-from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: an onboard agent imports this module without torch or rerun
+    from acr_flight.actor import Actor
     from acr_flight.replay.recording import MissionRecorder
 
 log = logging.getLogger(__name__)
@@ -211,7 +211,7 @@ class Mission:
     def __init__(
         self,
         cfg: MissionConfig,
-        policy: Policy | None,
+        policy: Actor | None,
         agent_urls: list[str],
         watch_urls: list[str],
         *,

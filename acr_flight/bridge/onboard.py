@@ -21,6 +21,7 @@ import logging
 import math
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,8 +49,10 @@ from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.wire import LinkError, mav
 from acr_flight.config import MissionConfig
-from acr_flight.learn.policy import Policy
 from acr_flight.model import Energy, World
+
+if TYPE_CHECKING:
+    from acr_flight.actor import Actor
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +65,7 @@ class OnboardAgent:
     def __init__(
         self,
         cfg: MissionConfig,
-        policy: Policy,
+        policy: Actor,
         index: int,
         url: str,
         *,

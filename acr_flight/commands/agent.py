@@ -18,7 +18,11 @@ def register(sub) -> None:
     p.add_argument("--endpoint", required=True, help="MAVLink URL of this UAV's vehicle")
     p.add_argument("--mesh", required=True, help="MAVLink URL of the radio mesh's hub (e.g. udpout:127.0.0.1:P)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--policy", required=True, help="policy file")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="policy file (.pt, runs on torch) or an `acr export --onnx` folder or .onnx file in it (onnxruntime)",
+    )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config (YAML)")
     p.add_argument("--leader", type=int, default=0, help="the mission's leader agent (drawn by the mission)")
     p.add_argument("--report", required=True, help="where this agent writes its per-step JSON lines")
@@ -28,10 +32,10 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """The agent's own process: its log lines go to stderr, each marked with its UAV."""
+    from acr_flight.actor import load_actor
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
-    from acr_flight.learn.policy import load_policy
-
+    
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s uav_{args.uav} %(name)s: %(message)s")
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
@@ -41,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         agent = OnboardAgent(
             cfg,
-            load_policy(args.policy, cfg),
+            load_actor(args.policy, cfg),
             args.uav,
             args.endpoint,
             mesh_url=args.mesh,

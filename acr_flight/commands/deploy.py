@@ -112,12 +112,12 @@ def install_sigterm() -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from acr_flight.actor import load_actor
     from acr_flight.bridge.keys import load_signing_key
-    from acr_flight.learn.policy import load_policy
 
     cfg = load_config(args.config)
     key = load_signing_key(args.signing_key_file)
-    policy = load_policy(args.policy, cfg)
+    policy = load_actor(args.policy, cfg)
     scheme = args.scheme or policy.scheme
     if policy.scheme != scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {scheme!r}")

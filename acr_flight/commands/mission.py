@@ -23,7 +23,9 @@ def register(sub) -> None:
     run = msub.add_parser("run", help="fly one mission; starts the simulator unless --endpoints are given")
     run.add_argument("config", nargs="?", default=str(PAPER_CONFIG), help="mission config (YAML)")
     run.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default="proposed")
-    run.add_argument("--policy", help="policy file (default: policies/<scheme>.pt)")
+    run.add_argument(
+        "--policy", help="policy file, or an `acr export --onnx` folder for onnxruntime (default: policies/<scheme>.pt)"
+    )
     run.add_argument("--out", required=True, help="output folder for mission.rrd, summary.json and the .tlogs")
     run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
     run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
@@ -51,11 +53,11 @@ def register(sub) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
+    from acr_flight.actor import load_actor
     from acr_flight.commands.deploy import install_sigterm, load_briefing, urls
-    from acr_flight.learn.policy import load_policy
 
     cfg = load_config(args.config)
-    policy = load_policy(args.policy or resources.shipped_policy(args.scheme), cfg)
+    policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     if args.distributed and args.endpoints:
@@ -71,7 +73,7 @@ def run_command(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     briefing = load_briefing(args.briefing) if args.briefing else None
     install_sigterm()
-    if args.distributed:
+    if args.distributed:  # before any simulator starts: it starts its own, free-running
         return _run_distributed(args, cfg, policy.scheme, out)
     return _run_central(args, cfg, policy, out, agents, watch, briefing)
 
@@ -79,8 +81,6 @@ def run_command(args: argparse.Namespace) -> int:
 def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
     from acr_flight.bridge.mission import Mission, write_summary
     from acr_flight.bridge.wire import LinkError
-    from acr_flight.model import MdpParams
-    from acr_flight.replay.recording import MissionRecorder
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     sim = None
@@ -89,7 +89,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
         sim = start_simulator(args.config, base, args.seed, args.autopilot)
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
-    recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
+    recorder = _recorder(args, cfg, out)
     mission = None
     extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
     t0 = time.monotonic()
@@ -136,6 +136,13 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
     return 3 if mission.unaccounted else 0
 
 
+def _recorder(args: argparse.Namespace, cfg, out: Path):
+    from acr_flight.model import MdpParams
+    from acr_flight.replay.recording import MissionRecorder
+
+    return MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{args.scheme}-{args.seed}")
+
+
 def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
     from acr_flight.bridge.mission import write_summary
     from acr_flight.replay.mission_png import plot_mission
@@ -170,8 +177,6 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
 
     from acr_flight.bridge.mesh import MeshHub
     from acr_flight.bridge.onboard import merge_reports
-    from acr_flight.model import MdpParams
-    from acr_flight.replay.recording import MissionRecorder
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base = args.base_port or free_base_port(m + k)
@@ -232,7 +237,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
         stop_process(sim)
         if hub is not None:
             hub.stop()
-    recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"{scheme}-{args.seed}")
+    recorder = _recorder(args, cfg, out)
     try:
         result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
     finally:
