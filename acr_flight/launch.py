@@ -17,6 +17,13 @@ log = logging.getLogger(__name__)
 
 #: What ``acr sim`` prints once every socket is bound and the world is about to run (acr_sim/cli.py).
 READY_LINE = "Ctrl-C to stop"
+#: ``acr sim``'s mesh hub (leader link, ground-station briefings) listens this far above its base port.
+MESH_PORT_OFFSET = 2000
+
+
+def sim_mesh_url(base_port: int) -> str:
+    """The URL a companion uses to join the mesh of an ``acr sim`` started on ``base_port``."""
+    return f"udpout:127.0.0.1:{base_port + MESH_PORT_OFFSET}"
 
 
 def free_base_port(count: int) -> int:
@@ -26,11 +33,15 @@ def free_base_port(count: int) -> int:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             base = s.getsockname()[1]
-        if base + 2000 >= 65535 or base + 1000 + count >= 65535:
+        if base + MESH_PORT_OFFSET >= 65535 or base + 1000 + count >= 65535:
             continue
         try:
             with ExitStack() as stack:
-                for port in [*range(base, base + count), *range(base + 1000, base + 1000 + count), base + 2000]:
+                for port in [
+                    *range(base, base + count),
+                    *range(base + 1000, base + 1000 + count),
+                    base + MESH_PORT_OFFSET,
+                ]:
                     sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
                     sock.bind(("127.0.0.1", port))
             return base

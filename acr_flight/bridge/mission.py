@@ -85,9 +85,16 @@ def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: M
     ties; one that is farther (blown off, failing) is placed where it reports."""
     if waypoint_xy is None:
         return measured_xy
-    tol = max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
+    tol = start_point(cfg)[2]
     on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < tol
     return np.where(on[..., None], waypoint_xy, measured_xy)
+
+
+def start_point(cfg: MissionConfig) -> tuple[tuple[float, float], float, float]:
+    """Where the MDP starts every agent (the map centre, ``VectorEnv.reset``), the speed to fly
+    there after take-off and the radius within which an agent counts as there (``on_waypoints``)."""
+    centre = (cfg.map.width_m / 2, cfg.map.height_m / 2)
+    return centre, MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps, max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
 
 
 def plan_action(p: model.MdpParams, xy: np.ndarray, res_idx: int, action: int) -> tuple[np.ndarray, int, float]:
@@ -425,7 +432,10 @@ class Mission:
         """Arm and climb every agent at once, each to its own survey altitude."""
         self.armed_any = True
         tol = altitude_tolerance_m(self.cfg)
-        climbs = [TakeOff(v, self.cfg.survey_altitude_of(i), tol) for i, v in enumerate(self.agents)]
+        start, speed, arrive = start_point(self.cfg)
+        climbs = [
+            TakeOff(v, self.cfg.survey_altitude_of(i), tol, start, speed, arrive) for i, v in enumerate(self.agents)
+        ]
         self.fleet.wait(
             lambda: all(c.done for c in climbs),
             "take-off",
@@ -439,7 +449,8 @@ class Mission:
             raise LinkError("take-off failed: " + "; ".join(errors))
         for i, v in enumerate(self.agents):
             self.failsafes.fly_in(i, v.flight.flight_mode)
-        self.events.add("airborne", "all agents at survey altitude")
+        self.waypoint_xy = np.tile(start, (self.p.num_agents, 1))
+        self.events.add("airborne", "all agents at survey altitude, over the start point")
 
     def snapshot(self, t: int, energy: Energy, holder: np.ndarray | None = None) -> World:
         """The world as the latest telemetry has it (B = 1; agents on their waypoints, see

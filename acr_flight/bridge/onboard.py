@@ -44,6 +44,7 @@ from acr_flight.bridge.mission import (
     command_action,
     energy_delta_wh,
     on_waypoints,
+    start_point,
 )
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
@@ -169,10 +170,13 @@ class OnboardAgent:
         self.fleet.settle(v.camera.request_status())
 
     def take_off(self) -> None:
-        climb = TakeOff(self.vehicle, self.cfg.survey_altitude_of(self.index), altitude_tolerance_m(self.cfg))
+        start, speed, arrive = start_point(self.cfg)
+        alt = self.cfg.survey_altitude_of(self.index)
+        climb = TakeOff(self.vehicle, alt, altitude_tolerance_m(self.cfg), start, speed, arrive)
         self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
         if climb.phase != "done":
             raise LinkError(climb.error or f"{self.vehicle.name}: take-off unfinished ({climb.phase})")
+        self.waypoint = np.array(start)
 
     def form_up(self) -> int:
         """Agree with the other agents on the first step; returns it.

@@ -6,11 +6,16 @@ Mode, then arm, retried every ``ARM_RETRY_S`` of the vehicle's time for at most
 moment the arm is accepted, because an armed vehicle left on the ground disarms itself after
 about 10 s of its time (FINDINGS 1.4, 3.5), and a vehicle that disarms before it climbs is armed
 again, a bounded number of times. A refusal quotes the vehicle's STATUSTEXT.
+
+Each vehicle climbs over its own launch pad; with ``start_xy`` it then flies, at its own survey
+altitude, to the MDP's start point (every agent starts at the map centre, ``VectorEnv.reset``), so
+the first decision step begins where the model's does.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 
 from acr_flight.bridge.commander import Pending, result_name
 
@@ -25,8 +30,19 @@ AIRBORNE_M = 2.0
 
 
 class TakeOff:
-    def __init__(self, vehicle, alt_m: float, tolerance_m: float):
+    def __init__(
+        self,
+        vehicle,
+        alt_m: float,
+        tolerance_m: float,
+        start_xy: tuple[float, float] | None = None,
+        speed_mps: float = 0.0,
+        arrive_m: float = AIRBORNE_M,
+    ):
+        """``start_xy``: the map point to fly to at ``alt_m`` once there, at ``speed_mps``, arriving
+        within ``arrive_m``."""
         self.v, self.alt_m, self.tolerance_m = vehicle, alt_m, tolerance_m
+        self.start_xy, self.speed_mps, self.arrive_m = start_xy, speed_mps, arrive_m
         self.backend = vehicle.flight
         self.phase = "mode"
         self.error: str | None = None
@@ -81,6 +97,8 @@ class TakeOff:
                 self.pending = self.backend.arm()
         if self.phase == "climb":
             self._climb(st, now)
+        if self.phase == "to_start":
+            self._to_start(now)
 
     def _may_try(self, now: float) -> bool:
         """No command on its way, and (after a refusal) ARM_RETRY_S of the vehicle's time since the last."""
@@ -97,8 +115,8 @@ class TakeOff:
         if alt > AIRBORNE_M:
             self.v.commander.cancel(self.pending)  # climbing is the answer
         if abs(alt - self.alt_m) < self.tolerance_m and st.mode == self.backend.flight_mode:
-            self._enter("done")
             log.info("%s at %.1f m after %.1f s of its time", self.v.name, alt, now - self.start_s)
+            self._enter("done" if self.start_xy is None else "to_start")
             return
         p = self.pending
         refused = p is not None and p.done and not p.accepted and not p.cancelled
@@ -112,3 +130,19 @@ class TakeOff:
             return
         if now - self.phase_s > CLIMB_TIMEOUT_S:
             self._fail(f"at {alt:.1f} m, not {self.alt_m:.0f} m, {CLIMB_TIMEOUT_S:.0f} s of its time after take-off")
+
+    def _to_start(self, now: float) -> None:
+        xy = self.v.position_xy()
+        if xy is not None and math.dist(xy, self.start_xy) < self.arrive_m:
+            self.v.commander.cancel(self.pending)
+            self._enter("done")
+            return
+        if now - self.phase_s > CLIMB_TIMEOUT_S:
+            self._fail(f"not at the start point {self.start_xy} {CLIMB_TIMEOUT_S:.0f} s of its time after climbing")
+            return
+        p = self.pending
+        if p is None or (p.done and not p.accepted and now >= self.next_try_s):
+            self.next_try_s = now + ARM_RETRY_S
+            self.pending = self.backend.goto(*self.start_xy, self.alt_m, self.speed_mps, via="start point")
+            if self.pending is None:
+                self._fail(f"the start point {self.start_xy} is outside the geofence")

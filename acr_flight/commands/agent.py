@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from pathlib import Path
 
@@ -31,12 +30,11 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """The agent's own process: its log lines go to stderr, each marked with its UAV."""
+    """The agent's own process (its log lines go to the CLI's stderr handler)."""
     from acr_flight.actor import load_actor
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
-    
-    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s uav_{args.uav} %(name)s: %(message)s")
+
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
         raise ConfigError(f"--uav {args.uav} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")

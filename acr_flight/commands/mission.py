@@ -11,7 +11,7 @@ from pathlib import Path
 
 from acr_flight import resources
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,11 @@ def register(sub) -> None:
     run.add_argument("--out", required=True, help="output folder for mission.rrd, summary.json and the .tlogs")
     run.add_argument("--endpoints", help="comma-separated MAVLink URLs of the agents (default: start the simulator)")
     run.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
-    run.add_argument("--mesh", help="MAVLink URL of the radio mesh's hub (default: a hub run by this process)")
+    run.add_argument(
+        "--mesh",
+        help="MAVLink URL of the radio mesh's hub "
+        "(default: the started simulator's; with --endpoints a hub run by this process)",
+    )
     run.add_argument(
         "--briefing",
         help='YAML or JSON {"users": [[x_m, y_m], ...]} in map metres (default: the ground station\'s)',
@@ -89,6 +93,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
         sim = start_simulator(args.config, base, args.seed, args.autopilot)
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
+    mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
     recorder = _recorder(args, cfg, out)
     mission = None
     extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
@@ -103,7 +108,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
             autopilot=args.autopilot,
             seed=args.seed,
             recorder=recorder,
-            mesh_url=args.mesh,
+            mesh_url=mesh_url,
             tlog_dir=out,
         )
         mission.prepare(briefing=briefing)
@@ -172,10 +177,9 @@ def _event_line(e: dict) -> str:
 
 
 def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
-    """Start the simulator free-running, a mesh hub, and one ``acr agent`` per UAV; score their reports."""
+    """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV; score their reports."""
     import numpy as np
 
-    from acr_flight.bridge.mesh import MeshHub
     from acr_flight.bridge.onboard import merge_reports
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
@@ -184,8 +188,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
     policy = args.policy or str(resources.shipped_policy(scheme))
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
-    hub = MeshHub(seed=args.seed).start() if args.mesh is None else None
-    mesh_url = args.mesh or hub.url
+    mesh_url = args.mesh or sim_mesh_url(base)
     sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)
     agents = []
     try:
@@ -235,8 +238,6 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
             if proc.poll() is None:
                 stop_process(proc)
         stop_process(sim)
-        if hub is not None:
-            hub.stop()
     recorder = _recorder(args, cfg, out)
     try:
         result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)

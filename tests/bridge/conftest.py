@@ -9,12 +9,13 @@ import pytest
 import yaml
 
 from acr_flight.config import load_config
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 
 
 @pytest.fixture
 def sim_world(tmp_path: Path):
-    """Start ``acr sim --lockstep`` for a config; yields (cfg, config path, agent URLs, watch URLs)."""
+    """Start ``acr sim --lockstep`` for a config; yields (cfg, config path, agent URLs, watch URLs,
+    the URL of its mesh hub, where its ground station briefs)."""
     procs: list[subprocess.Popen] = []
 
     def start(seed: int = 0, autopilot: str = "px4", sim_args: tuple[str, ...] = (), **overrides):
@@ -26,7 +27,7 @@ def sim_world(tmp_path: Path):
         procs.append(start_simulator(str(path), base, seed, autopilot, sim_args))
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
-        return cfg, path, agents, watch
+        return cfg, path, agents, watch, sim_mesh_url(base)
 
     yield start
     for p in procs:

@@ -125,13 +125,13 @@ def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
 def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     seed = 6
     leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
-    cfg, _, agents, watch = sim_world(
+    cfg, _, agents, watch, mesh = sim_world(
         seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6, fleet__non_agent_failure_prob=0.0
     )
     from acr_flight.learn.policy import load_policy
 
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed)
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed, mesh_url=mesh)
     try:
         result = mission.run(land=False)
     finally:

@@ -20,13 +20,22 @@ STEPS = 8
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mission_through_mavlink_matches_env(sim_world, autopilot):
-    cfg, _, agents, watch = sim_world(
+    cfg, _, agents, watch, mesh = sim_world(
         seed=11, autopilot=autopilot, episode__num_steps=STEPS, fleet__non_agent_failure_prob=0.0
     )
     rng = np.random.default_rng(3)
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
     mission = Mission(
-        cfg, None, agents, watch, lockstep=True, autopilot=autopilot, seed=0, scheme="comp2", fixed_actions=actions
+        cfg,
+        None,
+        agents,
+        watch,
+        lockstep=True,
+        autopilot=autopilot,
+        seed=0,
+        scheme="comp2",
+        fixed_actions=actions,
+        mesh_url=mesh,
     )
     try:
         result = mission.run(land=False)
@@ -44,11 +53,11 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
 
 
 def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
-    cfg, _, agents, watch = sim_world(seed=2, episode__num_steps=4)
+    cfg, _, agents, watch, mesh = sim_world(seed=2, episode__num_steps=4)
     policy = load_policy(shipped_policy("proposed"), cfg) if (shipped_policy("proposed")).exists() else None
     if policy is None:
         pytest.skip("policies/proposed.pt is not trained yet")
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5)
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5, mesh_url=mesh)
     try:
         result = mission.run(land=False)
     finally:
