@@ -58,8 +58,9 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 NO_ACTION = 255
-#: Each agent's deadline (its own vehicle time) for the others' states and for the leader link.
-EXCHANGE_DEADLINE_S = 3.0
+#: Each agent's deadline (its own vehicle time) for the others' states and for the leader link: a
+#: sixth of a decision step, so that agents a free-running simulator serves on a loaded host meet.
+EXCHANGE_DEADLINE_S = 10.0
 
 
 class OnboardAgent:

@@ -14,7 +14,7 @@ import yaml
 from acr_flight import dialect, model
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.export import export_onnx
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import save_policy
@@ -174,6 +174,7 @@ def test_onnx_agent_flies_without_importing_torch(tmp_path):
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", "0", "--endpoint", f"udpin:127.0.0.1:{base}"]
+            + ["--mesh", sim_mesh_url(base), "--autopilot", "px4"]
             + ["--policy", str(tmp_path / "onnx"), "--config", str(config), "--report", str(tmp_path / "a.jsonl")],
             capture_output=True,
             text=True,
