@@ -18,7 +18,8 @@ from acr_flight.config import MissionConfig
 
 #: Default altitude ceiling above home: the 120 m AGL limit of EU and US small-drone rules.
 MAX_ALT_M = 120.0
-#: Higher than this above home is airborne (GPS altitude noise reaches a few metres on the ground).
+#: Higher than this above home is airborne where the vehicle sends no landed state (GPS altitude
+#: noise reaches a few metres on the ground).
 AIRBORNE_M = 5.0
 #: Default floor for any survey setpoint above home.
 MIN_ALT_M = 10.0
@@ -128,7 +129,11 @@ def vehicle_problems(agents) -> list[str]:
     for v in agents:
         st = v.state
         alt = st.rel_alt_m or 0.0
-        if st.armed or alt > AIRBORNE_M:
+        if st.landed_state in (None, mav.MAV_LANDED_STATE_UNDEFINED):
+            airborne = alt > AIRBORNE_M
+        else:  # the autopilot's own landing detector (EXTENDED_SYS_STATE) beats a noisy altitude
+            airborne = st.landed_state != mav.MAV_LANDED_STATE_ON_GROUND
+        if st.armed or airborne:
             out.append(
                 f"{v.name}: already {'armed' if st.armed else 'airborne'} (mode {st.mode}, {alt:.1f} m): "
                 "land and disarm it first"

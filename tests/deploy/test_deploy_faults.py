@@ -83,7 +83,7 @@ def test_px4_free_running_sim_with_battery_fault_and_gps_noise(sim_fleet, tmp_pa
     rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy)
     assert rc == 0, summary.get("error")
     assert summary["steps"] == 4
-    assert {s["via"] for s in setpoints} <= {"Px4Reposition: goto", "Px4Reposition: home"}
+    assert {s["via"] for s in setpoints} <= {"Px4Reposition: start point", "Px4Reposition: goto", "Px4Reposition: home"}
     assert_fenced(setpoints, fleet.cfg, summary)
     assert kinds(summary, "battery", "uav_1")
     assert not kinds(summary, "failsafe"), summary["events"]
