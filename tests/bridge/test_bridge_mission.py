@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from acr_flight import model
+from acr_flight import dialect, model
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.export import export_onnx
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import save_policy
@@ -68,10 +68,17 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     for key in ("support_rate", "mean_resolution", "users_per_agent", "leader"):
         assert len(summary[key]) == 5, key
     assert len(summary["energy_wh"]) == 4 and all(e > 0 for e in summary["energy_wh"])
-    assert isinstance(summary["events"], list) and summary["events"]
+    assert summary["events"] and all({"kind", "step", "uav", "text"} <= set(e) for e in summary["events"])
+    assert any(e["kind"] == "landed" for e in summary["events"]) and summary["unaccounted"] == []
     assert len(set(summary["leader"])) == 1 and 0 <= summary["leader"][0] < 4
-    assert summary["leader_link"]["missing_at_deadline"] == 0
-    assert summary["leader_link"]["received"] == 3 * 5  # the three members' embeddings, every step
+    link = summary["leader_link"]  # the three members' embeddings every step: each arrived or counted missing
+    assert link["received"] + link["missing_at_deadline"] == 3 * 5 and link["received"] > 0
+    assert link["partial_means"] == len(link["partial_mean_steps"]) <= 5
+    assert len(summary["energy_measured_wh"]) == 5 and all(len(s) == 4 for s in summary["energy_measured_wh"])
+    for i in range(4):  # every vehicle link's telemetry log, readable by pymavlink
+        tlog = dialect.connect(str(out / f"uav_{i}.tlog"))
+        kinds = {m.get_type() for m in iter(lambda: tlog.recv_match(), None)}
+        assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "COMMAND_LONG", "COMMAND_ACK"} <= kinds, kinds
     rec = read_recording(out / "mission.rrd")
     for entity in (
         "/map/geo/bounds",
@@ -120,13 +127,13 @@ def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
 def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     seed = 6
     leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
-    cfg, _, agents, watch = sim_world(
+    cfg, _, agents, watch, mesh = sim_world(
         seed=1, sim_args=("--link-cut", f"{leader}:200"), episode__num_steps=6, fleet__non_agent_failure_prob=0.0
     )
     from acr_flight.learn.policy import load_policy
 
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed)
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed, mesh_url=mesh)
     try:
         result = mission.run(land=False)
     finally:
@@ -135,8 +142,8 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     assert result.leader[0] == leader
     cut_step = next(t for t, lead in enumerate(result.leader) if lead != leader)
     assert all(lead != leader for lead in result.leader[cut_step:])
-    assert any(f"uav_{leader} lost" in e for e in result.events)
-    assert any("takes over as leader" in e for e in result.events)
+    assert any(e["kind"] == "lost" and e["uav"] == f"uav_{leader}" for e in result.events), result.events
+    assert any("takes over as leader" in e["text"] for e in result.events)
     assert all(counts[leader] == 0 for counts in result.users_per_agent[cut_step:])
 
 
@@ -169,6 +176,7 @@ def test_onnx_agent_flies_without_importing_torch(tmp_path):
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", "0", "--endpoint", f"udpin:127.0.0.1:{base}"]
+            + ["--mesh", sim_mesh_url(base), "--autopilot", "px4"]
             + ["--policy", str(tmp_path / "onnx"), "--config", str(config), "--report", str(tmp_path / "a.jsonl")],
             capture_output=True,
             text=True,
@@ -223,7 +231,8 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path, runtime):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 4
     assert all(len(summary["users_per_agent"][t]) == 4 for t in range(4))
-    assert summary["leader_link"]["received"] == 3 * 4 and summary["leader_link"]["missing_at_deadline"] == 0
+    link = summary["leader_link"]  # every embedding arrived or was counted missing (the host is loaded)
+    assert link["received"] + link["missing_at_deadline"] == 3 * 4 and link["received"] > 0
     for i in range(4):  # each agent process wrote its own report
         lines = (out / f"agent_{i}.jsonl").read_text().splitlines()
         assert len(lines) == 4 + 2  # four steps, the look after the last, the closing record

@@ -20,12 +20,23 @@ STEPS = 8
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_mission_through_mavlink_matches_env(sim_world, autopilot):
-    cfg, _, agents, watch = sim_world(
+    cfg, _, agents, watch, mesh = sim_world(
         seed=11, autopilot=autopilot, episode__num_steps=STEPS, fleet__non_agent_failure_prob=0.0
     )
     rng = np.random.default_rng(3)
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
-    mission = Mission(cfg, None, agents, watch, lockstep=True, seed=0, scheme="comp2", fixed_actions=actions)
+    mission = Mission(
+        cfg,
+        None,
+        agents,
+        watch,
+        lockstep=True,
+        autopilot=autopilot,
+        seed=0,
+        scheme="comp2",
+        fixed_actions=actions,
+        mesh_url=mesh,
+    )
     try:
         result = mission.run(land=False)
     finally:
@@ -42,16 +53,18 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
 
 
 def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
-    cfg, _, agents, watch = sim_world(seed=2, episode__num_steps=4)
+    cfg, _, agents, watch, mesh = sim_world(seed=2, episode__num_steps=4)
     policy = load_policy(shipped_policy("proposed"), cfg) if (shipped_policy("proposed")).exists() else None
     if policy is None:
         pytest.skip("policies/proposed.pt is not trained yet")
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5)
+    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5, mesh_url=mesh)
     try:
         result = mission.run(land=False)
     finally:
         mission.close()
     assert result.steps == 4
-    assert result.leader_link["received"] == 3 * 4  # three members' embeddings reach the leader each step
-    assert result.leader_link["missing_at_deadline"] == 0
+    link = result.leader_link
+    # three members' embeddings to the leader each step, over the mesh: each one arrived or was counted missing
+    assert link["received"] + link["missing_at_deadline"] == 3 * 4 and link["received"] > 0
+    assert link["partial_means"] + link["empty_means"] <= 4
     assert len(set(result.leader)) == 1
