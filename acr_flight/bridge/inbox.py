@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 from acr_flight.bridge.estimation import UserMap
 
@@ -28,7 +29,7 @@ class AcrInbox:
         # ACR_LEADER_EMBEDDING chunks, consumed by the leader link (bounded: a member of the proposed
         # scheme never reads the leader's broadcast mean)
         self.embeddings: deque = deque(maxlen=EMBEDDINGS_KEPT)
-        self.peer_states: dict[int, object] = {}  # agent index -> its latest ACR_AGENT_STATE
+        self.peer_states: dict[int, Any] = {}  # agent index -> its latest ACR_AGENT_STATE
         self.uav_briefing: dict[int, object] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
         self.world_time_s = 0.0  # the lockstep simulator's ACR_SIM_TIME
         self.world_time_reports = 0

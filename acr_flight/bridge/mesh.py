@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.inbox import AcrInbox
@@ -120,13 +121,17 @@ class MeshLink:
         step_s: float,
         signing_key: bytes | None = None,
         link_id: int = 0,
+        tlog: Path | None = None,
     ):
+        """``tlog``: where this link's frames go (``mesh_uav_I.tlog``: the leader link and the
+        briefings as this agent heard them; None: not written)."""
         self.sysid = sysid
         self.link = MavlinkConnection(
             url,
             source_system=sysid,
             signing_key=signing_key,
             link_id=link_id,
+            tlog=tlog,
             heartbeat_type=mav.MAV_TYPE_ONBOARD_CONTROLLER,
         )
         self.inbox = AcrInbox(users, step_s, my_sysid=lambda: self.sysid)

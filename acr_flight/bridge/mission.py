@@ -295,7 +295,7 @@ class Mission:
             for v in agents + watched:
                 v.close()
             raise
-        self.mesh_url = mesh_url
+        self.mesh_url, self.tlog_dir = mesh_url, tlog_dir
         self.agents, self.watched = agents, watched
         self.fleet = Fleet(agents, watched, lockstep, on_change=self._liveness_changed)
         self.meshes: list[MeshLink] = []  # one per agent, made once its system id is known
@@ -358,7 +358,15 @@ class Mission:
             if refused:
                 log.info("%s: intervals refused for %s: asked by REQUEST_DATA_STREAM", v.name, ", ".join(refused))
         for i, v in enumerate(self.agents):
-            mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key, link_id=64 + i)
+            mesh = MeshLink(
+                self.mesh_url,
+                v.state.sysid,
+                self.users,
+                self.p.step_s,
+                self.signing_key,
+                link_id=64 + i,
+                tlog=self.tlog_dir / f"mesh_{v.name}.tlog" if self.tlog_dir else None,
+            )
             self.meshes.append(mesh)
             self.fleet.add_mesh(mesh)
         self.fleet.settle([v.camera.discover() for v in self.agents])

@@ -78,6 +78,7 @@ class ParamRequest:
         target = self.state.sysid or 0
         name = self.name.encode()
         if self.phase == "setting":
+            assert self.value is not None  # "setting" follows a read only when a value was asked
             ptype = self.state.params[self.name][1]
             self.link.mav.param_set_send(target, 1, name, encode(self.value, ptype, self.bytewise), ptype)
         else:
@@ -99,6 +100,7 @@ class ParamRequest:
                 self.phase, self.tries = "setting", 0
                 self._send()
                 return
+            assert self.value is not None
             if _same(value, self.value):
                 self.phase = "done"
                 log.info("param %s set to %g (was %g)", self.name, value, self.value_read)

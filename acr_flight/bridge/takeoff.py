@@ -132,6 +132,7 @@ class TakeOff:
             self._fail(f"at {alt:.1f} m, not {self.alt_m:.0f} m, {CLIMB_TIMEOUT_S:.0f} s of its time after take-off")
 
     def _to_start(self, now: float) -> None:
+        assert self.start_xy is not None  # the phase is entered only with a start point
         xy = self.v.position_xy()
         if xy is not None and math.dist(xy, self.start_xy) < self.arrive_m:
             self.v.commander.cancel(self.pending)

@@ -116,7 +116,7 @@ class TelemetryDecoder:
         gps_sigma_m: float,
         on_ack: Callable,
         acr_handlers: dict[str, Callable],
-        on_reboot: Callable[[], None] = lambda: None,
+        on_reboot: Callable[[], object] = lambda: None,
         label: str = "vehicle",
     ):
         self.state, self.origin, self.gps_sigma_m = state, origin, gps_sigma_m

@@ -141,7 +141,8 @@ class Vehicle:
     def fall_back_to_data_streams(self) -> list[str]:
         """For each message whose interval the vehicle refused, REQUEST_DATA_STREAM its group (at
         the rate asked); returns the refused messages' names."""
-        refused, groups = [], {}
+        refused: list[str] = []
+        groups: dict[int, float] = {}
         for msg_id, p in self.stream_requests.items():
             if p.done and not p.accepted and msg_id in DATA_STREAM_OF:
                 refused.append(mav.mavlink_map[msg_id].msgname)

@@ -15,7 +15,7 @@ import yaml
 
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import MissionConfig
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.policy import Policy
 
 
@@ -34,6 +34,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             lockstep=True,
             autopilot=autopilot,
             seed=seed,
+            mesh_url=sim_mesh_url(base),  # the simulator's ground station briefs the users there
         )
         try:
             sim = start_simulator(str(path), base, seed, autopilot)

@@ -25,6 +25,7 @@ import numpy as np
 from pymavlink import mavutil
 
 from acr_flight import dialect, geo
+from acr_flight.config import GeoOrigin
 
 log = logging.getLogger(__name__)
 mav = dialect.mavlink_module()
@@ -42,6 +43,8 @@ LATE_AFTER_S = 0.5
 SEVERITY_LEVEL = {0: "CRITICAL", 1: "CRITICAL", 2: "CRITICAL", 3: "ERROR", 4: "WARN", 5: "INFO", 6: "INFO", 7: "DEBUG"}
 #: The names of the project's vehicles (``uav_0``, ``non_agent_2``): a .tlog so named is that vehicle's.
 VEHICLE_NAME = re.compile(r"(uav|non_agent)_(\d+)")
+#: An agent's radio-mesh link (``mesh_uav_0.tlog``): the leader link and the briefings as it heard them.
+MESH_NAME = re.compile(r"mesh_(uav_\d+)")
 
 
 # ---------------------------------------------------------------- a mission's logs
@@ -58,13 +61,14 @@ def mission_tlogs(out_dir: str | Path) -> list[Path]:
 
 
 def read_mission_flight(out_dir: str | Path, cfg) -> Flight | None:
-    """The flight in a mission folder's vehicle logs (``mission_tlogs``); None without any. A log
-    that cannot be read is reported, and the recording goes on without the flight layer."""
+    """The flight in a mission folder's vehicle logs (``mission_tlogs``) and its agents' mesh logs;
+    None without any. A log that cannot be read is reported, and the recording goes on without
+    the flight layer."""
     paths = mission_tlogs(out_dir)
     if not paths:
         return None
     try:
-        return read_flight(paths, cfg)
+        return read_flight([*paths, *sorted(Path(out_dir).glob("mesh_uav_*.tlog"))], cfg)
     except TlogError as e:
         log.warning("%s: recording without the flight layer: %s", out_dir, e)
         return None
@@ -316,17 +320,21 @@ def read_flight(paths, cfg=None) -> Flight:
     the project (``uav_0.tlog``) is that vehicle, the others take the config's names in order
     (agents, then non-agents) or, without a config, their file's. With ``cfg`` positions are in
     its map frame and the area is its map; without, the area is what the vehicles flew, with a
-    margin.
+    margin. A file named like an agent's mesh link (``mesh_uav_0.tlog``) adds the leader-link
+    traffic and the briefings that agent heard.
     """
     paths = [Path(p) for p in paths]
+    meshes = {m.group(1): read_frames(p) for p in paths if (m := MESH_NAME.fullmatch(p.stem))}
     found = []  # (path, sysid, frames of that file)
-    for path in paths:
+    for path in (p for p in paths if not MESH_NAME.fullmatch(p.stem)):
         frames = read_frames(path)
         fixes = frames["GLOBAL_POSITION_INT"]
         sysids = sorted(set(fixes.src_system.tolist()))
         if not sysids:
             raise TlogError(f"{path}: no vehicle positions (GLOBAL_POSITION_INT) in it")
         found += [(path, int(s), frames) for s in sysids]
+    if not found:
+        raise TlogError("no vehicle logs among the files (mesh_uav_I.tlog files only add to a vehicle's)")
     names = _names(found, cfg)
     if cfg is not None:
         origin, width_m, height_m = cfg.map.origin, cfg.map.width_m, cfg.map.height_m
@@ -343,8 +351,10 @@ def read_flight(paths, cfg=None) -> Flight:
     for v, (_, _, frames) in zip(vehicles, found):
         _failure(v, frames, end_s)
     shared = _shared_clock(clocks)
-    users = _briefed_users(f for _, _, f in found)
-    link = _link_traffic([(v, fr) for v, (_, _, fr) in zip(vehicles, found)], shared)
+    users = _briefed_users([*(f for _, _, f in found), *meshes.values()])
+    pairs = [(v, fr) for v, (_, _, fr) in zip(vehicles, found)]
+    pairs += [(v, meshes[v.name]) for v in vehicles if v.name in meshes]
+    link = _link_traffic(pairs, shared)
     return Flight(vehicles, float(width_m), float(height_m), users, link, shared)
 
 
@@ -368,23 +378,18 @@ def _names(found, cfg) -> list[str]:
     return out
 
 
-class _Origin:
-    """A map origin for a flight without a config: the south-west corner of what was flown."""
-
-    def __init__(self, lat_deg: float, lon_deg: float):
-        self.lat_deg, self.lon_deg = lat_deg, lon_deg
-
-
 def _area(found, margin_m: float = 100.0):
+    """A map for a flight without a config: what was flown, ``margin_m`` around it."""
     lat = np.concatenate(
         [fr["GLOBAL_POSITION_INT"].where(fr["GLOBAL_POSITION_INT"].src_system == s)["lat"] for _, s, fr in found]
     )
     lon = np.concatenate(
         [fr["GLOBAL_POSITION_INT"].where(fr["GLOBAL_POSITION_INT"].src_system == s)["lon"] for _, s, fr in found]
     )
-    corner = _Origin(lat.min() / 1e7, lon.min() / 1e7)
+    corner = GeoOrigin(lat_deg=lat.min() / 1e7, lon_deg=lon.min() / 1e7)
     x, y = geo.geodetic_to_map(corner, lat.max() / 1e7, lon.max() / 1e7)
-    origin = _Origin(*geo.map_to_geodetic(corner, -margin_m, -margin_m))
+    lat0, lon0 = geo.map_to_geodetic(corner, -margin_m, -margin_m)
+    origin = GeoOrigin(lat_deg=float(lat0), lon_deg=float(lon0))
     return origin, float(x) + 2 * margin_m, float(y) + 2 * margin_m
 
 

@@ -84,6 +84,19 @@ def available(stack: str) -> bool:
     return missing(stack) is None
 
 
+def require(stack: str) -> None:
+    """In a test: skip it when ``stack`` is not configured, or fail it where
+    ACR_REQUIRE_AUTOPILOTS=1 (CI, where a skipped real-stack test would hide a missing stack)."""
+    import pytest
+
+    reason = missing(stack)
+    if reason is None:
+        return
+    if os.environ.get("ACR_REQUIRE_AUTOPILOTS") == "1":
+        pytest.fail(f"ACR_REQUIRE_AUTOPILOTS=1 but {reason}")
+    pytest.skip(reason)
+
+
 def _configured(env: str, exe: str = "") -> str:
     """The path in ``env`` (with ``exe`` below it an executable), or SitlError."""
     path = os.environ.get(env)
@@ -433,7 +446,15 @@ class ArduPilotFleet(SitlFleet):
         ports = {"link": port, "serial1_tcp": 5762 + 10 * i, "serial2_tcp": 5763 + 10 * i}
         observer = f"tcp:127.0.0.1:{ports['serial1_tcp']}"
         return Vehicle(
-            k, i, i + 1, f"udpin:127.0.0.1:{port}", wd, self.homes[k], ports, locks=[ilock, plock], observer_url=observer
+            k,
+            i,
+            i + 1,
+            f"udpin:127.0.0.1:{port}",
+            wd,
+            self.homes[k],
+            ports,
+            locks=[ilock, plock],
+            observer_url=observer,
         )
 
     def _spawn(self, v: Vehicle) -> None:
@@ -540,7 +561,9 @@ class Px4Fleet(SitlFleet):
             *(ln.format(local=local, remote=remote) for ln in self.rc_lines),
         ]
         if self.observer:
-            lines.append(f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m normal -o {v.ports['observer']}")
+            lines.append(
+                f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m normal -o {v.ports['observer']}"
+            )
         (v.workdir / "rc" / "px4-rc.mavlink").write_text("\n".join(lines) + "\n")
         lat, lon, alt, _ = v.home
         env = dict(os.environ)

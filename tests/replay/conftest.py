@@ -1,6 +1,7 @@
-"""Real flights and their MAVLink telemetry logs: ``acr sim`` flown by the bridge, every link
-recorded on the wire by ``MavlinkTap`` (what MAVProxy's ``--logfile`` does between an autopilot
-and a ground station), one .tlog per vehicle in the .tlog format every ground station writes."""
+"""Real flights and their MAVLink telemetry logs: ``acr sim`` flown by the bridge (which writes
+its links' .tlogs itself), and flown by hand by a pymavlink ground station, every link recorded
+on the wire by ``MavlinkTap`` (what MAVProxy's ``--logfile`` does between an autopilot and a
+ground station), one .tlog per vehicle in the .tlog format every ground station writes."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from acr_flight import geo
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
 from acr_flight.dialect import connect, mavlink_module
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.policy import load_policy
 from acr_flight.model import MdpParams
 from acr_flight.replay.recording import MissionRecorder
@@ -95,24 +96,20 @@ class MavlinkTap:
             f.close()
 
 
-def fly_tapped(out: Path, steps: int, seed: int = 3, speedup: float | None = None, **overrides):
-    """A mission of the shipped proposed policy on ``acr sim`` (in lockstep, or free-running at
-    ``speedup``: then telemetry comes at the vehicles' stream rates), through ``MavlinkTap``:
-    ``out`` gets ``uav_i.tlog`` / ``non_agent_k.tlog``, ``mission.rrd`` (with the flight layer)
-    and ``mission.yaml``; returns the config and the mission's result."""
+def fly_mission(out: Path, steps: int, seed: int = 3, **overrides):
+    """A mission of the shipped proposed policy on ``acr sim`` in lockstep, flown by the bridge
+    as ``acr mission run`` flies it: ``out`` gets the links' ``uav_i.tlog`` / ``non_agent_k.tlog``
+    / ``mesh_uav_i.tlog``, ``mission.rrd`` (with the flight layer) and ``mission.yaml``; returns
+    the config and the mission's result."""
     cfg = load_config(episode__num_steps=steps, **overrides)
     out.mkdir(parents=True, exist_ok=True)
     config = out / "mission.yaml"
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
-    names = _names(cfg)
-    sim_base, gcs_base = _bases(m + k)
-    tap = MavlinkTap(
-        [sim_base + i for i in range(m + k)], [gcs_base + i for i in range(m + k)], [out / f"{n}.tlog" for n in names]
-    )
-    sim = start_simulator(str(config), sim_base, seed, "px4", speedup=speedup)
+    base = free_base_port(m + k)
+    sim = start_simulator(str(config), base, seed, "px4")
     recorder = MissionRecorder(out / "mission.rrd", MdpParams.from_config(cfg), mission_id=f"test-{seed}")
-    urls = [f"udpin:127.0.0.1:{gcs_base + i}" for i in range(m + k)]
+    urls = [f"udpin:127.0.0.1:{base + i}" for i in range(m + k)]
     mission = None
     try:
         mission = Mission(
@@ -120,19 +117,20 @@ def fly_tapped(out: Path, steps: int, seed: int = 3, speedup: float | None = Non
             load_policy(shipped_policy("proposed"), cfg),
             urls[:m],
             urls[m:],
-            lockstep=speedup is None,
+            lockstep=True,
             seed=seed,
             recorder=recorder,
+            mesh_url=sim_mesh_url(base),
+            tlog_dir=out,
         )
-        mission.connect(timeout_s=120.0)  # a simulator just started takes a while on a loaded host
-        mission.preflight()
+        mission.prepare(connect_timeout_s=120.0)  # a simulator just started takes a while on a loaded host
         mission.take_off()
-        result = mission.fly()
-        mission.land()
+        mission.fly()
+        mission.come_home()
+        result = mission.result
     finally:
         if mission is not None:
             mission.close()
-        tap.close()
         stop_process(sim)
     recorder.close(read_mission_flight(out, cfg))
     return cfg, result
@@ -200,7 +198,7 @@ def fly_gcs(out: Path, waypoints: dict[int, list[tuple[float, float]]], leg_s: f
     gcs = None
     try:
         gcs = _Gcs([gcs_base + i for i in range(len(names))])
-        gcs.step(1.0)
+        gcs.step(8.0)  # PX4 arms once its position estimate is good (5 s of its time)
         for i in waypoints:
             gcs.command(i, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             gcs.step(0.5)
@@ -240,15 +238,14 @@ HAND_WAYPOINTS = {0: [(600.0, 600.0), (600.0, 1800.0)], 1: [(1800.0, 1800.0)]}
 
 @pytest.fixture(scope="session")
 def hand_flight(tmp_path_factory):
-    """``fly_gcs`` with ``HAND_WAYPOINTS``, 45 s a leg, every non-agent UAV malfunctioning at
-    the first decision boundary (60 s: it falls silent): (folder, config, the waypoints)."""
+    """``fly_gcs`` with ``HAND_WAYPOINTS``: (folder, config, the waypoints)."""
     out = tmp_path_factory.mktemp("gcs") / "flight"
-    return out, fly_gcs(out, HAND_WAYPOINTS, leg_s=45.0, fleet__non_agent_failure_prob=1.0), HAND_WAYPOINTS
+    return out, fly_gcs(out, HAND_WAYPOINTS), HAND_WAYPOINTS
 
 
 @pytest.fixture(scope="session")
 def short_flight(tmp_path_factory):
     """One 3-step mission for the replay tests: (folder, config, result)."""
     out = tmp_path_factory.mktemp("flight") / "run"
-    cfg, result = fly_tapped(out, steps=3, seed=0)
+    cfg, result = fly_mission(out, steps=3, seed=0)
     return out, cfg, result

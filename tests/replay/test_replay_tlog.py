@@ -6,12 +6,8 @@ import numpy as np
 import pytest
 
 from acr_flight.replay.recording import read_recording
-from acr_flight.replay.tlog import TlogError, mission_tlogs, read_flight
+from acr_flight.replay.tlog import TlogError, mission_tlogs, read_flight, read_mission_flight
 from helpers import acr
-
-
-def by_name(flight, name: str):
-    return next(v for v in flight.vehicles if v.name == name)
 
 
 def _positions(rows) -> list:
@@ -37,12 +33,7 @@ def test_a_flight_reads_back_at_the_rate_the_vehicles_sent(hand_flight):
         first = np.linalg.norm(v.xy_m[0] - legs[0])
         assert np.linalg.norm(v.xy_m[-1] - legs[-1]) < first  # it flew towards its waypoints
     assert by["uav_2"].alt_m.max() == 0.0 and not len(by["uav_2"].waypoint_t_s)  # left on the ground
-    for v in flight.vehicles:  # the non-agents fell silent at 60 s, armed: failed there
-        if v.name.startswith("non_agent_"):
-            assert v.failure is not None and v.failure[0] == pytest.approx(60.0, abs=1.5), v.name
-            assert v.t_s[-1] == pytest.approx(60.0, abs=1.5)
-        else:
-            assert v.failure is None, v.name
+    assert all(v.failure is None for v in flight.vehicles)
 
 
 def test_acr_replay_saves_the_layout_from_tlogs(hand_flight, tmp_path):
@@ -60,13 +51,6 @@ def test_acr_replay_saves_the_layout_from_tlogs(hand_flight, tmp_path):
     boxes = [r["Boxes2D:centers"] for r in rec["/map/geo/waypoint/uav_0"] if r.get("Boxes2D:centers")]
     assert np.array([b[0] for b in boxes]) == pytest.approx(np.array(waypoints[0]), abs=1.0)
     assert "TAKEOFF" in [r["StateChange:state"][0] for r in rec["/modes/uav_1"] if r.get("StateChange:state")]
-    assert len(rec["/map/geo/users"]) == 1  # the users the simulator briefed, static
-    crosses = [r for r in rec["/map/geo/failed/non_agent_1"] if r.get("LineStrips2D:strips")]
-    assert len(crosses) == 1 and crosses[0]["sim_time"] == pytest.approx(
-        by_name(flight, "non_agent_1").failure[0] * 1e9
-    )
-    events = [t for r in rec["/events/vehicles"] for t in r.get("TextLog:text") or []]
-    assert any(t.startswith("non_agent_1: FAILED") for t in events)
     for entity in ("/world/scene/uav/uav_0", "/plots/altitude/uav_0", "/plots/battery_pct/uav_0", "/events/vehicles"):
         assert entity in rec, entity
 
@@ -98,7 +82,7 @@ def test_a_mission_recording_holds_the_steps_and_the_flight(short_flight):
     support = [r for r in rec["/plots/support_rate"] if r.get("Scalars:scalars")]
     assert [r["Scalars:scalars"][0] for r in support] == pytest.approx(result.support_rate)
     assert [r["step"] for r in support] == [1, 2, 3]
-    flight = read_flight(mission_tlogs(out), cfg)
+    flight = read_mission_flight(out, cfg)
     for v in flight.vehicles:
         rows = [r for r in rec[f"/map/geo/uav/{v.name}"] if r.get("Points2D:positions")]
         assert len(rows) == len(v.t_s), v.name  # the flight layer, fix by fix
@@ -107,10 +91,13 @@ def test_a_mission_recording_holds_the_steps_and_the_flight(short_flight):
     for i in range(cfg.fleet.num_agents):
         moves = sum(1 for a in result.actions if a[i] < 8)
         waypoints = [r for r in rec[f"/map/geo/waypoint/uav_{i}"] if r.get("Boxes2D:centers")]
-        assert (moves > 0) <= len(waypoints) <= moves  # one DO_REPOSITION per move (retries folded)
+        # the first flies it from its pad to the start point, one at step T sends it home
+        decided = [w for w in waypoints[1:] if w["step"] < cfg.episode.num_steps]
+        assert (moves > 0) <= len(decided) <= moves  # one DO_REPOSITION per move (retries folded)
     modes = [r["StateChange:state"][0] for r in rec["/modes/uav_0"] if r.get("StateChange:state")]
-    assert "TAKEOFF" in modes and modes[-1] == "RTL"
+    assert "TAKEOFF" in modes and "LAND" in modes[modes.index("TAKEOFF") :]  # the bridge brings it home and down
     states = [r["StateChange:state"][0] for r in rec["/actions/uav_0"] if r.get("StateChange:state")]
     assert len(states) == 3
     link = [r["Scalars:scalars"][0] for r in rec["/plots/link/received"] if r.get("Scalars:scalars")]
-    assert sum(link) > 0  # the leader link's embeddings, counted from the vehicles' logs
+    assert sum(link) > 0  # the leader link's embeddings, counted from the agents' mesh logs
+    assert flight.users_xy is not None and len(flight.users_xy) == cfg.users.num_users  # the ground station's briefing

@@ -1,0 +1,182 @@
+"""What the real-stack tests share: the short mission they fly (a 600 m map, 3 steps of 20 s,
+20-35 m altitudes, homes 30 m AMSL so that an AMSL/relative mix-up shows as a wrong height),
+the independent observer of every vehicle, and the check of a flight against what it saw."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acr_flight import geo
+from acr_flight.config import load_config
+from helpers import ROOT
+
+HOME_AMSL_M = 30.0
+PAD_SPACING_M = 10.0
+WATCHED_XY = (450.0, 300.0)
+OVERRIDES = {
+    "map__width_m": 600.0,
+    "map__height_m": 600.0,
+    "map__origin__alt_m": HOME_AMSL_M,
+    "camera__base_radius_m": 200.0,
+    "actions__alpha_m": 80.0,
+    "actions__beta_m": 57.0,
+    "episode__step_s": 20.0,
+    "episode__num_steps": 3,
+    "users__num_users": 10,
+    "fleet__num_non_agents": 1,
+    "fleet__non_agent_distance_m": 150.0,
+    "fleet__survey_altitude_m": 20.0,
+}
+CFG = load_config(**OVERRIDES)
+AGENTS = CFG.fleet.num_agents
+#: Launch pads in the middle of the map, PAD_SPACING_M apart (landing columns of their own).
+PADS = [(300.0 + PAD_SPACING_M * k, 300.0) for k in range(AGENTS)]
+#: Wall seconds a whole run may take on a loaded 2-core host.
+RUN_TIMEOUT_S = 600
+
+
+def homes() -> list[tuple[float, float, float, float]]:
+    out = []
+    for x, y in [*PADS, WATCHED_XY]:
+        lat, lon = geo.map_to_geodetic(CFG.map.origin, x, y)
+        out.append((float(lat), float(lon), HOME_AMSL_M, 0.0))
+    return out
+
+
+# ---------------------------------------------------------------- the independent view
+
+
+class Observer:
+    """Samples every vehicle's position and arming on its own second link, in a thread."""
+
+    def __init__(self, fleet):
+        os.environ.setdefault("MAVLINK20", "1")
+        from pymavlink import mavutil
+
+        self.vehicles = fleet.vehicles
+        self.conns = []
+        for v in self.vehicles:
+            conn = mavutil.mavlink_connection(
+                v.observer_url, dialect="ardupilotmega", source_system=240, source_component=190, autoreconnect=True
+            )
+            self.conns.append(conn)
+        self.samples: list[list[tuple]] = [[] for _ in self.vehicles]  # (wall, x, y, rel_alt, armed)
+        self.armed = [False] * len(self.vehicles)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        asked = [0.0] * len(self.conns)
+        while not self._stop.is_set():
+            for k, (v, conn) in enumerate(zip(self.vehicles, self.conns)):
+                if time.monotonic() - asked[k] > 5.0:  # ArduPilot's SERIAL1 streams only on request
+                    asked[k] = time.monotonic()
+                    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+                    conn.mav.command_long_send(v.sysid, 1, 511, 0, 33, 2e5, 0, 0, 0, 0, 0)
+                while (msg := conn.recv_match(blocking=False)) is not None:
+                    if msg.get_srcSystem() != v.sysid or msg.get_srcComponent() != 1:
+                        continue
+                    if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8:
+                        self.armed[k] = bool(msg.base_mode & 128)
+                    elif msg.get_type() == "GLOBAL_POSITION_INT" and (msg.lat or msg.lon):
+                        x, y = geo.geodetic_to_map(CFG.map.origin, msg.lat / 1e7, msg.lon / 1e7)
+                        self.samples[k].append((time.monotonic(), x, y, msg.relative_alt / 1e3, self.armed[k]))
+            self._stop.wait(0.02)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        for conn in self.conns:
+            conn.close()
+
+    def since(self, k: int, wall: float) -> np.ndarray:
+        return np.array([s[1:] for s in self.samples[k] if s[0] >= wall], dtype=float).reshape(-1, 4)
+
+
+def check_flight(obs: Observer, since: float, out: Path, flown: list[int]) -> dict:
+    """The independent view of a run: each agent in ``flown`` climbed, reached the setpoints the
+    bridge sent, stayed in the area, came home, landed and disarmed. Returns figures for the report."""
+    setpoints = json.loads((out / "setpoints.json").read_text())
+    report = {}
+    for i in flown:
+        s = obs.since(i, since)
+        assert len(s), f"uav_{i}: nothing observed"
+        x, y, alt, armed = s.T
+        survey = CFG.survey_altitude_of(i)
+        assert alt.max() > survey - 1.5, f"uav_{i} climbed to {alt.max():.1f} m, not {survey} m"
+        airborne = alt > 2.0
+        inside = (x >= -5) & (x <= CFG.map.width_m + 5) & (y >= -5) & (y <= CFG.map.height_m + 5)
+        assert inside[airborne].all(), f"uav_{i} left the area"
+        misses = []
+        for sp in (sp for sp in setpoints if sp["uav"] == i and "goto" in sp["via"]):
+            d = np.hypot(x - sp["x_m"], y - sp["y_m"])
+            near = (d < 5.0) & (np.abs(alt - sp["alt_m"]) < 2.5)
+            if not near.any():
+                misses.append((sp["x_m"], sp["y_m"], round(float(d.min()), 1)))
+        assert not misses, f"uav_{i} never reached setpoints {misses}"
+        pad = PADS[i]
+        assert math.hypot(x[-1] - pad[0], y[-1] - pad[1]) < 4.0, f"uav_{i} ended at ({x[-1]:.1f}, {y[-1]:.1f})"
+        assert alt[-1] < 1.5 and not armed[-1], f"uav_{i} not landed and disarmed (alt {alt[-1]:.1f})"
+        report[f"uav_{i}"] = {"max_alt_m": round(float(alt.max()), 1), "samples": len(s)}
+    return report
+
+
+def run_cli(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "acr_flight.cli", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
+    urls = fleet.urls
+    return [
+        "deploy",
+        "--config",
+        str(files["config"]),
+        "--endpoints",
+        ",".join(urls[:AGENTS]),
+        *(["--watch", urls[AGENTS]] if watch else []),
+        "--autopilot",
+        stack,
+        "--policy",
+        str(files["policy"]),
+        "--briefing",
+        str(files["briefing"]),
+        "--out",
+        str(out),
+        "--connect-timeout",
+        "60",
+    ]
+
+
+def summary_of(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def record(name: str, wall_s: float, summary: dict, extra: dict) -> None:
+    """One JSON line per scenario (wall time, steps, measured beside modelled energy) appended to
+    $ACR_SCENARIO_LOG when it is set, for reports."""
+    path = os.environ.get("ACR_SCENARIO_LOG")
+    if not path:
+        return
+    line = {
+        "scenario": name,
+        "wall_s": round(wall_s, 1),
+        "steps": summary.get("steps"),
+        "energy_model_wh": summary.get("energy_model_wh"),
+        "energy_measured_wh": summary.get("energy_measured_wh"),
+        "battery_source": summary.get("battery", {}).get("source"),
+        **extra,
+    }
+    with open(path, "a") as f:
+        f.write(json.dumps(line) + "\n")

@@ -1,0 +1,54 @@
+"""The bridge against real ArduCopter SITL: four agents and one watched non-agent, flown by
+``acr deploy`` as a user runs it, watched on each vehicle's SERIAL1 by an independent pymavlink
+link (``flying.Observer``): the climb, each setpoint reached within a few metres, no position
+outside the mission area, the return home, the landing and the disarm. The fleet starts once
+for this module (a refusal first, then the flights) and stops before the PX4 module's starts.
+Stacks come from ACR_ARDUPILOT_SITL (``sitl.py``)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import sitl
+from flying import AGENTS, CFG, check_flight, deploy_args, homes, record, run_cli, summary_of
+
+from acr_flight import cli
+
+pytestmark = [pytest.mark.autopilot, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def ardupilot():
+    sitl.require("ardupilot")
+    params = [{"BATT_CAPACITY": 10000}] * (AGENTS + 1)  # a 3300 mAh default pack empties in 20 min of hover
+    with sitl.ArduPilotFleet(AGENTS + 1, speedup=10, homes=homes(), params=params) as fleet:
+        yield fleet
+
+
+def test_ardupilot_preflight_refuses_before_the_ekf_has_a_position(ardupilot, files, tmp_path, capsys):
+    """Straight after boot: ArduPilot gets a fix at ~10 s and an EKF position at ~40 s of its time;
+    asked to be ready within 15 s the bridge refuses, names the vehicle and arms nothing."""
+    argv = deploy_args(ardupilot, files, tmp_path / "out", "ardupilot", watch=False)
+    rc = cli.main([*argv, "--ready-timeout", "15"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "uav_0: " in err and ("no 3D GPS fix" in err or "EKF has no absolute position" in err), err
+
+
+@pytest.mark.parametrize("watch", [True, False], ids=["watch", "no-watch"])
+def test_ardupilot_deploy_flies_four_vehicles(ardupilot, files, tmp_path, observer_of, watch):
+    obs = observer_of(ardupilot)
+    t0 = time.monotonic()
+    proc = run_cli(*deploy_args(ardupilot, files, tmp_path / "out", "ardupilot", watch))
+    wall = time.monotonic() - t0
+    summary = summary_of(tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+    report = check_flight(obs, t0, tmp_path / "out", list(range(AGENTS)))
+    assert all(len(s) == AGENTS for s in summary["energy_measured_wh"])
+    assert all(e is not None and e > 0 for s in summary["energy_measured_wh"] for e in s)  # ArduPilot measures
+    if watch:
+        assert not [e for e in summary["events"] if e["kind"] == "non_agents"]
+    assert {f"uav_{i}.tlog" for i in range(AGENTS)} <= {p.name for p in (tmp_path / "out").iterdir()}
+    record(f"ardupilot deploy {'--watch' if watch else 'no watch'}", wall, summary, report)

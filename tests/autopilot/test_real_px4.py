@@ -1,0 +1,130 @@
+"""The bridge against real PX4 SITL (SIH): four agents and one watched non-agent, flown by
+``acr deploy`` and ``acr mission run``, watched on a second MAVLink instance of each vehicle by
+an independent pymavlink link (``flying.Observer``). The fleet starts once for this module: a
+refusal before anything flies, then the flights, the destructive one (a vehicle killed
+mid-mission) last. Stacks come from ACR_PX4_SITL (``sitl.py``)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import sitl
+import yaml
+from flying import AGENTS, CFG, RUN_TIMEOUT_S, check_flight, deploy_args, homes, record, run_cli, summary_of
+
+from acr_flight import cli
+from acr_flight.config import load_config
+from helpers import ROOT
+
+pytestmark = [pytest.mark.autopilot, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def px4():
+    sitl.require("px4")
+    with sitl.Px4Fleet(AGENTS + 1, speedup=4, homes=homes(), observer=True) as fleet:
+        yield fleet
+
+
+def test_px4_preflight_refuses_vehicles_outside_the_area(px4, files, tmp_path, capsys):
+    shifted = load_config(CFG, map__origin__lat_deg=CFG.map.origin.lat_deg + 0.02)  # 2.2 km south of the pads
+    config = tmp_path / "elsewhere.yaml"
+    config.write_text(yaml.safe_dump(shifted.model_dump(mode="json")))
+    argv = deploy_args(px4, files, tmp_path / "out", "px4", watch=False)
+    argv[argv.index("--config") + 1] = str(config)
+    rc = cli.main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "outside the 600 x 600 m mission area" in err, err
+
+
+@pytest.mark.parametrize("watch", [True], ids=["watch"])
+def test_px4_deploy_flies_four_vehicles(px4, files, tmp_path, observer_of, watch):
+    obs = observer_of(px4)
+    t0 = time.monotonic()
+    proc = run_cli(*deploy_args(px4, files, tmp_path / "out", "px4", watch))
+    wall = time.monotonic() - t0
+    summary = summary_of(tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+    report = check_flight(obs, t0, tmp_path / "out", list(range(AGENTS)))
+    # PX4 SIH's battery is a timer: its percentage is read as reported, its energy is not provided
+    assert all(e is None for s in summary["energy_measured_wh"] for e in s)
+    assert set(summary["battery"]["source"].values()) == {"battery_remaining"}
+    record("px4 deploy --watch", wall, summary, report)
+
+
+def test_px4_mission_run_with_endpoints(px4, files, tmp_path, observer_of):
+    obs = observer_of(px4)
+    t0 = time.monotonic()
+    proc = run_cli(
+        "mission",
+        "run",
+        str(files["config"]),
+        "--scheme",
+        "proposed",
+        "--policy",
+        str(files["policy"]),
+        "--out",
+        str(tmp_path / "out"),
+        "--endpoints",
+        ",".join(u.replace("udpin:", "udpin://") for u in px4.urls[:AGENTS]),  # MAVSDK's spelling
+        "--autopilot",
+        "px4",
+        "--briefing",
+        str(files["briefing"]),
+    )
+    wall = time.monotonic() - t0
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = summary_of(tmp_path / "out")
+    assert summary["steps"] == CFG.episode.num_steps
+    report = check_flight(obs, t0, tmp_path / "out", list(range(AGENTS)))
+    record("px4 mission run --endpoints", wall, summary, report)
+
+
+def test_px4_deploy_without_watch_and_a_vehicle_killed_mid_mission(px4, files, tmp_path, observer_of):
+    """uav_1's autopilot dies in the air: the others fly on and land; uav_1 is never assumed
+    landed, the summary says it is unaccounted for and the exit code is 3."""
+    obs = observer_of(px4)
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acr_flight.cli", *deploy_args(px4, files, out, "px4", watch=False)],
+        cwd=ROOT,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    lines: list[str] = []
+    airborne = threading.Event()
+
+    def read():
+        for line in proc.stderr:
+            lines.append(line)
+            if "airborne" in line:
+                airborne.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        assert airborne.wait(RUN_TIMEOUT_S / 2), "".join(lines[-30:])
+        time.sleep(CFG.episode.step_s / 4)  # into the first decision step, in the air
+        sitl._signal(px4.vehicles[1], signal.SIGKILL)
+        assert proc.wait(RUN_TIMEOUT_S) == 3, "".join(lines[-30:])
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    wall = time.monotonic() - t0
+    summary = summary_of(out)
+    assert summary["unaccounted"] == ["uav_1"], summary["unaccounted"]
+    assert [e for e in summary["events"] if e["kind"] == "lost" and e["uav"] == "uav_1"]
+    assert [e for e in summary["events"] if e["kind"] == "non_agents"]  # not watched, not briefed: masked
+    report = check_flight(obs, t0, out, [0, 2, 3])
+    record("px4 deploy no watch, uav_1 killed", wall, summary, report)
