@@ -186,14 +186,15 @@ class Autopilot:
     def leg_speed(self, requested_mps: float | None = None) -> float:
         """The speed of a new leg. ArduPilot: its WP sub-mode's speed, which starts at WPNAV_SPEED
         on the first setpoint after a take-off or mode change and then follows DO_CHANGE_SPEED.
-        PX4: the leg's own speed (DO_REPOSITION param1), else DO_CHANGE_SPEED's, else MPC_XY_CRUISE."""
+        PX4: the leg's own speed (DO_REPOSITION param1), else DO_CHANGE_SPEED's, else MPC_XY_CRUISE,
+        at most MPC_XY_VEL_MAX."""
         if self.flavour.speed_resets_on_first_setpoint:
             if self.wp_speed_mps is None:
                 self.wp_speed_mps = self.param_si("cruise_mps")
             return self.wp_speed_mps
         if requested_mps is not None and requested_mps > 0:
-            return requested_mps
-        return self.commanded_speed_mps or self.param_si("cruise_mps")
+            return min(requested_mps, self.param_si("setpoint_mps"))
+        return min(self.commanded_speed_mps or self.param_si("cruise_mps"), self.param_si("setpoint_mps"))
 
     def _enter(self, name: str) -> None:
         new = self.flavour.by_name(name)

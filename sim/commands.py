@@ -62,6 +62,8 @@ def _reposition(v, c: Cmd) -> int:
         return mav.MAV_RESULT_UNSUPPORTED
     x, y, z = (float(a) for a in v.pos)
     if not (math.isnan(c.lat) or math.isnan(c.lon)):
+        if not (-90.0 <= c.lat <= 90.0 and -180.0 <= c.lon <= 180.0):
+            return mav.MAV_RESULT_DENIED  # both stacks check the coordinates before they fly there
         x, y = geodetic_to_map(v.world.origin, c.lat, c.lon)
     if not math.isnan(c.p[6]):
         z = v.command_alt_to_rel(c.p[6], c.frame in ABSOLUTE_FRAMES)

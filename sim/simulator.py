@@ -402,12 +402,15 @@ class Simulator:
 
     def _advance_to(self, target_us: int) -> None:
         """Lockstep advance: physics at dt, then each due stream once, then ACR_SIM_TIME (on every
-        link in the PX4 world, on the links that asked for time in the ArduPilot world)."""
+        link in the PX4 world, on the links that asked for time in the ArduPilot world; none on a
+        silent vehicle's)."""
         while self.now_us < target_us:
             self._tick(min(self.dt_us, target_us - self.now_us))
         self._emit_all()
         self._flush_delayed()
-        for link in self.links:
+        for v, link in zip(self.vehicles, self.links):
+            if v.silent:  # a malfunctioning vehicle's link says nothing, the world's clock included
+                continue
             if self.flavour.sim_messages_unasked or link.asked_sim_time:
                 link.send(link.mav.acr_sim_time_encode(self.now_us))
         self._flush_links()

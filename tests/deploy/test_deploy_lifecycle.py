@@ -18,7 +18,7 @@ from acr_flight.bridge.mesh import MeshHub
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_flight.replay.recording import read_recording
-from helpers import ROOT, write_policy
+from helpers import QUICK_WARMUP, ROOT, write_policy
 
 
 def _armed_or_moved(fleet) -> list[str]:
@@ -118,6 +118,7 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
 def _airborne_elsewhere(fleet) -> None:
     """uav_1 is already flying, in a mode another pilot chose."""
     v = fleet.world.vehicles[1]
+    fleet.world.advance(QUICK_WARMUP["ekf_ready_after_s"] + 0.5)  # it arms once its EKF is ready
     fleet.world.call(lambda: (v.set_mode("GUIDED"), v.arm(), v.takeoff(10.0)))
     fleet.world.advance(8.0)
 
@@ -138,7 +139,9 @@ REFUSALS = {
 @pytest.mark.parametrize("refusal", list(REFUSALS))
 def test_preflight_refusal_exits_2_with_nothing_armed(sim_fleet, tmp_path, capsys, refusal):
     overrides, setup, expected = REFUSALS[refusal]
-    fleet = sim_fleet("ardupilot", seed=4, **overrides)
+    # warmed up within --ready-timeout, so that each refusal is for its own reason
+    warm = {f"sim__{k}": v for k, v in QUICK_WARMUP.items()}
+    fleet = sim_fleet("ardupilot", seed=4, **warm, **overrides)
     if setup is not None:
         setup(fleet)
     if refusal == "policy_does_not_fit":

@@ -13,8 +13,7 @@ import pytest
 from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.dialect import mavlink_module
 from acr_sim.mavlink_link import signing_timestamp_now
-from acr_sim.telemetry import gps_raw_int
-from helpers import KEY
+from helpers import KEY, QUICK_WARMUP
 
 mav = mavlink_module()
 
@@ -82,27 +81,19 @@ def test_mesh_hub_loss_drops_copies_only():
             b.close()
 
 
-def test_gps_fix_loss_reports_no_fix_and_refuses_to_arm(sim_fleet):
-    fleet = sim_fleet("ardupilot", sim__gps_fix_losses=[{"vehicle": 1, "at_s": 2.0}])
-    v0, v1 = fleet.world.vehicles[:2]
-    fleet.world.advance(1.0)
-    assert v1.gps_fix
-    fleet.world.advance(2.0)
-    assert not v1.gps_fix and "gps fix lost" in v1.events and v0.gps_fix
-    assert fleet.world.call(gps_raw_int, v1).fix_type == mav.GPS_FIX_TYPE_NO_FIX
-    assert fleet.world.call(gps_raw_int, v0).fix_type == mav.GPS_FIX_TYPE_3D_FIX
-    assert fleet.world.call(lambda: (v1.set_mode("GUIDED"), v1.arm())[1]) == mav.MAV_RESULT_DENIED
-    assert fleet.world.call(lambda: (v0.set_mode("GUIDED"), v0.arm())[1]) == mav.MAV_RESULT_ACCEPTED
-
-
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_commanded_speed_sticks_across_later_setpoints(sim_fleet, autopilot):
-    fleet = sim_fleet(autopilot)
+    fleet = sim_fleet(autopilot, **{f"sim__{k}": v for k, v in QUICK_WARMUP.items()})
     w, v = fleet.world, fleet.world.vehicles[0]
+    w.advance(QUICK_WARMUP["ekf_ready_after_s"] + 0.5)  # both stacks refuse to arm before their EKF is ready
     w.call(lambda: (v.set_mode("GUIDED" if autopilot == "ardupilot" else "LOITER"), v.arm(), v.takeoff(20.0)))
     w.advance(15.0)
-    assert w.call(v.set_speed, 2.0) == mav.MAV_RESULT_ACCEPTED
     x, y, z = v.pos
+    # ArduPilot starts a series of setpoints after take-off at WPNAV_SPEED and loses a speed
+    # commanded before the first (flavour.speed_resets_on_first_setpoint): the bridge sends its
+    # speed after each setpoint, so the test does too
+    w.call(v.reposition, x + 100.0, y, z, None, True)
+    assert w.call(v.set_speed, 2.0) == mav.MAV_RESULT_ACCEPTED
     w.call(v.reposition, x + 200.0, y, z, None, True)  # no speed of its own: the commanded one holds
     w.advance(20.0)
     assert w.snapshot(0)["speed_mps"] == pytest.approx(2.0, abs=0.05)

@@ -12,7 +12,7 @@ import yaml
 
 from acr_flight.bridge.onboard import merge_reports
 from acr_flight.config import load_config
-from acr_flight.launch import free_base_port, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, stop_process
 from acr_flight.learn.export import export_onnx
 from acr_flight.resources import shipped_policy
 from helpers import ROOT
@@ -70,6 +70,7 @@ def test_onboard_install_flies_a_mission_without_torch(tmp_path):
             agents.append(
                 subprocess.Popen(
                     [acr, "agent", "--uav", str(i), "--endpoint", f"udpin:127.0.0.1:{base + i}"]
+                    + ["--mesh", sim_mesh_url(base)]  # the leader link and the briefings
                     + ["--policy", tmp_path / "onnx", "--config", config, "--leader", str(leader)]
                     + ["--report", reports[i]],
                     stdout=subprocess.DEVNULL,
