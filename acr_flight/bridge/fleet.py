@@ -159,7 +159,7 @@ class Fleet:
         """Pump until ``cond()``; False (or LinkError unless ``quiet``) once ``vehicle_s`` of each
         heard vehicle's own time has passed. ``on_tick`` runs every round (state machines)."""
         watch = vehicles if vehicles is not None else self.agents
-        start = {id(v): v.state.clock.now_s for v in watch}
+        start = {id(v): v.state.clock.now_s if v.state.clock.started else None for v in watch}
         wall_end = time.monotonic() + 2 * vehicle_s + 30.0
         while True:
             if on_tick is not None:
@@ -167,7 +167,10 @@ class Fleet:
             if cond():
                 return True
             heard = self.heard(watch)
-            elapsed = [v.state.clock.now_s - start[id(v)] for v in heard]
+            for v in heard:  # a clock first heard now starts its count now (a vehicle booted long ago)
+                if v.state.clock.started and start[id(v)] is None:
+                    start[id(v)] = v.state.clock.now_s
+            elapsed = [v.state.clock.now_s - s for v in heard if (s := start[id(v)]) is not None]
             timed_out = (elapsed and min(elapsed) >= vehicle_s) or (not self.lockstep and time.monotonic() > wall_end)
             if timed_out or (self.lockstep and not heard):
                 if quiet:

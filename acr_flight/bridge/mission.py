@@ -126,7 +126,8 @@ def agent_problems(v: Vehicle, require_camera: bool = False) -> list[str]:
     """What keeps one agent on the ground whatever the others do: no battery above the reserve,
     no mode to fly or come home in, no camera where one is required."""
     problems = []
-    if v.battery_wh() <= 0.0:
+    e = v.cfg.energy
+    if v.battery_wh() < 0.01 * (e.battery_wh + e.reserve_wh):  # below 1 %, what battery_remaining resolves
         problems.append(f"{v.name}: no usable battery above the {v.cfg.energy.reserve_wh} Wh reserve")
     for mode in (v.flight.flight_mode, "RTL", "LAND"):
         try:

@@ -183,6 +183,8 @@ class Vehicle:
             out.append("pre-arm checks failing")
         if st.track is None and st.has_fix:
             out.append("no position report")
+        if not st.battery.reports:  # preflight must not take an unheard pack for a full one
+            out.append("no battery report (BATTERY_STATUS)")
         return out
 
     def close(self) -> None:

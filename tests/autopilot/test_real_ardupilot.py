@@ -11,11 +11,11 @@ import time
 
 import pytest
 import sitl
-from flying import AGENTS, CFG, check_flight, deploy_args, homes, record, run_cli, summary_of
+from flying import AGENTS, CFG, RUN_TIMEOUT_S, check_flight, deploy_args, homes, record, run_cli, summary_of
 
 from acr_flight import cli
 
-pytestmark = [pytest.mark.autopilot, pytest.mark.slow]
+pytestmark = [pytest.mark.autopilot, pytest.mark.slow, pytest.mark.timeout(RUN_TIMEOUT_S + 120)]
 
 
 @pytest.fixture(scope="module")

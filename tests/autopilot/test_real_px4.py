@@ -22,13 +22,15 @@ from acr_flight import cli
 from acr_flight.config import load_config
 from helpers import ROOT
 
-pytestmark = [pytest.mark.autopilot, pytest.mark.slow]
+pytestmark = [pytest.mark.autopilot, pytest.mark.slow, pytest.mark.timeout(RUN_TIMEOUT_S + 120)]
 
 
 @pytest.fixture(scope="module")
 def px4():
     sitl.require("px4")
-    with sitl.Px4Fleet(AGENTS + 1, speedup=4, homes=homes(), observer=True) as fleet:
+    # five SIH instances at 2x take about 0.8 of this 2-core machine's cores, leaving the bridge
+    # and the observer room (at 4x they took 1.6 and starved the deploy process)
+    with sitl.Px4Fleet(AGENTS + 1, speedup=2, homes=homes(), observer=True) as fleet:
         yield fleet
 
 
