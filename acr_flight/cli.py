@@ -58,7 +58,6 @@ EXTRAS = {
     "matplotlib": "viz",
     "rerun": "viz",
     "rerun_cli": "viz",
-    "mavsdk": "px4",
     "onnx": "export",
     "onnxruntime": "onboard",
     "ray": "sweep",

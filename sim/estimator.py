@@ -1,6 +1,6 @@
 """The GPS receiver and the position estimator of one vehicle, warming up in vehicle time.
 
-The real stacks need time before they can fly in a position mode (issue 13's FINDINGS.md):
+The real stacks need time before they can fly in a position mode (docs/autopilots.md):
 ArduCopter's GPS has a 3D fix at ~10 s, its EKF sets its origin (home) at ~20 s and uses GPS at
 ~40 s; PX4 has a fix at ~2 s, home at ~3 s and passes its pre-arm checks at ~5 s. Before the fix
 the receiver reports fix_type 0-1 (ArduPilot's SITL even a wrong position), and a fix lost later

@@ -1,5 +1,5 @@
 """What differs between a PX4 and an ArduCopter vehicle, as measured against the real stacks
-(ArduCopter 4.7.0-dev SITL and PX4 1.16.2 SITL-SIH, issue 13's FINDINGS.md and the conformance
+(ArduCopter 4.7.0-dev SITL and PX4 1.16.2 SITL-SIH, docs/autopilots.md and the conformance
 test in tests/autopilot): modes, heartbeat identity, parameters and their units, warm-up times,
 which streams are sent unasked and which requests are refused with which MAV_RESULT, the
 STATUSTEXTs, and how each reads altitudes and speeds in its commands.

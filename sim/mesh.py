@@ -1,7 +1,7 @@
 """The radio mesh between the companion computers and the ground station, apart from the autopilots.
 
 Autopilots do not relay the project's messages between vehicles (ArduPilot drops unknown ids,
-PX4 forwards nothing: FINDINGS.md of issue 13), so the leader link and the briefings travel on a
+PX4 forwards nothing: docs/autopilots.md), so the leader link and the briefings travel on a
 network of their own. ``MeshHub`` is that network: a UDP relay on 127.0.0.1 that forwards every
 datagram it receives from one member to every other member that has sent it something, with its
 own loss (``sim.mesh_loss_pct``, each copy on its own) and latency (``sim.latency_ms``, in sim

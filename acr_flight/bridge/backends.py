@@ -1,19 +1,19 @@
 """How each autopilot is flown: one ``FlightBackend`` per autopilot, chosen when the vehicle is made.
 
-Both are plain pymavlink on the vehicle's one link (FINDINGS 4: one socket, one URL, signing,
+Both are plain pymavlink on the vehicle's one link (docs/autopilots.md 4: one socket, one URL, signing,
 the project's dialect), and every position leaves through the mission's geofence here.
 
 - ``ArduPilotGuided``: take off and fly in GUIDED. NAV_TAKEOFF's altitude is relative to home.
   Moves are SET_POSITION_TARGET_GLOBAL_INT (relative altitude), each followed by DO_CHANGE_SPEED:
   ArduPilot resets the speed to WPNAV_SPEED when the first setpoint after take-off starts its WP
-  sub-mode, and ignores DO_REPOSITION's speed (FINDINGS 2.3). The ACKed DO_CHANGE_SPEED is also
+  sub-mode, and ignores DO_REPOSITION's speed (docs/autopilots.md 2.3). The ACKed DO_CHANGE_SPEED is also
   the setpoint's receipt: the vehicle handles both in order, and a copy re-sent for a lost ACK
   carries the setpoint again.
 - ``Px4Reposition``: take off and fly in LOITER (PX4's Hold). NAV_TAKEOFF's and DO_REPOSITION's
-  altitudes are AMSL whatever the frame (FINDINGS 0.2), so they are home AMSL + relative.
+  altitudes are AMSL whatever the frame (docs/autopilots.md 0.2), so they are home AMSL + relative.
   DO_REPOSITION (COMMAND_INT, its speed honoured) is ACKed per move and needs no setpoint stream,
   so no offboard-loss failsafe can fire under load. OFFBOARD is not used: streamed from a loaded
-  2-core host it lost its stream on 3 of 4 vehicles and flew legs at 2.9-9.7 m/s (FINDINGS 3.6).
+  2-core host it lost its stream on 3 of 4 vehicles and flew legs at 2.9-9.7 m/s (docs/autopilots.md 3.6).
 
 The parameters each needs before take-off (``settings``): the return altitude per vehicle
 (RTL_ALT in cm on ArduPilot, RTL_RETURN_ALT in m on PX4), so that a vehicle sent home on its

@@ -18,7 +18,7 @@ read as at its reserve); with neither the budget counts as full.
 Measured energy per step is the rise of BATTERY_STATUS.energy_consumed (hJ), else of the
 consumed mAh times the pack voltage, else unknown (None): never invented. PX4's SIH battery
 simulator reports only a percentage that drains on a timer, clamps at 50 % and refills on
-disarm, with energy and current "unknown" (FINDINGS 3.9): its steps' measured energy is None,
+disarm, with energy and current "unknown" (docs/autopilots.md 3.9): its steps' measured energy is None,
 and its observed battery is that percentage, as the vehicle reports it.
 """
 

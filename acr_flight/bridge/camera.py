@@ -2,7 +2,7 @@
 
 Discovery waits for CAMERA_INFORMATION itself, never for the ACK of the request: ArduPilot ACKs
 MAV_CMD_REQUEST_MESSAGE(CAMERA_INFORMATION) and sends nothing when it has no camera, PX4 denies
-it (FINDINGS 2.5, 3.8). A camera found is commanded at its component id, and a result other than
+it (docs/autopilots.md 2.5, 3.8). A camera found is commanded at its component id, and a result other than
 ACCEPTED keeps the resolution where it was. Without a camera the resolution the policy chose is
 kept as the commanded payload state (the MDP cannot see it otherwise), and the summary says so.
 

@@ -1,7 +1,7 @@
 """Time as the vehicles keep it.
 
 Each autopilot counts its own ``time_boot_ms`` from its own boot, at its own rate: four
-ArduPilot SITLs asked for 10x ran at 3.2-4.2x and ended 37-92 s apart (FINDINGS 1.5). So a
+ArduPilot SITLs asked for 10x ran at 3.2-4.2x and ended 37-92 s apart (docs/autopilots.md 1.5). So a
 vehicle's clock is compared only with itself, every time-out of the bridge runs in the
 vehicle time of the vehicles it waits for, and a wall-clock bound backs each one up for the
 case where a vehicle's clock stops (the vehicle went silent) or, in lockstep, stands still

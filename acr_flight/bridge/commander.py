@@ -5,7 +5,7 @@ a whole step's commands to every vehicle, then pumps the links until every Pendi
 (``Fleet.settle``). A COMMAND_ACK names only the command, so one command id to one component
 is in flight at a time (later ones queue behind it); a command without an ACK is re-sent
 every ``RESEND_S`` of wall time, with its confirmation field counting the tries, at most
-``MAX_TRIES`` times. A loaded host delays real autopilots' ACKs by seconds (FINDINGS 5), so
+``MAX_TRIES`` times. A loaded host delays real autopilots' ACKs by seconds (docs/autopilots.md 5), so
 the wait is long and callers also take the vehicle's own state (armed, mode) as an answer.
 """
 

@@ -4,7 +4,7 @@ Each agent flies over its own home at its own survey altitude (agents' altitudes
 ``fleet.altitude_step_m``), then lands. Agents whose homes lie closer than ``PAD_SEPARATION_M``
 share a landing column (the simulator's agents all launch from the map centre): they land one
 at a time, lowest first, once the whole group is over home, so nobody descends through another's
-level. Agents on separate pads land together (FINDINGS 2.4: pads 10 m apart kept >= 5 m).
+level. Agents on separate pads land together (docs/autopilots.md 2.4: pads 10 m apart kept >= 5 m).
 
 An agent the bridge cannot hear is sent RTL again and again (its own RTL altitude parameter,
 set before take-off, keeps its height on the way) and is never assumed landed: unless it is

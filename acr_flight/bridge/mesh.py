@@ -1,6 +1,6 @@
 """The radio mesh between the agents' companion computers (and the ground station): the leader
 link's embeddings, the agents' states and the briefings travel here, never through an autopilot
-(ArduPilot drops unknown message ids between its ports, PX4 forwards nothing: FINDINGS 2.7, 3.10).
+(ArduPilot drops unknown message ids between its ports, PX4 forwards nothing: docs/autopilots.md 2.7, 3.10).
 
 ``MeshHub`` is a plain UDP relay standing in for the radios where no simulator runs one (real
 SITL, ``acr mesh``): every datagram from one member goes to every other member, a member being

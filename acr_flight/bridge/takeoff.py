@@ -4,7 +4,7 @@ agent takes off at once, each on its own clock.
 Mode, then arm, retried every ``ARM_RETRY_S`` of the vehicle's time for at most
 ``ARM_TIMEOUT_S`` (both stacks refuse until their estimators are ready); take-off is sent the
 moment the arm is accepted, because an armed vehicle left on the ground disarms itself after
-about 10 s of its time (FINDINGS 1.4, 3.5), and a vehicle that disarms before it climbs is armed
+about 10 s of its time (docs/autopilots.md 1.4, 3.5), and a vehicle that disarms before it climbs is armed
 again, a bounded number of times. A refusal quotes the vehicle's STATUSTEXT.
 
 Each vehicle climbs over its own launch pad; with ``start_xy`` it then flies, at its own survey

@@ -5,7 +5,7 @@ autopilot HEARTBEAT) for flight telemetry, any of its components for camera mess
 command ACKs. A position counts only with a 3D GPS fix, non-zero coordinates and, where the
 vehicle reports its EKF, an absolute horizontal position estimate: ArduPilot sends
 GLOBAL_POSITION_INT at lat = lon = 0 before its EKF has an origin, and a wrong lat/lon with
-fix_type 1 (FINDINGS 0.5).
+fix_type 1 (docs/autopilots.md 0.5).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from acr_flight.bridge.wire import mav
 log = logging.getLogger(__name__)
 
 #: EKF_STATUS_REPORT flags GUIDED flight needs: attitude, horizontal velocity, absolute
-#: horizontal position and its prediction (FINDINGS 1.4); CONST_POS_MODE means no GPS yet.
+#: horizontal position and its prediction (docs/autopilots.md 1.4); CONST_POS_MODE means no GPS yet.
 EKF_READY_FLAGS = mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_POS_HORIZ_ABS | mav.EKF_PRED_POS_HORIZ_ABS
 EKF_CONST_POS_MODE = mav.EKF_CONST_POS_MODE
 #: A STATUSTEXT chunk this long is followed by more of the same text (MAVLink 2 chunking).

@@ -25,7 +25,7 @@ from acr_flight.config import MissionConfig
 log = logging.getLogger(__name__)
 
 #: What the bridge reads, and how often (Hz of the vehicle's time). HEARTBEAT, STATUSTEXT and
-#: COMMAND_ACK come unasked. ArduPilot sends none of these until asked (FINDINGS 1.2).
+#: COMMAND_ACK come unasked. ArduPilot sends none of these until asked (docs/autopilots.md 1.2).
 STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     mav.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
@@ -48,7 +48,7 @@ DATA_STREAM_OF = {
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: mav.MAV_DATA_STREAM_EXTRA3,
 }
 #: PX4's onboard link streams ~1500 messages/s of wall time at 4x, which swamps a Python
-#: bridge; those of these it sends are turned off first (FINDINGS 3.2).
+#: bridge; those of these it sends are turned off first (docs/autopilots.md 3.2).
 PX4_UNNEEDED_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
 #: The capacity parameter of the first battery, in mAh.
 CAPACITY_PARAM = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "BATT_CAPACITY", mav.MAV_AUTOPILOT_PX4: "BAT1_CAPACITY"}
@@ -170,7 +170,7 @@ class Vehicle:
             self.gauge.capacity_mah = capacity_mah
 
     def ready_problems(self) -> list[str]:
-        """What the vehicle still lacks to fly a position mode (FINDINGS 1.4, 3.3)."""
+        """What the vehicle still lacks to fly a position mode (docs/autopilots.md 1.4, 3.3)."""
         st = self.state
         out = []
         if not st.has_fix:

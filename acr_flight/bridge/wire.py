@@ -31,7 +31,7 @@ BRIDGE_SYSID = 245
 BRIDGE_COMPID = mav.MAV_COMP_ID_ONBOARD_COMPUTER
 #: HEARTBEATs per wall second on every link. PX4 sends STATUSTEXT only to links that hear a
 #: MAV_TYPE_GCS heartbeat, and its "connected" time-out runs in sim time: at 4x a 2 Hz
-#: heartbeat still lost texts on a loaded host, 5 Hz did not (FINDINGS 3.4).
+#: heartbeat still lost texts on a loaded host, 5 Hz did not (docs/autopilots.md 3.4).
 HEARTBEAT_HZ = 5.0
 
 

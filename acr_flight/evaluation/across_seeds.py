@@ -11,7 +11,6 @@ The figures are ``acr evaluate``'s (``figures``), drawn with bands, the training
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -22,8 +21,8 @@ import torch
 
 from acr_flight.config import load_config
 from acr_flight.evaluation.baselines import baseline_controllers
-from acr_flight.evaluation.evaluate import EvaluationError, SchemeController, _add_summaries, summarise
-from acr_flight.evaluation.figures import SNAPSHOT_TIMES, write_figures
+from acr_flight.evaluation.evaluate import EvaluationError, SchemeController, _add_summaries, summarise, write_outputs
+from acr_flight.evaluation.figures import write_figures
 from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.evaluation.report import render_sweep_report
@@ -124,14 +123,7 @@ def evaluate_sweep(
     out.mkdir(parents=True, exist_ok=True)
     figures = write_figures(results, cfg, out, [])
     figures["training"] = [p.name for p in plot_training(training, out)]
-    for r in results.values():
-        r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
-            "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]
-        }
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    (out / "meta.json").write_text(json.dumps(meta, indent=1))
-    (out / "report.md").write_text(render_sweep_report(results, cfg, meta, figures))
-    log.info("wrote %s: report.md, results.json, meta.json and the figures", out)
+    write_outputs(out, results, meta, render_sweep_report(results, cfg, meta, figures))
     return results, meta
 
 

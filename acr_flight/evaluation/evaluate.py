@@ -135,15 +135,21 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
         "skipped": warns,
     }
     figures = write_figures(results, cfg, out, training_runs)
+    write_outputs(out, results, meta, render_report(results, cfg, meta, figures))
+    return results, meta
+
+
+def write_outputs(out: Path, results: dict[str, Any], meta: dict[str, Any], report_md: str) -> None:
+    """results.json (each trajectory's frames kept at the behaviour figure's snapshots only),
+    meta.json and report.md, once the figures are drawn."""
     for r in results.values():
         r["trajectory"] = {k: v for k, v in r["trajectory"].items() if k != "frames"} | {
             "frames": [f for t, f in enumerate(r["trajectory"]["frames"]) if t in SNAPSHOT_TIMES]
         }
     (out / "results.json").write_text(json.dumps(results, indent=1))
     (out / "meta.json").write_text(json.dumps(meta, indent=1))
-    (out / "report.md").write_text(render_report(results, cfg, meta, figures))
+    (out / "report.md").write_text(report_md)
     log.info("wrote %s: report.md, results.json, meta.json and the figures", out)
-    return results, meta
 
 
 def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -> None:

@@ -12,7 +12,7 @@ the one-line reason a stack is not configured (tests marked ``autopilot`` skip w
 that is configured but does not start, or is not where the variable says, raises ``SitlError``
 (the test fails).
 
-Ports (measured, see FINDINGS.md of issue 13):
+Ports (measured, see docs/autopilots.md):
 - ArduCopter instance I binds TCP 5760+10I, 5762+10I, 5763+10I and UDP 5501+10I. SERIAL0 is put on
   UDP (``--serial0 udpclient:127.0.0.1:P``): the vehicle boots without waiting for a client and
   sends to P; a client uses ``udpin:127.0.0.1:P`` (replies go to the vehicle's source port).

@@ -40,5 +40,5 @@ def test_round_trip_and_arrays():
     lat, lon = geo.map_to_geodetic(ORIGIN, xs, ys)
     bx, by = geo.geodetic_to_map(ORIGIN, lat, lon)
     assert np.allclose(bx, xs, atol=1e-3) and np.allclose(by, ys, atol=1e-3)
-    # the map centre FINDINGS measured against WGS-84 ENU (the old sphere was 3.7 m off)
+    # the map centre docs/autopilots.md 0.6 measured against WGS-84 ENU (the old sphere was 3.7 m off)
     assert geo.map_to_geodetic(ORIGIN, 1200.0, 1200.0) == pytest.approx((37.51081128, 127.01357271), abs=2e-8)

@@ -1,4 +1,4 @@
-"""The ArduPilot flavour as ArduCopter 4.7 SITL behaves (issue 13's FINDINGS.md): streams only on
+"""The ArduPilot flavour as ArduCopter 4.7 SITL behaves (docs/autopilots.md): streams only on
 request, a 40-s warm-up with its refusals, GUIDED speeds, COMMAND_INT-only repositions, RTL_ALT in
 cm; pymavlink mavutil as a ground station, and MAVProxy with piped commands."""
 

@@ -1,5 +1,5 @@
 """pymavlink mavutil as a ground station against the PX4 flavour, in lockstep, as PX4 1.16 SITL-SIH
-behaves (issue 13's FINDINGS.md): AMSL altitudes in NAV_TAKEOFF and DO_REPOSITION, refusals
+behaves (docs/autopilots.md): AMSL altitudes in NAV_TAKEOFF and DO_REPOSITION, refusals
 before ready, STATUSTEXT only to a GCS, the auto-disarm, OFFBOARD's rules, RTL_RETURN_ALT."""
 
 from __future__ import annotations
