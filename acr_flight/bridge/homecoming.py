@@ -27,6 +27,9 @@ PAD_SEPARATION_M = 8.0
 OVER_HOME_M = 3.0
 #: The whole return and landing, in each agent's own time.
 HOME_TIMEOUT_S = 900.0
+#: Once every agent heard is down, lost ones are sent RTL this much longer (the landed agents'
+#: time), then reported unaccounted for.
+LOST_GRACE_S = 60.0
 #: Wall seconds before a refused or unanswered command (a lost agent's RTL) is sent again.
 RETRY_S = 5.0
 #: Modes in which a vehicle brings itself down.
@@ -73,6 +76,7 @@ class Homecoming:
         self.speed_mps, self.tolerance_m = speed_mps, tolerance_m
         self.agents = [_Agent(v, cfg.survey_altitude_of(i)) for i, v in enumerate(agents)]
         self.groups = _groups(self.agents)
+        self._rest_down_s: float | None = None  # when every agent but the lost ones was down
 
     def run(self) -> list:
         """Bring them down; returns the vehicles unaccounted for (never heard disarmed on the ground)."""
@@ -85,7 +89,16 @@ class Homecoming:
         return missing
 
     def _done(self) -> bool:
-        return all(a.phase == "down" for a in self.agents)
+        if all(a.phase == "down" for a in self.agents):
+            return True
+        down = [a for a in self.agents if a.phase == "down"]
+        if not down or any(a.phase not in ("down", "lost") for a in self.agents):
+            self._rest_down_s = None
+            return False
+        now = max(a.v.state.clock.now_s for a in down)
+        if self._rest_down_s is None:
+            self._rest_down_s = now
+        return now - self._rest_down_s >= LOST_GRACE_S
 
     def _tick(self) -> None:
         for a in self.agents:

@@ -598,9 +598,10 @@ class Mission:
             consumed_before = [v.consumed_wh() for v in self.agents]
             self.fleet.sleep(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
+            arrive_m = start_point(self.cfg)[2]  # on its waypoint as on_waypoints has it
             arrived = self.fleet.wait(
                 lambda: all(
-                    np.linalg.norm(v.position_xy() - targets[i]) < 0.5 or v.state.emergency or self.fleet.lost(v)
+                    np.linalg.norm(v.position_xy() - targets[i]) < arrive_m or v.state.emergency or self.fleet.lost(v)
                     for i, v in enumerate(self.agents)
                     if alive[i]
                 ),
@@ -746,6 +747,13 @@ class Mission:
 def energy_delta_wh(now: float | None, before: float | None) -> float | None:
     """A step's measured energy from the consumed energy at its ends (None where unknown)."""
     return None if now is None or before is None else round(now - before, 4)
+
+
+def write_setpoints(fence_log, out_dir: Path) -> Path:
+    """setpoints.json: every setpoint as the geofence passed it on, in the order sent."""
+    path = out_dir / "setpoints.json"
+    path.write_text(json.dumps([s.__dict__ for s in fence_log]))
+    return path
 
 
 def write_summary(summary: dict, out_dir: Path, extra: dict | None = None) -> Path:

@@ -12,7 +12,6 @@ home); 2 refused before arming anything (bad input, vehicle missing or not ready
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import signal
 import sys
@@ -238,10 +237,10 @@ class Deployment:
         return 0
 
     def _finish(self, m, extra: dict) -> None:
-        from acr_flight.bridge.mission import write_summary
+        from acr_flight.bridge.mission import write_setpoints, write_summary
 
         self.extra["setpoints_sent"] = sum(1 for s in m.fence.log if s.via != "dry-run")
         if m.unaccounted:
             extra = {**extra, "error": extra.get("error") or f"unaccounted for: {', '.join(m.unaccounted)}"}
         write_summary(m.summary(), self.out, {**self.extra, **extra})
-        (self.out / "setpoints.json").write_text(json.dumps([s.__dict__ for s in m.fence.log]))
+        write_setpoints(m.fence.log, self.out)

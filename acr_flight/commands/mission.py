@@ -83,7 +83,7 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
-    from acr_flight.bridge.mission import Mission, write_summary
+    from acr_flight.bridge.mission import Mission, write_setpoints, write_summary
     from acr_flight.bridge.wire import LinkError
     from acr_flight.replay.tlog import read_mission_flight
 
@@ -134,6 +134,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
         return 130
     finally:
         if mission is not None:
+            write_setpoints(mission.fence.log, out)
             mission.close()  # the links first: their .tlogs complete
         recorder.close(read_mission_flight(out, cfg))
         if sim is not None:

@@ -518,7 +518,8 @@ class Px4Fleet(SitlFleet):
     ):
         self.px4_root = Path(root or _configured(ENV_PX4, "bin/px4"))
         self.rc_lines = tuple(rc_lines)
-        self.observer = observer  # a second (normal-mode) MAVLink link per vehicle: ``Vehicle.observer_url``
+        #: a second MAVLink link per vehicle (minimal mode: the observer asks for its streams)
+        self.observer = observer  # ``Vehicle.observer_url``
         if thin_streams:  # onboard mode's 100 Hz ATTITUDE etc. cost a Python client ~1500 msgs/s at 4x
             thin = tuple(f"mavlink stream -u {{local}} -s {name} -r {rate}" for name, rate in PX4_THIN_RATES)
             self.rc_lines = thin + self.rc_lines
@@ -562,7 +563,7 @@ class Px4Fleet(SitlFleet):
         ]
         if self.observer:
             lines.append(
-                f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m normal -o {v.ports['observer']}"
+                f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m minimal -o {v.ports['observer']}"
             )
         (v.workdir / "rc" / "px4-rc.mavlink").write_text("\n".join(lines) + "\n")
         lat, lon, alt, _ = v.home
