@@ -19,7 +19,7 @@ import yaml
 
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
-from acr_flight.launch import free_base_port, start_simulator, stop_process
+from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.policy import load_policy
 from acr_flight.resources import shipped_policy
 
@@ -50,6 +50,7 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
             lockstep=True,
             scheme=None if policy else "comp2",
             fixed_actions=fixed,
+            mesh_url=sim_mesh_url(base),
         )
         try:
             result = mission.run(land=False)
