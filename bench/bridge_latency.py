@@ -4,8 +4,9 @@
 
 Starts the simulator (lockstep, its own process) and flies the shipped policy
 through MAVLink. "Decision overhead" is telemetry snapshot to all commands sent
-(it includes the leader link). Targets (issue 5): p99 <= 20 ms at 4 UAVs; the
-40-step paper mission in <= 60 s wall.
+(it includes the leader link). Targets: p99 <= 20 ms at 4 UAVs and <= 10 ms at 16 agents;
+the 40-step paper mission in <= 60 s wall. Rows: 4 agents (7 UAVs), 16 agents (19), 36 agents
+with 14 non-agents (50).
 """
 
 from __future__ import annotations
@@ -24,12 +25,16 @@ from acr_flight.learn.policy import load_policy
 from acr_flight.resources import shipped_policy
 
 
-def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
-    # 16 agents at 5 m apart would climb past the 120 m fence: stack them 4 m apart instead.
+def fly(num_agents: int, num_steps: int, scheme: str = "proposed", num_non_agents: int = 3) -> dict:
+    # Every agent has its own survey altitude, at least 3 m apart and under the 120 m fence: 16
+    # agents are stacked 4 m apart from 50 m, 36 agents 3 m apart from 15 m.
+    survey, step = (50.0, 5.0) if num_agents <= 14 else (50.0, 4.0) if num_agents <= 18 else (15.0, 3.0)
     cfg = load_config(
         fleet__num_agents=num_agents,
+        fleet__num_non_agents=num_non_agents,
         episode__num_steps=num_steps,
-        fleet__altitude_step_m=5.0 if num_agents <= 14 else 4.0,
+        fleet__survey_altitude_m=survey,
+        fleet__altitude_step_m=step,
     )
     policy_path = shipped_policy(scheme)
     policy = load_policy(policy_path, cfg) if num_agents == 4 and policy_path.exists() else None
@@ -61,6 +66,7 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
     over = np.array(result.decision_overhead_s) * 1e3
     return {
         "agents": num_agents,
+        "uavs": num_agents + num_non_agents,
         "policy": policy is not None,
         "p50_ms": np.percentile(over, 50),
         "p99_ms": np.percentile(over, 99),
@@ -71,18 +77,19 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed") -> dict:
 
 
 def main() -> None:
-    rows = [fly(4, 40), fly(16, 10)]
+    rows = [fly(4, 40), fly(16, 10), fly(36, 5, num_non_agents=14)]
     print(
-        f"{'UAV agents':>10} {'policy':>7} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} "
+        f"{'UAVs':>5} {'agents':>7} {'policy':>7} {'steps':>6} {'p50 ms':>8} {'p99 ms':>8} "
         f"{'leader RTT p50 ms':>18} {'wall s':>8}"
     )
     for r in rows:
         rtt = r["rtt"].get("round_trip_p50_s")
         print(
-            f"{r['agents']:10d} {str(r['policy']):>7} {r['steps']:6d} {r['p50_ms']:8.2f} {r['p99_ms']:8.2f} "
-            f"{(rtt or 0) * 1e3:18.2f} {r['wall_s']:8.1f}"
+            f"{r['uavs']:5d} {r['agents']:7d} {str(r['policy']):>7} {r['steps']:6d} {r['p50_ms']:8.2f} "
+            f"{r['p99_ms']:8.2f} {(rtt or 0) * 1e3:18.2f} {r['wall_s']:8.1f}"
         )
     print(f"\ntarget p99 <= 20 ms at 4 UAVs: {'met' if rows[0]['p99_ms'] <= 20 else 'NOT met'}")
+    print(f"target p99 <= 10 ms at 16 agents: {'met' if rows[1]['p99_ms'] <= 10 else 'NOT met'}")
     print(f"target 40-step paper mission <= 60 s wall: {'met' if rows[0]['wall_s'] <= 60 else 'NOT met'}")
 
 

@@ -83,6 +83,7 @@ def test_each_agent_on_its_own_pad_and_clock(make_world):
     assert [tuple(v.pos[:2]) for v in w.vehicles[:m]] == [v.home for v in w.vehicles[:m]]
     g0, g1 = make_world.gcs(w, 0), make_world.gcs(w, 1)
     g0.step(6.0)
+    time.sleep(0.2)  # g1's datagrams of the last advance leave just after g0's
     boot = [g.last(g.drain() + g.heard, "GLOBAL_POSITION_INT").time_boot_ms / 1000 for g in (g0, g1)]
     offsets = [v.boot_offset_s for v in w.vehicles[:2]]
     assert abs(offsets[0] - offsets[1]) > 1.0  # the clocks cannot be compared across vehicles ...
@@ -150,15 +151,23 @@ def test_mesh_loss(make_world):
 
 
 def test_malfunctioning_non_agent_goes_silent(make_world):
+    """Nothing at all on its link once it malfunctions, the world's clock included (a bridge in
+    lockstep finds it lost by that); the world is stepped through an agent's link."""
     w = make_world("px4", fleet__non_agent_failure_prob=1.0)
+    clock = make_world.gcs(w, 0)
     g = make_world.gcs(w, w.num_agents)  # listens on the first non-agent's port
     sysid = w.num_agents + 1
-    assert g.last(g.step(2.0), "HEARTBEAT", component=1).get_srcSystem() == sysid
-    heard = g.step(65.0, dt=5.0)
-    after = [m for m in heard if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+
+    def heard_after(seconds: float) -> list:
+        clock.step(seconds, dt=5.0)
+        time.sleep(0.2)  # the same advance's datagrams on the other link
+        return g.drain()
+
+    assert g.last(heard_after(2.0), "HEARTBEAT", component=1).get_srcSystem() == sysid
+    after = [m for m in heard_after(65.0) if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
     assert w.vehicles[w.num_agents].failed == "malfunction"
     assert len(after) <= 12  # the heartbeats of the first minute only
-    assert not [m for m in g.step(5.0) if m.get_type() in ("HEARTBEAT", "ACR_USER_DETECTION")]
+    assert not [m for m in heard_after(5.0) if m.get_type() in ("HEARTBEAT", "ACR_USER_DETECTION", "ACR_SIM_TIME")]
 
 
 def test_empty_battery_falls_and_fails(make_world):
