@@ -30,7 +30,7 @@ HOME_TIMEOUT_S = 900.0
 #: Once every agent heard is down, lost ones are sent RTL this much longer (the landed agents'
 #: time), then reported unaccounted for.
 LOST_GRACE_S = 60.0
-#: Wall seconds before a refused or unanswered command (a lost agent's RTL) is sent again.
+#: Seconds (wall, or the vehicle's own) before a refused or unanswered command (a lost agent's RTL) is sent again.
 RETRY_S = 5.0
 #: Modes in which a vehicle brings itself down.
 SELF_LANDING_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "AUTO_RTL"})
@@ -41,7 +41,7 @@ class _Agent:
         self.v, self.alt_m = v, alt_m
         self.phase = "to_home"  # -> over_home -> landing -> down; or self (landing on its own), lost
         self.pending: Pending | None = None
-        self.sent_wall = -math.inf
+        self.sent_wall = self.sent_clock_s = -math.inf
 
     @property
     def home_xy(self):
@@ -60,14 +60,16 @@ class _Agent:
         return not st.armed and ((st.rel_alt_m or 0.0) < AIRBORNE_M or st.emergency)
 
     def due(self) -> bool:
-        """Nothing sent yet, or the last command was refused or went unanswered RETRY_S ago (wall:
-        a silent vehicle's clock stands still)."""
+        """Nothing sent yet, or the last command was refused or went unanswered RETRY_S ago, of
+        wall time (a silent vehicle's clock stands still) or of its own (in lockstep the world
+        moves on faster than the wall)."""
         if self.pending is None:
             return True
-        return self.pending.done and not self.pending.accepted and time.monotonic() - self.sent_wall >= RETRY_S
+        waited = max(time.monotonic() - self.sent_wall, self.v.state.clock.now_s - self.sent_clock_s)
+        return self.pending.done and not self.pending.accepted and waited >= RETRY_S
 
     def send(self, pending: Pending | None) -> None:
-        self.pending, self.sent_wall = pending, time.monotonic()
+        self.pending, self.sent_wall, self.sent_clock_s = pending, time.monotonic(), self.v.state.clock.now_s
 
 
 class Homecoming:

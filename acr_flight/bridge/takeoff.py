@@ -142,7 +142,9 @@ class TakeOff:
             self._fail(f"not at the start point {self.start_xy} {CLIMB_TIMEOUT_S:.0f} s of its time after climbing")
             return
         p = self.pending
-        if p is None or (p.done and not p.accepted and now >= self.next_try_s):
+        # sent again every ARM_RETRY_S while not there, accepted or not: an ACK can outlive a lost
+        # setpoint (ArduPilot's receipt is the DO_CHANGE_SPEED after it), and a repeat is harmless
+        if p is None or (p.done and now >= self.next_try_s):
             self.next_try_s = now + ARM_RETRY_S
             self.pending = self.backend.goto(*self.start_xy, self.alt_m, self.speed_mps, via="start point")
             if self.pending is None:
