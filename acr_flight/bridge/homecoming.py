@@ -29,7 +29,7 @@ OVER_HOME_M = 3.0
 HOME_TIMEOUT_S = 900.0
 #: Once every agent heard is down, lost ones are sent RTL this much longer (the landed agents'
 #: time), then reported unaccounted for.
-LOST_GRACE_S = 60.0
+LOST_GRACE_S = 300.0
 #: Seconds (wall, or the vehicle's own) before a refused or unanswered command (a lost agent's RTL) is sent again.
 RETRY_S = 5.0
 #: Modes in which a vehicle brings itself down.
