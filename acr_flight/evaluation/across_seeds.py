@@ -21,7 +21,14 @@ import torch
 
 from acr_flight.config import load_config
 from acr_flight.evaluation.baselines import baseline_controllers
-from acr_flight.evaluation.evaluate import EvaluationError, SchemeController, _add_summaries, summarise, write_outputs
+from acr_flight.evaluation.evaluate import (
+    EvaluationError,
+    SchemeController,
+    _add_summaries,
+    protocol_meta,
+    summarise,
+    write_outputs,
+)
 from acr_flight.evaluation.figures import write_figures
 from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import rollout
@@ -104,14 +111,7 @@ def evaluate_sweep(
         r["training_final"] = _training_final(training[name])
     meta = {
         "sweep": str(sweep_dir),
-        "episodes": episodes,
-        "seed": seed,
-        "config_digest": cfg.digest(),
-        "layout_seed": cfg.protocol.layout_seed,
-        "num_agents": cfg.fleet.num_agents,
-        "num_non_agents": cfg.fleet.num_non_agents,
-        "num_users": cfg.users.num_users,
-        "num_steps": cfg.episode.num_steps,
+        **protocol_meta(cfg, episodes, seed),
         "interval": "95 % Student-t interval of the mean over seeds",
         "runs": {
             run_id: {k: run[k] for k in ("variant", "seed", "attempts", "result")} for run_id, run in done.items()

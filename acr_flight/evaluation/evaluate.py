@@ -122,6 +122,19 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
     wall = round(time.perf_counter() - t_all, 2)
     _add_summaries(results, cfg)
     meta = {
+        **protocol_meta(cfg, episodes, seed),
+        "wall_time_s": wall,
+        "seconds_per_controller": seconds,
+        "skipped": warns,
+    }
+    figures = write_figures(results, cfg, out, training_runs)
+    write_outputs(out, results, meta, render_report(results, cfg, meta, figures))
+    return results, meta
+
+
+def protocol_meta(cfg: MissionConfig, episodes: int, seed: int) -> dict[str, Any]:
+    """What meta.json says of the test protocol a report was made under."""
+    return {
         "episodes": episodes,
         "seed": seed,
         "config_digest": cfg.digest(),
@@ -130,13 +143,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
         "num_non_agents": cfg.fleet.num_non_agents,
         "num_users": cfg.users.num_users,
         "num_steps": cfg.episode.num_steps,
-        "wall_time_s": wall,
-        "seconds_per_controller": seconds,
-        "skipped": warns,
     }
-    figures = write_figures(results, cfg, out, training_runs)
-    write_outputs(out, results, meta, render_report(results, cfg, meta, figures))
-    return results, meta
 
 
 def write_outputs(out: Path, results: dict[str, Any], meta: dict[str, Any], report_md: str) -> None:
