@@ -1,4 +1,4 @@
-"""``acr train``: Algorithm 1 for one scheme (acr_flight.learn.run)."""
+"""``acr train``: Algorithm 1 or MAPPO for one scheme (acr_flight.learn.run)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 from acr_flight.commands.common import output_dir
 from acr_flight.config import PAPER_CONFIG, ConfigError
-from acr_flight.learn.args import flag_fields
+from acr_flight.learn.args import default_text, flag_fields
 
 
 def register(subparsers) -> None:
@@ -16,9 +16,10 @@ def register(subparsers) -> None:
     namespace and takes TrainArgs' default."""
     p = subparsers.add_parser(
         "train",
-        help="train a scheme's CommNet/DNN actor-critic (paper Algorithm 1)",
-        description="Train one scheme. One iteration = one VectorEnv step of --num-envs worlds + one gradient "
-        "update. Flags left out take the defaults of acr_flight.learn.args.TrainArgs.",
+        help="train a scheme's CommNet/DNN actor-critic (paper Algorithm 1, or MAPPO)",
+        description="Train one scheme. One iteration = one VectorEnv step of --num-envs worlds (Algorithm 1 "
+        "follows each with a gradient update, MAPPO updates once per rollout). Flags left out take the "
+        "defaults of acr_flight.learn.args.TrainArgs.",
         argument_default=argparse.SUPPRESS,
     )
     p.add_argument("--scheme", required=True, help="proposed, comp1 or comp2 (acr_flight.learn.networks.SCHEMES)")
@@ -27,7 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--resume", action="store_true", default=False, help="continue from OUT/checkpoint.pt")
     for f in flag_fields():
         p.add_argument(
-            f"--{f.name.replace('_', '-')}", type=type(f.default), help=f"{f.metadata['help']} (default {f.default:,})"
+            f"--{f.name.replace('_', '-')}", type=f.metadata["type"], help=f"{f.metadata['help']} (default {default_text(f)})"
         )
     p.add_argument("--tensorboard", action="store_true", default=False, help="also write TensorBoard events into OUT")
     p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")

@@ -35,10 +35,9 @@ import torch.nn.functional as F
 
 from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
-from acr_flight.learn.policy import Policy
+from acr_flight.learn.selection import BestActor
 from acr_flight.model.env import VectorEnv
 
 
@@ -91,6 +90,13 @@ class ReplayBuffer:
             getattr(self, k)[: len(st[k])] = st[k]
 
 
+ITERATION_DEFINITION = (
+    "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size env transitions "
+    "+ one soft target update (tau)"
+)
+EXPLORATION = "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test"
+
+
 class Trainer:
     """Everything Algorithm 1 holds between iterations, so a checkpoint can restore all of it."""
 
@@ -125,21 +131,15 @@ class Trainer:
         self.iteration = 0
         self.train_seconds = 0.0
         self.window = self._empty_window()
-        self.best = {"score": -1.0, "iteration": 0, "actor": None}
+        self.selection = BestActor(args, config, self.env)
         self.config_digests = [config.digest()]
 
-    def validate(self):
-        """Keep the actor with the best validation support rate (mean over t = 20..T)."""
-        policy = Policy(self.args.scheme, self.actor, self.env.obs_dim, self.env.num_agents)
-        sr = rollout(
-            policy.act, self.config, self.args.validation_episodes, seed=10_000 + self.args.seed, fixed_layout=False
-        )
-        score = float(np.mean(sr["support_rate"][19:]))
-        self.actor.train()
-        if score > self.best["score"]:
-            actor = {k: v.detach().clone() for k, v in self.actor.state_dict().items()}
-            self.best = {"score": score, "iteration": self.iteration, "actor": actor}
-        return score
+    @property
+    def best(self) -> dict:
+        return self.selection.best
+
+    def validate(self) -> float:
+        return self.selection.validate(self.actor, self.iteration)
 
     def _empty_window(self) -> dict:
         m = self.env.num_agents
@@ -299,6 +299,6 @@ class Trainer:
         torch.set_rng_state(st["torch_rng"])
         for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
             setattr(self, k, st[k])
-        self.best = st.get("best", self.best)
+        self.selection.best = st.get("best", self.best)
         seen = st.get("config_digests", [st["config_digest"]])
         self.config_digests = seen + [d for d in self.config_digests if d not in seen]

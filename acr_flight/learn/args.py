@@ -1,4 +1,4 @@
-"""Algorithm 1's settings, declared once: the dataclass is what the trainer reads, and ``acr train`` builds
+"""The training settings, declared once: the dataclass is what the trainer reads, and ``acr train`` builds
 its flags from the fields marked ``flag`` (help text and lower bound included).
 
 The one module of ``learn`` without torch, so that ``acr`` builds its parser, defaults shown, without
@@ -15,41 +15,63 @@ from typing import Any
 DENSE_LAYERS = 6
 
 
-def _flag(default: Any, help: str, minimum: float | None = None) -> Any:
-    """A field that ``acr train`` offers as ``--name-with-dashes``; ``minimum`` is checked on construction."""
-    return field(default=default, metadata={"flag": True, "help": help, "minimum": minimum})
+#: The trainers ``acr train --algorithm`` offers: Algorithm 1 as written, and MAPPO (``learn.mappo``).
+ALGORITHMS = ("paper", "mappo")
+
+
+def _flag(default: Any, help: str, minimum: float | None = None, **by_algorithm: Any) -> Any:
+    """A field that ``acr train`` offers as ``--name-with-dashes``; ``minimum`` is checked on construction.
+
+    With ``by_algorithm`` (``paper=..., mappo=...``) the default is None and is resolved per algorithm
+    on construction: the two trainers count the same iterations but want different amounts of them."""
+    meta = {"flag": True, "help": help, "minimum": minimum, "by_algorithm": by_algorithm}
+    meta["type"] = type(default if default is not None else next(iter(by_algorithm.values())))
+    return field(default=default, metadata=meta)
 
 
 @dataclass
 class TrainArgs:
     scheme: str = "proposed"
-    iterations: int = _flag(100_000, "training iterations", 1)
+    algorithm: str = _flag("paper", f"trainer: {' or '.join(ALGORITHMS)} (paper = Algorithm 1, mappo = learn.mappo)")
+    iterations: int = _flag(None, "training iterations (env steps of num_envs worlds)", 1, paper=100_000, mappo=8_000)
     seed: int = _flag(0, "seed of the worlds, the networks and the exploration")
-    num_envs: int = _flag(8, "worlds stepped at once by the VectorEnv", 1)
-    batch_size: int = _flag(64, "env transitions per gradient update", 1)
-    buffer_size: int = _flag(50_000, "replay buffer size in env transitions (x M agents)", 1)
-    learning_starts: int = _flag(500, "iterations of pure collection before the first update", 0)
-    gamma: float = _flag(0.95, "discount of the critic target, in [0, 1] (the paper gives none)")
-    lr: float = 1e-3
+    num_envs: int = _flag(None, "worlds stepped at once by the VectorEnv", 1, paper=8, mappo=256)
+    batch_size: int = _flag(64, "paper: env transitions per gradient update", 1)
+    buffer_size: int = _flag(50_000, "paper: replay buffer size in env transitions (x M agents)", 1)
+    learning_starts: int = _flag(500, "paper: iterations of pure collection before the first update", 0)
+    gamma: float = _flag(None, "discount, in [0, 1] (the paper gives none)", paper=0.95, mappo=0.99)
+    lr: float = _flag(None, "Adam learning rate", 0, paper=1e-3, mappo=1e-3)
     eps_start: float = 0.3
     eps_decay: float = 1e-4  # per iteration
     eps_min: float = 0.05
     tau: float = 0.01  # soft target update per iteration
     reward_scale: float = 0.02
-    entropy_coef: float = 0.01  # keeps pi from collapsing onto one action before Q is fit
-    max_grad_norm: float = 10.0
-    log_every: int = 100
-    eval_every: int = 2000
+    entropy_coef: float = _flag(None, "weight of the policy's entropy in the actor loss", 0, paper=0.01, mappo=0.01)
+    max_grad_norm: float = _flag(None, "gradient clipping norm", 0, paper=10.0, mappo=0.5)
+    rollout_steps: int = _flag(40, "mappo: iterations per rollout (one episode at T = 40)", 1)
+    epochs: int = _flag(4, "mappo: passes over each rollout", 1)
+    minibatches: int = _flag(8, "mappo: minibatches per pass", 1)
+    clip: float = 0.2  # mappo: PPO ratio clip
+    gae_lambda: float = 0.95  # mappo: GAE lambda
+    value_coef: float = 0.5  # mappo: weight of the critic's loss
+    log_every: int = _flag(None, "iterations between metrics rows", 1, paper=100, mappo=40)
+    eval_every: int = _flag(None, "iterations between validations", 1, paper=2000, mappo=400)
     validation_episodes: int = _flag(
         25, "random validation worlds (seed 10,000 + seed) scored every eval_every iterations to pick the actor", 1
     )
-    checkpoint_every: int = _flag(10_000, "iterations between checkpoints", 1)
+    checkpoint_every: int = _flag(None, "iterations between checkpoints", 1, paper=10_000, mappo=400)
     threads: int = _flag(1, "torch CPU threads", 1)
     comm_layers: int = _flag(
         1, f"L: CommNet communication layers, eqs. 14-15 at the first L hidden layers (at most {DENSE_LAYERS - 2})", 1
     )
 
     def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        for f in dataclasses.fields(self):
+            by_algorithm = f.metadata.get("by_algorithm")
+            if by_algorithm and getattr(self, f.name) is None:
+                setattr(self, f.name, by_algorithm[self.algorithm])
         for f in dataclasses.fields(self):
             low = f.metadata.get("minimum")
             if low is not None and getattr(self, f.name) < low:
@@ -58,6 +80,14 @@ class TrainArgs:
             raise ValueError("--gamma must be in [0, 1]")
         if self.comm_layers > DENSE_LAYERS - 2:
             raise ValueError(f"--comm-layers must be at most {DENSE_LAYERS - 2}: the hidden layers after the encoder")
+
+
+def default_text(f: dataclasses.Field) -> str:
+    """A flag's default as ``acr train --help`` shows it."""
+    by_algorithm = f.metadata.get("by_algorithm")
+    if by_algorithm:
+        return ", ".join(f"{v:,} with {k}" for k, v in by_algorithm.items())
+    return f"{f.default:,}" if not isinstance(f.default, str) else f.default
 
 
 def flag_fields() -> list[dataclasses.Field]:

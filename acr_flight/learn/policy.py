@@ -51,6 +51,13 @@ class Policy:
         )
         return logits.argmax(-1).numpy()
 
+    def act_leader_unheard(self, obs: np.ndarray, alive: np.ndarray, leader: np.ndarray) -> np.ndarray:
+        """``act`` with the leader's received mean zeroed, its members unchanged: what the CommNet
+        message is worth to the proposed scheme (issue 14's ablation). The leader is marked as
+        receiving nothing, which ``scheme_forward`` turns into a zero message."""
+        hears = alive & (np.arange(alive.shape[1]) != np.asarray(leader)[:, None])
+        return self.act(obs, hears, leader)
+
     # ---------------------------------------------------------- one agent, for the bridge
 
     def _net_for(self, leader: bool) -> PolicyNet:

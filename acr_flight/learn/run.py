@@ -1,4 +1,4 @@
-"""A training run: Algorithm 1 (``algorithm1``) to N iterations with metrics, checkpoints and a policy card.
+"""A training run: Algorithm 1 (``algorithm1``) or MAPPO (``mappo``) to N iterations with metrics, checkpoints and a policy card.
 
 ``train(args, config, out)`` writes ``out/metrics.csv``, ``checkpoint.pt`` (resumable,
 atomic), the training curves, and the shipped ``policy.pt`` with its card
@@ -26,11 +26,17 @@ import torch
 from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.evaluation.protocol import rollout
-from acr_flight.learn.algorithm1 import TrainArgs, Trainer
+from acr_flight.learn import algorithm1, mappo
+from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import Policy, save_policy
 
 log = logging.getLogger(__name__)
+
+#: The module of each ``TrainArgs.algorithm``: its ``Trainer`` and the card's words for it.
+TRAINERS = {"paper": algorithm1, "mappo": mappo}
+
+Trainer = algorithm1.Trainer | mappo.Trainer
 
 METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
 
@@ -100,14 +106,15 @@ def train(
         raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
     config = load_config(config_path)
     torch.set_num_threads(args.threads)
-    trainer = Trainer(args, config)
+    trainer = TRAINERS[args.algorithm].Trainer(args, config)
     if resume:
         st = torch.load(ckpt, map_location="cpu", weights_only=False)
         same_mdp = st["config_digest"] == config.digest() or _same_params(st.get("mdp_params"), trainer.env.params)
-        if not same_mdp or st["args"]["scheme"] != args.scheme:
+        trained = st["args"].get("algorithm", "paper")
+        if not same_mdp or st["args"]["scheme"] != args.scheme or trained != args.algorithm:
             raise ConfigError(
-                f"{ckpt}: checkpoint is for scheme {st['args']['scheme']} / config {st['config_digest']}, "
-                f"not {args.scheme} / {config.digest()}"
+                f"{ckpt}: checkpoint is for {trained} / scheme {st['args']['scheme']} / config "
+                f"{st['config_digest']}, not {args.algorithm} / {args.scheme} / {config.digest()}"
             )
         trainer.args = args = TrainArgs(
             **{
@@ -219,14 +226,19 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "obs_layout_version": model.OBS_LAYOUT_VERSION,
         "obs_dim": trainer.env.obs_dim,
         "num_agents": trainer.env.num_agents,
+        "algorithm": a.algorithm,
+        "trained_by": {"paper": "Algorithm 1 (acr_flight.learn.algorithm1)", "mappo": "MAPPO (acr_flight.learn.mappo)"}[
+            a.algorithm
+        ],
         "iterations": trainer.iteration,
-        "iteration_definition": "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size "
-        "env transitions + one soft target update (tau)",
+        "iteration_definition": TRAINERS[a.algorithm].ITERATION_DEFINITION,
         "seed": a.seed,
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
         "hyperparameters": {
-            k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "iterations", "seed")
+            k: v
+            for k, v in dataclasses.asdict(a).items()
+            if k not in ("scheme", "algorithm", "iterations", "seed")
         },
         "selected_iteration": trainer.best["iteration"],
         "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
@@ -241,8 +253,8 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         },
         "trained_at_commit": source_commit(),
         "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
-        "target_update": f"soft, tau={a.tau} every iteration",
-        "exploration": "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test",
+        **({"target_update": f"soft, tau={a.tau} every iteration"} if a.algorithm == "paper" else {}),
+        "exploration": TRAINERS[a.algorithm].EXPLORATION,
         "test_protocol": {
             "episodes": 25,
             "seed": a.seed,

@@ -38,18 +38,16 @@ from typing import Any
 import yaml
 
 from acr_flight.config import ConfigError, load_config
-from acr_flight.learn.args import TrainArgs
+from acr_flight.learn.args import ALGORITHMS, TrainArgs
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "sweep.json"
 FORMAT = "acr-sweep/1"
 
-#: The training entry each algorithm runs: ``train(args, config_path, out, resume, progress, tensorboard)``.
-ALGORITHMS = {"algorithm1": "acr_flight.learn.run:train"}
 
 #: TrainArgs fields a sweep sets itself (one run is one scheme and one seed; one CPU each).
-_PER_RUN = ("scheme", "seed", "threads")
+_PER_RUN = ("scheme", "algorithm", "seed", "threads")
 
 #: How long a cancelled run may take to finish its iteration and write its checkpoint.
 CANCEL_GRACE_S = 120.0
@@ -66,7 +64,7 @@ class SweepSpec:
     schemes: tuple[str, ...]
     seeds: tuple[int, ...]
     config: str
-    algorithms: tuple[str, ...] = ("algorithm1",)
+    algorithms: tuple[str, ...] = ("mappo",)
     settings: dict[str, Any] = field(default_factory=dict)
     grid: dict[str, list[Any]] = field(default_factory=dict)
 
@@ -114,7 +112,7 @@ def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:
         train_kwargs, overrides = split_settings(settings)
         load_config(spec.config, **overrides)  # a bad setting fails now, not in every task
         try:
-            TrainArgs(scheme=scheme, **train_kwargs)
+            TrainArgs(scheme=scheme, algorithm=algorithm, **train_kwargs)
         except ValueError as e:
             raise ConfigError(f"--set/--grid: {e}") from None
         head = f"{algorithm}_" if len(spec.algorithms) > 1 else ""
@@ -145,8 +143,6 @@ def iterations_of(run: dict[str, Any]) -> int:
 def train_run(run_dir: str, run: dict[str, Any]) -> dict[str, Any]:
     """Train one run in its folder, continuing from its checkpoint if it has one; returns a
     summary of its card. Runs in a Ray worker, possibly on another node."""
-    from importlib import import_module
-
     import ray
 
     out = Path(run_dir)
@@ -159,9 +155,8 @@ def train_run(run_dir: str, run: dict[str, Any]) -> dict[str, Any]:
     worker = {"pid": os.getpid(), "host": platform.node(), "node_id": context.get_node_id()}
     (out / "worker.json").write_text(json.dumps(worker | {"attempt": run["attempts"]}))
     train_kwargs, _ = split_settings(run["settings"])
-    args = TrainArgs(scheme=run["scheme"], seed=run["seed"], threads=1, **train_kwargs)
-    module, _, name = ALGORITHMS[run["algorithm"]].partition(":")
-    train = getattr(import_module(module), name)
+    args = TrainArgs(scheme=run["scheme"], algorithm=run["algorithm"], seed=run["seed"], threads=1, **train_kwargs)
+    from acr_flight.learn.run import train
     resumed = (out / "checkpoint.pt").is_file()
     t0 = time.perf_counter()
     card = train(args, out / "config.yaml", out, resume=resumed, progress=False, tensorboard=True)

@@ -14,7 +14,7 @@ from acr_flight.model.params import MdpParams, per_agent
 from acr_flight.model.world import World
 
 #: Bump when the observation's content or order changes; policy files record it.
-OBS_LAYOUT_VERSION = 2
+OBS_LAYOUT_VERSION = 3
 
 
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
@@ -47,8 +47,7 @@ def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
         ("users_dx", n),
         ("users_dy", n),
         ("users_distance", n),
-        ("users_held_by_me", n),  # c_mn
-        ("users_held_by_other", n),  # held by another UAV (agent or non-agent)
+        ("users_held_by_me", n),  # c_mn; who else holds a user is not in s_m (version 3)
         ("non_agents_dx", k),
         ("non_agents_dy", k),
         ("non_agents_distance", k),
@@ -140,10 +139,9 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
     np.multiply(np.sqrt(g.d2), inv_diag, out=by_agent[..., at["users_distance"]])
     small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
     mine = holder.astype(small) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
-    # Flags are cast from int8 views: numpy casts int8 to float into a strided target ~1.5x
-    # faster than bool. Held by another = held by someone, and not by me.
+    # The flag is cast from an int8 view: numpy casts int8 to float into a strided target ~1.5x
+    # faster than bool.
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
-    by_agent[..., at["users_held_by_other"]] = ((holder >= 0) ^ mine).view(np.int8)
     if k:
         nx, ny = (per_agent(non_agent_xy[..., i].T.astype(f), m) for i in (0, 1))  # (K, B, M)
         entities("non_agents", nx - ax, ny - ay, per_agent(non_agent_alive.T, m))

@@ -123,7 +123,7 @@ def test_rewards_eqs_9_10_12_13():
 
 def test_observation_layout_and_masking():
     m, k, n = P.num_agents, P.num_non_agents, P.num_users
-    assert model.obs_dim(P) == 2 + 3 + 1 + 3 + 1 + m + 4 * (m - 1) + 5 * n + 4 * k
+    assert model.obs_dim(P) == 2 + 3 + 1 + 3 + 1 + m + 4 * (m - 1) + 4 * n + 4 * k
     rng = np.random.default_rng(0)
     agent_xy = rng.random((1, m, 2)) * 2400
     users, na = model.sample_layout(P, rng, 1)
@@ -162,7 +162,8 @@ def test_observation_layout_and_masking():
     d = np.hypot(*(users[0, 4] - agent_xy[0, 0]))
     assert a0[at["users_distance"]][4] == pytest.approx(d / np.hypot(2400, 2400), abs=1e-6)
     assert a0[at["users_held_by_me"]][:4].tolist() == [1, 0, 0, 0]
-    assert a0[at["users_held_by_other"]][:4].tolist() == [0, 1, 1, 0]
+    assert "users_held_by_other" not in at  # s_m carries no other UAV's holdings (layout 3)
+    assert obs[0, 2][at["users_held_by_me"]][:4].tolist() == [0, 1, 0, 0]
     assert a0[at["non_agents_alive"]].tolist() == [1, 0, 1]
     assert a0[at["non_agents_dx"]][1] == 0 and a0[at["non_agents_distance"]][1] == 0
     assert a0[at["non_agents_dx"]][0] == pytest.approx((na[0, 0, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)

@@ -48,7 +48,7 @@ def test_export_cli_writes_the_named_graphs_and_sidecar(tmp_path):
     out = tmp_path / "out"
     assert "commnet.onnx" in proc.stdout and "dnn.onnx" in proc.stdout
     side = json.loads((out / SIDECAR).read_text())
-    assert (side["scheme"], side["obs_dim"], side["embed_dim"], side["num_agents"]) == ("proposed", 163, 64, 4)
+    assert (side["scheme"], side["obs_dim"], side["embed_dim"], side["num_agents"]) == ("proposed", 138, 64, 4)
     assert side["obs_layout_version"] == model.OBS_LAYOUT_VERSION
     assert side["card"] == json.loads(shipped_policy("proposed").with_suffix(".json").read_text())
     for kind, inputs in (("commnet", ["obs", "mean_message"]), ("dnn", ["obs"])):
@@ -59,7 +59,7 @@ def test_export_cli_writes_the_named_graphs_and_sidecar(tmp_path):
         }
         assert [v.name for v in graph.input] == inputs
         assert [v.name for v in graph.output] == ["logits", "message"]
-        want = {"obs": ["batch", 163], "mean_message": ["batch", 64], "logits": ["batch", 10], "message": ["batch", 64]}
+        want = {"obs": ["batch", 138], "mean_message": ["batch", 64], "logits": ["batch", 10], "message": ["batch", 64]}
         assert shapes == {name: want[name] for name in inputs + ["logits", "message"]}
 
 

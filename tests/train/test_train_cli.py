@@ -63,7 +63,7 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     } <= set(rows[0])
     card = json.loads((straight / "policy.json").read_text())
     assert card["scheme"] == "proposed" and card["iterations"] == 300 and card["seed"] == 3
-    assert card["obs_dim"] == 163 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
+    assert card["obs_dim"] == 138 and card["num_agents"] == 4 and len(card["config_digest"]) == 16
     assert len(card["test_protocol"]["support_rate"]) == 40
     heldout = card["heldout_validation_support_rate_mean_t20_40"]
     assert heldout["seed"] == 20_003 and 0 <= heldout["value"] <= 1
@@ -77,6 +77,24 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     r = _train(split, "proposed", 300, "--resume")
     assert r.returncode == 0, r.stderr
     assert _rows(split / "metrics.csv") == rows  # same seed, killed and resumed: the same run
+
+
+def test_mappo_run_ships_a_card_that_names_it_and_resume_reproduces_a_straight_run(tmp_path):
+    straight, split = tmp_path / "straight", tmp_path / "split"
+    mappo = ["--algorithm", "mappo", "--rollout-steps", "10", "--log-every", "20", "--eval-every", "40"]
+    r = _train(straight, "comp1", 80, *mappo)
+    assert r.returncode == 0, r.stderr
+    rows = _rows(straight / "metrics.csv")
+    assert [int(r["iteration"]) for r in rows] == [20, 40, 60, 80]
+    assert all(float(r["epsilon"]) == 0 and float(r["critic_loss"]) > 0 for r in rows)
+    card = json.loads((straight / "policy.json").read_text())
+    assert card["algorithm"] == "mappo" and "MAPPO" in card["trained_by"] and "target_update" not in card
+    assert _train(split, "comp1", 35, *mappo).returncode == 0  # stopped inside a rollout
+    r = _train(split, "comp1", 80, *mappo, "--resume")
+    assert r.returncode == 0, r.stderr
+    assert _rows(split / "metrics.csv") == rows
+    r = _train(split, "comp1", 90, "--resume")  # the paper's trainer cannot take MAPPO's checkpoint
+    assert r.returncode == 2 and "checkpoint is for mappo" in r.stderr
 
 
 def test_sigint_checkpoints_and_exits_130_then_resume_continues(tmp_path):
@@ -173,8 +191,9 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
     assert args.func(args) == 0 and seen[-1] == TrainArgs(scheme="proposed")
     fields = flag_fields()
     assert {"iterations", "seed", "num_envs", "gamma", "threads"} <= {f.name for f in fields}
+    defaults = TrainArgs()
     for f in fields:
-        other = 0.5 if f.name == "gamma" else f.default + 3
+        other = {"gamma": 0.5, "algorithm": "mappo"}.get(f.name, getattr(defaults, f.name) + 3)
         args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
         assert args.func(args) == 0
         assert getattr(seen[-1], f.name) == other, f.name

@@ -1,6 +1,7 @@
-"""Pieces of Algorithm 1 on hand-made cases."""
+"""Pieces of Algorithm 1 and MAPPO on hand-made cases."""
 
 import numpy as np
+import pytest
 import torch
 
 from acr_flight.learn.algorithm1 import ReplayBuffer, TrainArgs, critic_target, epsilon_at
@@ -54,3 +55,20 @@ def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
     assert _same_params(base, model.MdpParams.from_config(load_config(PAPER, energy__reserve_wh=5.0)))
     assert not _same_params(base, model.MdpParams.from_config(load_config(PAPER, users__num_users=20)))
     assert not _same_params(None, base)
+
+
+def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
+    """MAPPO's advantages: two steps, gamma 0.5, lambda 0.5; agent 1's episode ends after step 0."""
+    from acr_flight.learn.mappo import gae
+
+    rewards = torch.tensor([[[1.0, 1.0]], [[2.0, 5.0]]])  # (T=2, B=1, M=2)
+    values = torch.tensor([[[0.5, 0.5]], [[1.0, 1.0]]])
+    next_values = torch.tensor([[[1.0, 1.0]], [[4.0, 4.0]]])
+    alive = torch.tensor([[[1.0, 1.0]], [[1.0, 0.0]]])
+    ends = torch.tensor([[[0.0, 1.0]], [[0.0, 1.0]]])
+    adv = gae(rewards, values, next_values, alive, ends, gamma=0.5, lam=0.5)
+    d1 = 2.0 + 0.5 * 4.0 - 1.0  # agent 0, last step: bootstrapped from V(s_2)
+    d0 = 1.0 + 0.5 * 1.0 - 0.5
+    assert adv[1, 0, 0] == pytest.approx(d1) and adv[0, 0, 0] == pytest.approx(d0 + 0.25 * d1)
+    assert adv[1, 0, 1] == 0.0  # dead: no advantage
+    assert adv[0, 0, 1] == pytest.approx(1.0 - 0.5)  # its last step: no value past its end
