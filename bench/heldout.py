@@ -9,6 +9,11 @@ Seeds: training draws from 0.., validation from 10,000 + seed, the training card
 check from 20,000 + seed; this uses 50,000 unless told otherwise.
 
     python bench/heldout.py [--config mission_configs/clustered.yaml] [--worlds 200] [--seed 50000]
+    python bench/heldout.py --sweep runs/sweep [--clustered mission_configs/clustered.yaml]
+
+With ``--sweep`` every finished run of an ``acr sweep`` folder is scored the same way, with
+its per-seed figures and, per scheme, the mean over seeds with a 95 % interval; the planner
+and greedy run beside them on the same worlds.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -23,12 +29,86 @@ from acr_flight import resources
 from acr_flight.config import load_config
 from acr_flight.evaluation.baselines import baseline_controllers
 from acr_flight.evaluation.evaluate import scheme_controllers
+from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
+from acr_flight.learn.sweep import load_manifest
+
+#: The figures of one controller on the held-out worlds, as ``figures`` returns them.
+KEYS = ("support", "empty", "res_mean", "above_720p", "leader", "member", "unheard", "clustered_above_720p")
 
 
 def _users(value: float | None) -> str:
     return f"{'-':>6}" if value is None else f"{value:6.2f}"
+
+
+def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> dict[str, float | None]:
+    """One controller's held-out figures; with ``unheard`` also the proposed scheme's support
+    with the leader's mean zeroed, with ``clustered`` (a config) its share held above 720p there."""
+    r = rollout(ActFnController("c", act) if callable(act) else act, cfg, worlds, seed, fixed_layout=False)
+    out = {
+        "support": float(np.mean(r["support_rate_late"])),
+        "empty": float(np.mean(r["agents_empty"])),
+        "res_mean": float(np.mean(r["mean_resolution"])),
+        "above_720p": float(np.mean(r["held_above_lowest"])),
+        "leader": None if r["leader_users"] is None else float(np.mean(r["leader_users"])),
+        "member": None if r["member_users"] is None else float(np.mean(r["member_users"])),
+        "unheard": None,
+        "clustered_above_720p": None,
+    }
+    if unheard is not None:
+        u = rollout(ActFnController("u", unheard), cfg, worlds, seed, fixed_layout=False)
+        out["unheard"] = float(np.mean(u["support_rate_late"]))
+    if clustered is not None:
+        c = rollout(ActFnController("c", act) if callable(act) else act, clustered, worlds, seed, fixed_layout=False)
+        out["clustered_above_720p"] = float(np.mean(c["held_above_lowest"]))
+    return out
+
+
+def _cell(v) -> str:
+    return f"{'-':>7}" if v is None else f"{v:7.3f}"
+
+
+def sweep_main(a: argparse.Namespace) -> None:
+    """Per run and per scheme (mean and 95 % interval over seeds) on the held-out worlds."""
+    sweep_dir = Path(a.sweep)
+    manifest = load_manifest(sweep_dir)
+    cfg = load_config(manifest["spec"]["config"])
+    clustered = load_config(a.clustered) if a.clustered else None
+    print(f"sweep {sweep_dir}, {a.worlds} held-out worlds from seed {a.seed}; clustered: {a.clustered}")
+    print(f"{'run':22} " + " ".join(f"{k[:7]:>7}" for k in KEYS))
+    per_run: dict[str, dict] = {}
+    by_variant: dict[str, list[str]] = {}
+    for run_id, run in sorted(manifest["runs"].items()):
+        if run["status"] != "done":
+            continue
+        policy = load_policy(sweep_dir / run_id / "policy.pt", cfg)
+        unheard = policy.act_leader_unheard if policy.scheme == "proposed" else None
+        per_run[run_id] = figures(policy.act, cfg, a.worlds, a.seed, unheard, clustered)
+        by_variant.setdefault(run["variant"], []).append(run_id)
+        print(f"{run_id:22} " + " ".join(_cell(per_run[run_id][k]) for k in KEYS), flush=True)
+    for c in baseline_controllers():
+        if c.name in ("planner", "greedy"):
+            per_run[c.name] = figures(c, cfg, a.worlds, a.seed)
+            print(f"{c.name:22} " + " ".join(_cell(per_run[c.name][k]) for k in KEYS), flush=True)
+    summary = {}
+    print("\nper variant, mean [95 % interval] over seeds")
+    for variant, ids in by_variant.items():
+        summary[variant] = {"runs": ids}
+        for k in KEYS:
+            values = [per_run[i][k] for i in ids if per_run[i][k] is not None]
+            if values:
+                mean, low, high = mean_interval(values)
+                summary[variant][k] = {"mean": float(mean), "ci95": [float(low), float(high)], "per_seed": values}
+        line = " ".join(
+            f"{k}={v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]"
+            for k, v in summary[variant].items()
+            if k != "runs"
+        )
+        print(f"{variant:10} {line}", flush=True)
+    if a.json:
+        blob = {"sweep": str(sweep_dir), "worlds": a.worlds, "seed": a.seed, "runs": per_run, "variants": summary}
+        Path(a.json).write_text(json.dumps(blob, indent=1))
 
 
 def main() -> None:
@@ -38,7 +118,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=50_000)
     ap.add_argument("--policies", default=str(resources.shipped_policies()))
     ap.add_argument("--json", default=None, help="also write the figures to this file")
+    ap.add_argument("--sweep", default=None, help="an acr sweep folder: score every finished run")
+    ap.add_argument("--clustered", default=None, help="with --sweep: also the resolution on this config")
     a = ap.parse_args()
+    if a.sweep:
+        sweep_main(a)
+        return
     cfg = load_config(a.config)
     schemes, _ = scheme_controllers(a.policies, cfg)
     proposed = load_policy(f"{a.policies}/proposed.pt", cfg)

@@ -23,7 +23,11 @@ def register(subparsers) -> None:
     p.add_argument("--schemes", default="proposed,comp1,comp2", help="comma-separated (default: all three)")
     p.add_argument("--seeds", default="0-4", help="comma-separated seeds or a range A-B (default: 0-4)")
     p.add_argument("--algorithms", default="mappo", help="comma-separated: paper (Algorithm 1), mappo")
-    p.add_argument("--iterations", type=int, help="iterations per run (default: each algorithm's own: 100,000 for paper, 8,000 for mappo)")
+    p.add_argument(
+        "--iterations",
+        type=int,
+        help="iterations per run (default: each algorithm's own: 100,000 for paper, 6,000 for mappo)",
+    )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
     p.add_argument(
         "--set",

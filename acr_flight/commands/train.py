@@ -28,7 +28,9 @@ def register(subparsers) -> None:
     p.add_argument("--resume", action="store_true", default=False, help="continue from OUT/checkpoint.pt")
     for f in flag_fields():
         p.add_argument(
-            f"--{f.name.replace('_', '-')}", type=f.metadata["type"], help=f"{f.metadata['help']} (default {default_text(f)})"
+            f"--{f.name.replace('_', '-')}",
+            type=f.metadata["type"],
+            help=f"{f.metadata['help']} (default {default_text(f)})",
         )
     p.add_argument("--tensorboard", action="store_true", default=False, help="also write TensorBoard events into OUT")
     p.add_argument("--no-progress", action="store_true", default=False, help="no tqdm bar")

@@ -1,4 +1,5 @@
 """Learning the policies: the CommNet / DNN networks and schemes (``networks``), trained actors and
-their files (``policy``), Algorithm 1 (``algorithm1``), training runs with cards (``run``),
+their files (``policy``), the trainers Algorithm 1 (``algorithm1``) and MAPPO (``mappo``), the
+choice of the shipped actor (``selection``), training runs with cards (``run``),
 training curves (``curves``), FLOPs (``flops``) and ONNX export (``export``). Everything here needs
 torch but the training settings (``args``)."""

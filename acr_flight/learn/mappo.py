@@ -22,6 +22,7 @@ iteration ends a rollout and runs the update. The reward is the paper's (eq. 13)
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import torch
@@ -93,7 +94,7 @@ class Trainer:
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
         n = args.rollout_steps
-        self.rollout = {
+        self.rollout: dict[str, np.ndarray] = {
             "obs": np.zeros((n, b, m, d), np.float32),
             "actions": np.zeros((n, b, m), np.int64),
             "logp": np.zeros((n, b, m), np.float32),
@@ -120,9 +121,9 @@ class Trainer:
     def validate(self) -> float:
         return self.selection.validate(self.actor, self.iteration)
 
-    def _empty_window(self) -> dict:
+    def _empty_window(self) -> dict[str, Any]:
         m = self.env.num_agents
-        zero = {"returns": np.zeros(m), "episodes": 0, "updates": 0, "support": 0.0, "steps": 0}
+        zero: dict[str, Any] = {"returns": np.zeros(m), "episodes": 0, "updates": 0, "support": 0.0, "steps": 0}
         return zero | {"critic": 0.0, "actor": 0.0, "entropy": 0.0}
 
     # ------------------------------------------------------------ acting

@@ -1,4 +1,5 @@
-"""A training run: Algorithm 1 (``algorithm1``) or MAPPO (``mappo``) to N iterations with metrics, checkpoints and a policy card.
+"""A training run: Algorithm 1 (``algorithm1``) or MAPPO (``mappo``) to N iterations, with metrics,
+checkpoints and a policy card.
 
 ``train(args, config, out)`` writes ``out/metrics.csv``, ``checkpoint.pt`` (resumable,
 atomic), the training curves, and the shipped ``policy.pt`` with its card
@@ -236,9 +237,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
         "hyperparameters": {
-            k: v
-            for k, v in dataclasses.asdict(a).items()
-            if k not in ("scheme", "algorithm", "iterations", "seed")
+            k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "algorithm", "iterations", "seed")
         },
         "selected_iteration": trainer.best["iteration"],
         "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "

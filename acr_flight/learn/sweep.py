@@ -134,7 +134,8 @@ def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:
 
 
 def iterations_of(run: dict[str, Any]) -> int:
-    return int(run["settings"].get("iterations", TrainArgs.iterations))
+    """A run's iterations: its setting, else its algorithm's default."""
+    return int(run["settings"].get("iterations", TrainArgs(algorithm=run["algorithm"]).iterations))
 
 
 # --------------------------------------------------------------------------- one run (a Ray task)
@@ -157,6 +158,7 @@ def train_run(run_dir: str, run: dict[str, Any]) -> dict[str, Any]:
     train_kwargs, _ = split_settings(run["settings"])
     args = TrainArgs(scheme=run["scheme"], algorithm=run["algorithm"], seed=run["seed"], threads=1, **train_kwargs)
     from acr_flight.learn.run import train
+
     resumed = (out / "checkpoint.pt").is_file()
     t0 = time.perf_counter()
     card = train(args, out / "config.yaml", out, resume=resumed, progress=False, tensorboard=True)
