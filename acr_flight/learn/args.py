@@ -82,6 +82,19 @@ class TrainArgs:
             raise ValueError(f"--comm-layers must be at most {DENSE_LAYERS - 2}: the hidden layers after the encoder")
 
 
+#: Settings only one trainer reads: a card lists a run's own trainer's settings, not the other's.
+ONLY_FOR = {
+    "paper": ("batch_size", "buffer_size", "learning_starts", "eps_start", "eps_decay", "eps_min", "tau"),
+    "mappo": ("rollout_steps", "epochs", "minibatches", "clip", "gae_lambda", "value_coef"),
+}
+
+
+def settings_of(args: TrainArgs) -> dict[str, Any]:
+    """The settings ``args.algorithm`` reads, for the policy card."""
+    other = {name for algorithm, names in ONLY_FOR.items() if algorithm != args.algorithm for name in names}
+    return {k: v for k, v in dataclasses.asdict(args).items() if k not in other}
+
+
 def default_text(f: dataclasses.Field) -> str:
     """A flag's default as ``acr train --help`` shows it."""
     by_algorithm = f.metadata.get("by_algorithm")

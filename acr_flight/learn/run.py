@@ -28,7 +28,7 @@ from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn import algorithm1, mappo
-from acr_flight.learn.args import TrainArgs
+from acr_flight.learn.args import TrainArgs, settings_of
 from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import Policy, save_policy
 
@@ -237,7 +237,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
         "hyperparameters": {
-            k: v for k, v in dataclasses.asdict(a).items() if k not in ("scheme", "algorithm", "iterations", "seed")
+            k: v for k, v in settings_of(a).items() if k not in ("scheme", "algorithm", "iterations", "seed")
         },
         "selected_iteration": trainer.best["iteration"],
         "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
