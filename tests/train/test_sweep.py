@@ -12,8 +12,20 @@ import pytest
 
 from helpers import PAPER, ROOT, acr
 
-#: Two tiny comp2 runs: 300 iterations, a row every 50, a checkpoint every 50.
-TINY = ["--schemes", "comp2", "--seeds", "0,1", "--iterations", "300", "--num-cpus", "2", "--no-progress"]
+#: Two tiny comp2 runs of Algorithm 1: 300 iterations, a row every 50, a checkpoint every 50.
+TINY = [
+    "--schemes",
+    "comp2",
+    "--seeds",
+    "0,1",
+    "--algorithms",
+    "paper",
+    "--iterations",
+    "300",
+    "--num-cpus",
+    "2",
+    "--no-progress",
+]
 SETTINGS = dict(
     learning_starts=50,
     log_every=50,
