@@ -6,6 +6,8 @@ in each folder's ``conftest.py``.
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +27,19 @@ KEY = bytes(range(1, 33))
 #: The simulator's warm-up shortened (vehicle s) for tests that are not about it; the real-like
 #: defaults are ArduPilot 10 / 20 / 40 s and PX4 2 / 3 / 5 s to fix, home and ready.
 QUICK_WARMUP = {"gps_fix_after_s": 1.0, "home_after_s": 1.5, "ekf_ready_after_s": 2.0}
+
+
+def interrupt_session(proc: subprocess.Popen, timeout_s: float) -> int | None:
+    """Ctrl-C to ``proc`` (started with ``start_new_session=True``): its exit status, or None when it
+    was still running after ``timeout_s`` and its whole session (its children too) had to be killed."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return None
 
 
 def acr(*args, timeout=120):

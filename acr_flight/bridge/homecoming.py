@@ -59,14 +59,15 @@ class _Agent:
         st = self.v.state
         return not st.armed and ((st.rel_alt_m or 0.0) < AIRBORNE_M or st.emergency)
 
-    def due(self) -> bool:
+    def due(self, even_if_accepted: bool = False) -> bool:
         """Nothing sent yet, or the last command was refused or went unanswered RETRY_S ago, of
         wall time (a silent vehicle's clock stands still) or of its own (in lockstep the world
-        moves on faster than the wall)."""
+        moves on faster than the wall). ``even_if_accepted``: an accepted one too, for a leg home,
+        whose ACK answers the mode change while the setpoint after it may have been lost."""
         if self.pending is None:
             return True
         waited = max(time.monotonic() - self.sent_wall, self.v.state.clock.now_s - self.sent_clock_s)
-        return self.pending.done and not self.pending.accepted and waited >= RETRY_S
+        return self.pending.done and (even_if_accepted or not self.pending.accepted) and waited >= RETRY_S
 
     def send(self, pending: Pending | None) -> None:
         self.pending, self.sent_wall, self.sent_clock_s = pending, time.monotonic(), self.v.state.clock.now_s
@@ -131,7 +132,7 @@ class Homecoming:
         if a.phase == "to_home":
             if a.over_home(self.tolerance_m):
                 a.phase = "over_home"
-            elif a.due():
+            elif a.due(even_if_accepted=v.state.mode not in SELF_LANDING_MODES):  # never over its own failsafe
                 a.send(v.flight.goto(*a.home_xy, a.alt_m, self.speed_mps, via="home"))
         elif a.phase == "landing" and a.due():
             a.send(v.flight.land())

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import io
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ import pytest
 
 from acr_flight.launch import free_base_port
 from acr_flight.replay.layout import MAP_BG, PALETTE
-from helpers import ROOT
+from helpers import ROOT, interrupt_session
 
 pytestmark = pytest.mark.slow
 
@@ -70,6 +69,7 @@ def _serve(recording: Path) -> tuple[subprocess.Popen, str]:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,
     )
     for line in proc.stdout:
         if "open http" in line:
@@ -118,8 +118,7 @@ def test_the_web_viewer_draws_every_uav_in_its_colour(short_flight, tmp_path):
             finally:
                 browser.close()
     finally:
-        server.send_signal(signal.SIGINT)
-        server.wait(30)
+        interrupt_session(server, 30)
     for path in (tmp_path / "replay_web.png", ARTIFACT):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(png)

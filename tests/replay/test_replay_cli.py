@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -13,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from acr_flight.launch import free_base_port
-from helpers import ROOT, acr
+from helpers import ROOT, acr, interrupt_session
 
 
 def _no_display_env() -> dict:
@@ -64,6 +63,7 @@ def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,
     )
     try:
         url = None
@@ -80,13 +80,10 @@ def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight):
             assert _listening(p) == ["0100007F"], (p, _listening(p))
         viewers = _children(proc.pid)
         assert viewers, "no rerun server process under acr replay"
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(30) == 0
+        assert interrupt_session(proc, 30) == 0
         assert "stopped" in proc.stdout.read()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        interrupt_session(proc, 5)
     for pid in viewers:
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
     assert _listening(port) == [] and _listening(port + 1) == []

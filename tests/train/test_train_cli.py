@@ -193,7 +193,7 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
     assert {"iterations", "seed", "num_envs", "gamma", "threads"} <= {f.name for f in fields}
     defaults = TrainArgs()
     for f in fields:
-        other = {"gamma": 0.5, "algorithm": "mappo"}.get(f.name, getattr(defaults, f.name) + 3)
+        other = {"gamma": 0.5, "algorithm": "mappo"}.get(f.name) or getattr(defaults, f.name) + 3
         args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
         assert args.func(args) == 0
         assert getattr(seen[-1], f.name) == other, f.name
