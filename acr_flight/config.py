@@ -145,6 +145,14 @@ class RewardConfig(_Strict):
     overlap_threshold: float = Field(0.5, ge=0, le=1)
 
 
+class ObservationConfig(_Strict):
+    """Optional blocks of s_m beyond the default layout (docs/model.md)."""
+
+    #: G: a G x G grid of the map, 1 where a cell's centre lies in the agent's coverage Lambda_m
+    #: (section III-B's c_m). 0: none (default). Table III's D suggests the paper fed such a grid.
+    coverage_grid_cells: int = Field(0, ge=0, le=64)
+
+
 class ProtocolConfig(_Strict):
     """The paper's test protocol: fixed user and non-agent positions across episodes."""
 
@@ -206,6 +214,7 @@ class MissionConfig(_Strict):
     camera: CameraConfig = CameraConfig()
     energy: EnergyConfig = EnergyConfig()
     reward: RewardConfig = RewardConfig()
+    observation: ObservationConfig = ObservationConfig()
     protocol: ProtocolConfig = ProtocolConfig()
     sim: SimConfig = SimConfig()
 
@@ -253,8 +262,21 @@ class MissionConfig(_Strict):
 
     def digest(self) -> str:
         """A short hash of every value, recorded in policy cards."""
-        blob = json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()
+        blob = json.dumps(self.dump_for_digest(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+    def dump_for_digest(self) -> dict[str, Any]:
+        """Every value, but a section added after policies were shipped is left out while it holds
+        its defaults: a config (and a card) from before it keeps its digest."""
+        dump = self.model_dump(mode="json")
+        for name in _LATER_SECTIONS:
+            if getattr(self, name) == type(getattr(self, name))():
+                del dump[name]
+        return dump
+
+
+#: Sections added after configs and cards were first digested (``MissionConfig.dump_for_digest``).
+_LATER_SECTIONS = ("observation",)
 
 
 def _deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -109,10 +109,10 @@ class Trainer:
         self.env = VectorEnv(config, num_envs=args.num_envs, seed=args.seed)
         m, d = self.env.num_agents, self.env.obs_dim
         # Algorithm 1 lines 1-2: actor, critic and their targets.
-        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers)
-        self.critic = build_nets(args.scheme, d, comm_layers=args.comm_layers)
-        self.target_actor = build_nets(args.scheme, d, comm_layers=args.comm_layers)
-        self.target_critic = build_nets(args.scheme, d, comm_layers=args.comm_layers)
+        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
+        self.critic = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
+        self.target_actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
+        self.target_critic = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critic.load_state_dict(self.critic.state_dict())
         # Parameter lists are gathered once: walking the modules for them every iteration cost

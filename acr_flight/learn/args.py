@@ -62,7 +62,10 @@ class TrainArgs:
     checkpoint_every: int = _flag(None, "iterations between checkpoints", 1, paper=10_000, mappo=400)
     threads: int = _flag(1, "torch CPU threads", 1)
     comm_layers: int = _flag(
-        1, f"L: CommNet communication layers, eqs. 14-15 at the first L hidden layers (at most {DENSE_LAYERS - 2})", 1
+        1, "L: CommNet communication layers, eqs. 14-15 at the first L hidden layers (at most dense_layers - 2)", 1
+    )
+    dense_layers: int = _flag(
+        DENSE_LAYERS, "Linear layers of each network, the output included (7 with L = 5: Table III's reading)", 3
     )
 
     def __post_init__(self) -> None:
@@ -78,8 +81,11 @@ class TrainArgs:
                 raise ValueError(f"--{f.name.replace('_', '-')} must be at least {low:g}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("--gamma must be in [0, 1]")
-        if self.comm_layers > DENSE_LAYERS - 2:
-            raise ValueError(f"--comm-layers must be at most {DENSE_LAYERS - 2}: the hidden layers after the encoder")
+        if self.comm_layers > self.dense_layers - 2:
+            raise ValueError(
+                f"--comm-layers must be at most {self.dense_layers - 2} (--dense-layers - 2): "
+                "the hidden layers after the encoder"
+            )
 
 
 #: Settings only one trainer reads: a card lists a run's own trainer's settings, not the other's.

@@ -89,7 +89,7 @@ class Trainer:
         self.rng = np.random.default_rng(args.seed)
         self.env = VectorEnv(config, num_envs=args.num_envs, seed=args.seed)
         b, m, d = args.num_envs, self.env.num_agents, self.env.obs_dim
-        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers)
+        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
         self.critic = CentralCritic(m, d)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)

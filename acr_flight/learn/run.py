@@ -47,7 +47,7 @@ def training_digest(config: MissionConfig) -> str:
 
     A card's ``training_config_digest`` stays valid when only simulator settings change.
     """
-    dump = {k: v for k, v in config.model_dump(mode="json").items() if k != "sim"}
+    dump = {k: v for k, v in config.dump_for_digest().items() if k != "sim"}
     return hashlib.sha256(json.dumps(dump, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -211,7 +211,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
     final_sr = rollout(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
     trainer.validate()
-    shipped = build_nets(a.scheme, trainer.env.obs_dim, comm_layers=a.comm_layers)
+    shipped = build_nets(a.scheme, trainer.env.obs_dim, comm_layers=a.comm_layers, dense_layers=a.dense_layers)
     shipped.load_state_dict(trainer.best["actor"])
     policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
     figures = rollout(policy.act, cfg, episodes=25, seed=a.seed)

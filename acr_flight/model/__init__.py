@@ -22,7 +22,7 @@ from acr_flight.model.allocation import (
 )
 from acr_flight.model.dynamics import apply_actions, draw_failures, flight_power_w, sample_layout, step_energy_wh
 from acr_flight.model.geometry import pairwise_sq_dist
-from acr_flight.model.observation import OBS_LAYOUT_VERSION, obs_dim, obs_layout, obs_slices, observe
+from acr_flight.model.observation import OBS_LAYOUT_VERSION, coverage_grid, obs_dim, obs_layout, obs_slices, observe
 from acr_flight.model.overlap import overlap_fraction
 from acr_flight.model.params import ACTION_NAMES, NUM_ACTIONS, MdpParams, per_agent, row_sum
 from acr_flight.model.rewards import Rewards, StepOutcome, rewards, score_step
@@ -42,6 +42,7 @@ __all__ = [
     "allocate",
     "allocate_fleet",
     "allocate_world",
+    "coverage_grid",
     "apply_actions",
     "draw_failures",
     "fixed_geometry",

@@ -19,11 +19,11 @@ OBS_LAYOUT_VERSION = 3
 
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
     """The observation's blocks in order, with their widths: see ``_obs_layout``."""
-    return list(_obs_layout(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions))
+    return list(_obs_layout(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions, p.coverage_grid_cells))
 
 
 @cache
-def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
+def _obs_layout(m: int, n: int, k: int, i: int, g: int = 0) -> tuple[tuple[str, int], ...]:
     """The observation's blocks in order, with their widths. The one description of the layout.
 
     Per-entity features are stored feature-major (all users' dx, then all their dy, ...):
@@ -52,17 +52,18 @@ def _obs_layout(m: int, n: int, k: int, i: int) -> tuple[tuple[str, int], ...]:
         ("non_agents_dy", k),
         ("non_agents_distance", k),
         ("non_agents_alive", k),
+        *((("own_coverage_grid", g * g),) if g else ()),  # Lambda_m on a G x G grid, row-major from the SW
     )
 
 
 def obs_slices(p: MdpParams) -> Mapping[str, slice]:
     """Where each block of ``obs_layout`` lies in the observation vector (built once per shape)."""
-    return _obs_slices(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions)
+    return _obs_slices(p.num_agents, p.num_users, p.num_non_agents, p.num_resolutions, p.coverage_grid_cells)
 
 
 @cache
-def _obs_slices(m: int, n: int, k: int, i: int) -> Mapping[str, slice]:
-    layout = _obs_layout(m, n, k, i)
+def _obs_slices(m: int, n: int, k: int, i: int, g: int = 0) -> Mapping[str, slice]:
+    layout = _obs_layout(m, n, k, i, g)
     ends = np.cumsum([w for _, w in layout])
     return MappingProxyType({name: slice(int(e - w), int(e)) for (name, w), e in zip(layout, ends)})
 
@@ -145,5 +146,23 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
     if k:
         nx, ny = (per_agent(non_agent_xy[..., i].T.astype(f), m) for i in (0, 1))  # (K, B, M)
         entities("non_agents", nx - ax, ny - ay, per_agent(non_agent_alive.T, m))
+    if p.coverage_grid_cells:
+        obs[..., at["own_coverage_grid"]] = coverage_grid(p, agent_xy, p.coverage_radius_m[res_idx])
     obs[~agent_alive] = 0.0
     return obs
+
+
+def coverage_grid(p: MdpParams, agent_xy: np.ndarray, radius_m: np.ndarray) -> np.ndarray:
+    """Lambda_m (section III-B) on the observation's G x G grid: (B, M, G * G), 1 where the cell's
+    centre lies within the agent's coverage radius. Cells run west to east, then south to north."""
+    g = p.coverage_grid_cells
+    cx, cy = _grid_centres(p.width_m, p.height_m, g)
+    dx2 = (agent_xy[..., 0, None] - cx) ** 2  # (B, M, G)
+    dy2 = (agent_xy[..., 1, None] - cy) ** 2
+    inside = dy2[..., :, None] + dx2[..., None, :] <= (radius_m**2)[..., None, None]  # (B, M, G rows, G cols)
+    return inside.reshape(*agent_xy.shape[:2], g * g)
+
+
+@cache
+def _grid_centres(width_m: float, height_m: float, g: int) -> tuple[np.ndarray, np.ndarray]:
+    return (np.arange(g) + 0.5) * width_m / g, (np.arange(g) + 0.5) * height_m / g

@@ -53,6 +53,7 @@ class MdpParams:
     user_clusters: int  # 0: users uniform on the map; C: C tight groups (``sample_layout``)
     cluster_sigma_m: float
     cluster_margin_m: float
+    coverage_grid_cells: int  # G: the observation's G x G grid of Lambda_m; 0 = none
     move_m: np.ndarray = field(repr=False)  # (11, 2) displacement per action, then a dead agent's: none
     res_delta: np.ndarray = field(repr=False)  # (11,) resolution index change per action, then a dead agent's
 
@@ -98,6 +99,7 @@ class MdpParams:
             user_clusters=cfg.users.clusters.count if cfg.users.layout == "clustered" else 0,
             cluster_sigma_m=cfg.users.clusters.sigma_m,
             cluster_margin_m=cfg.users.clusters.margin_m,
+            coverage_grid_cells=cfg.observation.coverage_grid_cells,
             move_m=move,
             res_delta=res_delta,
         )

@@ -7,6 +7,7 @@ import pytest
 
 from acr_flight import model
 from acr_flight.config import load_config
+from acr_flight.model.env import VectorEnv
 
 P = model.MdpParams.from_config(load_config())
 
@@ -167,3 +168,23 @@ def test_observation_layout_and_masking():
     assert a0[at["non_agents_alive"]].tolist() == [1, 0, 1]
     assert a0[at["non_agents_dx"]][1] == 0 and a0[at["non_agents_distance"]][1] == 0
     assert a0[at["non_agents_dx"]][0] == pytest.approx((na[0, 0, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
+
+
+def test_coverage_grid_marks_the_cells_inside_lambda_m():
+    """observation.coverage_grid_cells = G adds Lambda_m on a G x G grid of cell centres (section III-B)."""
+    cfg = load_config(None, observation__coverage_grid_cells=4)
+    p = model.MdpParams.from_config(cfg)
+    assert model.obs_dim(p) == model.obs_dim(P) + 16
+    env = VectorEnv(cfg, num_envs=2, seed=0)
+    obs = env.reset()
+    grid = obs[..., model.obs_slices(p)["own_coverage_grid"]]
+    # every agent starts at the centre (1200, 1200) at 720p, R = 500 m; the cells are 600 m wide,
+    # so the four centres at (900 | 1500, 900 | 1500) lie 424 m away, every other one farther than 670 m
+    inner = np.zeros((4, 4))
+    inner[1:3, 1:3] = 1
+    assert np.array_equal(grid[0, 0].reshape(4, 4), inner) and np.array_equal(grid[1, 3].reshape(4, 4), inner)
+    agent_xy = np.array([[[300.0, 300.0], [2100.0, 2100.0], [0.0, 0.0], [1200.0, 1200.0]]])
+    got = model.coverage_grid(p, agent_xy, np.array([[500.0, 500.0, 100.0, 289.0]]))
+    assert got[0, 0].reshape(4, 4)[0, 0] and got[0, 0].sum() == 1  # the SW cell's centre is (300, 300)
+    assert got[0, 1].reshape(4, 4)[3, 3] and got[0, 1].sum() == 1  # row-major from the south-west
+    assert got[0, 2].sum() == 0 and got[0, 3].sum() == 0

@@ -1,5 +1,7 @@
 """comm_layers L > 1: eqs. 14-15 at each of the first L hidden layers (issue 17 item 3)."""
 
+import json
+
 import pytest
 import torch
 
@@ -77,3 +79,17 @@ def test_one_layer_networks_keep_their_parameters_and_the_policy_file_records_l(
 def test_train_refuses_more_communication_layers_than_hidden_layers(tmp_path):
     r = acr("train", "--scheme", "comp1", "--iterations", "1", "--comm-layers", "5", "--out", tmp_path / "run")
     assert r.returncode == 2 and "--comm-layers must be at most 4" in r.stderr
+
+
+def test_table_iii_architecture_trains_and_its_policy_file_records_it(tmp_path):
+    """Seven Linear layers with eqs. 14-15 at five of them (docs/model.md, Table III), trained by MAPPO."""
+    out = tmp_path / "run"
+    r = acr(
+        *("train", "--scheme", "proposed", "--algorithm", "mappo", "--iterations", "20", "--num-envs", "4"),
+        *("--rollout-steps", "10", "--eval-every", "20", "--validation-episodes", "2", "--no-progress"),
+        *("--dense-layers", "7", "--comm-layers", "5", "--out", out),
+    )
+    assert r.returncode == 0, r.stderr
+    policy = load_policy(out / "policy.pt", load_config(None))
+    assert policy.nets["commnet"].dense_layers == 7 and policy.nets["commnet"].comm_layers == 5
+    assert json.loads((out / "policy.json").read_text())["hyperparameters"]["dense_layers"] == 7
