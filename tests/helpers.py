@@ -82,3 +82,14 @@ def decoded(msg):
         return _APM.decode(bytearray(msg.get_msgbuf()))
     except apm.MAVError:
         return msg
+
+
+def kinds(summary: dict, kind: str, uav: str | None = None) -> list[dict]:
+    """summary.json's events of one kind (and UAV)."""
+    return [e for e in summary.get("events", []) if e["kind"] == kind and (uav is None or e["uav"] == uav)]
+
+
+def assert_no_battery_emptied_in_air(fleet) -> None:
+    """The simulator's own record (a deploy test's ``SimFleet``): no vehicle failed for an empty battery."""
+    for i, events in enumerate(fleet.vehicle_events()):
+        assert "failed: battery" not in events, (i, events)

@@ -70,6 +70,9 @@ class _Agent:
         return self.pending.done and (even_if_accepted or not self.pending.accepted) and waited >= RETRY_S
 
     def send(self, pending: Pending | None) -> None:
+        """The agent's newest command; one still unanswered before it is dropped, since its re-sends
+        would undo this one (a leg home arriving after LAND sends the agent back up)."""
+        self.v.commander.cancel(self.pending)
         self.pending, self.sent_wall, self.sent_clock_s = pending, time.monotonic(), self.v.state.clock.now_s
 
 

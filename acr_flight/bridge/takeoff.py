@@ -24,7 +24,9 @@ log = logging.getLogger(__name__)
 ARM_RETRY_S = 1.0
 ARM_TIMEOUT_S = 120.0
 CLIMB_TIMEOUT_S = 240.0
-MAX_REARMS = 3
+#: Re-arms after a vehicle disarmed on the pad waiting for its take-off command: with 10 % of packets
+#: lost both ways, ArduPilot disarmed four times in a row once while the command was retried.
+MAX_REARMS = 6
 #: Higher than this above home is off the ground (GPS altitude noise reaches a few metres).
 AIRBORNE_M = 2.0
 

@@ -105,14 +105,3 @@ def sim_fleet(tmp_path):
     yield start
     for f in fleets:
         f.world.stop()
-
-
-def kinds(summary: dict, kind: str, uav: str | None = None) -> list[dict]:
-    """summary.json's events of one kind (and UAV)."""
-    return [e for e in summary.get("events", []) if e["kind"] == kind and (uav is None or e["uav"] == uav)]
-
-
-def assert_no_battery_emptied_in_air(fleet: SimFleet) -> None:
-    """The simulator's own record: no vehicle failed for an empty battery."""
-    for i, events in enumerate(fleet.vehicle_events()):
-        assert "failed: battery" not in events, (i, events)

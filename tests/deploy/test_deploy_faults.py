@@ -8,9 +8,8 @@ import threading
 
 import numpy as np
 import pytest
-from conftest import assert_no_battery_emptied_in_air, kinds
 
-from helpers import assert_fenced, write_policy
+from helpers import assert_fenced, assert_no_battery_emptied_in_air, kinds, write_policy
 
 SEED = 0
 LEADER = int(np.random.default_rng(SEED).integers(4))  # the mission's first draw picks the leader
