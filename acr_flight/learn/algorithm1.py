@@ -34,11 +34,11 @@ import torch
 import torch.nn.functional as F
 
 from acr_flight import model
-from acr_flight.config import ConfigError, MissionConfig
+from acr_flight.config import MissionConfig
+from acr_flight.learn import trainer
 from acr_flight.learn.args import TrainArgs
-from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
-from acr_flight.learn.selection import BestActor
-from acr_flight.model.env import VectorEnv
+from acr_flight.learn.networks import scheme_forward
+from acr_flight.learn.worlds import Transition
 
 
 def epsilon_at(args: TrainArgs, iteration: int) -> float:
@@ -52,7 +52,7 @@ def critic_target(reward, terminal, next_pi, next_q, gamma):
 
 
 class ReplayBuffer:
-    """Preallocated ring of env transitions: (S, A, R, S', alive, alive', terminal, leader)."""
+    """Preallocated ring of env transitions, stored field by field as ``Transition`` names them."""
 
     def __init__(self, size: int, m: int, d: int):
         self.size, self.pos, self.full = size, 0, False
@@ -62,17 +62,17 @@ class ReplayBuffer:
         self.rewards = np.zeros((size, m), np.float32)
         self.alive = np.zeros((size, m), bool)
         self.next_alive = np.zeros((size, m), bool)
-        self.terminal = np.zeros((size, m), np.float32)
+        self.ends = np.zeros((size, m), np.float32)
         self.leader = np.zeros(size, np.int64)
 
-    def fields(self):
-        return ("obs", "next_obs", "actions", "rewards", "alive", "next_alive", "terminal", "leader")
+    def fields(self) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(Transition))
 
-    def add(self, **batch):
-        n = len(batch["leader"])
+    def add(self, moved: Transition):
+        n = len(moved.leader)
         idx = (self.pos + np.arange(n)) % self.size
         for k in self.fields():
-            getattr(self, k)[idx] = batch[k]
+            getattr(self, k)[idx] = getattr(moved, k)
         self.pos = (self.pos + n) % self.size
         self.full = self.full or self.pos < n
 
@@ -90,114 +90,47 @@ class ReplayBuffer:
             getattr(self, k)[: len(st[k])] = st[k]
 
 
-ITERATION_DEFINITION = (
-    "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size env transitions "
-    "+ one soft target update (tau)"
-)
-EXPLORATION = "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test"
+NETS = ("actor", "critic", "target_actor", "target_critic")
 
 
-class Trainer:
-    """Everything Algorithm 1 holds between iterations, so a checkpoint can restore all of it."""
+class Trainer(trainer.Trainer):
+    """Algorithm 1's learner: the critic, both targets, their optimisers and the replay buffer."""
+
+    ITERATION_DEFINITION = (
+        "one VectorEnv.step of num_envs worlds + one critic/actor update on batch_size env transitions "
+        "+ one soft target update (tau)"
+    )
+    EXPLORATION = "uniform action with probability epsilon, else a sample from pi; greedy (argmax) at test"
+    TRAINED_BY = "Algorithm 1 (acr_flight.learn.algorithm1)"
 
     def __init__(self, args: TrainArgs, config: MissionConfig):
-        if args.scheme not in SCHEMES:
-            raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
-        self.args, self.config = args, config
-        torch.manual_seed(args.seed)
-        self.rng = np.random.default_rng(args.seed)
-        self.env = VectorEnv(config, num_envs=args.num_envs, seed=args.seed)
-        m, d = self.env.num_agents, self.env.obs_dim
-        # Algorithm 1 lines 1-2: actor, critic and their targets.
-        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
-        self.critic = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
-        self.target_actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
-        self.target_critic = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
+        super().__init__(args, config)
+        # Algorithm 1 lines 1-2: actor (built by the base), critic and their targets.
+        self.critic = self.new_nets()
+        self.target_actor = self.new_nets()
+        self.target_critic = self.new_nets()
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critic.load_state_dict(self.critic.state_dict())
         # Parameter lists are gathered once: walking the modules for them every iteration cost
         # more than the optimiser itself. The fused Adam (one kernel for all tensors) and the
         # foreach clipping do the same arithmetic as the per-tensor loops, several times faster.
-        self.params = {
-            k: list(getattr(self, k).parameters()) for k in ("actor", "critic", "target_actor", "target_critic")
-        }
+        self.params = {k: list(getattr(self, k).parameters()) for k in NETS}
         self.actor_opt = torch.optim.Adam(self.params["actor"], lr=args.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.params["critic"], lr=args.lr, fused=True)
-        self.buffer = ReplayBuffer(args.buffer_size, m, d)
-        self.obs = self.env.reset()
-        self.alive = np.ones((args.num_envs, m), bool)
-        self.leader = self.rng.integers(0, m, args.num_envs)
-        self.episode_return = np.zeros((args.num_envs, m))
-        self.iteration = 0
-        self.train_seconds = 0.0
-        self.window = self._empty_window()
-        self.selection = BestActor(args, config, self.env)
-        self.config_digests = [config.digest()]
+        self.buffer = ReplayBuffer(args.buffer_size, self.env.num_agents, self.env.obs_dim)
 
-    @property
-    def best(self) -> dict:
-        return self.selection.best
-
-    def validate(self) -> float:
-        return self.selection.validate(self.actor, self.iteration)
-
-    def _empty_window(self) -> dict:
-        m = self.env.num_agents
-        return {
-            "returns": np.zeros(m),
-            "episodes": 0,
-            "critic": torch.zeros(()),
-            "actor": torch.zeros(()),
-            "updates": 0,
-            "support": 0.0,
-            "steps": 0,
-        }
+    def exploration_rate(self) -> float:
+        return epsilon_at(self.args, self.iteration)
 
     # ------------------------------------------------------------ acting (lines 5-7)
 
-    @torch.no_grad()
     def select_actions(self, eps: float) -> np.ndarray:
-        logits = scheme_forward(
-            self.actor,
-            self.args.scheme,
-            torch.from_numpy(self.obs),
-            torch.from_numpy(self.alive),
-            torch.from_numpy(self.leader),
-        )
-        sampled = torch.distributions.Categorical(logits=logits).sample().numpy()
+        sampled = torch.distributions.Categorical(logits=self.acting_logits()).sample().numpy()
         explore = self.rng.random(sampled.shape) < eps
         return np.where(explore, self.rng.integers(0, model.NUM_ACTIONS, sampled.shape), sampled)
 
     def collect(self, eps: float):
-        actions = self.select_actions(eps)
-        next_obs, reward, done, info = self.env.step(actions)
-        real_next = next_obs
-        if done.any():
-            real_next = next_obs.copy()
-            real_next[done] = info["final_obs"]
-        next_alive = info["alive"]
-        self.buffer.add(
-            obs=self.obs,
-            next_obs=real_next,
-            actions=actions,
-            rewards=reward,
-            alive=self.alive,
-            next_alive=next_alive,
-            terminal=(done[:, None] | ~next_alive),
-            leader=self.leader,
-        )
-        self.episode_return += reward
-        w = self.window
-        w["support"] += float(info["support_rate"].mean())
-        w["steps"] += 1
-        if done.any():
-            w["returns"] += self.episode_return[done].sum(0)
-            w["episodes"] += int(done.sum())
-            self.episode_return[done] = 0.0
-            next_alive = next_alive.copy()
-            next_alive[done] = True
-            self.leader[done] = self.rng.integers(0, self.env.num_agents, int(done.sum()))
-        self.obs, self.alive = next_obs, next_alive
+        self.buffer.add(self.worlds.step(self.select_actions(eps)))
 
     # ------------------------------------------------------------ learning (lines 9-15)
 
@@ -211,7 +144,7 @@ class Trainer:
                 scheme_forward(self.target_actor, a.scheme, b["next_obs"], b["next_alive"], b["leader"]), -1
             )
             next_q = scheme_forward(self.target_critic, a.scheme, b["next_obs"], b["next_alive"], b["leader"])
-            y = critic_target(b["rewards"] * a.reward_scale, b["terminal"], next_pi, next_q, a.gamma)
+            y = critic_target(b["rewards"] * a.reward_scale, b["ends"], next_pi, next_q, a.gamma)
         q_all = scheme_forward(self.critic, a.scheme, b["obs"], b["alive"], b["leader"])
         q = q_all.gather(-1, b["actions"].unsqueeze(-1)).squeeze(-1)
         critic_loss = (((y - q) ** 2) * mask).sum() / n
@@ -232,10 +165,7 @@ class Trainer:
         with torch.no_grad():
             for net in ("actor", "critic"):
                 torch._foreach_lerp_(self.params["target_" + net], self.params[net], a.tau)
-        w = self.window
-        w["critic"] += critic_loss.detach()
-        w["actor"] += actor_loss.detach()
-        w["updates"] += 1
+        self.tally_losses(critic_loss, actor_loss)
 
     def step(self):
         """One iteration: one batched env step, then (after warm-up) one update."""
@@ -244,61 +174,15 @@ class Trainer:
             self.update()
         self.iteration += 1
 
-    def flush_window(self) -> dict:
-        """The metrics row of the iterations since the last flush."""
-        w, m = self.window, self.env.num_agents
-        per_agent = w["returns"] / max(w["episodes"], 1)
-        ups = max(w["updates"], 1)
-        row = {
-            "iteration": self.iteration,
-            "episode_reward_total": float(per_agent.sum()),
-            **{f"episode_reward_agent{i}": float(per_agent[i]) for i in range(m)},
-            "critic_loss": float(w["critic"]) / ups,
-            "actor_loss": float(w["actor"]) / ups,
-            "epsilon": epsilon_at(self.args, self.iteration),
-            "support_rate": w["support"] / max(w["steps"], 1),
-            "episodes": w["episodes"],
-        }
-        self.window = self._empty_window()
-        return row
-
     # ------------------------------------------------------------ checkpoints
 
     def state_dict(self) -> dict:
-        nets = {k: getattr(self, k).state_dict() for k in ("actor", "critic", "target_actor", "target_critic")}
-        return {
-            "args": dataclasses.asdict(self.args),
-            "config_digest": self.config.digest(),
-            **nets,
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "buffer": self.buffer.state(),
-            "env_state": self.env.state.copy(),
-            "env_rng": self.env.rng.bit_generator.state,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-            "obs": self.obs,
-            "alive": self.alive,
-            "leader": self.leader,
-            "episode_return": self.episode_return,
-            "iteration": self.iteration,
-            "train_seconds": self.train_seconds,
-            "window": self.window,
-            "best": self.best,
-            "mdp_params": self.env.params,
-            "config_digests": self.config_digests,
-        }
+        nets = {k: getattr(self, k).state_dict() for k in NETS}
+        opts = {"actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict()}
+        return super().state_dict() | nets | opts | {"buffer": self.buffer.state()}
 
     def load_state_dict(self, st: dict):
-        for k in ("actor", "critic", "target_actor", "target_critic", "actor_opt", "critic_opt"):
+        super().load_state_dict(st)
+        for k in (*NETS, "actor_opt", "critic_opt"):
             getattr(self, k).load_state_dict(st[k])
         self.buffer.load(st["buffer"])
-        self.env.state = st["env_state"]
-        self.env.rng.bit_generator.state = st["env_rng"]
-        self.rng.bit_generator.state = st["rng"]
-        torch.set_rng_state(st["torch_rng"])
-        for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
-            setattr(self, k, st[k])
-        self.selection.best = st.get("best", self.best)
-        seen = st.get("config_digests", [st["config_digest"]])
-        self.config_digests = seen + [d for d in self.config_digests if d not in seen]

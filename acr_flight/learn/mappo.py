@@ -21,25 +21,18 @@ iteration ends a rollout and runs the update. The reward is the paper's (eq. 13)
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Any
-
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from acr_flight.config import ConfigError, MissionConfig
+from acr_flight.config import MissionConfig
+from acr_flight.learn import trainer
 from acr_flight.learn.args import TrainArgs
-from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
-from acr_flight.learn.selection import BestActor
-from acr_flight.model.env import VectorEnv
+from acr_flight.learn.networks import scheme_forward
 
-ITERATION_DEFINITION = (
-    "one VectorEnv.step of num_envs worlds; every rollout_steps-th iteration ends a rollout and runs "
-    "epochs x minibatches PPO updates of actor and centralised critic on it"
-)
-EXPLORATION = "a sample from pi while training (on-policy); greedy (argmax) at test"
+#: what a rollout keeps of each ``Transition`` (besides the log-probability of the action taken)
+KEPT = ("obs", "actions", "rewards", "alive", "ends", "leader", "next_obs")
 
 
 class CentralCritic(nn.Module):
@@ -78,22 +71,22 @@ def gae(rewards, values, next_values, alive, ends, gamma: float, lam: float) -> 
     return adv
 
 
-class Trainer:
-    """Everything MAPPO holds between iterations, so a checkpoint can restore all of it."""
+class Trainer(trainer.Trainer):
+    """MAPPO's learner: the centralised critic, one optimiser for both nets, and the rollout under way."""
+
+    ITERATION_DEFINITION = (
+        "one VectorEnv.step of num_envs worlds; every rollout_steps-th iteration ends a rollout and runs "
+        "epochs x minibatches PPO updates of actor and centralised critic on it"
+    )
+    EXPLORATION = "a sample from pi while training (on-policy); greedy (argmax) at test"
+    TRAINED_BY = "MAPPO (acr_flight.learn.mappo)"
 
     def __init__(self, args: TrainArgs, config: MissionConfig):
-        if args.scheme not in SCHEMES:
-            raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
-        self.args, self.config = args, config
-        torch.manual_seed(args.seed)
-        self.rng = np.random.default_rng(args.seed)
-        self.env = VectorEnv(config, num_envs=args.num_envs, seed=args.seed)
-        b, m, d = args.num_envs, self.env.num_agents, self.env.obs_dim
-        self.actor = build_nets(args.scheme, d, comm_layers=args.comm_layers, dense_layers=args.dense_layers)
+        super().__init__(args, config)
+        n, b, m, d = args.rollout_steps, args.num_envs, self.env.num_agents, self.env.obs_dim
         self.critic = CentralCritic(m, d)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
-        n = args.rollout_steps
         self.rollout: dict[str, np.ndarray] = {
             "obs": np.zeros((n, b, m, d), np.float32),
             "actions": np.zeros((n, b, m), np.int64),
@@ -104,69 +97,22 @@ class Trainer:
             "leader": np.zeros((n, b), np.int64),
             "next_obs": np.zeros((n, b, m, d), np.float32),
         }
-        self.obs = self.env.reset()
-        self.alive = np.ones((b, m), bool)
-        self.leader = self.rng.integers(0, m, b)
-        self.episode_return = np.zeros((b, m))
-        self.iteration = 0
-        self.train_seconds = 0.0
-        self.window = self._empty_window()
-        self.selection = BestActor(args, config, self.env)
-        self.config_digests = [config.digest()]
-
-    @property
-    def best(self) -> dict:
-        return self.selection.best
-
-    def validate(self) -> float:
-        return self.selection.validate(self.actor, self.iteration)
-
-    def _empty_window(self) -> dict[str, Any]:
-        m = self.env.num_agents
-        zero: dict[str, Any] = {"returns": np.zeros(m), "episodes": 0, "updates": 0, "support": 0.0, "steps": 0}
-        return zero | {"critic": 0.0, "actor": 0.0, "entropy": 0.0}
 
     # ------------------------------------------------------------ acting
 
-    @torch.no_grad()
     def _act(self) -> tuple[np.ndarray, np.ndarray]:
-        logits = scheme_forward(
-            self.actor,
-            self.args.scheme,
-            torch.from_numpy(self.obs),
-            torch.from_numpy(self.alive),
-            torch.from_numpy(self.leader),
-        )
-        dist = torch.distributions.Categorical(logits=logits)
+        dist = torch.distributions.Categorical(logits=self.acting_logits())
         actions = dist.sample()
         return actions.numpy(), dist.log_prob(actions).numpy()
 
     def collect(self) -> None:
         """One env step of every world, stored at its place in the rollout."""
         k = self.iteration % self.args.rollout_steps
-        r = self.rollout
         actions, logp = self._act()
-        next_obs, reward, done, info = self.env.step(actions)
-        real_next = next_obs
-        if done.any():
-            real_next = next_obs.copy()
-            real_next[done] = info["final_obs"]
-        next_alive = info["alive"]
-        r["obs"][k], r["actions"][k], r["logp"][k], r["rewards"][k] = self.obs, actions, logp, reward
-        r["alive"][k], r["leader"][k], r["next_obs"][k] = self.alive, self.leader, real_next
-        r["ends"][k] = done[:, None] | ~next_alive
-        self.episode_return += reward
-        w = self.window
-        w["support"] += float(info["support_rate"].mean())
-        w["steps"] += 1
-        if done.any():
-            w["returns"] += self.episode_return[done].sum(0)
-            w["episodes"] += int(done.sum())
-            self.episode_return[done] = 0.0
-            next_alive = next_alive.copy()
-            next_alive[done] = True
-            self.leader[done] = self.rng.integers(0, self.env.num_agents, int(done.sum()))
-        self.obs, self.alive = next_obs, next_alive
+        moved = self.worlds.step(actions)
+        self.rollout["logp"][k] = logp
+        for name in KEPT:
+            self.rollout[name][k] = getattr(moved, name)
 
     # ------------------------------------------------------------ learning
 
@@ -193,7 +139,6 @@ class Trainer:
         }
         rows = n * b
         size = max(rows // a.minibatches, 1)
-        w = self.window
         for _ in range(a.epochs):
             order = torch.from_numpy(self.rng.permutation(rows))
             for start in range(0, rows, size):
@@ -217,10 +162,7 @@ class Trainer:
                 (actor_loss + a.value_coef * critic_loss).backward()
                 torch.nn.utils.clip_grad_norm_(self.params, a.max_grad_norm, foreach=True)
                 self.opt.step()
-                w["critic"] += float(critic_loss.detach())
-                w["actor"] += float(actor_loss.detach())
-                w["entropy"] += float((entropy.detach() * mask).sum() / count)
-                w["updates"] += 1
+                self.tally_losses(critic_loss, actor_loss)
 
     def step(self) -> None:
         """One iteration: one batched env step; the last step of a rollout also runs the update."""
@@ -229,62 +171,20 @@ class Trainer:
         if self.iteration % self.args.rollout_steps == 0:
             self.update()
 
-    def flush_window(self) -> dict:
-        """The metrics row of the iterations since the last flush (``epsilon`` is 0: MAPPO samples pi)."""
-        w, m = self.window, self.env.num_agents
-        per_agent = w["returns"] / max(w["episodes"], 1)
-        ups = max(w["updates"], 1)
-        row = {
-            "iteration": self.iteration,
-            "episode_reward_total": float(per_agent.sum()),
-            **{f"episode_reward_agent{i}": float(per_agent[i]) for i in range(m)},
-            "critic_loss": w["critic"] / ups,
-            "actor_loss": w["actor"] / ups,
-            "epsilon": 0.0,
-            "support_rate": w["support"] / max(w["steps"], 1),
-            "episodes": w["episodes"],
-        }
-        self.window = self._empty_window()
-        return row
-
     # ------------------------------------------------------------ checkpoints
 
     def state_dict(self) -> dict:
-        return {
-            "args": dataclasses.asdict(self.args),
-            "config_digest": self.config.digest(),
-            "actor": self.actor.state_dict(),
+        # only the steps of the rollout under way: none at a rollout's end, where checkpoints fall by default
+        under_way = {k: v[: self.iteration % self.args.rollout_steps].copy() for k, v in self.rollout.items()}
+        return super().state_dict() | {
             "critic": self.critic.state_dict(),
             "opt": self.opt.state_dict(),
-            # only the steps of the rollout under way: none at a rollout's end, where checkpoints fall by default
-            "rollout": {k: v[: self.iteration % self.args.rollout_steps].copy() for k, v in self.rollout.items()},
-            "env_state": self.env.state.copy(),
-            "env_rng": self.env.rng.bit_generator.state,
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": torch.get_rng_state(),
-            "obs": self.obs,
-            "alive": self.alive,
-            "leader": self.leader,
-            "episode_return": self.episode_return,
-            "iteration": self.iteration,
-            "train_seconds": self.train_seconds,
-            "window": self.window,
-            "best": self.best,
-            "mdp_params": self.env.params,
-            "config_digests": self.config_digests,
+            "rollout": under_way,
         }
 
     def load_state_dict(self, st: dict) -> None:
-        for k in ("actor", "critic", "opt"):
-            getattr(self, k).load_state_dict(st[k])
+        super().load_state_dict(st)
+        self.critic.load_state_dict(st["critic"])
+        self.opt.load_state_dict(st["opt"])
         for k, v in st["rollout"].items():
             self.rollout[k][: len(v)] = v
-        self.env.state = st["env_state"]
-        self.env.rng.bit_generator.state = st["env_rng"]
-        self.rng.bit_generator.state = st["rng"]
-        torch.set_rng_state(st["torch_rng"])
-        for k in ("obs", "alive", "leader", "episode_return", "iteration", "train_seconds", "window"):
-            setattr(self, k, st[k])
-        self.selection.best = st["best"]
-        seen = st["config_digests"]
-        self.config_digests = seen + [d for d in self.config_digests if d not in seen]

@@ -29,15 +29,13 @@ from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn import algorithm1, mappo
 from acr_flight.learn.args import TrainArgs, settings_of
-from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import Policy, save_policy
+from acr_flight.learn.trainer import Trainer, check_format
 
 log = logging.getLogger(__name__)
 
-#: The module of each ``TrainArgs.algorithm``: its ``Trainer`` and the card's words for it.
-TRAINERS = {"paper": algorithm1, "mappo": mappo}
-
-Trainer = algorithm1.Trainer | mappo.Trainer
+#: The trainer of each ``TrainArgs.algorithm``.
+TRAINERS: dict[str, type[Trainer]] = {"paper": algorithm1.Trainer, "mappo": mappo.Trainer}
 
 METRICS = ["iteration", "episode_reward_total", "critic_loss", "actor_loss", "epsilon", "support_rate"]
 
@@ -54,6 +52,24 @@ def training_digest(config: MissionConfig) -> str:
 def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     """Whether two configs give the same MDP (a bridge-only setting may differ)."""
     return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(b))
+
+
+def _resumed_args(st: dict, args: TrainArgs, config: MissionConfig, ckpt: Path) -> TrainArgs:
+    """The checkpoint's own settings, with the run's new length and checkpoint interval and threads.
+
+    Refused in one line when the checkpoint is another algorithm's, scheme's or MDP's.
+    """
+    same_mdp = st["config_digest"] == config.digest() or _same_params(
+        st["mdp_params"], model.MdpParams.from_config(config)
+    )
+    trained = st["args"]["algorithm"]
+    if not same_mdp or st["args"]["scheme"] != args.scheme or trained != args.algorithm:
+        raise ConfigError(
+            f"{ckpt}: checkpoint is for {trained} / scheme {st['args']['scheme']} / config "
+            f"{st['config_digest']}, not {args.algorithm} / {args.scheme} / {config.digest()}"
+        )
+    keep = {"iterations": args.iterations, "checkpoint_every": args.checkpoint_every, "threads": args.threads}
+    return TrainArgs(**(st["args"] | keep))
 
 
 def save_checkpoint(trainer: Trainer, path: Path):
@@ -93,7 +109,7 @@ def train(
     progress: bool = True,
     tensorboard: bool = False,
 ) -> dict:
-    """Run Algorithm 1 to ``args.iterations`` in ``out``; returns the policy card.
+    """Run the trainer of ``args.algorithm`` to ``args.iterations`` in ``out``; returns the policy card.
 
     SIGINT finishes the current iteration, checkpoints and raises KeyboardInterrupt.
     """
@@ -107,24 +123,13 @@ def train(
         raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
     config = load_config(config_path)
     torch.set_num_threads(args.threads)
-    trainer = TRAINERS[args.algorithm].Trainer(args, config)
+    st = None
     if resume:
         st = torch.load(ckpt, map_location="cpu", weights_only=False)
-        same_mdp = st["config_digest"] == config.digest() or _same_params(st.get("mdp_params"), trainer.env.params)
-        trained = st["args"].get("algorithm", "paper")
-        if not same_mdp or st["args"]["scheme"] != args.scheme or trained != args.algorithm:
-            raise ConfigError(
-                f"{ckpt}: checkpoint is for {trained} / scheme {st['args']['scheme']} / config "
-                f"{st['config_digest']}, not {args.algorithm} / {args.scheme} / {config.digest()}"
-            )
-        trainer.args = args = TrainArgs(
-            **{
-                **st["args"],
-                "iterations": args.iterations,
-                "checkpoint_every": args.checkpoint_every,
-                "threads": args.threads,
-            }
-        )
+        check_format(st, ckpt)
+        args = _resumed_args(st, args, config, ckpt)
+    trainer = TRAINERS[args.algorithm](args, config)
+    if st is not None:
         trainer.load_state_dict(st)
         log.info("%s: resuming at iteration %d of %d", ckpt, trainer.iteration, args.iterations)
     out.mkdir(parents=True, exist_ok=True)
@@ -211,7 +216,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
     final_sr = rollout(final.act, cfg, episodes=25, seed=a.seed)["support_rate"]
     trainer.validate()
-    shipped = build_nets(a.scheme, trainer.env.obs_dim, comm_layers=a.comm_layers, dense_layers=a.dense_layers)
+    shipped = trainer.new_nets()
     shipped.load_state_dict(trainer.best["actor"])
     policy = Policy(a.scheme, shipped, trainer.env.obs_dim, trainer.env.num_agents)
     figures = rollout(policy.act, cfg, episodes=25, seed=a.seed)
@@ -228,11 +233,9 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "obs_dim": trainer.env.obs_dim,
         "num_agents": trainer.env.num_agents,
         "algorithm": a.algorithm,
-        "trained_by": {"paper": "Algorithm 1 (acr_flight.learn.algorithm1)", "mappo": "MAPPO (acr_flight.learn.mappo)"}[
-            a.algorithm
-        ],
+        "trained_by": trainer.TRAINED_BY,
         "iterations": trainer.iteration,
-        "iteration_definition": TRAINERS[a.algorithm].ITERATION_DEFINITION,
+        "iteration_definition": trainer.ITERATION_DEFINITION,
         "seed": a.seed,
         "training_wall_time_s": round(trainer.train_seconds, 1),
         "torch_threads": a.threads,
@@ -253,7 +256,7 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
         "trained_at_commit": source_commit(),
         "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
         **({"target_update": f"soft, tau={a.tau} every iteration"} if a.algorithm == "paper" else {}),
-        "exploration": TRAINERS[a.algorithm].EXPLORATION,
+        "exploration": trainer.EXPLORATION,
         "test_protocol": {
             "episodes": 25,
             "seed": a.seed,

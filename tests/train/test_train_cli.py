@@ -78,6 +78,11 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     assert r.returncode == 0, r.stderr
     assert _rows(split / "metrics.csv") == rows  # same seed, killed and resumed: the same run
 
+    older = torch.load(split / "checkpoint.pt", weights_only=False)
+    torch.save(older | {"checkpoint_format": 1}, split / "checkpoint.pt")
+    r = _train(split, "proposed", 400, "--resume")
+    assert r.returncode == 2 and "checkpoint format 1" in r.stderr and "Traceback" not in r.stderr
+
 
 def test_mappo_run_ships_a_card_that_names_it_and_resume_reproduces_a_straight_run(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"

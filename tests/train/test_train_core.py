@@ -5,6 +5,8 @@ import pytest
 import torch
 
 from acr_flight.learn.algorithm1 import ReplayBuffer, TrainArgs, critic_target, epsilon_at
+from acr_flight.learn.worlds import Transition
+from helpers import PAPER
 
 
 def test_critic_target_hand_case():
@@ -29,14 +31,16 @@ def test_replay_buffer_ring_and_sample():
     for i in range(3):
         n = 2
         buf.add(
-            obs=np.full((n, 2, 3), i, np.float32),
-            next_obs=np.zeros((n, 2, 3), np.float32),
-            actions=np.full((n, 2), i),
-            rewards=np.zeros((n, 2)),
-            alive=np.ones((n, 2), bool),
-            next_alive=np.ones((n, 2), bool),
-            terminal=np.zeros((n, 2)),
-            leader=np.full(n, i),
+            Transition(
+                obs=np.full((n, 2, 3), i, np.float32),
+                next_obs=np.zeros((n, 2, 3), np.float32),
+                actions=np.full((n, 2), i),
+                rewards=np.zeros((n, 2)),
+                alive=np.ones((n, 2), bool),
+                next_alive=np.ones((n, 2), bool),
+                ends=np.zeros((n, 2)),
+                leader=np.full(n, i),
+            )
         )
     assert buf.full and buf.pos == 1
     assert buf.leader.tolist() == [2, 0, 1, 1, 2]
@@ -72,3 +76,27 @@ def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
     assert adv[1, 0, 0] == pytest.approx(d1) and adv[0, 0, 0] == pytest.approx(d0 + 0.25 * d1)
     assert adv[1, 0, 1] == 0.0  # dead: no advantage
     assert adv[0, 0, 1] == pytest.approx(1.0 - 0.5)  # its last step: no value past its end
+
+
+def test_training_worlds_end_an_agents_episode_where_the_env_does_and_restart_finished_worlds():
+    from acr_flight import model
+    from acr_flight.config import load_config
+    from acr_flight.learn.worlds import TrainingWorlds
+
+    rng = np.random.default_rng(0)
+    worlds = TrainingWorlds(load_config(PAPER), num_envs=3, seed=0, rng=rng)
+    m = worlds.num_agents
+    finished, returns = np.zeros(3, int), np.zeros(m)
+    running = np.zeros((3, m))
+    for _ in range(2 * worlds.env.params.num_steps):
+        moved = worlds.step(rng.integers(0, model.NUM_ACTIONS, (3, m)))
+        assert (moved.ends[~moved.next_alive] == 1).all()  # an empty battery ends the agent's episode
+        running += moved.rewards
+        done = moved.ends.all(1) & worlds.alive.all(1) & (worlds.obs != moved.next_obs).any((1, 2))
+        finished += done
+        returns += running[done].sum(0)
+        running[done] = 0
+    assert finished.tolist() == [2, 2, 2]  # T steps each, restarted with everyone alive and a new s_0
+    row = worlds.flush()
+    assert row["episodes"] == 6 and np.isclose(row["episode_reward_total"], returns.sum() / 6)
+    assert worlds.flush()["episodes"] == 0
