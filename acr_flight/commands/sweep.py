@@ -19,9 +19,16 @@ def register(subparsers) -> None:
         "from their checkpoints. Ctrl-C checkpoints the running runs and stops.",
     )
     p.add_argument("--out", help="sweep folder (made if missing; must not hold a sweep already)")
-    p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR (its runs not done)")
+    p.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="continue the sweep in DIR (its runs not done); with --seeds, add those seeds to it first",
+    )
     p.add_argument("--schemes", default="proposed,comp1,comp2", help="comma-separated (default: all three)")
-    p.add_argument("--seeds", default="0-4", help="comma-separated seeds or a range A-B (default: 0-4)")
+    p.add_argument(
+        "--seeds",
+        help="comma-separated seeds or a range A-B (default: 0-4); with --resume, seeds to add to the sweep",
+    )
     p.add_argument("--algorithms", default="mappo", help="comma-separated: paper (Algorithm 1), mappo")
     p.add_argument(
         "--iterations",
@@ -77,6 +84,9 @@ def run(args: argparse.Namespace) -> int:
     if args.resume:
         out = Path(args.resume)
         sweep.load_manifest(out)
+        if args.seeds is not None:
+            added = sweep.add_seeds(out, _seeds(args.seeds))
+            print(f"acr sweep: {len(added)} runs added: {', '.join(added) or 'none (those seeds are there)'}")
     else:
         if not Path(args.config).is_file():
             raise ConfigError(f"{args.config}: no such mission config")
@@ -88,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         grid = {k: v.split(",") for k, v in (_pair(g, "--grid") for g in args.grid)}
         spec = sweep.SweepSpec(
             schemes=tuple(args.schemes.split(",")),
-            seeds=_seeds(args.seeds),
+            seeds=_seeds(args.seeds or "0-4"),
             config=args.config,
             algorithms=tuple(args.algorithms.split(",")),
             settings=settings,

@@ -223,14 +223,35 @@ def create(out: str | Path, spec: SweepSpec) -> dict[str, Any]:
         raise ConfigError(f"{out} already holds a sweep; continue it with: acr sweep --resume {out}")
     spec = dataclasses.replace(spec, config=str(Path(spec.config).resolve()))
     runs = plan(spec)
+    _write_run_configs(out, spec, runs)
+    manifest = {"format": FORMAT, "spec": dataclasses.asdict(spec), "runs": runs, "sessions": []}
+    _save(out / MANIFEST, manifest)
+    return manifest
+
+
+def _write_run_configs(out: Path, spec: SweepSpec, runs: dict[str, dict[str, Any]]) -> None:
     for run_id, run in runs.items():
         _, overrides = split_settings(run["settings"])
         cfg = load_config(spec.config, **overrides)
         (out / run_id).mkdir(parents=True, exist_ok=True)
         (out / run_id / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
-    manifest = {"format": FORMAT, "spec": dataclasses.asdict(spec), "runs": runs, "sessions": []}
+
+
+def add_seeds(out: str | Path, seeds: tuple[int, ...]) -> list[str]:
+    """Grow the sweep in ``out`` by ``seeds``: every variant gets a run per new seed; returns their ids.
+
+    Intervals over seeds narrow as a sweep grows, so a sweep can take more seeds later without
+    training again the runs it already has.
+    """
+    out = Path(out)
+    manifest = load_manifest(out)
+    spec = SweepSpec(**manifest["spec"])
+    spec = dataclasses.replace(spec, seeds=tuple(spec.seeds) + tuple(s for s in seeds if s not in spec.seeds))
+    runs = {run_id: run for run_id, run in plan(spec).items() if run_id not in manifest["runs"]}
+    _write_run_configs(out, spec, runs)
+    manifest["spec"], manifest["runs"] = dataclasses.asdict(spec), manifest["runs"] | runs
     _save(out / MANIFEST, manifest)
-    return manifest
+    return list(runs)
 
 
 class SweepInterrupted(KeyboardInterrupt):

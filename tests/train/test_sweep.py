@@ -119,6 +119,17 @@ def test_killed_run_is_reported_and_resume_completes_it_exactly(tmp_path):
     train(TrainArgs(scheme="comp2", seed=1, iterations=300, **SETTINGS), PAPER, straight, progress=False)
     assert (straight / "metrics.csv").read_text() == (victim / "metrics.csv").read_text()
 
+    # More seeds later: only the new seed's run trains.
+    r = acr("sweep", "--resume", out, "--seeds", "1-2", "--no-progress", timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "1 runs added: comp2_s2" in r.stdout
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["spec"]["seeds"] == [0, 1, 2]
+    assert {k: v["attempts"] for k, v in manifest["runs"].items()} == {"comp2_s0": 1, "comp2_s1": 2, "comp2_s2": 1}
+    assert manifest["runs"]["comp2_s2"]["status"] == "done" and _iterations(out / "comp2_s2") == list(
+        range(50, 301, 50)
+    )
+
 
 def _check_evaluate_sweep(sweep_dir, out):
     """``acr evaluate --sweep`` on the tiny sweep: one variant of two seeds, with bands and the report."""
@@ -184,6 +195,8 @@ def test_bad_sweep_input_is_reported_without_traceback_and_exit_2(tmp_path):
         ("--out", tmp_path / "a", "--algorithms", "ppo"),
         ("--out", tmp_path / "done"),
         ("--resume", tmp_path / "missing"),
+        ("--resume", tmp_path / "missing", "--seeds", "5"),
+        ("--resume", tmp_path / "done", "--seeds", "x"),
         ("--resume", tmp_path / "a", "--out", tmp_path / "b"),
     ]
     for case in cases:
