@@ -45,7 +45,8 @@ def _users(value: float | None) -> str:
 def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> dict[str, float | None]:
     """One controller's held-out figures; with ``unheard`` also the proposed scheme's support
     with the leader's mean zeroed, with ``clustered`` (a config) its share held above 720p there."""
-    r = rollout(ActFnController("c", act) if callable(act) else act, cfg, worlds, seed, fixed_layout=False)
+    controller = ActFnController("c", act) if callable(act) else act
+    r = rollout(controller, cfg, worlds, seed, fixed_layout=False)
     out = {
         "support": float(np.mean(r["support_rate_late"])),
         "empty": float(np.mean(r["agents_empty"])),
@@ -60,13 +61,14 @@ def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> d
         u = rollout(ActFnController("u", unheard), cfg, worlds, seed, fixed_layout=False)
         out["unheard"] = float(np.mean(u["support_rate_late"]))
     if clustered is not None:
-        c = rollout(ActFnController("c", act) if callable(act) else act, clustered, worlds, seed, fixed_layout=False)
+        c = rollout(controller, clustered, worlds, seed, fixed_layout=False)
         out["clustered_above_720p"] = float(np.mean(c["held_above_lowest"]))
     return out
 
 
-def _cell(v) -> str:
-    return f"{'-':>7}" if v is None else f"{v:7.3f}"
+def _row(name: str, figs: dict[str, float | None]) -> None:
+    cells = " ".join(f"{'-':>7}" if figs[k] is None else f"{figs[k]:7.3f}" for k in KEYS)
+    print(f"{name:22} {cells}", flush=True)
 
 
 def sweep_main(a: argparse.Namespace) -> None:
@@ -86,11 +88,11 @@ def sweep_main(a: argparse.Namespace) -> None:
         unheard = policy.act_leader_unheard if policy.scheme == "proposed" else None
         per_run[run_id] = figures(policy.act, cfg, a.worlds, a.seed, unheard, clustered)
         by_variant.setdefault(run["variant"], []).append(run_id)
-        print(f"{run_id:22} " + " ".join(_cell(per_run[run_id][k]) for k in KEYS), flush=True)
+        _row(run_id, per_run[run_id])
     for c in baseline_controllers():
         if c.name in ("planner", "greedy"):
             per_run[c.name] = figures(c, cfg, a.worlds, a.seed)
-            print(f"{c.name:22} " + " ".join(_cell(per_run[c.name][k]) for k in KEYS), flush=True)
+            _row(c.name, per_run[c.name])
     summary = {}
     print("\nper variant, mean [95 % interval] over seeds")
     for variant, ids in by_variant.items():
