@@ -20,6 +20,9 @@ from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_sim import Simulator
 
+#: Every test here flies vehicles for tens of seconds: the full suite's, not `-m 'not slow'`'s.
+pytestmark = pytest.mark.slow
+
 log = logging.getLogger(__name__)
 
 HOME_AMSL_M = sitl.DEFAULT_HOME[2]

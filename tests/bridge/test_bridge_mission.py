@@ -33,6 +33,7 @@ def _policy(tmp_path, scheme: str, cfg) -> str:
     return str(path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["proposed", "comp1"])
 def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     cfg = load_config(episode__num_steps=5)
@@ -124,6 +125,7 @@ def test_mission_refuses_a_policy_for_another_fleet(tmp_path):
     assert "num_agents=2" in proc.stderr and "num_agents=4" in proc.stderr
 
 
+@pytest.mark.slow
 def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     seed = 6
     leader = int(np.random.default_rng(seed).integers(4))  # the mission draws its leader first
@@ -164,6 +166,7 @@ def _agent_packages(modules_dir: Path) -> list[set[str]]:
 NOT_ONBOARD = {"torch", "gymnasium", "pettingzoo", "rerun", "onnx"}
 
 
+@pytest.mark.slow
 def test_onnx_agent_flies_without_importing_torch(tmp_path):
     """`acr agent --policy EXPORT_DIR` flies a two-step mission of one agent against `acr sim`; the
     packages its process had imported when it exited include onnxruntime and none of torch's world."""
@@ -192,6 +195,7 @@ def test_onnx_agent_flies_without_importing_torch(tmp_path):
     assert "onnxruntime" in packages and not NOT_ONBOARD & packages
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("runtime", ["torch", "onnxruntime"])
 def test_distributed_agents_fly_as_separate_processes(tmp_path, runtime):
     """One `acr agent` process per UAV: embeddings cross process boundaries over the MAVLink mesh.

@@ -11,6 +11,9 @@ import pytest
 
 from helpers import assert_fenced, assert_no_battery_emptied_in_air, kinds, write_policy
 
+#: Every test here flies vehicles for tens of seconds: the full suite's, not `-m 'not slow'`'s.
+pytestmark = pytest.mark.slow
+
 SEED = 0
 LEADER = int(np.random.default_rng(SEED).integers(4))  # the mission's first draw picks the leader
 #: Agents reach survey altitude at about 22 s sim time; decision steps start there, 60 s apart.

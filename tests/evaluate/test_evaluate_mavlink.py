@@ -10,6 +10,7 @@ import pytest
 POLICIES = Path(__file__).resolve().parents[2] / "policies"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (POLICIES / "proposed.pt").exists(), reason="no shipped policies")
 def test_through_mavlink_reports_both(tmp_path):
     out = tmp_path / "eval"

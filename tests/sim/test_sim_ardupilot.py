@@ -258,6 +258,7 @@ def test_ardupilot_params_in_their_units(apm):
     shutil.which("mavproxy.py") is None and not (Path(sys.executable).parent / "mavproxy.py").exists(),
     reason="MAVProxy not installed",
 )
+@pytest.mark.slow
 def test_mavproxy_flies_the_ardupilot_flavour(make_world, tmp_path):
     """MAVProxy asks for its streams itself (REQUEST_DATA_STREAM) and arms once the EKF is ready."""
     w = make_world("ardupilot", lockstep=False, speedup=4.0, sim=QUICK_WARMUP)

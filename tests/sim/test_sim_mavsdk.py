@@ -16,6 +16,9 @@ from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
+#: Every test here flies vehicles for tens of seconds: the full suite's, not `-m 'not slow'`'s.
+pytestmark = pytest.mark.slow
+
 SPEEDUP = 5.0
 
 

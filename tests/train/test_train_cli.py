@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import torch
 
 from helpers import ROOT, acr
@@ -37,6 +38,7 @@ def _train(out, scheme, iterations, *extra):
     )
 
 
+@pytest.mark.slow
 def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
     r = _train(straight, "proposed", 300)
@@ -84,6 +86,7 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     assert r.returncode == 2 and "checkpoint format 1" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_mappo_run_ships_a_card_that_names_it_and_resume_reproduces_a_straight_run(tmp_path):
     straight, split = tmp_path / "straight", tmp_path / "split"
     mappo = ["--algorithm", "mappo", "--rollout-steps", "10", "--log-every", "20", "--eval-every", "40"]
@@ -102,6 +105,7 @@ def test_mappo_run_ships_a_card_that_names_it_and_resume_reproduces_a_straight_r
     assert r.returncode == 2 and "checkpoint is for mappo" in r.stderr
 
 
+@pytest.mark.slow
 def test_sigint_checkpoints_and_exits_130_then_resume_continues(tmp_path):
     out = tmp_path / "run"
     cmd = [
