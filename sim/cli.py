@@ -9,7 +9,6 @@ import threading
 import time
 
 from acr_flight.config import PAPER_CONFIG, load_config
-from acr_sim.mavlink_link import SimError, parse_signing_key
 
 
 def _pair(text: str, n: int, what: str) -> tuple[float, ...]:
@@ -101,6 +100,7 @@ def _terminate(*_) -> None:
 
 
 def run(args) -> int:
+    from acr_sim.mavlink_link import SimError, parse_signing_key
     from acr_sim.simulator import Simulator
 
     try:

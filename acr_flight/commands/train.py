@@ -38,9 +38,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from acr_flight.actor import SCHEMES
     from acr_flight.learn.args import TrainArgs
-    from acr_flight.learn.networks import SCHEMES
-    from acr_flight.learn.run import train
 
     if args.scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
@@ -52,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as e:
         raise ConfigError(str(e)) from None
     out = output_dir(args.out)
+    from acr_flight.learn.run import train  # torch: only once the input is known to be good
+
     try:
         card = train(
             targs, args.config, out, resume=args.resume, progress=not args.no_progress, tensorboard=args.tensorboard

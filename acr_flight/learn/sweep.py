@@ -92,7 +92,7 @@ def split_settings(settings: dict[str, Any]) -> tuple[dict[str, Any], dict[str, 
 def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:
     """The runs, by id (``<scheme>_s<seed>``, prefixed by the algorithm when there are several and
     suffixed by the grid point); each names its ``variant``, the runs that differ only by seed."""
-    from acr_flight.learn.networks import SCHEMES
+    from acr_flight.actor import SCHEMES
 
     for name in spec.algorithms:
         if name not in ALGORITHMS:
