@@ -32,7 +32,7 @@ from acr_flight.evaluation.evaluate import scheme_controllers
 from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
-from acr_flight.learn.sweep import load_manifest
+from acr_flight.learn.sweep import load_manifest, split_settings
 
 #: The figures of one controller on the held-out worlds, as ``figures`` returns them.
 KEYS = ("support", "empty", "res_mean", "above_720p", "leader", "member", "unheard", "clustered_above_720p")
@@ -76,7 +76,6 @@ def sweep_main(a: argparse.Namespace) -> None:
     sweep_dir = Path(a.sweep)
     manifest = load_manifest(sweep_dir)
     cfg = load_config(manifest["spec"]["config"])
-    clustered = load_config(a.clustered) if a.clustered else None
     print(f"sweep {sweep_dir}, {a.worlds} held-out worlds from seed {a.seed}; clustered: {a.clustered}")
     print(f"{'run':22} " + " ".join(f"{k[:7]:>7}" for k in KEYS))
     per_run: dict[str, dict] = {}
@@ -84,9 +83,13 @@ def sweep_main(a: argparse.Namespace) -> None:
     for run_id, run in sorted(manifest["runs"].items()):
         if run["status"] != "done":
             continue
-        policy = load_policy(sweep_dir / run_id / "policy.pt", cfg)
+        # each run's own config: a --set of a config field (the coverage grid) changes its observation
+        run_cfg = load_config(sweep_dir / run_id / "config.yaml")
+        _, overrides = split_settings(run["settings"])
+        run_clustered = load_config(a.clustered, **overrides) if a.clustered else None
+        policy = load_policy(sweep_dir / run_id / "policy.pt", run_cfg)
         unheard = policy.act_leader_unheard if policy.scheme == "proposed" else None
-        per_run[run_id] = figures(policy.act, cfg, a.worlds, a.seed, unheard, clustered)
+        per_run[run_id] = figures(policy.act, run_cfg, a.worlds, a.seed, unheard, run_clustered)
         by_variant.setdefault(run["variant"], []).append(run_id)
         _row(run_id, per_run[run_id])
     for c in baseline_controllers():
