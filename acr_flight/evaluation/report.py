@@ -67,7 +67,7 @@ def render_sweep_report(
         | {"critic_loss": _order({name: r["training_final"].get("critic_loss") for name, r in variants.items()})},
         sessions=_sessions(meta["sweep_sessions"]),
         figures=figures,
-        flops=_flops_rows(cfg),
+        flops=_flops_rows(cfg, meta.get("architecture")),
     )
 
 
@@ -148,12 +148,14 @@ def _through_mavlink(name: str, result: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _flops_rows(cfg: MissionConfig) -> list[dict[str, Any]]:
-    """Table III: ours and the paper's FLOPs per decision step."""
+def _flops_rows(cfg: MissionConfig, architecture: dict[str, int] | None = None) -> list[dict[str, Any]]:
+    """Table III: ours and the paper's FLOPs per decision step, for the default network or the
+    ``architecture`` (obs_dim, comm_layers, dense_layers) the evaluated policies have."""
     from acr_flight import model
     from acr_flight.learn import flops
 
-    ours = flops.flops_table(model.obs_dim(model.MdpParams.from_config(cfg)), cfg.fleet.num_agents)
+    shape = architecture or {"obs_dim": model.obs_dim(model.MdpParams.from_config(cfg))}
+    ours = flops.flops_table(num_agents=cfg.fleet.num_agents, **shape)
     names = ("commnet", "dnn", "proposed", "comp1", "comp2")
     return [{"name": k, "ours": ours[k], "paper": flops.PAPER[k]} for k in names]
 
