@@ -32,7 +32,7 @@ from acr_flight.evaluation.evaluate import scheme_controllers
 from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
-from acr_flight.learn.sweep import load_manifest, split_settings
+from acr_flight.learn.sweep import done_runs, load_manifest, run_config, split_settings
 
 #: The figures of one controller on the held-out worlds, as ``figures`` returns them.
 KEYS = ("support", "empty", "res_mean", "above_720p", "leader", "member", "unheard", "clustered_above_720p")
@@ -80,11 +80,8 @@ def sweep_main(a: argparse.Namespace) -> None:
     print(f"{'run':22} " + " ".join(f"{k[:7]:>7}" for k in KEYS))
     per_run: dict[str, dict] = {}
     by_variant: dict[str, list[str]] = {}
-    for run_id, run in sorted(manifest["runs"].items()):
-        if run["status"] != "done":
-            continue
-        # each run's own config: a --set of a config field (the coverage grid) changes its observation
-        run_cfg = load_config(sweep_dir / run_id / "config.yaml")
+    for run_id, run in sorted(done_runs(manifest).items()):
+        run_cfg = run_config(sweep_dir, run_id)
         _, overrides = split_settings(run["settings"])
         run_clustered = load_config(a.clustered, **overrides) if a.clustered else None
         policy = load_policy(sweep_dir / run_id / "policy.pt", run_cfg)

@@ -20,22 +20,20 @@ from pathlib import Path
 
 import numpy as np
 
-from acr_flight.config import load_config
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn.args import ONLY_FOR
 from acr_flight.learn.networks import SCHEMES
 from acr_flight.learn.policy import load_policy
-from acr_flight.learn.sweep import load_manifest
+from acr_flight.learn.sweep import done_runs, load_manifest, run_config
 
 
-def finished_runs(sweeps: list[Path]) -> dict[str, tuple[Path, dict]]:
-    """Every done run of the sweeps, by ``<sweep folder>/<run id>``."""
-    runs = {}
-    for sweep in sweeps:
-        for run_id, run in load_manifest(sweep)["runs"].items():
-            if run["status"] == "done":
-                runs[f"{sweep.name}/{run_id}"] = (sweep / run_id, run)
-    return runs
+def finished_runs(sweeps: list[Path]) -> dict[str, tuple[Path, str, dict]]:
+    """Every done run of the sweeps, by ``<sweep folder>/<run id>``: (sweep folder, run id, run)."""
+    return {
+        f"{sweep.name}/{run_id}": (sweep, run_id, run)
+        for sweep in sweeps
+        for run_id, run in done_runs(load_manifest(sweep)).items()
+    }
 
 
 def shipped_card(folder: Path, name: str, scores: dict[str, float], worlds: int, seed: int) -> dict:
@@ -60,13 +58,13 @@ def main() -> None:
     ap.add_argument("--worlds", type=int, default=200)
     ap.add_argument("--seed", type=int, default=30_000)
     a = ap.parse_args()
-    cfg = load_config(None)
     runs = finished_runs(a.sweeps)
     for scheme in SCHEMES:
         scores = {}
-        for name, (folder, run) in runs.items():
+        for name, (sweep, run_id, run) in runs.items():
             if run["scheme"] == scheme:
-                policy = load_policy(folder / "policy.pt", cfg)
+                cfg = run_config(sweep, run_id)
+                policy = load_policy(sweep / run_id / "policy.pt", cfg)
                 figures = rollout(policy.act, cfg, a.worlds, a.seed, fixed_layout=False)
                 scores[name] = float(np.mean(figures["support_rate_late"]))
                 print(f"{name:32} {scores[name]:.4f}", flush=True)
@@ -74,7 +72,8 @@ def main() -> None:
             print(f"{scheme}: no finished run; {a.to / scheme}.pt left as it is")
             continue
         best = max(scores, key=scores.__getitem__)
-        folder = runs[best][0]
+        sweep, run_id, _ = runs[best]
+        folder = sweep / run_id
         card = shipped_card(folder, best, scores, a.worlds, a.seed)
         shutil.copy(folder / "policy.pt", a.to / f"{scheme}.pt")
         (a.to / f"{scheme}.json").write_text(json.dumps(card, indent=1))

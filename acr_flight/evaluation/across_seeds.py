@@ -37,7 +37,7 @@ from acr_flight.evaluation.report import render_sweep_report
 from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.learn.curves import plot_training, read_metrics
 from acr_flight.learn.policy import load_policy
-from acr_flight.learn.sweep import load_manifest
+from acr_flight.learn.sweep import done_runs, load_manifest, run_config
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +72,7 @@ def evaluate_sweep(
         raise EvaluationError(f"--episodes must be at least 1, got {episodes}")
     sweep_dir, out = Path(sweep_dir), Path(out)
     manifest = load_manifest(sweep_dir)
-    done = {run_id: r for run_id, r in manifest["runs"].items() if r["status"] == "done"}
+    done = done_runs(manifest)
     if not done:
         raise EvaluationError(f"--sweep {sweep_dir}: no run is done yet (acr sweep --resume {sweep_dir})")
     cfg = load_config(manifest["spec"]["config"], protocol__fixed_layout=True)
@@ -92,7 +92,7 @@ def evaluate_sweep(
         ) as bar:
             for run_id in done:
                 bar.set_postfix_str(run_id)
-                run_cfg = load_config(sweep_dir / run_id / "config.yaml", protocol__fixed_layout=True)
+                run_cfg = run_config(sweep_dir, run_id, protocol__fixed_layout=True)
                 policy = load_policy(sweep_dir / run_id / "policy.pt", run_cfg)
                 per_run[run_id] = rollout(
                     SchemeController(policy, seed), run_cfg, episodes, seed, on_step=lambda: bar.update(1)

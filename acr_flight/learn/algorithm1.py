@@ -51,6 +51,10 @@ def critic_target(reward, terminal, next_pi, next_q, gamma):
     return reward + gamma * (1.0 - terminal) * (next_pi * next_q).sum(-1)
 
 
+#: what the buffer keeps of each ``Transition``: all of it, under its field names
+FIELDS = tuple(f.name for f in dataclasses.fields(Transition))
+
+
 class ReplayBuffer:
     """Preallocated ring of env transitions, stored field by field as ``Transition`` names them."""
 
@@ -66,7 +70,7 @@ class ReplayBuffer:
         self.leader = np.zeros(size, np.int64)
 
     def fields(self) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(Transition))
+        return FIELDS
 
     def add(self, moved: Transition):
         n = len(moved.leader)

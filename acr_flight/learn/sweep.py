@@ -37,7 +37,7 @@ from typing import Any
 
 import yaml
 
-from acr_flight.config import ConfigError, load_config
+from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.learn.args import ALGORITHMS, TrainArgs
 
 log = logging.getLogger(__name__)
@@ -213,6 +213,17 @@ def load_manifest(out: str | Path) -> dict[str, Any]:
     if manifest.get("format") != FORMAT:
         raise ConfigError(f"{path}: format {manifest.get('format')!r}, expected {FORMAT}")
     return manifest
+
+
+def done_runs(manifest: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The manifest's finished runs, by run id: what evaluation and selection read."""
+    return {run_id: run for run_id, run in manifest["runs"].items() if run["status"] == "done"}
+
+
+def run_config(out: str | Path, run_id: str, **overrides: Any) -> MissionConfig:
+    """A run's own mission config (``config.yaml`` in its folder): a ``--set`` of a config field,
+    such as the coverage grid, changes what its policy observes."""
+    return load_config(Path(out) / run_id / "config.yaml", **overrides)
 
 
 def create(out: str | Path, spec: SweepSpec) -> dict[str, Any]:

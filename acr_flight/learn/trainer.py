@@ -20,6 +20,7 @@ from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
 from acr_flight.learn.selection import BestActor
 from acr_flight.learn.worlds import TrainingWorlds
+from acr_flight.model.env import VectorEnv
 
 #: Bumped when a checkpoint's layout changes; a checkpoint of another format is refused in one line.
 CHECKPOINT_FORMAT = 2
@@ -42,13 +43,17 @@ class Trainer:
         torch.manual_seed(args.seed)
         self.rng = np.random.default_rng(args.seed)
         self.worlds = TrainingWorlds(config, args.num_envs, args.seed, self.rng)
-        self.env = self.worlds.env
         self.actor = self.new_nets()
         self.iteration = 0
         self.train_seconds = 0.0
         self.losses = self._empty_losses()
         self.selection = BestActor(args, config, self.env)
         self.config_digests = [config.digest()]
+
+    @property
+    def env(self) -> VectorEnv:
+        """The worlds' env: its ``params``, ``obs_dim`` and ``num_agents`` size the networks and the card."""
+        return self.worlds.env
 
     def new_nets(self) -> torch.nn.ModuleDict:
         """A fresh network of the run's scheme and architecture (an actor, or Algorithm 1's Q)."""
