@@ -11,7 +11,6 @@ The figures are ``acr evaluate``'s (``figures``), drawn with bands, the training
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from pathlib import Path
@@ -34,9 +33,8 @@ from acr_flight.evaluation.figures import write_figures
 from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.evaluation.report import render_sweep_report
-from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.learn.curves import plot_training, read_metrics
-from acr_flight.learn.policy import load_policy
+from acr_flight.learn.policy import Policy, common_architecture, load_policy
 from acr_flight.learn.sweep import done_runs, load_manifest, run_config
 
 log = logging.getLogger(__name__)
@@ -81,6 +79,7 @@ def evaluate_sweep(
     torch.set_num_threads(1)  # the nets see 25 rows a step: extra threads only contend on a shared CPU
     t0 = time.perf_counter()
     per_run: dict[str, dict[str, Any]] = {}
+    policies: list[Policy] = []
     results: dict[str, Any] = {}
     try:
         with tqdm(
@@ -94,6 +93,7 @@ def evaluate_sweep(
                 bar.set_postfix_str(run_id)
                 run_cfg = run_config(sweep_dir, run_id, protocol__fixed_layout=True)
                 policy = load_policy(sweep_dir / run_id / "policy.pt", run_cfg)
+                policies.append(policy)
                 per_run[run_id] = rollout(
                     SchemeController(policy, seed), run_cfg, episodes, seed, on_step=lambda: bar.update(1)
                 )
@@ -120,7 +120,7 @@ def evaluate_sweep(
         },
         "not_done": sorted(set(manifest["runs"]) - set(done)),
         "sweep_sessions": manifest["sessions"],
-        "architecture": _architecture(sweep_dir, done),
+        "architecture": common_architecture(policies),
         "wall_time_s": round(time.perf_counter() - t0, 2),
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -155,19 +155,6 @@ def _across_seeds(ids: list[str], runs: dict, per_run: dict, cfg) -> dict[str, A
     median = ids[int(np.argsort(support)[len(support) // 2])]
     merged["trajectory"] = per_run[median]["trajectory"] | {"run": median}
     return merged
-
-
-def _architecture(sweep_dir: Path, done: dict[str, Any]) -> dict[str, int] | None:
-    """The network the runs trained, from their cards, for Table III; None where runs differ."""
-    shapes = set()
-    for run_id in done:
-        card = json.loads((sweep_dir / run_id / "policy.json").read_text())
-        hp = card["hyperparameters"]
-        shapes.add((card["obs_dim"], hp.get("comm_layers", 1), hp.get("dense_layers", DENSE_LAYERS)))
-    if len(shapes) != 1:
-        return None
-    obs_dim, comm_layers, dense_layers = shapes.pop()
-    return {"obs_dim": obs_dim, "comm_layers": comm_layers, "dense_layers": dense_layers}
 
 
 def _training_final(paths: list[Path]) -> dict[str, list[float]]:

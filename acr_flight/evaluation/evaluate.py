@@ -24,7 +24,7 @@ from acr_flight.evaluation.figures import SNAPSHOT_TIMES, write_figures
 from acr_flight.evaluation.protocol import ActFnController, Controller, rollout
 from acr_flight.evaluation.report import render_report
 from acr_flight.learn.networks import SCHEMES
-from acr_flight.learn.policy import Policy, load_policy
+from acr_flight.learn.policy import Policy, common_architecture, load_policy
 
 log = logging.getLogger(__name__)
 
@@ -126,6 +126,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
         "wall_time_s": wall,
         "seconds_per_controller": seconds,
         "skipped": warns,
+        "architecture": common_architecture([c.policy for c in controllers if isinstance(c, SchemeController)]),
     }
     figures = write_figures(results, cfg, out, training_runs)
     write_outputs(out, results, meta, render_report(results, cfg, meta, figures))

@@ -33,7 +33,7 @@ def render_report(results: dict[str, Any], cfg: MissionConfig, meta: dict[str, A
         beside_paper=[_beside_paper(name, results.get(name)) for name in SCHEMES],
         through_mavlink=[_through_mavlink(name, r) for name, r in results.items() if "through_mavlink" in r],
         figures=figures,
-        flops=_flops_rows(cfg),
+        flops=_flops_rows(cfg, meta.get("architecture")),
     )
 
 

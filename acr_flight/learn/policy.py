@@ -41,6 +41,12 @@ class Policy:
         self.meta = dict(meta or {})
         self.obs_layout_version = obs_layout_version
 
+    @property
+    def architecture(self) -> dict[str, int]:
+        """The network's shape as Table III counts it: inputs D, Linear layers, communication layers L."""
+        net = next(iter(self.nets.values()))
+        return {"obs_dim": self.obs_dim, "comm_layers": net.comm_layers, "dense_layers": net.dense_layers}
+
     # ---------------------------------------------------------- batched, for env rollouts
 
     @torch.no_grad()
@@ -82,6 +88,12 @@ class Policy:
         if net.communicates:
             comm = torch.zeros_like(h) if mean_message is None else torch.as_tensor(mean_message, dtype=torch.float32)
         return int(net.head(net.communicate(h, comm)).argmax(-1))
+
+
+def common_architecture(policies: list[Policy]) -> dict[str, int] | None:
+    """The one architecture all ``policies`` share, for a report's FLOPs table; None where they differ."""
+    shapes = {tuple(p.architecture.items()) for p in policies}
+    return dict(shapes.pop()) if len(shapes) == 1 else None
 
 
 def save_policy(
