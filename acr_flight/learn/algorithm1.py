@@ -27,8 +27,6 @@ git commit it was trained at.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -38,7 +36,7 @@ from acr_flight.config import MissionConfig
 from acr_flight.learn import trainer
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import scheme_forward
-from acr_flight.learn.worlds import Transition
+from acr_flight.learn.worlds import Transition, transition_arrays
 
 
 def epsilon_at(args: TrainArgs, iteration: int) -> float:
@@ -51,47 +49,33 @@ def critic_target(reward, terminal, next_pi, next_q, gamma):
     return reward + gamma * (1.0 - terminal) * (next_pi * next_q).sum(-1)
 
 
-#: what the buffer keeps of each ``Transition``: all of it, under its field names
-FIELDS = tuple(f.name for f in dataclasses.fields(Transition))
-
-
 class ReplayBuffer:
     """Preallocated ring of env transitions, stored field by field as ``Transition`` names them."""
 
     def __init__(self, size: int, m: int, d: int):
         self.size, self.pos, self.full = size, 0, False
-        self.obs = np.zeros((size, m, d), np.float32)
-        self.next_obs = np.zeros((size, m, d), np.float32)
-        self.actions = np.zeros((size, m), np.int64)
-        self.rewards = np.zeros((size, m), np.float32)
-        self.alive = np.zeros((size, m), bool)
-        self.next_alive = np.zeros((size, m), bool)
-        self.ends = np.zeros((size, m), np.float32)
-        self.leader = np.zeros(size, np.int64)
-
-    def fields(self) -> tuple[str, ...]:
-        return FIELDS
+        self.arrays = transition_arrays((size,), m, d)
 
     def add(self, moved: Transition):
         n = len(moved.leader)
         idx = (self.pos + np.arange(n)) % self.size
-        for k in self.fields():
-            getattr(self, k)[idx] = getattr(moved, k)
+        for k, v in self.arrays.items():
+            v[idx] = getattr(moved, k)
         self.pos = (self.pos + n) % self.size
         self.full = self.full or self.pos < n
 
     def sample(self, rng: np.random.Generator, n: int) -> dict[str, torch.Tensor]:
         idx = rng.integers(0, self.size if self.full else self.pos, n)
-        return {k: torch.from_numpy(getattr(self, k)[idx]) for k in self.fields()}
+        return {k: torch.from_numpy(v[idx]) for k, v in self.arrays.items()}
 
     def state(self) -> dict:
         n = self.size if self.full else self.pos
-        return {"pos": self.pos, "full": self.full, **{k: getattr(self, k)[:n].copy() for k in self.fields()}}
+        return {"pos": self.pos, "full": self.full, **{k: v[:n].copy() for k, v in self.arrays.items()}}
 
     def load(self, st: dict):
         self.pos, self.full = st["pos"], st["full"]
-        for k in self.fields():
-            getattr(self, k)[: len(st[k])] = st[k]
+        for k, v in self.arrays.items():
+            v[: len(st[k])] = st[k]
 
 
 NETS = ("actor", "critic", "target_actor", "target_critic")

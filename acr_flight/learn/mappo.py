@@ -30,6 +30,7 @@ from acr_flight.config import MissionConfig
 from acr_flight.learn import trainer
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import scheme_forward
+from acr_flight.learn.worlds import transition_arrays
 
 #: what a rollout keeps of each ``Transition`` (besides the log-probability of the action taken)
 KEPT = ("obs", "actions", "rewards", "alive", "ends", "leader", "next_obs")
@@ -87,16 +88,7 @@ class Trainer(trainer.Trainer):
         self.critic = CentralCritic(m, d)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
-        self.rollout: dict[str, np.ndarray] = {
-            "obs": np.zeros((n, b, m, d), np.float32),
-            "actions": np.zeros((n, b, m), np.int64),
-            "logp": np.zeros((n, b, m), np.float32),
-            "rewards": np.zeros((n, b, m), np.float32),
-            "alive": np.zeros((n, b, m), bool),
-            "ends": np.zeros((n, b, m), np.float32),
-            "leader": np.zeros((n, b), np.int64),
-            "next_obs": np.zeros((n, b, m, d), np.float32),
-        }
+        self.rollout = transition_arrays((n, b), m, d, KEPT) | {"logp": np.zeros((n, b, m), np.float32)}
 
     # ------------------------------------------------------------ acting
 

@@ -33,6 +33,27 @@ class Transition:
     ends: np.ndarray
 
 
+#: each ``Transition`` field's axes after the batch (M agents, D inputs) and its dtype in storage
+_STORED = {
+    "obs": ("MD", np.float32),
+    "actions": ("M", np.int64),
+    "rewards": ("M", np.float32),
+    "alive": ("M", bool),
+    "leader": ("", np.int64),
+    "next_obs": ("MD", np.float32),
+    "next_alive": ("M", bool),
+    "ends": ("M", np.float32),
+}
+FIELDS = tuple(f.name for f in dataclasses.fields(Transition))
+
+
+def transition_arrays(lead: tuple[int, ...], m: int, d: int, fields: tuple[str, ...] = FIELDS) -> dict[str, np.ndarray]:
+    """Zeroed storage for ``fields`` of transitions, ``lead`` + each field's own shape: a replay
+    buffer's ring (``lead`` = (size,)) or a rollout's steps of every world (``lead`` = (n, B))."""
+    sizes = {"M": m, "D": d}
+    return {k: np.zeros(lead + tuple(sizes[a] for a in _STORED[k][0]), _STORED[k][1]) for k in fields}
+
+
 class TrainingWorlds:
     """``num_envs`` worlds in flight: their observations, who is alive, each world's leader and return so far.
 

@@ -43,7 +43,7 @@ def test_replay_buffer_ring_and_sample():
             )
         )
     assert buf.full and buf.pos == 1
-    assert buf.leader.tolist() == [2, 0, 1, 1, 2]
+    assert buf.arrays["leader"].tolist() == [2, 0, 1, 1, 2]
     s = buf.sample(np.random.default_rng(0), 64)
     assert s["obs"].shape == (64, 2, 3) and set(s["leader"].tolist()) <= {0, 1, 2}
     assert (s["obs"][:, 0, 0].long() == s["actions"][:, 0]).all()
