@@ -28,7 +28,7 @@ OVER_HOME_M = 3.0
 #: The whole return and landing, in each agent's own time.
 HOME_TIMEOUT_S = 900.0
 #: Once every agent heard is down, lost ones are sent RTL this much longer (the landed agents'
-#: time), then reported unaccounted for.
+#: time), then reported unaccounted for (``acr deploy --lost-grace``).
 LOST_GRACE_S = 300.0
 #: Seconds (wall, or the vehicle's own) before a refused or unanswered command (a lost agent's RTL) is sent again.
 RETRY_S = 5.0
@@ -77,8 +77,18 @@ class _Agent:
 
 
 class Homecoming:
-    def __init__(self, fleet, agents, events, cfg, speed_mps: float, tolerance_m: float, step: int | None):
-        self.fleet, self.events, self.step = fleet, events, step
+    def __init__(
+        self,
+        fleet,
+        agents,
+        events,
+        cfg,
+        speed_mps: float,
+        tolerance_m: float,
+        step: int | None,
+        lost_grace_s: float = LOST_GRACE_S,
+    ):
+        self.fleet, self.events, self.step, self.lost_grace_s = fleet, events, step, lost_grace_s
         self.speed_mps, self.tolerance_m = speed_mps, tolerance_m
         self.agents = [_Agent(v, cfg.survey_altitude_of(i)) for i, v in enumerate(agents)]
         self.groups = _groups(self.agents)
@@ -104,7 +114,7 @@ class Homecoming:
         now = max(a.v.state.clock.now_s for a in down)
         if self._rest_down_s is None:
             self._rest_down_s = now
-        return now - self._rest_down_s >= LOST_GRACE_S
+        return now - self._rest_down_s >= self.lost_grace_s
 
     def _tick(self) -> None:
         for a in self.agents:

@@ -41,7 +41,7 @@ from acr_flight.bridge.failsafe import (
     vehicle_problems,
 )
 from acr_flight.bridge.fleet import Fleet
-from acr_flight.bridge.homecoming import Homecoming
+from acr_flight.bridge.homecoming import LOST_GRACE_S, Homecoming
 from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
@@ -236,9 +236,11 @@ class Mission:
         tlog_dir: Path | None = None,
         require_camera: bool = False,
         ready_timeout_s: float = READY_TIMEOUT_S,
+        lost_grace_s: float = LOST_GRACE_S,
     ):
         """``mesh_url``: the radio mesh's hub (a simulator's, ``acr mesh``'s); None starts one in
-        this process. ``tlog_dir``: where each vehicle link's .tlog goes (None: not written)."""
+        this process. ``tlog_dir``: where each vehicle link's .tlog goes (None: not written).
+        ``lost_grace_s``: how long lost agents are called home once the rest are down (homecoming)."""
         self.cfg, self.policy = cfg, policy
         self.p = model.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
@@ -253,6 +255,7 @@ class Mission:
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
         self.fence = fence or Geofence.from_config(cfg)
         self.require_camera, self.ready_timeout_s = require_camera, ready_timeout_s
+        self.lost_grace_s = lost_grace_s
         self.fixed_actions = fixed_actions
         self.leader_deadline_s = leader_deadline_s
         self.rng = np.random.default_rng(seed)
@@ -658,7 +661,7 @@ class Mission:
             self.failsafes.expect(i, "RTL")
         speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
         home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, altitude_tolerance_m(self.cfg),
-                          self.result.steps)  # fmt: skip
+                          self.result.steps, self.lost_grace_s)  # fmt: skip
         self.unaccounted = [v.name for v in home.run()]
         return self.unaccounted
 

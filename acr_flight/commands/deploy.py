@@ -72,6 +72,13 @@ def register(sub) -> None:
         default=120.0,
         help="seconds of each vehicle's own time to wait for its GPS fix, EKF and home",
     )
+    p.add_argument(
+        "--lost-grace",
+        type=float,
+        default=300.0,
+        help="seconds of the landed agents' own time a lost agent is still sent RTL, once the rest are down, "
+        "before it is reported unaccounted for",
+    )
     p.add_argument("--seed", type=int, default=0, help="leader draw")
     p.set_defaults(func=run_command)
 
@@ -127,6 +134,8 @@ def run_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"the config has {cfg.fleet.num_agents} agents but {len(agents)} endpoints were given")
     if len(watch) not in (0, cfg.fleet.num_non_agents):
         raise ConfigError(f"the config has {cfg.fleet.num_non_agents} non-agent UAVs but {len(watch)} --watch URLs")
+    if args.lost_grace < 0:
+        raise ConfigError(f"--lost-grace must be at least 0 s, got {args.lost_grace:g}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
@@ -181,6 +190,7 @@ class Deployment:
                 tlog_dir=self.out,
                 require_camera=self.args.require_camera,
                 ready_timeout_s=self.args.ready_timeout,
+                lost_grace_s=self.args.lost_grace,
             )
         except LinkError as e:
             recorder.close()

@@ -96,8 +96,10 @@ def test_px4_deploy_without_watch_and_a_vehicle_killed_mid_mission(px4, files, t
     obs = observer_of(px4)
     out = tmp_path / "out"
     t0 = time.monotonic()
+    # once the others are down, uav_1 is called home 30 s more of their time (300 s by default)
+    argv = [*deploy_args(px4, files, out, "px4", watch=False), "--lost-grace", "30"]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "acr_flight.cli", *deploy_args(px4, files, out, "px4", watch=False)],
+        [sys.executable, "-m", "acr_flight.cli", *argv],
         cwd=ROOT,
         stderr=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
