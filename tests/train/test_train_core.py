@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from acr_flight.config import load_config
 from acr_flight.learn.algorithm1 import ReplayBuffer, TrainArgs, critic_target, epsilon_at
 from acr_flight.learn.worlds import Transition
 from helpers import PAPER
@@ -100,3 +101,22 @@ def test_training_worlds_end_an_agents_episode_where_the_env_does_and_restart_fi
     row = worlds.flush()
     assert row["episodes"] == 6 and np.isclose(row["episode_reward_total"], returns.sum() / 6)
     assert worlds.flush()["episodes"] == 0
+
+
+def test_mappo_centralised_critic_fits_a_rollouts_returns():
+    """PPO updates on one fixed rollout drive the critic's loss well down: it learns the returns
+    (a critic wired to the wrong targets, or not stepped by the optimiser, would not)."""
+    from acr_flight.learn import mappo
+
+    torch.manual_seed(0)
+    args = TrainArgs(scheme="comp2", algorithm="mappo", num_envs=8, rollout_steps=10, seed=0)
+    t = mappo.Trainer(args, load_config(PAPER))
+    for _ in range(10):
+        t.collect()
+        t.iteration += 1
+    losses = []
+    for _ in range(8):
+        t.update()
+        losses.append(float(t.losses["critic"]) / t.losses["updates"])
+        t.losses = t._empty_losses()
+    assert losses[-1] < 0.5 * losses[0], losses
