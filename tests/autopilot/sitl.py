@@ -396,6 +396,42 @@ class SitlFleet:
     def _streams(self, c: Client) -> None:
         raise NotImplementedError
 
+    def check_sensors(self, timeout_s: float = 60.0) -> None:
+        """Every vehicle reports a 3D GPS fix within ``timeout_s`` of wall time, or SitlError. On this
+        loaded host PX4 SIH has started an instance whose simulated sensors never ran ("MAG #0
+        failed: TIMEOUT!", no fix, "Battery unhealthy"): such a fleet is restarted, not flown."""
+
+        def one(v: Vehicle) -> None:
+            c = Client(v.url, v.sysid, exited=v.exited, describe=lambda: f"vehicle {v.index} (instance {v.instance})")
+            try:
+                c.wait(lambda: c.fix_type >= 3, timeout_s, "3D GPS fix")
+            finally:
+                c.close()
+
+        with ThreadPoolExecutor(max_workers=self.n) as pool:
+            list(pool.map(one, self.vehicles))
+
+
+@contextlib.contextmanager
+def started(make, attempts: int = 2):
+    """A fleet from ``make()``, started, whose every vehicle has its simulated sensors up
+    (``check_sensors``); one that does not is stopped and a fresh one started, ``attempts`` in all."""
+    for attempt in range(1, attempts + 1):
+        fleet = make().__enter__()
+        try:
+            fleet.check_sensors()
+        except SitlError as e:
+            fleet.stop()
+            if attempt == attempts:
+                raise
+            log.warning("%s fleet restarted: %s", fleet.kind, e)
+            continue
+        try:
+            yield fleet
+        finally:
+            fleet.stop()
+        return
+
 
 #: The MAV_CMD numbers used here (pymavlink's names without the prefix).
 COMMAND = {

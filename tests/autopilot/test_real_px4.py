@@ -30,7 +30,7 @@ def px4():
     sitl.require("px4")
     # five SIH instances at 2x take about 0.8 of this 2-core machine's cores, leaving the bridge
     # and the observer room (at 4x they took 1.6 and starved the deploy process)
-    with sitl.Px4Fleet(AGENTS + 1, speedup=2, homes=homes(), observer=True) as fleet:
+    with sitl.started(lambda: sitl.Px4Fleet(AGENTS + 1, speedup=2, homes=homes(), observer=True)) as fleet:
         yield fleet
 
 
