@@ -171,7 +171,7 @@ def _x25(block: np.ndarray, extra: int) -> np.ndarray:
     for column in [*block.T, np.full(len(block), extra, dtype=np.uint8)]:
         tmp = (column.astype(np.uint16) ^ (crc & 0xFF)) & 0xFF
         tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)).astype(np.uint16)
     return crc
 
 
