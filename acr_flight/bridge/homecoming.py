@@ -19,6 +19,7 @@ import time
 
 from acr_flight.bridge.commander import Pending
 from acr_flight.bridge.takeoff import AIRBORNE_M
+from acr_flight.bridge.waits import LOST_GRACE_S
 
 log = logging.getLogger(__name__)
 
@@ -27,9 +28,6 @@ PAD_SEPARATION_M = 8.0
 OVER_HOME_M = 3.0
 #: The whole return and landing, in each agent's own time.
 HOME_TIMEOUT_S = 900.0
-#: Once every agent heard is down, lost ones are sent RTL this much longer (the landed agents'
-#: time), then reported unaccounted for (``acr deploy --lost-grace``).
-LOST_GRACE_S = 300.0
 #: Seconds (wall, or the vehicle's own) before a refused or unanswered command (a lost agent's RTL) is sent again.
 RETRY_S = 5.0
 #: Modes in which a vehicle brings itself down.

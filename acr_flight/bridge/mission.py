@@ -41,10 +41,11 @@ from acr_flight.bridge.failsafe import (
     vehicle_problems,
 )
 from acr_flight.bridge.fleet import Fleet
-from acr_flight.bridge.homecoming import LOST_GRACE_S, Homecoming
+from acr_flight.bridge.homecoming import Homecoming
 from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
+from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError
 from acr_flight.config import MissionConfig
 from acr_flight.model import Energy, World
@@ -61,11 +62,6 @@ ON_WAYPOINT_M = 2.0
 #: ends inside its decision step (alpha is exactly one minute at cruise). The power model is
 #: flat above cruise, so the energy of a step is unchanged.
 MOVE_SPEED_FACTOR = 1.1
-#: How long (wall) the bridge waits for every vehicle's first heartbeat: a simulator just started
-#: on a loaded host takes tens of seconds to speak.
-CONNECT_TIMEOUT_S = 60.0
-#: How long (each vehicle's own time) the bridge waits for GPS, EKF and home before refusing.
-READY_TIMEOUT_S = 120.0
 #: How long (vehicle time) a camera has to send CAMERA_INFORMATION once asked.
 CAMERA_WAIT_S = 3.0
 #: Tries (RESEND_S apart) of a parameter the flight backend can do without.

@@ -37,7 +37,6 @@ from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
 from acr_flight.bridge.mission import (
     MOVE_SPEED_FACTOR,
-    READY_TIMEOUT_S,
     MissionResult,
     agent_problems,
     apply_settings,
@@ -48,6 +47,7 @@ from acr_flight.bridge.mission import (
 )
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
+from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, READY_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError, mav
 from acr_flight.config import MissionConfig
 from acr_flight.model import Energy, World
@@ -149,7 +149,7 @@ class OnboardAgent:
 
     # ------------------------------------------------------------ start
 
-    def prepare(self, connect_timeout_s: float = 60.0) -> None:
+    def prepare(self, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         """Heartbeat, streams, the mesh, readiness and this agent's preflight; nothing armed yet."""
         v = self.vehicle
         self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)

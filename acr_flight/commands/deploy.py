@@ -21,6 +21,7 @@ from pathlib import Path
 
 import yaml
 
+from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 log = logging.getLogger(__name__)
@@ -65,17 +66,19 @@ def register(sub) -> None:
     p.add_argument(
         "--sim-lockstep", action="store_true", help="the endpoints are `acr sim --lockstep`: the bridge drives sim time"
     )
-    p.add_argument("--connect-timeout", type=float, default=30.0, help="wall seconds to wait for every heartbeat")
+    p.add_argument(
+        "--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, help="wall seconds to wait for every heartbeat"
+    )
     p.add_argument(
         "--ready-timeout",
         type=float,
-        default=120.0,
+        default=READY_TIMEOUT_S,
         help="seconds of each vehicle's own time to wait for its GPS fix, EKF and home",
     )
     p.add_argument(
         "--lost-grace",
         type=float,
-        default=300.0,
+        default=LOST_GRACE_S,
         help="seconds of the landed agents' own time a lost agent is still sent RTL, once the rest are down, "
         "before it is reported unaccounted for",
     )
