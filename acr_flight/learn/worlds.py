@@ -17,41 +17,36 @@ from acr_flight.config import MissionConfig
 from acr_flight.model.env import VectorEnv
 
 
+def _stored(axes: str, dtype: type) -> Any:
+    """A ``Transition`` field kept as ``dtype``, with ``axes`` after the batch (M agents, D inputs)."""
+    return dataclasses.field(metadata={"axes": axes, "dtype": dtype})
+
+
 @dataclasses.dataclass(frozen=True)
 class Transition:
     """One env step of every world, shapes (B, M, ...): the agent's episode is over after it where ``ends``."""
 
-    obs: np.ndarray
-    actions: np.ndarray
-    rewards: np.ndarray
-    alive: np.ndarray
-    leader: np.ndarray
+    obs: np.ndarray = _stored("MD", np.float32)
+    actions: np.ndarray = _stored("M", np.int64)
+    rewards: np.ndarray = _stored("M", np.float32)
+    alive: np.ndarray = _stored("M", bool)
+    leader: np.ndarray = _stored("", np.int64)
     #: s' of each agent; the world's last observation where it finished (the env has already reset it)
-    next_obs: np.ndarray
-    next_alive: np.ndarray
+    next_obs: np.ndarray = _stored("MD", np.float32)
+    next_alive: np.ndarray = _stored("M", bool)
     #: 1.0 where no value may be bootstrapped past this step: the world finished or the battery emptied
-    ends: np.ndarray
+    ends: np.ndarray = _stored("M", np.float32)
 
 
-#: each ``Transition`` field's axes after the batch (M agents, D inputs) and its dtype in storage
-_STORED = {
-    "obs": ("MD", np.float32),
-    "actions": ("M", np.int64),
-    "rewards": ("M", np.float32),
-    "alive": ("M", bool),
-    "leader": ("", np.int64),
-    "next_obs": ("MD", np.float32),
-    "next_alive": ("M", bool),
-    "ends": ("M", np.float32),
-}
-FIELDS = tuple(f.name for f in dataclasses.fields(Transition))
+_STORED = {f.name: f.metadata for f in dataclasses.fields(Transition)}
+FIELDS = tuple(_STORED)
 
 
 def transition_arrays(lead: tuple[int, ...], m: int, d: int, fields: tuple[str, ...] = FIELDS) -> dict[str, np.ndarray]:
     """Zeroed storage for ``fields`` of transitions, ``lead`` + each field's own shape: a replay
     buffer's ring (``lead`` = (size,)) or a rollout's steps of every world (``lead`` = (n, B))."""
     sizes = {"M": m, "D": d}
-    return {k: np.zeros(lead + tuple(sizes[a] for a in _STORED[k][0]), _STORED[k][1]) for k in fields}
+    return {k: np.zeros(lead + tuple(sizes[a] for a in _STORED[k]["axes"]), _STORED[k]["dtype"]) for k in fields}
 
 
 class TrainingWorlds:
