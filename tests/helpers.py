@@ -55,7 +55,7 @@ def acr(*args, timeout=120):
 
 def write_policy(path: Path, scheme: str, cfg, **shape) -> Path:
     """A policy file that fits the config (untrained weights: the wiring is what is tested);
-    ``shape`` passes comm_layers / dense_layers to ``build_nets``."""
+    ``shape`` passes hidden / comm_layers / dense_layers to ``build_nets``."""
     p = model.MdpParams.from_config(cfg)
     save_policy(path, scheme, build_nets(scheme, model.obs_dim(p), **shape), p)
     return path

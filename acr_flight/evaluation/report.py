@@ -150,7 +150,7 @@ def _through_mavlink(name: str, result: dict[str, Any]) -> dict[str, Any]:
 
 def _flops_rows(cfg: MissionConfig, architecture: dict[str, int] | None = None) -> list[dict[str, Any]]:
     """Table III: ours and the paper's FLOPs per decision step, for the default network or the
-    ``architecture`` (obs_dim, comm_layers, dense_layers) the evaluated policies have."""
+    ``architecture`` (obs_dim, hidden, comm_layers, dense_layers) the evaluated policies have."""
     from acr_flight import model
     from acr_flight.learn import flops
 

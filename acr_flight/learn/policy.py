@@ -43,9 +43,15 @@ class Policy:
 
     @property
     def architecture(self) -> dict[str, int]:
-        """The network's shape as Table III counts it: inputs D, Linear layers, communication layers L."""
+        """The network's shape as Table III counts it: inputs D, hidden width, Linear layers, communication
+        layers L. A scheme's nets share their shape by construction (``build_nets``), so the first tells it."""
         net = next(iter(self.nets.values()))
-        return {"obs_dim": self.obs_dim, "comm_layers": net.comm_layers, "dense_layers": net.dense_layers}
+        return {
+            "obs_dim": self.obs_dim,
+            "hidden": net.hidden_layer.in_features,
+            "comm_layers": net.comm_layers,
+            "dense_layers": net.dense_layers,
+        }
 
     # ---------------------------------------------------------- batched, for env rollouts
 

@@ -57,15 +57,18 @@ def test_report_lines_carry_the_results(tmp_path):
 
 
 def test_flops_table_counts_the_network_the_evaluated_policies_have(tmp_path):
-    """A deeper network (7 Linear layers, L = 5) is counted as it is, not as the default one."""
+    """A deeper, narrower network (7 Linear layers, L = 5, 32 units) is counted as it is, not as the default one."""
     cfg = load_config(None, episode__num_steps=2)
     for scheme in ("proposed", "comp1"):
-        write_policy(tmp_path / f"{scheme}.pt", scheme, cfg, comm_layers=5, dense_layers=7)
+        write_policy(tmp_path / f"{scheme}.pt", scheme, cfg, hidden=32, comm_layers=5, dense_layers=7)
     _, meta = evaluate(cfg, tmp_path, episodes=1, out=tmp_path / "out", progress=False)
     text = (tmp_path / "out" / "report.md").read_text()
     D = model.obs_dim(model.MdpParams.from_config(cfg))
-    assert meta["architecture"] == {"obs_dim": D, "comm_layers": 5, "dense_layers": 7}
-    assert f"the evaluated policies have: D = {D} inputs, 7 Linear layers, L = 5 communication layers." in text
-    deep = flops.flops_table(D, cfg.fleet.num_agents, comm_layers=5, dense_layers=7)
+    assert meta["architecture"] == {"obs_dim": D, "hidden": 32, "comm_layers": 5, "dense_layers": 7}
+    assert (
+        f"the evaluated policies have: D = {D} inputs, 32 units per hidden layer, 7 Linear layers, "
+        "L = 5 communication layers." in text
+    )
+    deep = flops.flops_table(D, cfg.fleet.num_agents, hidden=32, comm_layers=5, dense_layers=7)
     assert deep["proposed"] != flops.flops_table(D, cfg.fleet.num_agents)["proposed"]
     assert f"| proposed | {deep['proposed']:,} | {flops.PAPER['proposed']:,} |" in text
