@@ -66,9 +66,15 @@ def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> d
     return out
 
 
-def _row(name: str, figs: dict[str, float | None]) -> None:
+def header(first: str, extra: str = "") -> None:
+    """The column names of ``row``."""
+    print(f"{first:22} " + " ".join(f"{k[:7]:>7}" for k in KEYS) + extra)
+
+
+def row(name: str, figs: dict[str, float | None], extra: str = "") -> None:
+    """One controller's ``figures`` as a line of the table ``header`` heads."""
     cells = " ".join(f"{'-':>7}" if figs[k] is None else f"{figs[k]:7.3f}" for k in KEYS)
-    print(f"{name:22} {cells}", flush=True)
+    print(f"{name:22} {cells}{extra}", flush=True)
 
 
 def sweep_main(a: argparse.Namespace) -> None:
@@ -77,7 +83,7 @@ def sweep_main(a: argparse.Namespace) -> None:
     manifest = load_manifest(sweep_dir)
     cfg = load_config(manifest["spec"]["config"])
     print(f"sweep {sweep_dir}, {a.worlds} held-out worlds from seed {a.seed}; clustered: {a.clustered}")
-    print(f"{'run':22} " + " ".join(f"{k[:7]:>7}" for k in KEYS))
+    header("run")
     per_run: dict[str, dict] = {}
     by_variant: dict[str, list[str]] = {}
     for run_id, run in sorted(done_runs(manifest).items()):
@@ -88,11 +94,11 @@ def sweep_main(a: argparse.Namespace) -> None:
         unheard = policy.act_leader_unheard if policy.scheme == "proposed" else None
         per_run[run_id] = figures(policy.act, run_cfg, a.worlds, a.seed, unheard, run_clustered)
         by_variant.setdefault(run["variant"], []).append(run_id)
-        _row(run_id, per_run[run_id])
+        row(run_id, per_run[run_id])
     for c in baseline_controllers():
         if c.name in ("planner", "greedy"):
             per_run[c.name] = figures(c, cfg, a.worlds, a.seed)
-            _row(c.name, per_run[c.name])
+            row(c.name, per_run[c.name])
     summary = {}
     print("\nper variant, mean [95 % interval] over seeds")
     for variant, ids in by_variant.items():

@@ -31,6 +31,9 @@ The agents fly their plan on a shortest path of moves (``Lattice``), then hold t
 the plan is made again from the state as it is whenever a non-agent UAV fails or an agent
 drops out (failures as they happen). Support along the realised trajectory is measured by
 the env, as for every other controller.
+
+``OwnViewPlannerController`` solves the same plan from each agent's own observation instead,
+at every step: a decentralised policy of s_m, to tell what the observation allows.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from scipy.sparse import csr_matrix
 from acr_flight import model
 from acr_flight.model.env import VectorEnv
 from acr_flight.model.geometry import uav_major_sq_dist, user_coordinates
+from acr_flight.model.world import Energy, World
 
 log = logging.getLogger(__name__)
 
@@ -271,6 +275,62 @@ class PlannerController:
             log.warning("planner: %s; the best plan found is flown", res.message)
         x = res.x[:n_x]
         return [int(np.argmax(x[offsets[j] : offsets[j + 1]])) for j in range(len(cands))]
+
+
+class OwnViewPlannerController(PlannerController):
+    """The planner run by every agent on its own observation s_m, again at every step: a policy pi(s_m).
+
+    What it answers: could a decentralised, memoryless policy of the paper's observation alone,
+    with no message, reach the full-knowledge planner? Each agent builds ``own_view``, the world
+    as its s_m holds it, solves the planner's integer program on it, and flies its own station
+    of that plan; nothing is kept between steps. s_m holds every position (its own, the other
+    agents', the users', the non-agents') with the alive bits, t and its own battery. It lacks
+    the other agents' batteries, resolutions and holdings; the plan reads none of these but the
+    batteries, which ``own_view`` estimates. It solves M programs per world and step, so it is
+    a bench reference (``bench/own_view_planner.py``), not one of ``acr evaluate``'s rows.
+    """
+
+    name = "planner-own-view"
+
+    def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
+        p, s = env.params, env.state
+        for w, i in zip(*np.nonzero(s.agent_alive)):
+            station, mode = self.plan(p, own_view(p, s, int(w), int(i), self._move_extra_wh(p), self.max_depth), 0)
+            self.station_xy[w, i], self.mode[w, i] = station[i], mode[i]
+            self.replans += 1
+        return self.follow(p, s)
+
+
+def own_view(p: model.MdpParams, s: model.World, w: int, i: int, move_extra_wh: float, depth: int) -> model.World:
+    """World ``w`` as agent ``i``'s s_m holds it, a batch of one: the other agents' resolutions,
+    holdings and last-step energies and the failed UAVs' positions blanked, the other agents'
+    batteries estimated.
+
+    Every agent starts at the map's centre with a full battery and pays the same hover and
+    camera costs each step, so another agent's battery is taken as agent ``i``'s own, less the
+    cruise cost (eq. 4) of the moves it lies further from the start (``depth`` moves at most on
+    the lattice, beyond or off it by distance over alpha), within [0, capacity]."""
+    view = World(
+        t=s.t[w : w + 1].copy(),
+        agent_xy=s.agent_xy[w : w + 1].copy(),
+        res_idx=np.zeros((1, p.num_agents), np.int64),
+        battery_wh=np.zeros((1, p.num_agents)),
+        agent_alive=s.agent_alive[w : w + 1].copy(),
+        energy=Energy.zeros(1, p.num_agents),
+        non_agent_xy=s.non_agent_xy[w : w + 1].copy(),
+        non_agent_alive=s.non_agent_alive[w : w + 1].copy(),
+        user_xy=s.user_xy[w : w + 1].copy(),
+        holder=np.full((1, p.num_users), -1, np.int64),
+    )
+    offset = s.agent_xy[w] - np.array([p.width_m, p.height_m]) / 2
+    moves = lattice(p, depth).moves_to(offset).astype(float)
+    off = moves == FAR
+    moves[off] = np.ceil(np.hypot(offset[off, 0], offset[off, 1]) / p.move_m[0, 0])
+    view.battery_wh[0] = np.clip(s.battery_wh[w, i] - (moves - moves[i]) * move_extra_wh, 0.0, p.battery_wh)
+    view.battery_wh[0, i] = s.battery_wh[w, i]
+    view.res_idx[0, i] = s.res_idx[w, i]
+    view.non_agent_xy[0, ~view.non_agent_alive[0]] = 0.0  # s_m zeroes a failed UAV's position
+    return view
 
 
 def _undominated(covers: np.ndarray, moves: np.ndarray, mode: np.ndarray) -> np.ndarray:

@@ -1,12 +1,14 @@
-"""The planner is the upper reference: it out-supports every controller, never empties a battery, re-plans."""
+"""The planner is the upper reference: it out-supports every controller, never empties a battery, re-plans;
+run on each agent's own view it acts on s_m alone and supports as much."""
 
 import numpy as np
+import pytest
 
 from acr_flight import model, resources
 from acr_flight.config import load_config
 from acr_flight.evaluation import baselines as bl
 from acr_flight.evaluation.evaluate import scheme_controllers
-from acr_flight.evaluation.planner import PlannerController, lattice
+from acr_flight.evaluation.planner import OwnViewPlannerController, PlannerController, lattice
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.model.env import VectorEnv
 from helpers import ROOT
@@ -77,3 +79,55 @@ def test_planner_holds_every_group_of_the_clustered_config():
     r = rollout(PlannerController(), cfg, 4, SEED, fixed_layout=False)
     assert late_support(r) > 0.95
     assert max(r["agents_empty"]) == 0.0
+
+
+def _into_mission(steps: int) -> VectorEnv:
+    """Worlds ``steps`` steps into a planner's mission, with non-agent failures on the way."""
+    env = VectorEnv(num_envs=3, seed=4, autoreset=False, fleet__non_agent_failure_prob=0.1)
+    obs = env.reset()
+    planner = PlannerController()
+    planner.reset(env)
+    for _ in range(steps):
+        obs, *_ = env.step(planner.act(obs, env))
+    return env
+
+
+def _hide_what_s_m_lacks(env: VectorEnv, agent: int) -> None:
+    """Change what agent ``agent``'s observation does not hold: the others' batteries, resolutions,
+    holdings and last-step energies."""
+    s, others = env.state, np.arange(env.num_agents) != agent
+    s.battery_wh[:, others] = 3.0
+    s.res_idx[:, others] = env.params.num_resolutions - 1
+    s.energy.flight_wh[:, others] = s.energy.camera_wh[:, others] = 1.0
+    s.holder[s.holder != agent] = -1
+
+
+def _stations(controller: PlannerController, env: VectorEnv, agent: int) -> np.ndarray:
+    controller.reset(env)
+    controller.act(env.observe(), env)
+    return controller.station_xy[:, agent].copy()
+
+
+def test_the_own_view_planner_acts_on_s_m_alone():
+    agent = 1
+    for steps in (0, 12):
+        env = _into_mission(steps)
+        seen = env.observe()[:, agent]
+        own_view, full = _stations(OwnViewPlannerController(), env, agent), _stations(PlannerController(), env, agent)
+        _hide_what_s_m_lacks(env, agent)
+        np.testing.assert_array_equal(env.observe()[:, agent], seen)  # the change is invisible to s_m
+        np.testing.assert_array_equal(_stations(OwnViewPlannerController(), env, agent), own_view)
+        if steps == 0:  # while the others could still fly, the full-knowledge planner sees they cannot
+            assert not np.allclose(_stations(PlannerController(), env, agent), full)
+
+
+@pytest.mark.slow  # 3 worlds x 40 steps x 4 agents: 480 integer programs, ~18 s
+def test_the_own_view_planner_supports_as_the_planner_does():
+    """Issue 14: a memoryless policy of s_m alone, with no message, reaches the planner's support."""
+    cfg = load_config(None)
+    planner = rollout(PlannerController(), cfg, 3, SEED, fixed_layout=False)
+    own_view = OwnViewPlannerController()
+    theirs = rollout(own_view, cfg, 3, SEED, fixed_layout=False)
+    assert late_support(theirs) >= late_support(planner) - 0.02
+    assert max(theirs["agents_empty"]) == 0.0
+    assert own_view.replans >= 3 * 4 * cfg.episode.num_steps - 4 * 3  # every live agent, every step
