@@ -182,23 +182,29 @@ def test_leader_link_loss_levels_slow_the_commnet_not_the_mission(sim_fleet, tmp
 
 
 @pytest.mark.parametrize(
-    "extra, expected",
+    "change, expected",
     [
-        (["--lost-grace", "-1"], "acr: --lost-grace must be at least 0 s, got -1"),
-        (["--endpoints", "udpin:127.0.0.1:14540"], "acr: the config has 4 agents but 1 endpoints were given"),
-        (["--out", "{file}"], "exists and is not a folder"),
+        ({"--lost-grace": "-1"}, "acr: --lost-grace must be at least 0 s, got -1"),
+        ({"--endpoints": "udpin:127.0.0.1:14540"}, "acr: the config has 4 agents but 1 endpoints were given"),
+        ({"--out": "{file}"}, "exists and is not a folder"),
     ],
     ids=["negative_lost_grace", "too_few_endpoints", "out_is_a_file"],
 )
-def test_bad_deploy_input_is_one_line_and_exit_2(tmp_path, capsys, extra, expected):
+def test_bad_deploy_input_is_one_line_and_exit_2(tmp_path, capsys, change, expected):
     """Refused before any link opens: nothing listens on the endpoints given."""
     from acr_flight import cli
 
     policy = write_policy(tmp_path / "proposed.pt", "proposed", load_config(None))
     (tmp_path / "file").write_text("")
-    endpoints = ",".join(f"udpin:127.0.0.1:{free_base_port(4) + i}" for i in range(4))
-    argv = ["deploy", "--autopilot", "px4", "--policy", str(policy), "--endpoints", endpoints]
-    argv += ["--out", str(tmp_path / "out")] + [a.replace("{file}", str(tmp_path / "file")) for a in extra]
+    base = free_base_port(4)
+    flags = {
+        "--autopilot": "px4",
+        "--policy": str(policy),
+        "--endpoints": ",".join(f"udpin:127.0.0.1:{base + i}" for i in range(4)),
+        "--out": str(tmp_path / "out"),
+    }
+    flags |= {k: v.replace("{file}", str(tmp_path / "file")) for k, v in change.items()}
+    argv = ["deploy"] + [x for flag in flags.items() for x in flag]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert expected in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
