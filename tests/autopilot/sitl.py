@@ -372,9 +372,17 @@ class SitlFleet:
         with ThreadPoolExecutor(max_workers=self.n) as pool:
             return list(pool.map(lambda v: self._wait_one(v, timeout_s, test_arm), self.vehicles))
 
-    def _wait_one(self, v: Vehicle, timeout_s: float, test_arm: bool) -> dict:
+    @contextlib.contextmanager
+    def _client(self, v: Vehicle):
+        """A MAVLink ``Client`` of vehicle ``v`` for the block, closed after it."""
         c = Client(v.url, v.sysid, exited=v.exited, describe=lambda: f"vehicle {v.index} (instance {v.instance})")
         try:
+            yield c
+        finally:
+            c.close()
+
+    def _wait_one(self, v: Vehicle, timeout_s: float, test_arm: bool) -> dict:
+        with self._client(v) as c:
             t0 = time.monotonic()
             c.wait(lambda: c.heartbeat is not None, 30, "first HEARTBEAT")
             out = {"first_heartbeat_wall_s": time.monotonic() - t0}
@@ -390,8 +398,6 @@ class SitlFleet:
                 c.wait(lambda: not c.armed, 10, "disarm")
             v.ready = out
             return out
-        finally:
-            c.close()
 
     def _streams(self, c: Client) -> None:
         raise NotImplementedError
@@ -402,24 +408,22 @@ class SitlFleet:
         failed: TIMEOUT!", no fix, "Battery unhealthy"): such a fleet is restarted, not flown."""
 
         def one(v: Vehicle) -> None:
-            c = Client(v.url, v.sysid, exited=v.exited, describe=lambda: f"vehicle {v.index} (instance {v.instance})")
-            try:
+            with self._client(v) as c:
                 c.wait(lambda: c.fix_type >= 3, timeout_s, "3D GPS fix")
-            finally:
-                c.close()
 
         with ThreadPoolExecutor(max_workers=self.n) as pool:
             list(pool.map(one, self.vehicles))
 
 
 @contextlib.contextmanager
-def started(make, attempts: int = 2):
+def started(make, attempts: int = 2, sensors_timeout_s: float = 60.0):
     """A fleet from ``make()``, started, whose every vehicle has its simulated sensors up
-    (``check_sensors``); one that does not is stopped and a fresh one started, ``attempts`` in all."""
+    (``check_sensors`` within ``sensors_timeout_s``); one that does not is stopped and a fresh one
+    started, ``attempts`` in all."""
     for attempt in range(1, attempts + 1):
         fleet = make().__enter__()
         try:
-            fleet.check_sensors()
+            fleet.check_sensors(sensors_timeout_s)
         except SitlError as e:
             fleet.stop()
             if attempt == attempts:
