@@ -9,10 +9,15 @@ measures how much of that an actor acting on s_m alone can take by imitation:
    every step the planner re-plans each world from where the actor has taken it, and its action
    there is the label. Each round's states join the data and the actor trains on all of it again.
 
-After cloning and after each round it prints the held-out figures of ``bench/heldout.py`` (200
-worlds from seed 50,000, which nothing here trains on).
+3. **Fine-tuning** (``--finetune N``): MAPPO (``learn.mappo``) trains the imitated actor for N more
+   iterations at ``--finetune-lr``, its fresh critic first fitted for 5 rollouts with the actor
+   held; the actor with the best validation support is kept, as ``acr train`` keeps it.
 
-    python bench/imitate_planner.py [--scheme proposed] [--demo-worlds 2000] [--rounds 6] [--out FILE]
+After cloning, after each round and after fine-tuning it prints the held-out figures of
+``bench/heldout.py`` (200 worlds from seed 50,000, which nothing here trains on).
+
+    python bench/imitate_planner.py [--scheme proposed] [--demo-worlds 2000] [--rounds 6] [--hidden 64]
+                                    [--finetune 0] [--out FILE]
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ import torch.nn.functional as F
 from acr_flight import model
 from acr_flight.config import load_config
 from acr_flight.evaluation.planner import PlannerController
-from acr_flight.learn.networks import build_nets, scheme_forward
+from acr_flight.learn import mappo
+from acr_flight.learn.args import TrainArgs
+from acr_flight.learn.networks import HIDDEN, build_nets, scheme_forward
 from acr_flight.learn.policy import Policy, save_policy
 from acr_flight.model.env import VectorEnv
 
@@ -43,11 +50,11 @@ BATCH = 512
 class Imitation:
     """The actor of one scheme and every (observation, alive, planner action) it has seen."""
 
-    def __init__(self, scheme: str, cfg, seed: int = 0):
+    def __init__(self, scheme: str, cfg, seed: int = 0, hidden: int = HIDDEN):
         torch.manual_seed(seed)
         self.scheme, self.cfg = scheme, cfg
         self.p = model.MdpParams.from_config(cfg)
-        self.nets = build_nets(scheme, model.obs_dim(self.p))
+        self.nets = build_nets(scheme, model.obs_dim(self.p), hidden=hidden)
         self.opt = torch.optim.Adam(self.nets.parameters())
         self.rng = np.random.default_rng(seed)
         self.data: dict[str, list[np.ndarray]] = {"obs": [], "alive": [], "actions": []}
@@ -117,29 +124,53 @@ def main() -> None:
     ap.add_argument("--round-epochs", type=int, default=3, help="epochs over all data after each round")
     ap.add_argument("--worlds", type=int, default=200, help="held-out worlds")
     ap.add_argument("--seed", type=int, default=50_000, help="held-out seed")
+    ap.add_argument("--hidden", type=int, default=HIDDEN, help="units per hidden layer (the paper's 64)")
+    ap.add_argument("--finetune", type=int, default=0, help="MAPPO iterations from the imitated actor")
+    ap.add_argument("--finetune-lr", type=float, default=3e-4, help="MAPPO's learning rate when fine-tuning")
     ap.add_argument("--out", default=None, help="write the final actor as a policy file")
     a = ap.parse_args()
     torch.set_num_threads(1)
     cfg = load_config(None)
-    im = Imitation(a.scheme, cfg)
+    im = Imitation(a.scheme, cfg, hidden=a.hidden)
     t0 = time.perf_counter()
 
-    def report(stage: str, loss: float) -> None:
+    def report(stage: str, fit: str) -> None:
         policy = im.policy()
         unheard = policy.act_leader_unheard if a.scheme == "proposed" else None
         f = heldout.figures(policy.act, cfg, a.worlds, a.seed, unheard)
-        cells = " ".join(f"{k} {f[k]:.3f}" for k in ("support", "empty", "res_mean", "unheard") if f[k] is not None)
-        print(f"{stage:10} {im.samples():7d} states  loss {loss:.3f}  {cells}  {time.perf_counter() - t0:5.0f} s")
+        keys = ("support", "empty", "res_mean", "leader", "member", "unheard")
+        cells = " ".join(f"{k} {f[k]:.3f}" for k in keys if f[k] is not None)
+        print(f"{stage:10} {im.samples():7d} states  {fit}  {cells}  {time.perf_counter() - t0:5.0f} s", flush=True)
 
-    print(f"{a.scheme}: {a.worlds} held-out worlds from seed {a.seed}")
+    print(f"{a.scheme}, {a.hidden} hidden units: {a.worlds} held-out worlds from seed {a.seed}")
     for start in range(0, a.demo_worlds, 100):
         im.fly(min(100, a.demo_worlds - start), DEMO_SEED + start, actor=False)
-    report("cloned", im.fit(a.epochs, lr=1e-3))
+    report("cloned", f"loss {im.fit(a.epochs, lr=1e-3):.3f}")
     for r in range(a.rounds):
         im.fly(a.dagger_worlds, DAGGER_SEED + r * a.dagger_worlds, actor=True)
-        report(f"dagger {r + 1}", im.fit(a.round_epochs, lr=5e-4))
+        report(f"dagger {r + 1}", f"loss {im.fit(a.round_epochs, lr=5e-4):.3f}")
+    if a.finetune:
+        report("fine-tuned", f"validation {finetune(im, a.finetune, a.finetune_lr):.3f}")
     if a.out:
         save_policy(a.out, a.scheme, im.nets, im.p, {"trained_by": "bench/imitate_planner.py"})
+
+
+def finetune(im: Imitation, iterations: int, lr: float, critic_rollouts: int = 5) -> float:
+    """MAPPO from the imitated actor (its nets are trained in place, and left at the best validated);
+    the actor is held while the fresh critic fits its first ``critic_rollouts`` rollouts. Returns
+    the best validation support."""
+    args = TrainArgs(scheme=im.scheme, algorithm="mappo", iterations=iterations, lr=lr)
+    trainer = mappo.Trainer(args, im.cfg)
+    trainer.actor.load_state_dict(im.nets.state_dict())
+    trainer.actor.requires_grad_(False)
+    while trainer.iteration < iterations:
+        trainer.step()
+        if trainer.iteration == critic_rollouts * args.rollout_steps:
+            trainer.actor.requires_grad_(True)
+        if trainer.iteration % args.eval_every == 0:
+            trainer.validate()
+    im.nets.load_state_dict(trainer.best["actor"])
+    return trainer.best["score"]
 
 
 if __name__ == "__main__":
