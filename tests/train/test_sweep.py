@@ -153,7 +153,8 @@ def _check_evaluate_sweep(sweep_dir, out):
     for heading in ("Users surveilled", "Reward", "Resolution", "The leader's share", "FLOPs (Table III)"):
         assert f"### {heading}" in report or f"## {heading}" in report, heading
     assert "| comp2 | " in report and "agents only" in report and "per agent" in report
-    assert "the network the evaluated policies have: D = 138 inputs, 6 Linear layers, L = 1" in report
+    network = "D = 138 inputs, 64 units per hidden layer, 6 Linear layers, L = 1"
+    assert f"the network the evaluated policies have: {network}" in report
     assert "| comp2 | 209,568 | 725,476 |" in report  # 4 DNNs at D = 138 (docs/model.md)
 
 
