@@ -51,6 +51,12 @@ class TrainArgs:
     rollout_steps: int = _flag(40, "mappo: iterations per rollout (one episode at T = 40)", 1)
     epochs: int = _flag(4, "mappo: passes over each rollout", 1)
     minibatches: int = _flag(8, "mappo: minibatches per pass", 1)
+    team_reward_share: float = _flag(
+        0.25,
+        "mappo: share w of the fleet's mean reward in each agent's training reward, (1 - w) r_m + w mean r "
+        "(0: each agent's own eq. 13 alone; 1: one team reward)",
+        0,
+    )
     clip: float = 0.2  # mappo: PPO ratio clip
     gae_lambda: float = 0.95  # mappo: GAE lambda
     value_coef: float = 0.5  # mappo: weight of the critic's loss
@@ -81,6 +87,8 @@ class TrainArgs:
                 raise ValueError(f"--{f.name.replace('_', '-')} must be at least {low:g}")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError("--gamma must be in [0, 1]")
+        if self.team_reward_share > 1.0:
+            raise ValueError("--team-reward-share must be in [0, 1]")
         if self.comm_layers > self.dense_layers - 2:
             raise ValueError(
                 f"--comm-layers must be at most {self.dense_layers - 2} (--dense-layers - 2): "
@@ -91,7 +99,7 @@ class TrainArgs:
 #: Settings only one trainer reads: a card lists a run's own trainer's settings, not the other's.
 ONLY_FOR = {
     "paper": ("batch_size", "buffer_size", "learning_starts", "eps_start", "eps_decay", "eps_min", "tau"),
-    "mappo": ("rollout_steps", "epochs", "minibatches", "clip", "gae_lambda", "value_coef"),
+    "mappo": ("rollout_steps", "epochs", "minibatches", "team_reward_share", "clip", "gae_lambda", "value_coef"),
 }
 
 

@@ -11,11 +11,14 @@ how they learn:
   ``rollout_steps`` steps; the advantages are GAE(gamma, lambda) per agent, and the actor takes
   ``epochs`` passes of PPO's clipped objective over minibatches of whole worlds-at-a-step (the M
   agents of a world stay together: the CommNet mean needs them all).
+- **A share of the team's reward.** Each agent learns from ``training_rewards``: its own eq. 13
+  with ``team_reward_share`` of the fleet's mean mixed in, so that taking a user from a neighbour
+  no longer pays the agent as if the fleet had gained one.
 
 One **iteration** is one ``VectorEnv.step`` of ``num_envs`` worlds, as in Algorithm 1, so the
 two trainers' iteration counts, logs and checkpoints line up; every ``rollout_steps``-th
-iteration ends a rollout and runs the update. The reward is the paper's (eq. 13), scaled by
-``reward_scale`` inside the losses only. An agent whose battery empties ends its own episode
+iteration ends a rollout and runs the update. The reward is the paper's (eq. 13), mixed with the
+fleet's mean as above and scaled by ``reward_scale`` inside the losses only. An agent whose battery empties ends its own episode
 (no bootstrap past it), and dead agents are masked out of every loss.
 """
 
@@ -53,6 +56,18 @@ class CentralCritic(nn.Module):
     def forward(self, obs: torch.Tensor, leader: torch.Tensor) -> torch.Tensor:
         lead = F.one_hot(leader, self.num_agents).to(obs.dtype)
         return self.net(torch.cat([obs.flatten(-2), lead], -1))
+
+
+def training_rewards(rewards: torch.Tensor, team_share: float) -> torch.Tensor:
+    """Each agent's training reward (..., M): (1 - w) of its own eq. 13 and w of the fleet's mean.
+
+    The mean runs over all M agents, an agent that is down counting 0, so the fleet's share falls
+    with every battery that empties. Eq. 13 pays an agent for the users it holds, and allocation
+    (C2) gives a user to the highest resolution: on its own reward an agent gains by taking users
+    from a neighbour that already held them, which the fleet does not. A share of the team's
+    reward makes that trade show its cost to the agent that makes it.
+    """
+    return (1.0 - team_share) * rewards + team_share * rewards.mean(-1, keepdim=True)
 
 
 def gae(rewards, values, next_values, alive, ends, gamma: float, lam: float) -> torch.Tensor:
@@ -117,7 +132,7 @@ class Trainer(trainer.Trainer):
         with torch.no_grad():
             values = self.critic(r["obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
             next_values = self.critic(r["next_obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
-            rewards = r["rewards"] * a.reward_scale
+            rewards = training_rewards(r["rewards"], a.team_reward_share) * a.reward_scale
             adv = gae(rewards, values, next_values, alive, r["ends"], a.gamma, a.gae_lambda)
             returns = adv + values
         flat = {

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
@@ -106,6 +107,7 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         return {
             "checkpoint_format": CHECKPOINT_FORMAT,
+            "obs_layout_version": model.OBS_LAYOUT_VERSION,
             "args": dataclasses.asdict(self.args),
             "config_digest": self.config.digest(),
             "mdp_params": self.env.params,
@@ -138,4 +140,10 @@ def check_format(st: dict[str, Any], where: object) -> None:
         raise ConfigError(
             f"{where}: checkpoint format {found}, this acr-flight resumes format {CHECKPOINT_FORMAT}; "
             "train again, or resume with the version that wrote it"
+        )
+    layout = st.get("obs_layout_version", 3)  # format-2 checkpoints older than the field were layout 3
+    if layout != model.OBS_LAYOUT_VERSION:
+        raise ConfigError(
+            f"{where}: checkpoint of observation layout {layout}, this acr-flight observes layout "
+            f"{model.OBS_LAYOUT_VERSION}; train again, or resume with the version that wrote it"
         )

@@ -14,7 +14,7 @@ from acr_flight.model.params import MdpParams, per_agent
 from acr_flight.model.world import World
 
 #: Bump when the observation's content or order changes; policy files record it.
-OBS_LAYOUT_VERSION = 3
+OBS_LAYOUT_VERSION = 4
 
 
 def obs_layout(p: MdpParams) -> list[tuple[str, int]]:
@@ -28,7 +28,10 @@ def _obs_layout(m: int, n: int, k: int, i: int, g: int = 0) -> tuple[tuple[str, 
 
     Per-entity features are stored feature-major (all users' dx, then all their dy, ...):
     the same values as entity-major, but each block is one contiguous run per agent, which
-    is what lets ``observe`` write it in one pass. All features lie in [-1, 1]: positions /
+    is what lets ``observe`` write it in one pass. Each agent sees the users nearest first
+    (version 4): s_m holds them as a set, and a canonical order lets the shared dense layers
+    read "the k-th nearest user" in one place instead of learning one function 25 times over.
+    All features lie in [-1, 1]: positions /
     map size, distances / map diagonal, energies / their per-step maximum, battery /
     capacity, radius / R(q_0), steps taken / T.
     """
@@ -44,7 +47,7 @@ def _obs_layout(m: int, n: int, k: int, i: int, g: int = 0) -> tuple[tuple[str, 
         ("agents_dy", j),
         ("agents_distance", j),
         ("agents_alive", j),  # the other agents
-        ("users_dx", n),
+        ("users_dx", n),  # the users nearest first, per agent (version 4)
         ("users_dy", n),
         ("users_distance", n),
         ("users_held_by_me", n),  # c_mn; who else holds a user is not in s_m (version 3)
@@ -133,13 +136,19 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
     g = geometry
     # The users' blocks are written through an (M, B, D) view, in the geometry's UAV-major
     # order: numpy then walks the sources in order (presented batch-first it jumps between
-    # agents' slabs, at twice the cost).
+    # agents' slabs, at twice the cost). Each agent's users are put nearest first, ties by index.
+    nearest = np.argsort(g.d2, axis=-1, kind="stable")  # (M, B, N)
+
+    def sorted_users(a: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(a, nearest, axis=-1)
+
     by_agent = obs.transpose(1, 0, 2)
-    np.multiply(g.dx, inv_w, out=by_agent[..., at["users_dx"]])
-    np.multiply(g.dy, inv_h, out=by_agent[..., at["users_dy"]])
-    np.multiply(np.sqrt(g.d2), inv_diag, out=by_agent[..., at["users_distance"]])
+    np.multiply(sorted_users(g.dx), inv_w, out=by_agent[..., at["users_dx"]])
+    np.multiply(sorted_users(g.dy), inv_h, out=by_agent[..., at["users_dy"]])
+    np.multiply(np.sqrt(sorted_users(g.d2)), inv_diag, out=by_agent[..., at["users_distance"]])
     small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
-    mine = holder.astype(small) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
+    holder_by_agent = np.broadcast_to(holder.astype(small), nearest.shape)
+    mine = sorted_users(holder_by_agent) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
     # The flag is cast from an int8 view: numpy casts int8 to float into a strided target ~1.5x
     # faster than bool.
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)

@@ -160,11 +160,19 @@ def test_observation_layout_and_masking():
     assert a0[at["agents_dx"]][0] == 0 and a0[at["agents_distance"]][0] == 0
     assert a0[at["agents_dx"]][1] == pytest.approx((agent_xy[0, 2, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
     assert a0[at["agents_dy"]][1] == pytest.approx((agent_xy[0, 2, 1] - agent_xy[0, 0, 1]) / 2400, abs=1e-6)
-    d = np.hypot(*(users[0, 4] - agent_xy[0, 0]))
-    assert a0[at["users_distance"]][4] == pytest.approx(d / np.hypot(2400, 2400), abs=1e-6)
-    assert a0[at["users_held_by_me"]][:4].tolist() == [1, 0, 0, 0]
+    # every agent sees the users nearest first (layout 4), each with its own c_mn
+    def nearest_first(agent):
+        return np.argsort(np.hypot(*(users[0] - agent_xy[0, agent]).T), kind="stable")
+
+    seen = nearest_first(0)
+    assert not np.array_equal(seen, np.arange(n))  # so the index order would fail what follows
+    d = np.hypot(*(users[0, seen] - agent_xy[0, 0]).T)
+    assert a0[at["users_distance"]] == pytest.approx(d / np.hypot(2400, 2400), abs=1e-6)
+    assert a0[at["users_dx"]] == pytest.approx((users[0, seen, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
+    assert a0[at["users_dy"]] == pytest.approx((users[0, seen, 1] - agent_xy[0, 0, 1]) / 2400, abs=1e-6)
+    assert a0[at["users_held_by_me"]].tolist() == (seen == 0).tolist()  # agent 0 holds user 0
     assert "users_held_by_other" not in at  # s_m carries no other UAV's holdings (layout 3)
-    assert obs[0, 2][at["users_held_by_me"]][:4].tolist() == [0, 1, 0, 0]
+    assert obs[0, 2][at["users_held_by_me"]].tolist() == (nearest_first(2) == 1).tolist()
     assert a0[at["non_agents_alive"]].tolist() == [1, 0, 1]
     assert a0[at["non_agents_dx"]][1] == 0 and a0[at["non_agents_distance"]][1] == 0
     assert a0[at["non_agents_dx"]][0] == pytest.approx((na[0, 0, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
