@@ -18,8 +18,9 @@ how they learn:
 One **iteration** is one ``VectorEnv.step`` of ``num_envs`` worlds, as in Algorithm 1, so the
 two trainers' iteration counts, logs and checkpoints line up; every ``rollout_steps``-th
 iteration ends a rollout and runs the update. The reward is the paper's (eq. 13), mixed with the
-fleet's mean as above and scaled by ``reward_scale`` inside the losses only. An agent whose battery empties ends its own episode
-(no bootstrap past it), and dead agents are masked out of every loss.
+fleet's mean as above and scaled by ``reward_scale`` inside the losses only. An agent whose
+battery empties ends its own episode (no bootstrap past it), and dead agents are masked out of
+every loss.
 """
 
 from __future__ import annotations

@@ -160,6 +160,7 @@ def test_observation_layout_and_masking():
     assert a0[at["agents_dx"]][0] == 0 and a0[at["agents_distance"]][0] == 0
     assert a0[at["agents_dx"]][1] == pytest.approx((agent_xy[0, 2, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
     assert a0[at["agents_dy"]][1] == pytest.approx((agent_xy[0, 2, 1] - agent_xy[0, 0, 1]) / 2400, abs=1e-6)
+
     # every agent sees the users nearest first (layout 4), each with its own c_mn
     def nearest_first(agent):
         return np.argsort(np.hypot(*(users[0] - agent_xy[0, agent]).T), kind="stable")
