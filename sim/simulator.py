@@ -216,9 +216,8 @@ class Simulator:
         for c in list(cuts) + [f.vehicle for f in (*sim.battery_faults, *sim.gps_fix_losses)]:
             if not 0 <= c < n:
                 raise SimError(f"fault names vehicle {c}, but the world has vehicles 0..{n - 1}")
-        centre = np.array([p.width_m / 2, p.height_m / 2])
-        #: one launch pad per agent, sim.pad_spacing_m apart along the east, centred on the map
-        homes = [centre + ((j - (m - 1) / 2) * sim.pad_spacing_m, 0.0) for j in range(m)] + list(self.non_agent_xy)
+        #: one launch pad per agent, sim.pad_spacing_m apart along the east, centred on the MDP's start
+        homes = [p.start_xy + ((j - (m - 1) / 2) * sim.pad_spacing_m, 0.0) for j in range(m)] + list(self.non_agent_xy)
         clock_rng = random.Random(f"{seed}-clock")
         self.vehicles: list[Autopilot] = []
         for i in range(n):
@@ -308,6 +307,11 @@ class Simulator:
                 "lockstep" if self.lockstep else f"speedup {self.speedup:g}x",
             )
         return self
+
+    @property
+    def running(self) -> bool:
+        """Whether the event loop runs: from ``start`` until ``stop``."""
+        return self._thread is not None
 
     def stop(self) -> None:
         self._stop.set()

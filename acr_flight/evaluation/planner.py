@@ -322,7 +322,7 @@ def own_view(p: model.MdpParams, s: model.World, w: int, i: int, move_extra_wh: 
         user_xy=s.user_xy[w : w + 1].copy(),
         holder=np.full((1, p.num_users), -1, np.int64),
     )
-    offset = s.agent_xy[w] - np.array([p.width_m, p.height_m]) / 2
+    offset = s.agent_xy[w] - p.start_xy  # how far each agent lies from the common start
     moves = lattice(p, depth).moves_to(offset).astype(float)
     off = moves == FAR
     moves[off] = np.ceil(np.hypot(offset[off, 0], offset[off, 1]) / p.move_m[0, 0])

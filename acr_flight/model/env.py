@@ -74,7 +74,7 @@ class VectorEnv:
         else:
             users = np.repeat(self._fixed_layout[0], b, 0)
             non_agents = np.repeat(self._fixed_layout[1], b, 0)
-        centre = np.array([p.width_m, p.height_m]) / 2
+        centre = p.start_xy
         state = World(
             t=np.zeros(b, dtype=np.int64),
             agent_xy=np.broadcast_to(centre, (b, m, 2)).copy(),

@@ -109,6 +109,11 @@ class MdpParams:
         return len(self.resolutions_p)
 
     @property
+    def start_xy(self) -> np.ndarray:
+        """Where every agent starts an episode, (2,): the map's centre (docs/model.md)."""
+        return np.array([self.width_m, self.height_m]) / 2
+
+    @property
     def max_step_energy_wh(self) -> float:
         """e^b of a full-speed step: the scale of the observation's energy term."""
         return max(self.hover_power_w, self.cruise_power_w) * self.step_s / 3600.0

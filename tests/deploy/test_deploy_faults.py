@@ -38,7 +38,7 @@ def _kill_at(world, index: int, at_s: float) -> threading.Thread:
     """The leader's UAV dies (motors stop) at a sim time, as a crash would."""
 
     def watch():
-        while world.now_s < at_s and world._thread is not None:
+        while world.now_s < at_s and world.running:
             threading.Event().wait(0.005)
         world.call(world.vehicles[index].fail, "killed")
 
@@ -100,7 +100,7 @@ def _when_all_down(world, agents: int, but: int) -> dict:
 
     def watch():
         flown = False
-        while world._thread is not None and "at_s" not in seen:
+        while world.running and "at_s" not in seen:
             armed, now_s = world.call(lambda: ([v.armed for v in world.vehicles[:m]], world.now_s))
             rest = [a for i, a in enumerate(armed) if i != but]
             flown = flown or all(rest)

@@ -85,6 +85,10 @@ def test_short_run_writes_everything_and_resume_reproduces_a_straight_run(tmp_pa
     r = _train(split, "proposed", 400, "--resume")
     assert r.returncode == 2 and "checkpoint format 1" in r.stderr and "Traceback" not in r.stderr
 
+    torch.save(older | {"obs_layout_version": 3}, split / "checkpoint.pt")  # before layout 4 sorted the users
+    r = _train(split, "proposed", 400, "--resume")
+    assert r.returncode == 2 and "observation layout 3" in r.stderr and "Traceback" not in r.stderr
+
 
 @pytest.mark.slow
 def test_mappo_run_ships_a_card_that_names_it_and_resume_reproduces_a_straight_run(tmp_path):
@@ -201,8 +205,9 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
     fields = flag_fields()
     assert {"iterations", "seed", "num_envs", "gamma", "threads"} <= {f.name for f in fields}
     defaults = TrainArgs()
+    within_bounds = {"gamma": 0.5, "team_reward_share": 0.5, "algorithm": "mappo"}
     for f in fields:
-        other = {"gamma": 0.5, "algorithm": "mappo"}.get(f.name) or getattr(defaults, f.name) + 3
+        other = within_bounds.get(f.name) or getattr(defaults, f.name) + 3
         args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
         assert args.func(args) == 0
         assert getattr(seen[-1], f.name) == other, f.name

@@ -79,6 +79,19 @@ def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
     assert adv[0, 0, 1] == pytest.approx(1.0 - 0.5)  # its last step: no value past its end
 
 
+def test_team_reward_share_mixes_the_fleet_s_mean_with_each_agent_s_own_and_a_down_agent_counts_zero():
+    from acr_flight.learn.mappo import training_rewards
+
+    own = torch.tensor([[[4.0, 8.0, 0.0, 0.0]]])  # (T=1, B=1, M=4); agents 2 and 3 are down
+    assert torch.equal(training_rewards(own, 0.0), own)
+    assert training_rewards(own, 1.0).tolist() == [[[3.0, 3.0, 3.0, 3.0]]]
+    assert training_rewards(own, 0.25).tolist() == [[[3.75, 6.75, 0.75, 0.75]]]
+    with pytest.raises(ValueError, match="team-reward-share"):
+        TrainArgs(algorithm="mappo", team_reward_share=1.5)
+    with pytest.raises(ValueError, match="team-reward-share"):
+        TrainArgs(algorithm="mappo", team_reward_share=-0.1)
+
+
 def test_training_worlds_end_an_agents_episode_where_the_env_does_and_restart_finished_worlds():
     from acr_flight import model
     from acr_flight.config import load_config
