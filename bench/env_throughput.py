@@ -45,9 +45,9 @@ def vmas_simple_spread():
 
 
 def mpe2_simple_spread():
-    from mpe2 import simple_spread_v3
+    from mpe2 import simple_spread_v4
 
-    env = simple_spread_v3.parallel_env(N=4, max_cycles=10**9)
+    env = simple_spread_v4.parallel_env(N=4, max_cycles=10**9)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
 

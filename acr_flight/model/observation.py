@@ -136,19 +136,19 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
     g = geometry
     # The users' blocks are written through an (M, B, D) view, in the geometry's UAV-major
     # order: numpy then walks the sources in order (presented batch-first it jumps between
-    # agents' slabs, at twice the cost). Each agent's users are put nearest first, ties by index.
-    nearest = np.argsort(g.d2, axis=-1, kind="stable")  # (M, B, N)
+    # agents' slabs, at twice the cost). Each agent's users are put nearest first, ties by index,
+    # gathered by flat index (``take``), several times faster than ``take_along_axis``.
+    nearest = nearest_first(g.d2)  # flat indices into (M, B, N)
 
     def sorted_users(a: np.ndarray) -> np.ndarray:
-        return np.take_along_axis(a, nearest, axis=-1)
+        return a.reshape(-1).take(nearest).reshape(g.d2.shape)
 
     by_agent = obs.transpose(1, 0, 2)
     np.multiply(sorted_users(g.dx), inv_w, out=by_agent[..., at["users_dx"]])
     np.multiply(sorted_users(g.dy), inv_h, out=by_agent[..., at["users_dy"]])
     np.multiply(np.sqrt(sorted_users(g.d2)), inv_diag, out=by_agent[..., at["users_distance"]])
     small = np.min_scalar_type(-(m + k))  # the smallest integer type holding -1 .. U - 1: int8 up to 128 UAVs
-    holder_by_agent = np.broadcast_to(holder.astype(small), nearest.shape)
-    mine = sorted_users(holder_by_agent) == np.arange(m, dtype=small)[:, None, None]  # (M, B, N)
+    mine = sorted_users(np.broadcast_to(holder.astype(small), g.d2.shape)) == np.arange(m, dtype=small)[:, None, None]
     # The flag is cast from an int8 view: numpy casts int8 to float into a strided target ~1.5x
     # faster than bool.
     by_agent[..., at["users_held_by_me"]] = mine.view(np.int8)
@@ -159,6 +159,32 @@ def observe(p: MdpParams, world: World, geometry: UserGeometry | None = None) ->
         obs[..., at["own_coverage_grid"]] = coverage_grid(p, agent_xy, p.coverage_radius_m[res_idx])
     obs[~agent_alive] = 0.0
     return obs
+
+
+def nearest_first(d2: np.ndarray) -> np.ndarray:
+    """Flat indices into ``d2`` (..., N) float32 that list each row nearest first, ties by index:
+    what a stable ``argsort`` along the last axis gives, offset to its row, about three times faster.
+
+    A non-negative float32 orders as its bit pattern does, so each entry's key is those 31 bits
+    with its flat index below them in one uint64, and a plain integer sort of the keys does the work.
+    """
+    bits = max(d2.size - 1, 1).bit_length()
+    if bits > 33:
+        raise ValueError(f"nearest_first sorts at most 2**33 entries at once, not {d2.size}")
+    key = d2.view(np.uint32).astype(np.uint64)
+    key <<= np.uint64(bits)
+    key |= _flat_indices(d2.shape)
+    key.sort(axis=-1)
+    key &= np.uint64((1 << bits) - 1)
+    return key.view(np.int64).reshape(-1)
+
+
+@cache
+def _flat_indices(shape: tuple[int, ...]) -> np.ndarray:
+    """0 .. size - 1 in ``shape``, kept per shape (the env observes one shape at every step), read-only."""
+    out = np.arange(int(np.prod(shape)), dtype=np.uint64).reshape(shape)
+    out.flags.writeable = False
+    return out
 
 
 def coverage_grid(p: MdpParams, agent_xy: np.ndarray, radius_m: np.ndarray) -> np.ndarray:

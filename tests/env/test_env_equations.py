@@ -179,6 +179,14 @@ def test_observation_layout_and_masking():
     assert a0[at["non_agents_dx"]][0] == pytest.approx((na[0, 0, 0] - agent_xy[0, 0, 0]) / 2400, abs=1e-6)
 
 
+def test_nearest_first_is_a_stable_argsort_ties_included():
+    rng = np.random.default_rng(3)
+    d2 = (rng.integers(0, 6, (4, 7, 25)) * 1.5).astype(np.float32)  # many exact ties, and zeros
+    flat = model.observation.nearest_first(d2)
+    rows = np.arange(4 * 7).reshape(4, 7, 1) * 25
+    assert np.array_equal(flat.reshape(d2.shape) - rows, np.argsort(d2, axis=-1, kind="stable"))
+
+
 def test_coverage_grid_marks_the_cells_inside_lambda_m():
     """observation.coverage_grid_cells = G adds Lambda_m on a G x G grid of cell centres (section III-B)."""
     cfg = load_config(None, observation__coverage_grid_cells=4)
