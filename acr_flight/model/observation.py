@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from functools import cache
+from functools import cache, lru_cache
 from types import MappingProxyType
 
 import numpy as np
@@ -179,9 +179,9 @@ def nearest_first(d2: np.ndarray) -> np.ndarray:
     return key.view(np.int64).reshape(-1)
 
 
-@cache
+@lru_cache(maxsize=4)
 def _flat_indices(shape: tuple[int, ...]) -> np.ndarray:
-    """0 .. size - 1 in ``shape``, kept per shape (the env observes one shape at every step), read-only."""
+    """0 .. size - 1 in ``shape``, read-only; the last few shapes are kept (the env observes one at every step)."""
     out = np.arange(int(np.prod(shape)), dtype=np.uint64).reshape(shape)
     out.flags.writeable = False
     return out
