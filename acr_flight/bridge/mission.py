@@ -76,21 +76,24 @@ class Refused(LinkError):
 
 def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: MissionConfig) -> np.ndarray:
     """The MDP's positions are the waypoints of its moves: an agent reported within
-    ``ON_WAYPOINT_M`` (or 3 sigma of GPS noise) of its waypoint is placed on it, so fix
-    quantisation and noise neither accumulate from step to step nor break the MDP's exact
-    ties; one that is farther (blown off, failing) is placed where it reports."""
+    ``waypoint_radius_m`` of its waypoint is placed on it, so fix quantisation and noise neither
+    accumulate from step to step nor break the MDP's exact ties; one that is farther (blown off,
+    failing) is placed where it reports."""
     if waypoint_xy is None:
         return measured_xy
-    tol = start_point(cfg)[2]
-    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < tol
+    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < waypoint_radius_m(cfg)
     return np.where(on[..., None], waypoint_xy, measured_xy)
 
 
-def start_point(cfg: MissionConfig) -> tuple[tuple[float, float], float, float]:
-    """Where the MDP starts every agent (the map centre, ``VectorEnv.reset``), the speed to fly
-    there after take-off and the radius within which an agent counts as there (``on_waypoints``)."""
-    centre = (cfg.map.width_m / 2, cfg.map.height_m / 2)
-    return centre, MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps, max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
+def waypoint_radius_m(cfg: MissionConfig) -> float:
+    """How close to its waypoint (or to the start point) an agent counts as there:
+    ``ON_WAYPOINT_M``, or three sigma of the GPS noise where that is more."""
+    return max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
+
+
+def move_speed_mps(cfg: MissionConfig) -> float:
+    """The speed every move, return and hold is flown at (``MOVE_SPEED_FACTOR`` above cruise)."""
+    return MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
 
 
 def plan_action(p: model.MdpParams, xy: np.ndarray, res_idx: int, action: int) -> tuple[np.ndarray, int, float]:
@@ -113,7 +116,7 @@ def command_action(
         if new_res != res_idx:
             pending = v.camera.set_resolution(new_res)
     else:
-        speed = MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
+        speed = move_speed_mps(cfg)
         pending = v.flight.goto(*target, cfg.survey_altitude_of(index), speed)
     return target, new_res, flown, pending
 
@@ -138,7 +141,7 @@ def agent_problems(v: Vehicle, require_camera: bool = False) -> list[str]:
 def apply_settings(fleet: Fleet, agents: list[Vehicle], cfg: MissionConfig) -> list[str]:
     """Set each agent's backend parameters (its own return altitude, the speed); returns the
     required ones that would not take."""
-    speed = MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
+    speed = move_speed_mps(cfg)
     requests = []
     for v in agents:
         for name, value, required in v.flight.settings(cfg.survey_altitude_of(v.flight.uav), speed):
@@ -440,7 +443,7 @@ class Mission:
         """Arm and climb every agent at once, each to its own survey altitude."""
         self.armed_any = True
         tol = altitude_tolerance_m(self.cfg)
-        start, speed, arrive = start_point(self.cfg)
+        start, speed, arrive = self.p.start_xy, move_speed_mps(self.cfg), waypoint_radius_m(self.cfg)
         climbs = [
             TakeOff(v, self.cfg.survey_altitude_of(i), tol, start, speed, arrive) for i, v in enumerate(self.agents)
         ]
@@ -597,7 +600,7 @@ class Mission:
             consumed_before = [v.consumed_wh() for v in self.agents]
             self.fleet.sleep(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
-            arrive_m = start_point(self.cfg)[2]  # on its waypoint as on_waypoints has it
+            arrive_m = waypoint_radius_m(self.cfg)  # on its waypoint as on_waypoints has it
             arrived = self.fleet.wait(
                 lambda: all(
                     np.linalg.norm(v.position_xy() - targets[i]) < arrive_m or v.state.emergency or self.fleet.lost(v)
@@ -655,7 +658,7 @@ class Mission:
         for i in range(self.p.num_agents):
             self.failsafes.expect(i, "LAND")
             self.failsafes.expect(i, "RTL")
-        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        speed = move_speed_mps(self.cfg)
         home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, altitude_tolerance_m(self.cfg),
                           self.result.steps, self.lost_grace_s)  # fmt: skip
         self.unaccounted = [v.name for v in home.run()]
@@ -665,7 +668,7 @@ class Mission:
         """After an exception with agents armed: hold every heard armed agent where it is, then
         bring the fleet home. A second Ctrl-C stops watching; the vehicles fly on by themselves."""
         self.events.add("emergency", f"{why}: hold, then home", self.result.steps)
-        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        speed = move_speed_mps(self.cfg)
         try:
             holds = [v.flight.hold(speed) for v in self.agents if v.state.armed and not self.fleet.lost(v)]
             self.fleet.settle(holds)

@@ -36,14 +36,14 @@ from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
 from acr_flight.bridge.mission import (
-    MOVE_SPEED_FACTOR,
     MissionResult,
     agent_problems,
     apply_settings,
     command_action,
     energy_delta_wh,
+    move_speed_mps,
     on_waypoints,
-    start_point,
+    waypoint_radius_m,
 )
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
@@ -171,7 +171,7 @@ class OnboardAgent:
         self.fleet.settle(v.camera.request_status())
 
     def take_off(self) -> None:
-        start, speed, arrive = start_point(self.cfg)
+        start, speed, arrive = self.p.start_xy, move_speed_mps(self.cfg), waypoint_radius_m(self.cfg)
         alt = self.cfg.survey_altitude_of(self.index)
         climb = TakeOff(self.vehicle, alt, altitude_tolerance_m(self.cfg), start, speed, arrive)
         self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
@@ -346,7 +346,7 @@ class OnboardAgent:
         v, alt = self.vehicle, self.cfg.survey_altitude_of(self.index)
         self.returning = True
         home = v.state.home.xy
-        speed = MOVE_SPEED_FACTOR * self.cfg.fleet.cruise_speed_mps
+        speed = move_speed_mps(self.cfg)
         try:
             self.fleet.settle([v.flight.goto(*home, alt, speed, via="home")])
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 
 from acr_flight.bridge.commander import Pending, result_name
 
@@ -37,14 +38,15 @@ class TakeOff:
         vehicle,
         alt_m: float,
         tolerance_m: float,
-        start_xy: tuple[float, float] | None = None,
+        start_xy: Sequence[float] | None = None,
         speed_mps: float = 0.0,
         arrive_m: float = AIRBORNE_M,
     ):
         """``start_xy``: the map point to fly to at ``alt_m`` once there, at ``speed_mps``, arriving
         within ``arrive_m``."""
         self.v, self.alt_m, self.tolerance_m = vehicle, alt_m, tolerance_m
-        self.start_xy, self.speed_mps, self.arrive_m = start_xy, speed_mps, arrive_m
+        self.start_xy = None if start_xy is None else (float(start_xy[0]), float(start_xy[1]))
+        self.speed_mps, self.arrive_m = speed_mps, arrive_m
         self.backend = vehicle.flight
         self.phase = "mode"
         self.error: str | None = None

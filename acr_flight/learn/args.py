@@ -19,12 +19,14 @@ DENSE_LAYERS = 6
 ALGORITHMS = ("paper", "mappo")
 
 
-def _flag(default: Any, help: str, minimum: float | None = None, **by_algorithm: Any) -> Any:
-    """A field that ``acr train`` offers as ``--name-with-dashes``; ``minimum`` is checked on construction.
+def _flag(
+    default: Any, help: str, minimum: float | None = None, maximum: float | None = None, **by_algorithm: Any
+) -> Any:
+    """A field that ``acr train`` offers as ``--name-with-dashes``; its bounds are checked on construction.
 
     With ``by_algorithm`` (``paper=..., mappo=...``) the default is None and is resolved per algorithm
     on construction: the two trainers count the same iterations but want different amounts of them."""
-    meta = {"flag": True, "help": help, "minimum": minimum, "by_algorithm": by_algorithm}
+    meta = {"flag": True, "help": help, "minimum": minimum, "maximum": maximum, "by_algorithm": by_algorithm}
     meta["type"] = type(default if default is not None else next(iter(by_algorithm.values())))
     return field(default=default, metadata=meta)
 
@@ -39,7 +41,7 @@ class TrainArgs:
     batch_size: int = _flag(64, "paper: env transitions per gradient update", 1)
     buffer_size: int = _flag(50_000, "paper: replay buffer size in env transitions (x M agents)", 1)
     learning_starts: int = _flag(500, "paper: iterations of pure collection before the first update", 0)
-    gamma: float = _flag(None, "discount, in [0, 1] (the paper gives none)", paper=0.95, mappo=0.99)
+    gamma: float = _flag(None, "discount, in [0, 1] (the paper gives none)", 0, 1, paper=0.95, mappo=0.99)
     lr: float = _flag(None, "Adam learning rate", 0, paper=1e-3, mappo=1e-3)
     eps_start: float = 0.3
     eps_decay: float = 1e-4  # per iteration
@@ -56,6 +58,7 @@ class TrainArgs:
         "mappo: share w of the fleet's mean reward in each agent's training reward, (1 - w) r_m + w mean r "
         "(0: each agent's own eq. 13 alone; 1: one team reward)",
         0,
+        1,
     )
     clip: float = 0.2  # mappo: PPO ratio clip
     gae_lambda: float = 0.95  # mappo: GAE lambda
@@ -82,18 +85,27 @@ class TrainArgs:
             if by_algorithm and getattr(self, f.name) is None:
                 setattr(self, f.name, by_algorithm[self.algorithm])
         for f in dataclasses.fields(self):
-            low = f.metadata.get("minimum")
-            if low is not None and getattr(self, f.name) < low:
-                raise ValueError(f"--{f.name.replace('_', '-')} must be at least {low:g}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError("--gamma must be in [0, 1]")
-        if self.team_reward_share > 1.0:
-            raise ValueError("--team-reward-share must be in [0, 1]")
+            problem = bounds_problem(f, getattr(self, f.name))
+            if problem:
+                raise ValueError(problem)
         if self.comm_layers > self.dense_layers - 2:
             raise ValueError(
                 f"--comm-layers must be at most {self.dense_layers - 2} (--dense-layers - 2): "
                 "the hidden layers after the encoder"
             )
+
+
+def bounds_problem(f: dataclasses.Field, value: Any) -> str | None:
+    """Why ``value`` is outside the field's declared bounds, or None."""
+    low, high = f.metadata.get("minimum"), f.metadata.get("maximum")
+    name = f"--{f.name.replace('_', '-')}"
+    if low is not None and high is not None and not low <= value <= high:
+        return f"{name} must be in [{low:g}, {high:g}], got {value:g}"
+    if low is not None and value < low:
+        return f"{name} must be at least {low:g}, got {value:g}"
+    if high is not None and value > high:
+        return f"{name} must be at most {high:g}, got {value:g}"
+    return None
 
 
 #: Settings only one trainer reads: a card lists a run's own trainer's settings, not the other's.

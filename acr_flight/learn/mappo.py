@@ -124,18 +124,24 @@ class Trainer(trainer.Trainer):
 
     # ------------------------------------------------------------ learning
 
+    @torch.no_grad()
+    def targets(self, r: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The finished rollout's advantages and the critic's regression targets, (T, B, M) each:
+        GAE over each agent's ``training_rewards`` with the centralised critic's values."""
+        a = self.args
+        n, b, m = r["actions"].shape
+        values = self.critic(r["obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
+        next_values = self.critic(r["next_obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
+        rewards = training_rewards(r["rewards"], a.team_reward_share) * a.reward_scale
+        adv = gae(rewards, values, next_values, r["alive"].float(), r["ends"], a.gamma, a.gae_lambda)
+        return adv, adv + values
+
     def update(self) -> None:
         """PPO's clipped objective on the finished rollout, with the centralised critic's GAE."""
         a = self.args
         r = {k: torch.from_numpy(v) for k, v in self.rollout.items()}
-        n, b, m = r["actions"].shape
-        alive = r["alive"].float()
-        with torch.no_grad():
-            values = self.critic(r["obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
-            next_values = self.critic(r["next_obs"].flatten(0, 1), r["leader"].flatten()).view(n, b, m)
-            rewards = training_rewards(r["rewards"], a.team_reward_share) * a.reward_scale
-            adv = gae(rewards, values, next_values, alive, r["ends"], a.gamma, a.gae_lambda)
-            returns = adv + values
+        n, b, _ = r["actions"].shape
+        adv, returns = self.targets(r)
         flat = {
             "obs": r["obs"].flatten(0, 1),
             "actions": r["actions"].flatten(0, 1),

@@ -185,6 +185,10 @@ def test_nearest_first_is_a_stable_argsort_ties_included():
     flat = model.observation.nearest_first(d2)
     rows = np.arange(4 * 7).reshape(4, 7, 1) * 25
     assert np.array_equal(flat.reshape(d2.shape) - rows, np.argsort(d2, axis=-1, kind="stable"))
+    # a key holds 31 bits of distance and the flat index below them: past 2**33 entries they would not fit
+    too_many = np.broadcast_to(np.float32(0.0), (2, 2**32 + 1))  # a view: nothing of that size is allocated
+    with pytest.raises(ValueError, match=r"at most 2\*\*33 entries"):
+        model.observation.nearest_first(too_many)
 
 
 def test_coverage_grid_marks_the_cells_inside_lambda_m():

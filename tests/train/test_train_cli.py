@@ -205,9 +205,14 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
     fields = flag_fields()
     assert {"iterations", "seed", "num_envs", "gamma", "threads"} <= {f.name for f in fields}
     defaults = TrainArgs()
-    within_bounds = {"gamma": 0.5, "team_reward_share": 0.5, "algorithm": "mappo"}
     for f in fields:
-        other = within_bounds.get(f.name) or getattr(defaults, f.name) + 3
+        high = f.metadata.get("maximum")
+        if f.name == "algorithm":
+            other = "mappo"
+        elif high is not None:  # another value inside the declared bounds
+            other = (f.metadata["minimum"] + high) / 2
+        else:
+            other = getattr(defaults, f.name) + 3
         args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
         assert args.func(args) == 0
         assert getattr(seen[-1], f.name) == other, f.name

@@ -92,6 +92,33 @@ def test_team_reward_share_mixes_the_fleet_s_mean_with_each_agent_s_own_and_a_do
         TrainArgs(algorithm="mappo", team_reward_share=-0.1)
 
 
+def test_mappo_learns_from_the_team_share_it_was_given():
+    """With a zero critic and lambda = 1 the targets are discounted sums of the training rewards, so
+    with the whole team's reward (w = 1) each agent's target is the mean of the own-reward ones."""
+    from acr_flight.learn.mappo import Trainer
+
+    def targets(share: float):
+        args = TrainArgs(
+            algorithm="mappo", scheme="comp2", num_envs=6, rollout_steps=5, gae_lambda=1.0, team_reward_share=share
+        )
+        trainer = Trainer(args, load_config(PAPER))
+        for _ in range(args.rollout_steps):
+            trainer.collect()
+            trainer.iteration += 1
+        last = trainer.critic.net[-1]
+        torch.nn.init.zeros_(last.weight)
+        torch.nn.init.zeros_(last.bias)
+        r = {k: torch.from_numpy(v) for k, v in trainer.rollout.items()}
+        assert r["alive"].all() and not r["ends"].any()  # five steps from the start: nobody is down yet
+        return r["rewards"], trainer.targets(r)[1]
+
+    rewards, own = targets(0.0)
+    rewards_again, team = targets(1.0)
+    assert torch.equal(rewards, rewards_again)  # the same rollout: the share changes only the learning
+    assert not torch.allclose(own, own.mean(-1, keepdim=True))  # the agents' own rewards differ
+    torch.testing.assert_close(team, own.mean(-1, keepdim=True).expand_as(own))
+
+
 def test_training_worlds_end_an_agents_episode_where_the_env_does_and_restart_finished_worlds():
     from acr_flight import model
     from acr_flight.config import load_config
