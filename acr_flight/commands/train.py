@@ -27,9 +27,10 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="run folder (made if missing)")
     p.add_argument("--resume", action="store_true", default=False, help="continue from OUT/checkpoint.pt")
     for f in flag_fields():
+        kind = f.metadata["type"]
         p.add_argument(
             f"--{f.name.replace('_', '-')}",
-            type=f.metadata["type"],
+            **({"action": argparse.BooleanOptionalAction} if kind is bool else {"type": kind}),
             help=f"{f.metadata['help']} (default {default_text(f)})",
         )
     p.add_argument("--tensorboard", action="store_true", default=False, help="also write TensorBoard events into OUT")

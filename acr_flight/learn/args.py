@@ -76,6 +76,13 @@ class TrainArgs:
     dense_layers: int = _flag(
         DENSE_LAYERS, "Linear layers of each network, the output included (7 with L = 5: Table III's reading)", 3
     )
+    leader_shares_layers: bool = _flag(
+        None,
+        "proposed: the leader's CommNet runs the members' DNN layers, so that all agents train them and only "
+        "its C terms (starting at zero) are the leader's own",
+        paper=False,
+        mappo=True,
+    )
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -125,8 +132,14 @@ def default_text(f: dataclasses.Field) -> str:
     """A flag's default as ``acr train --help`` shows it."""
     by_algorithm = f.metadata.get("by_algorithm")
     if by_algorithm:
-        return ", ".join(f"{v:,} with {k}" for k, v in by_algorithm.items())
-    return f"{f.default:,}" if not isinstance(f.default, str) else f.default
+        return ", ".join(f"{_shown(v)} with {k}" for k, v in by_algorithm.items())
+    return _shown(f.default)
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    return value if isinstance(value, str) else f"{value:,}"
 
 
 def flag_fields() -> list[dataclasses.Field]:

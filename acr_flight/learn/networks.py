@@ -56,27 +56,35 @@ class PolicyNet(nn.Module):
         hidden: int = HIDDEN,
         comm_layers: int = 1,
         dense_layers: int = DENSE_LAYERS,
+        layers_of: PolicyNet | None = None,
     ):
+        """``layers_of``: a DNN whose layers this CommNet runs as its own (the same modules, trained
+        together), so that only its C terms are its own; they then start at zero, the network at the DNN."""
         super().__init__()
         if not 1 <= comm_layers <= dense_layers - 2:
             raise ValueError(f"comm_layers must lie in 1..{dense_layers - 2} (dense_layers - 2), got {comm_layers}")
+        if layers_of is not None and (not communicates or layers_of.communicates):
+            raise ValueError("only a CommNet runs the layers of a DNN")
         self.communicates = communicates
         self.comm_layers = comm_layers
-        self.encoder = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU())
-        self.hidden_layer = nn.Linear(hidden, hidden)
+        own = layers_of is None
+        self.encoder = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU()) if layers_of is None else layers_of.encoder
+        self.hidden_layer = nn.Linear(hidden, hidden) if layers_of is None else layers_of.hidden_layer
         self.comm_layer = nn.Linear(hidden, hidden, bias=False) if communicates else None
         self.comm_act = nn.ReLU()
         trunk: list[nn.Module] = []
-        for _ in range(dense_layers - 3):
+        for _ in range(dense_layers - 3 if own else 0):
             trunk += [nn.Linear(hidden, hidden), nn.ReLU()]
-        self.head_layers = nn.Sequential(*trunk, nn.Linear(hidden, out_dim))
+        self.head_layers = (
+            nn.Sequential(*trunk, nn.Linear(hidden, out_dim)) if layers_of is None else layers_of.head_layers
+        )
         #: C_l of the head's first L - 1 layers (eq. 14 at layers 3 .. L + 1); none for L = 1.
         self.comm_more = nn.ModuleList(
             nn.Linear(hidden, hidden, bias=False) for _ in range(comm_layers - 1 if communicates else 0)
         )
-        for mod in self.modules():
+        for mod in self.modules() if own else [self.comm_layer, *self.comm_more]:
             if isinstance(mod, nn.Linear):
-                nn.init.xavier_uniform_(mod.weight)
+                (nn.init.xavier_uniform_ if own else nn.init.zeros_)(mod.weight)
                 if mod.bias is not None:
                     nn.init.zeros_(mod.bias)
 
@@ -202,11 +210,14 @@ def build_nets(
     hidden: int = HIDDEN,
     comm_layers: int = 1,
     dense_layers: int = DENSE_LAYERS,
+    leader_shares_layers: bool = False,
 ) -> nn.ModuleDict:
-    """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN."""
+    """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN. With
+    ``leader_shares_layers`` the proposed scheme's CommNet runs the DNN's layers (``layers_of``)."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
-    kinds = SCHEME_NETS[scheme]
-    return nn.ModuleDict(
-        {k: PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers) for k in kinds}
-    )
+    nets = nn.ModuleDict()
+    for k in SCHEME_NETS[scheme]:
+        layers_of = nets["dnn"] if k == "commnet" and leader_shares_layers else None
+        nets[k] = PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers, layers_of)
+    return nets

@@ -83,10 +83,20 @@ def split_settings(settings: dict[str, Any]) -> tuple[dict[str, Any], dict[str, 
             raise ConfigError(f"{key}: not a training setting (one of {allowed}) nor a config field section.field")
         kind = type(getattr(defaults, key))
         try:
-            train_kwargs[key] = kind(value) if kind is float else int(str(value))
+            train_kwargs[key] = _parse(kind, value)
         except ValueError:
             raise ConfigError(f"{key}={value}: expected {kind.__name__}") from None
     return train_kwargs, overrides
+
+
+def _parse(kind: type, value: Any) -> Any:
+    """A ``--set`` / ``--grid`` value as the TrainArgs field's type; ValueError if it is none."""
+    if kind is bool:
+        text = str(value).lower()
+        if text not in ("true", "false", "1", "0"):
+            raise ValueError(value)
+        return text in ("true", "1")
+    return kind(value) if kind is float else int(str(value))
 
 
 def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:

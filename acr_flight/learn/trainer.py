@@ -59,7 +59,13 @@ class Trainer:
     def new_nets(self) -> torch.nn.ModuleDict:
         """A fresh network of the run's scheme and architecture (an actor, or Algorithm 1's Q)."""
         a = self.args
-        return build_nets(a.scheme, self.env.obs_dim, comm_layers=a.comm_layers, dense_layers=a.dense_layers)
+        return build_nets(
+            a.scheme,
+            self.env.obs_dim,
+            comm_layers=a.comm_layers,
+            dense_layers=a.dense_layers,
+            leader_shares_layers=a.leader_shares_layers,
+        )
 
     def step(self) -> None:
         raise NotImplementedError

@@ -113,3 +113,35 @@ def test_six_dense_layers_relu_on_five_and_xavier():
     bound = np.sqrt(6 / (D + 64))
     assert np.abs(w).max() <= bound and np.abs(w).max() > 0.9 * bound
     assert all(float(l.bias.detach().abs().max()) == 0.0 for l in linears)
+
+
+def test_a_leader_that_shares_the_members_layers_starts_as_one_learns_with_them_and_loads_unshared(tmp_path):
+    """--leader-shares-layers: the CommNet runs the DNN's very modules, only its C is its own (zero at
+    first), so a step on a member's loss moves the leader too; its file loads into ordinary nets."""
+    from acr_flight import model
+    from acr_flight.config import load_config
+    from acr_flight.learn.policy import load_policy, save_policy
+
+    params = model.MdpParams.from_config(load_config(None))
+    d = model.obs_dim(params)
+    nets = build_nets("proposed", d, leader_shares_layers=True)
+    own = sum(p.numel() for p in nets.parameters()) - sum(p.numel() for p in build_nets("comp2", d).parameters())
+    assert own == EMBED_DIM * EMBED_DIM  # C alone
+    obs, alive, leader = _batch(4)
+    obs = torch.nn.functional.pad(obs, (0, d - D))
+    with torch.no_grad():
+        torch.testing.assert_close(scheme_forward(nets, "proposed", obs, alive, leader), nets["dnn"](obs))
+    opt = torch.optim.SGD(nets.parameters(), lr=0.1)
+    nets["dnn"](obs[0, 1]).sum().backward()  # a member's loss only
+    before = nets["commnet"](obs[0, 0], torch.ones(EMBED_DIM)).detach()
+    opt.step()
+    assert not torch.allclose(nets["commnet"](obs[0, 0], torch.ones(EMBED_DIM)), before)
+    with torch.no_grad():
+        torch.nn.init.normal_(nets["commnet"].comm_layer.weight)  # as if trained: the message now counts
+    save_policy(tmp_path / "p.pt", "proposed", nets, params)
+    loaded = load_policy(tmp_path / "p.pt")
+    assert loaded.nets["commnet"].encoder is not loaded.nets["dnn"].encoder  # plain nets, the same weights
+    with torch.no_grad():
+        want = scheme_forward(nets, "proposed", obs, alive, leader)
+        torch.testing.assert_close(scheme_forward(loaded.nets, "proposed", obs, alive, leader), want)
+        assert not torch.allclose(want[alive], nets["dnn"](obs)[alive])

@@ -207,13 +207,20 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
     defaults = TrainArgs()
     for f in fields:
         high = f.metadata.get("maximum")
+        flag = f"--{f.name.replace('_', '-')}"
+        if f.metadata["type"] is bool:  # --name / --no-name
+            other = not getattr(defaults, f.name)
+            args = parser.parse_args([*base, flag if other else f"--no-{flag[2:]}"])
+            assert args.func(args) == 0
+            assert getattr(seen[-1], f.name) is other, f.name
+            continue
         if f.name == "algorithm":
             other = "mappo"
         elif high is not None:  # another value inside the declared bounds
             other = (f.metadata["minimum"] + high) / 2
         else:
             other = getattr(defaults, f.name) + 3
-        args = parser.parse_args([*base, f"--{f.name.replace('_', '-')}", str(other)])
+        args = parser.parse_args([*base, flag, str(other)])
         assert args.func(args) == 0
         assert getattr(seen[-1], f.name) == other, f.name
 
