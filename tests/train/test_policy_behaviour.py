@@ -3,13 +3,13 @@
 The worlds come from seed 70,000, which no training (seeds 0..), validation (10,000 + seed), card
 (20,000 + seed), selection of the shipped run (30,000) or benchmark (50,000) draws from.
 ``bench/heldout.py`` gives the full figures on 200 worlds. These are floors the shipped actors meet
-with a margin for 40 worlds' noise (measured on these worlds for the layout-4 actors: proposed
-support 0.663, 6.2 % of its agents empty (comp1 2.5 %, comp2 5.6 %), highest mean resolution
-1,090 p, 52 % of clustered users held above 720 p). Issue 14's own targets (support 0.80, at most
-5 % empty, a leader that holds the most, a message worth 0.03) are not met by any trainer here;
-they are not tests, so that a red test means a regression, and the figures for them are in
-docs/sweeps/README.md. The layout-3 actors' message was worth +0.016 here and had a floor; the
-layout-4 actors' is worth -0.013 (0.005 over 5 seeds on 200 worlds), so it has none.
+with a margin for 40 worlds' noise (measured on these worlds for the shipped actors: proposed
+support 0.664, 2.5 % of its agents empty (comp1 2.5 %, comp2 5.6 %), highest mean resolution
+936 p, 70 % of clustered users held above 720 p). Issue 14's support target (0.80) is met by no
+trainer here, and its leader and message targets hold for the proposed scheme over 5 seeds but
+not for every actor: the shipped proposed actor (seed 3) is the one seed whose message is worth
+nothing on the 200 held-out worlds (here +0.011). They are not tests, so that a red test means a
+regression; the figures for them are in docs/sweeps/README.md.
 """
 
 import numpy as np
@@ -22,9 +22,9 @@ from helpers import PAPER, ROOT
 
 WORLDS, SEED = 40, 70_000
 SUPPORT_FLOOR = 0.62  # mean support t = 20..T
-EMPTY_CEILING = 0.15  # share of agents whose battery empties before T
+EMPTY_CEILING = 0.10  # share of agents whose battery empties before T
 RESOLUTION_FLOOR_P = 900.0  # the highest mean resolution over t
-CLUSTERED_ABOVE_720P = 0.40  # share of agent-held users held above 720 p on the clustered config
+CLUSTERED_ABOVE_720P = 0.55  # share of agent-held users held above 720 p on the clustered config
 CLUSTERED = ROOT / "mission_configs" / "clustered.yaml"
 
 
