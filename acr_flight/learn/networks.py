@@ -213,11 +213,12 @@ def build_nets(
     leader_shares_layers: bool = False,
 ) -> nn.ModuleDict:
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN. With
-    ``leader_shares_layers`` the proposed scheme's CommNet runs the DNN's layers (``layers_of``)."""
+    ``leader_shares_layers`` the proposed scheme's CommNet runs the DNN's layers (``layers_of``);
+    the other schemes, with one network each, have no leader's network to share."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     nets = nn.ModuleDict()
     for k in SCHEME_NETS[scheme]:
-        layers_of = nets["dnn"] if k == "commnet" and leader_shares_layers else None
+        layers_of = nets["dnn"] if k == "commnet" and "dnn" in nets and leader_shares_layers else None
         nets[k] = PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers, layers_of)
     return nets

@@ -54,6 +54,10 @@ def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(b))
 
 
+#: What a checkpoint written before a setting existed trained with: its own nets for the leader.
+BEFORE_SETTINGS = {"leader_shares_layers": False}
+
+
 def _resumed_args(st: dict, args: TrainArgs, config: MissionConfig, ckpt: Path) -> TrainArgs:
     """The checkpoint's own settings, with the run's new length and checkpoint interval and threads.
 
@@ -69,7 +73,7 @@ def _resumed_args(st: dict, args: TrainArgs, config: MissionConfig, ckpt: Path) 
             f"{st['config_digest']}, not {args.algorithm} / {args.scheme} / {config.digest()}"
         )
     keep = {"iterations": args.iterations, "checkpoint_every": args.checkpoint_every, "threads": args.threads}
-    return TrainArgs(**(st["args"] | keep))
+    return TrainArgs(**(BEFORE_SETTINGS | st["args"] | keep))
 
 
 def save_checkpoint(trainer: Trainer, path: Path):

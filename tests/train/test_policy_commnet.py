@@ -127,6 +127,9 @@ def test_a_leader_that_shares_the_members_layers_starts_as_one_learns_with_them_
     nets = build_nets("proposed", d, leader_shares_layers=True)
     own = sum(p.numel() for p in nets.parameters()) - sum(p.numel() for p in build_nets("comp2", d).parameters())
     assert own == EMBED_DIM * EMBED_DIM  # C alone
+    for one_net in ("comp1", "comp2"):  # no leader's network: the setting changes nothing
+        shared, plain = build_nets(one_net, d, leader_shares_layers=True), build_nets(one_net, d)
+        assert [p.shape for p in shared.parameters()] == [p.shape for p in plain.parameters()]
     obs, alive, leader = _batch(4)
     obs = torch.nn.functional.pad(obs, (0, d - D))
     with torch.no_grad():

@@ -62,6 +62,23 @@ def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
     assert not _same_params(None, base)
 
 
+def test_a_checkpoint_from_before_the_shared_leader_layers_resumes_with_the_leader_s_own():
+    """A checkpoint whose settings predate ``leader_shares_layers`` trained separate nets: resumed, it keeps them."""
+    import dataclasses
+    from pathlib import Path
+
+    from acr_flight.learn.run import _resumed_args
+
+    cfg = load_config(PAPER)
+    args = TrainArgs(algorithm="mappo", scheme="proposed")
+    assert args.leader_shares_layers is True  # MAPPO's default now
+    older = {k: v for k, v in dataclasses.asdict(args).items() if k != "leader_shares_layers"}
+    st = {"config_digest": cfg.digest(), "args": older}
+    assert _resumed_args(st, args, cfg, Path("checkpoint.pt")).leader_shares_layers is False
+    st["args"] = dataclasses.asdict(args)
+    assert _resumed_args(st, args, cfg, Path("checkpoint.pt")).leader_shares_layers is True
+
+
 def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
     """MAPPO's advantages: two steps, gamma 0.5, lambda 0.5; agent 1's episode ends after step 0."""
     from acr_flight.learn.mappo import gae
