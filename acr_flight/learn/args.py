@@ -60,6 +60,7 @@ class TrainArgs:
         0,
         1,
     )
+    critic_hidden: int = _flag(128, "mappo: units in each of the centralised critic's two hidden layers", 1)
     clip: float = 0.2  # mappo: PPO ratio clip
     gae_lambda: float = 0.95  # mappo: GAE lambda
     value_coef: float = 0.5  # mappo: weight of the critic's loss
@@ -118,7 +119,16 @@ def bounds_problem(f: dataclasses.Field, value: Any) -> str | None:
 #: Settings only one trainer reads: a card lists a run's own trainer's settings, not the other's.
 ONLY_FOR = {
     "paper": ("batch_size", "buffer_size", "learning_starts", "eps_start", "eps_decay", "eps_min", "tau"),
-    "mappo": ("rollout_steps", "epochs", "minibatches", "team_reward_share", "clip", "gae_lambda", "value_coef"),
+    "mappo": (
+        "rollout_steps",
+        "epochs",
+        "minibatches",
+        "team_reward_share",
+        "critic_hidden",
+        "clip",
+        "gae_lambda",
+        "value_coef",
+    ),
 }
 
 

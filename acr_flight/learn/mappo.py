@@ -101,7 +101,7 @@ class Trainer(trainer.Trainer):
     def __init__(self, args: TrainArgs, config: MissionConfig):
         super().__init__(args, config)
         n, b, m, d = args.rollout_steps, args.num_envs, self.env.num_agents, self.env.obs_dim
-        self.critic = CentralCritic(m, d)
+        self.critic = CentralCritic(m, d, args.critic_hidden)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=args.lr, eps=1e-5)
         self.rollout = transition_arrays((n, b), m, d, KEPT) | {"logp": np.zeros((n, b, m), np.float32)}
