@@ -79,6 +79,17 @@ def test_a_checkpoint_from_before_the_shared_leader_layers_resumes_with_the_lead
     assert _resumed_args(st, args, cfg, Path("checkpoint.pt")).leader_shares_layers is True
 
 
+def test_mappo_trains_the_proposed_leader_on_the_members_layers_and_algorithm_1_on_its_own():
+    from acr_flight.learn import algorithm1, mappo
+
+    cfg = load_config(PAPER)
+    shared = mappo.Trainer(TrainArgs(algorithm="mappo", scheme="proposed", num_envs=2), cfg).actor
+    assert shared["commnet"].encoder is shared["dnn"].encoder
+    assert shared["commnet"].head_layers is shared["dnn"].head_layers
+    own = algorithm1.Trainer(TrainArgs(scheme="proposed", num_envs=2), cfg).actor
+    assert own["commnet"].encoder is not own["dnn"].encoder
+
+
 def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
     """MAPPO's advantages: two steps, gamma 0.5, lambda 0.5; agent 1's episode ends after step 0."""
     from acr_flight.learn.mappo import gae
