@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from acr_flight.evaluation.protocol import rollout
-from acr_flight.learn.args import ONLY_FOR
+from acr_flight.learn.args import settings_read
 from acr_flight.learn.networks import SCHEMES
 from acr_flight.learn.policy import load_policy
 from acr_flight.learn.sweep import done_runs, load_manifest, run_config
@@ -40,8 +40,7 @@ def shipped_card(folder: Path, name: str, scores: dict[str, float], worlds: int,
     """The run's card as shipped: the paper's config path, only its trainer's settings, and how it was chosen."""
     card = json.loads((folder / "policy.json").read_text())
     card["config"] = "mission_configs/paper.yaml"
-    other = {n for algorithm, names in ONLY_FOR.items() if algorithm != card["algorithm"] for n in names}
-    card["hyperparameters"] = {k: v for k, v in card["hyperparameters"].items() if k not in other}
+    card["hyperparameters"] = settings_read(card["hyperparameters"], card["algorithm"], card["scheme"])
     card["shipped_from"] = {
         "run": name,
         "selection": f"best mean support t=20..T on {worlds} random selection worlds (seed {seed}) "

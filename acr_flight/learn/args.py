@@ -20,13 +20,20 @@ ALGORITHMS = ("paper", "mappo")
 
 
 def _flag(
-    default: Any, help: str, minimum: float | None = None, maximum: float | None = None, **by_algorithm: Any
+    default: Any,
+    help: str,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    schemes: tuple[str, ...] | None = None,
+    **by_algorithm: Any,
 ) -> Any:
     """A field that ``acr train`` offers as ``--name-with-dashes``; its bounds are checked on construction.
 
     With ``by_algorithm`` (``paper=..., mappo=...``) the default is None and is resolved per algorithm
-    on construction: the two trainers count the same iterations but want different amounts of them."""
+    on construction: the two trainers count the same iterations but want different amounts of them.
+    ``schemes`` names the only schemes whose networks read the setting (None: every scheme's)."""
     meta = {"flag": True, "help": help, "minimum": minimum, "maximum": maximum, "by_algorithm": by_algorithm}
+    meta["schemes"] = schemes
     meta["type"] = type(default if default is not None else next(iter(by_algorithm.values())))
     return field(default=default, metadata=meta)
 
@@ -81,6 +88,7 @@ class TrainArgs:
         None,
         "proposed: the leader's CommNet runs the members' DNN layers, so that all agents train them and only "
         "its C terms (starting at zero) are the leader's own",
+        schemes=("proposed",),
         paper=False,
         mappo=True,
     )
@@ -133,9 +141,16 @@ ONLY_FOR = {
 
 
 def settings_of(args: TrainArgs) -> dict[str, Any]:
-    """The settings ``args.algorithm`` reads, for the policy card."""
-    other = {name for algorithm, names in ONLY_FOR.items() if algorithm != args.algorithm for name in names}
-    return {k: v for k, v in dataclasses.asdict(args).items() if k not in other}
+    """The settings a run reads, for the policy card."""
+    return settings_read(dataclasses.asdict(args), args.algorithm, args.scheme)
+
+
+def settings_read(settings: dict[str, Any], algorithm: str, scheme: str) -> dict[str, Any]:
+    """Those of ``settings`` that a run of ``algorithm`` on ``scheme`` reads: not the other trainer's
+    (``ONLY_FOR``), nor one of another scheme's networks (a field's ``schemes``)."""
+    other = {name for trainer, names in ONLY_FOR.items() if trainer != algorithm for name in names}
+    other |= {f.name for f in dataclasses.fields(TrainArgs) if scheme not in (f.metadata.get("schemes") or [scheme])}
+    return {k: v for k, v in settings.items() if k not in other}
 
 
 def default_text(f: dataclasses.Field) -> str:

@@ -30,6 +30,7 @@ network type, shared by every agent that runs it.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeVar
 
 import torch
 from torch import nn
@@ -40,6 +41,8 @@ from acr_flight.model import NUM_ACTIONS
 
 HIDDEN = 64
 
+
+_Layer = TypeVar("_Layer", bound=nn.Module)
 
 #: Size of the message h1 a UAV sends to the leader (or to everyone, in comp1).
 EMBED_DIM = HIDDEN
@@ -67,24 +70,30 @@ class PolicyNet(nn.Module):
             raise ValueError("only a CommNet runs the layers of a DNN")
         self.communicates = communicates
         self.comm_layers = comm_layers
-        own = layers_of is None
-        self.encoder = nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU()) if layers_of is None else layers_of.encoder
-        self.hidden_layer = nn.Linear(hidden, hidden) if layers_of is None else layers_of.hidden_layer
+
+        def layer(name: str, make: Callable[[], _Layer]) -> _Layer:
+            """The DNN's layer ``name`` when this network runs ``layers_of``'s, else a new one."""
+            return make() if layers_of is None else getattr(layers_of, name)
+
+        # Made in this order, so that a seed gives the networks the documented sweeps trained.
+        self.encoder = layer("encoder", lambda: nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU()))
+        self.hidden_layer = layer("hidden_layer", lambda: nn.Linear(hidden, hidden))
         self.comm_layer = nn.Linear(hidden, hidden, bias=False) if communicates else None
         self.comm_act = nn.ReLU()
-        trunk: list[nn.Module] = []
-        for _ in range(dense_layers - 3 if own else 0):
-            trunk += [nn.Linear(hidden, hidden), nn.ReLU()]
-        self.head_layers = (
-            nn.Sequential(*trunk, nn.Linear(hidden, out_dim)) if layers_of is None else layers_of.head_layers
+        self.head_layers = layer(
+            "head_layers",
+            lambda: nn.Sequential(
+                *(m for _ in range(dense_layers - 3) for m in (nn.Linear(hidden, hidden), nn.ReLU())),
+                nn.Linear(hidden, out_dim),
+            ),
         )
         #: C_l of the head's first L - 1 layers (eq. 14 at layers 3 .. L + 1); none for L = 1.
         self.comm_more = nn.ModuleList(
             nn.Linear(hidden, hidden, bias=False) for _ in range(comm_layers - 1 if communicates else 0)
         )
-        for mod in self.modules() if own else [self.comm_layer, *self.comm_more]:
+        for mod in self.modules() if layers_of is None else [self.comm_layer, *self.comm_more]:
             if isinstance(mod, nn.Linear):
-                (nn.init.xavier_uniform_ if own else nn.init.zeros_)(mod.weight)
+                (nn.init.xavier_uniform_ if layers_of is None else nn.init.zeros_)(mod.weight)
                 if mod.bias is not None:
                     nn.init.zeros_(mod.bias)
 

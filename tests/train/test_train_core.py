@@ -90,6 +90,45 @@ def test_mappo_trains_the_proposed_leader_on_the_members_layers_and_algorithm_1_
     assert own["commnet"].encoder is not own["dnn"].encoder
 
 
+def test_mappo_builds_the_critic_it_is_told_to():
+    from acr_flight.learn import mappo
+
+    critic = mappo.Trainer(
+        TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, critic_hidden=16), load_config(PAPER)
+    ).critic
+    assert [layer.out_features for layer in critic.net if isinstance(layer, torch.nn.Linear)] == [16, 16, 4]
+
+
+def test_a_card_lists_the_settings_its_run_reads_and_no_other():
+    from acr_flight.learn.args import settings_of
+
+    proposed = settings_of(TrainArgs(algorithm="mappo", scheme="proposed"))
+    assert proposed["leader_shares_layers"] is True and "team_reward_share" in proposed
+    assert "batch_size" not in proposed  # Algorithm 1's replay
+    for scheme in ("comp1", "comp2"):  # no leader's network to share
+        assert "leader_shares_layers" not in settings_of(TrainArgs(algorithm="mappo", scheme=scheme))
+    paper = settings_of(TrainArgs(algorithm="paper", scheme="proposed"))
+    assert paper["leader_shares_layers"] is False and "batch_size" in paper and "team_reward_share" not in paper
+
+
+def test_sweep_settings_take_the_training_field_s_type():
+    from acr_flight.config import ConfigError
+    from acr_flight.learn.sweep import split_settings
+
+    train, overrides = split_settings(
+        {"leader_shares_layers": "False", "num_envs": "8", "lr": "3e-4", "users.num_users": "20"}
+    )
+    assert train == {"leader_shares_layers": False, "num_envs": 8, "lr": 3e-4} and overrides == {
+        "users__num_users": "20"
+    }
+    assert type(train["lr"]) is float and split_settings({"leader_shares_layers": True})[0] == {
+        "leader_shares_layers": True
+    }
+    for bad in ({"leader_shares_layers": "maybe"}, {"num_envs": "1.5"}, {"lr": "fast"}):
+        with pytest.raises(ConfigError, match="expected"):
+            split_settings(bad)
+
+
 def test_gae_matches_a_hand_computation_and_stops_at_an_agent_s_end():
     """MAPPO's advantages: two steps, gamma 0.5, lambda 0.5; agent 1's episode ends after step 0."""
     from acr_flight.learn.mappo import gae
