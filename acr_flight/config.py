@@ -70,36 +70,49 @@ class FleetConfig(_Strict):
 class UserClusters(_Strict):
     """Users in ``count`` tight groups (``users.layout: clustered``, docs/model.md): each group's
     centre uniform at least ``margin_m`` inside the map, its users Gaussian around it with
-    ``sigma_m`` per axis, clipped to the map; group sizes as even as N allows."""
+    ``sigma_m`` per axis, clipped to the map; group sizes as even as N allows. With
+    ``users.layout: mixed`` each world's users are grouped so with probability ``share``, and
+    uniform otherwise."""
 
     count: int = Field(4, ge=1)
     sigma_m: float = Field(100.0, gt=0)
     margin_m: float = Field(300.0, ge=0)
+    share: float = Field(0.5, ge=0, le=1)
 
 
 class UsersConfig(_Strict):
     num_users: int = Field(25, ge=1)
     random_walk_sigma_m: float = Field(0.0, ge=0)
-    #: Where the users are drawn each episode: uniform on the map (paper) or in ``clusters``.
-    layout: Literal["uniform", "clustered"] = "uniform"
+    #: Where the users are drawn each episode: uniform on the map (paper), in ``clusters``, or
+    #: per world one or the other (``mixed``: grouped with probability ``clusters.share``).
+    layout: Literal["uniform", "clustered", "mixed"] = "uniform"
     clusters: UserClusters = UserClusters()
 
     @model_validator(mode="after")
     def _clusters_fit(self) -> UsersConfig:
         if self.layout == "uniform" and "clusters" in self.model_fields_set:
-            raise ValueError("users.clusters is read only with users.layout: clustered")
-        if self.layout == "clustered" and self.clusters.count > self.num_users:
+            raise ValueError("users.clusters is read only with users.layout: clustered or mixed")
+        if self.layout == "clustered" and "share" in self.clusters.model_fields_set:
+            raise ValueError("users.clusters.share is read only with users.layout: mixed")
+        if self.layout != "uniform" and self.clusters.count > self.num_users:
             raise ValueError(f"users.clusters.count ({self.clusters.count}) exceeds users.num_users ({self.num_users})")
         return self
 
+    @property
+    def clustered_share(self) -> float:
+        """The probability that a world's users are drawn in groups: 0 uniform, 1 clustered."""
+        return {"uniform": 0.0, "clustered": 1.0}.get(self.layout, self.clusters.share)
+
     @model_serializer(mode="wrap")
     def _uniform_has_no_clusters(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        """A uniform layout dumps without its unused cluster settings, so configs and policy cards
-        written before the layout option keep their digests."""
+        """Each layout dumps without the settings it does not read, so configs and policy cards
+        written before an option keep their digests."""
         data = handler(self)
         if self.layout == "uniform":
             data.pop("layout", None)
             data.pop("clusters", None)
+        elif self.layout == "clustered":
+            data["clusters"].pop("share", None)
         return data
 
 
@@ -225,7 +238,7 @@ class MissionConfig(_Strict):
             raise ValueError(
                 f"map.width_m/height_m ({self.map.width_m} x {self.map.height_m} m) is smaller than one move ({move} m)"
             )
-        if self.users.layout == "clustered" and 2 * self.users.clusters.margin_m >= min(
+        if self.users.layout != "uniform" and 2 * self.users.clusters.margin_m >= min(
             self.map.width_m, self.map.height_m
         ):
             raise ValueError(

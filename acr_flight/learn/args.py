@@ -67,6 +67,13 @@ class TrainArgs:
         0,
         1,
     )
+    clustered_training_share: float = _flag(
+        0.0,
+        "share of the training worlds whose users are drawn in tight groups (users.clusters, docs/model.md), "
+        "the rest as the config draws them; validation and selection stay on the config's worlds",
+        0,
+        1,
+    )
     critic_hidden: int = _flag(128, "mappo: units in each of the centralised critic's two hidden layers", 1)
     clip: float = 0.2  # mappo: PPO ratio clip
     gae_lambda: float = 0.95  # mappo: GAE lambda

@@ -51,7 +51,9 @@ def training_digest(config: MissionConfig) -> str:
 
 def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     """Whether two configs give the same MDP (a bridge-only setting may differ)."""
-    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(b))
+    return a is not None and all(
+        np.array_equal(getattr(a, f.name, None), getattr(b, f.name)) for f in dataclasses.fields(b)
+    )
 
 
 #: What a checkpoint written before a setting existed trained with: its own nets for the leader.

@@ -43,7 +43,7 @@ class Trainer:
         self.args, self.config = args, config
         torch.manual_seed(args.seed)
         self.rng = np.random.default_rng(args.seed)
-        self.worlds = TrainingWorlds(config, args.num_envs, args.seed, self.rng)
+        self.worlds = TrainingWorlds(config, args.num_envs, args.seed, self.rng, args.clustered_training_share)
         self.actor = self.new_nets()
         self.iteration = 0
         self.train_seconds = 0.0

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from acr_flight.config import MissionConfig
+from acr_flight.config import ConfigError, MissionConfig
 from acr_flight.model.env import VectorEnv
 
 
@@ -53,12 +53,24 @@ class TrainingWorlds:
     """``num_envs`` worlds in flight: their observations, who is alive, each world's leader and return so far.
 
     The leader of the proposed scheme is drawn per world at its episode start from ``rng`` (the
-    trainer's own generator, so a run's draws stay in one reproducible sequence).
+    trainer's own generator, so a run's draws stay in one reproducible sequence). With
+    ``clustered_share`` each world's users are drawn in the config's tight groups with that
+    probability (``users.layout: mixed``), so that a policy also learns where resolution pays.
     """
 
-    def __init__(self, config: MissionConfig, num_envs: int, seed: int, rng: np.random.Generator):
+    def __init__(
+        self, config: MissionConfig, num_envs: int, seed: int, rng: np.random.Generator, clustered_share: float = 0.0
+    ):
         self.rng = rng
-        self.env = VectorEnv(config, num_envs=num_envs, seed=seed)
+        mixed: dict[str, Any] = {}
+        if clustered_share:
+            if config.users.layout != "uniform":
+                raise ConfigError(
+                    "--clustered-training-share mixes groups into uniform users; "
+                    f"this config's are {config.users.layout}"
+                )
+            mixed = {"users__layout": "mixed", "users__clusters__share": clustered_share}
+        self.env = VectorEnv(config, num_envs=num_envs, seed=seed, **mixed)
         b, m = num_envs, self.env.num_agents
         self.obs = self.env.reset()
         self.alive = np.ones((b, m), bool)

@@ -51,7 +51,8 @@ def step_energy_wh(
 
 
 def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray]:
-    """Users uniform on the map (or in ``p.user_clusters`` tight groups); non-agent UAVs on a
+    """Users uniform on the map (or in ``p.user_clusters`` tight groups, in each world with
+    probability ``p.clustered_share``); non-agent UAVs on a
     ring around the centre, equally spaced in angle with a random rotation (docs/model.md).
 
     Returns user positions (B, N, 2) and non-agent positions (B, K, 2). The
@@ -63,6 +64,9 @@ def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[n
         group = np.arange(p.num_users) % p.user_clusters  # sizes as even as N allows
         offsets = rng.normal(0.0, p.cluster_sigma_m, (batch, p.num_users, 2))
         users = np.clip(centres[:, group] + offsets, 0.0, scale)
+        if p.clustered_share < 1:
+            uniform = rng.random((batch, p.num_users, 2)) * scale
+            users = np.where((rng.random(batch) < p.clustered_share)[:, None, None], users, uniform)
     else:
         users = rng.random((batch, p.num_users, 2)) * scale
     rotation = rng.random((batch, 1)) * 2 * np.pi

@@ -30,6 +30,25 @@ def test_clustered_users_lie_in_their_groups():
     assert np.median(np.linalg.norm(uniform - uniform.mean(1, keepdims=True), axis=-1)) > 5 * np.median(spread)
 
 
+def test_a_mixed_layout_groups_each_world_s_users_with_the_share_s_probability():
+    p = model.MdpParams.from_config(load_config(None, users__layout="mixed", users__clusters__share=0.3))
+    users, _ = model.sample_layout(p, np.random.default_rng(1), 2000)
+    group = np.arange(p.num_users) % p.user_clusters
+    # a world's mean distance from its users to their group's centre: ~125 m when grouped, ~900 m when not
+    spread = np.mean(
+        [
+            np.linalg.norm(users[:, group == g] - users[:, group == g].mean(1, keepdims=True), axis=-1).mean(1)
+            for g in range(4)
+        ],
+        axis=0,
+    )
+    grouped = spread < 4 * p.cluster_sigma_m
+    assert (spread[grouped] < 2 * p.cluster_sigma_m).all() and (spread[~grouped] > 5 * p.cluster_sigma_m).all()
+    assert grouped.mean() == pytest.approx(0.3, abs=0.04)
+    clustered = model.MdpParams.from_config(load_config(CLUSTERED))
+    assert clustered.clustered_share == 1.0 and "share" not in load_config(CLUSTERED).model_dump()["users"]["clusters"]
+
+
 def test_uniform_layout_is_the_papers_draw_and_keeps_its_digest():
     cfg = load_config(None)
     p = model.MdpParams.from_config(cfg)
@@ -42,7 +61,9 @@ def test_uniform_layout_is_the_papers_draw_and_keeps_its_digest():
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        ({"users__clusters__count": 3}, "read only with users.layout: clustered"),
+        ({"users__clusters__count": 3}, "read only with users.layout: clustered or mixed"),
+        ({"users__layout": "clustered", "users__clusters__share": 0.5}, "read only with users.layout: mixed"),
+        ({"users__layout": "mixed", "users__clusters__share": 1.5}, "users.clusters.share"),
         ({"users__layout": "clustered", "users__clusters__count": 26}, "exceeds users.num_users"),
         ({"users__layout": "clustered", "users__clusters__margin_m": 1200.0}, "under half the map"),
         ({"users__layout": "rings"}, "users.layout"),

@@ -99,6 +99,23 @@ def test_mappo_builds_the_critic_it_is_told_to():
     assert [layer.out_features for layer in critic.net if isinstance(layer, torch.nn.Linear)] == [16, 16, 4]
 
 
+def test_a_clustered_training_share_mixes_groups_into_the_training_worlds_only():
+    from acr_flight.config import ConfigError
+    from acr_flight.learn import mappo
+    from helpers import ROOT
+
+    cfg = load_config(PAPER)
+    trainer = mappo.Trainer(TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, clustered_training_share=0.4), cfg)
+    assert trainer.worlds.env.params.clustered_share == 0.4 and trainer.worlds.env.config.users.layout == "mixed"
+    assert trainer.config.digest() == cfg.digest()  # the run's config, its validation and its card: the paper's
+    assert trainer.selection.config.users.layout == "uniform"
+    with pytest.raises(ConfigError, match="mixes groups into uniform users"):
+        mappo.Trainer(
+            TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, clustered_training_share=0.4),
+            load_config(ROOT / "mission_configs" / "clustered.yaml"),
+        )
+
+
 def test_a_card_lists_the_settings_its_run_reads_and_no_other():
     from acr_flight.learn.args import settings_of
 
