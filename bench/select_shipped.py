@@ -58,6 +58,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=30_000)
     a = ap.parse_args()
     runs = finished_runs(a.sweeps)
+    a.to.mkdir(parents=True, exist_ok=True)
     for scheme in SCHEMES:
         scores = {}
         for name, (sweep, run_id, run) in runs.items():

@@ -61,18 +61,20 @@ class TrainArgs:
     epochs: int = _flag(4, "mappo: passes over each rollout", 1)
     minibatches: int = _flag(8, "mappo: minibatches per pass", 1)
     team_reward_share: float = _flag(
-        0.25,
+        0.5,
         "mappo: share w of the fleet's mean reward in each agent's training reward, (1 - w) r_m + w mean r "
         "(0: each agent's own eq. 13 alone; 1: one team reward)",
         0,
         1,
     )
     clustered_training_share: float = _flag(
-        0.0,
+        None,
         "share of the training worlds whose users are drawn in tight groups (users.clusters, docs/model.md), "
         "the rest as the config draws them; validation and selection stay on the config's worlds",
         0,
         1,
+        paper=0.0,
+        mappo=0.3,
     )
     critic_hidden: int = _flag(128, "mappo: units in each of the centralised critic's two hidden layers", 1)
     clip: float = 0.2  # mappo: PPO ratio clip

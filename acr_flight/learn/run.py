@@ -56,8 +56,9 @@ def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     )
 
 
-#: What a checkpoint written before a setting existed trained with: its own nets for the leader.
-BEFORE_SETTINGS = {"leader_shares_layers": False}
+#: What a checkpoint written before a setting existed trained with: its own nets for the leader, and
+#: only the config's own worlds.
+BEFORE_SETTINGS = {"leader_shares_layers": False, "clustered_training_share": 0.0}
 
 
 def _resumed_args(st: dict, args: TrainArgs, config: MissionConfig, ckpt: Path) -> TrainArgs:

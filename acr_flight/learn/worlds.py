@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from acr_flight.config import ConfigError, MissionConfig
+from acr_flight.config import MissionConfig
 from acr_flight.model.env import VectorEnv
 
 
@@ -54,22 +54,20 @@ class TrainingWorlds:
 
     The leader of the proposed scheme is drawn per world at its episode start from ``rng`` (the
     trainer's own generator, so a run's draws stay in one reproducible sequence). With
-    ``clustered_share`` each world's users are drawn in the config's tight groups with that
-    probability (``users.layout: mixed``), so that a policy also learns where resolution pays.
+    ``clustered_share`` that share of the worlds has its users drawn in the config's tight groups
+    (``users.layout: mixed``) and the rest as the config draws them, so that a policy trained on
+    uniform users also learns where resolution pays.
     """
 
     def __init__(
         self, config: MissionConfig, num_envs: int, seed: int, rng: np.random.Generator, clustered_share: float = 0.0
     ):
         self.rng = rng
+        # A world is grouped if the share picks it, or else if the config's own draw groups it.
+        grouped = clustered_share + (1.0 - clustered_share) * config.users.clustered_share
         mixed: dict[str, Any] = {}
-        if clustered_share:
-            if config.users.layout != "uniform":
-                raise ConfigError(
-                    "--clustered-training-share mixes groups into uniform users; "
-                    f"this config's are {config.users.layout}"
-                )
-            mixed = {"users__layout": "mixed", "users__clusters__share": clustered_share}
+        if clustered_share and grouped < 1.0:
+            mixed = {"users__layout": "mixed", "users__clusters__share": grouped}
         self.env = VectorEnv(config, num_envs=num_envs, seed=seed, **mixed)
         b, m = num_envs, self.env.num_agents
         self.obs = self.env.reset()

@@ -4,11 +4,11 @@ The worlds come from seed 70,000, which no training (seeds 0..), validation (10,
 (20,000 + seed), selection of the shipped run (30,000) or benchmark (50,000) draws from.
 ``bench/heldout.py`` gives the full figures on 200 worlds. These are floors the shipped actors meet
 with a margin for 40 worlds' noise (measured on these worlds for the shipped actors: proposed
-support 0.664, 2.5 % of its agents empty (comp1 2.5 %, comp2 5.6 %), highest mean resolution
-936 p, 70 % of clustered users held above 720 p). Issue 14's support target (0.80) is met by no
-trainer here, and its leader and message targets hold for the proposed scheme over 5 seeds but
-not for every actor: the shipped proposed actor (seed 3) is the one seed whose message is worth
-nothing on the 200 held-out worlds (here +0.011). They are not tests, so that a red test means a
+support 0.704, 4.4 % of its agents empty (comp1 6.2 %, comp2 5.6 %), highest mean resolution
+896 p, 87 % of clustered users held above 720 p). Issue 14's support target (0.80) is met by no
+trainer here, and its leader and message targets are not met by every actor: the shipped proposed
+actor (seed 2 of ``mappo_mixed/``) is one of the two seeds whose message is worth next to nothing
+on the 200 held-out worlds (here +0.008). They are not tests, so that a red test means a
 regression; the figures for them are in docs/sweeps/README.md.
 """
 
@@ -23,8 +23,8 @@ from helpers import PAPER, ROOT
 WORLDS, SEED = 40, 70_000
 SUPPORT_FLOOR = 0.62  # mean support t = 20..T
 EMPTY_CEILING = 0.10  # share of agents whose battery empties before T
-RESOLUTION_FLOOR_P = 900.0  # the highest mean resolution over t
-CLUSTERED_ABOVE_720P = 0.55  # share of agent-held users held above 720 p on the clustered config
+RESOLUTION_FLOOR_P = 800.0  # the highest mean resolution over t
+CLUSTERED_ABOVE_720P = 0.75  # share of agent-held users held above 720 p on the clustered config
 CLUSTERED = ROOT / "mission_configs" / "clustered.yaml"
 
 

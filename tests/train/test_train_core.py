@@ -100,7 +100,6 @@ def test_mappo_builds_the_critic_it_is_told_to():
 
 
 def test_a_clustered_training_share_mixes_groups_into_the_training_worlds_only():
-    from acr_flight.config import ConfigError
     from acr_flight.learn import mappo
     from helpers import ROOT
 
@@ -109,11 +108,12 @@ def test_a_clustered_training_share_mixes_groups_into_the_training_worlds_only()
     assert trainer.worlds.env.params.clustered_share == 0.4 and trainer.worlds.env.config.users.layout == "mixed"
     assert trainer.config.digest() == cfg.digest()  # the run's config, its validation and its card: the paper's
     assert trainer.selection.config.users.layout == "uniform"
-    with pytest.raises(ConfigError, match="mixes groups into uniform users"):
-        mappo.Trainer(
-            TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, clustered_training_share=0.4),
-            load_config(ROOT / "mission_configs" / "clustered.yaml"),
-        )
+    assert TrainArgs(algorithm="mappo").clustered_training_share == 0.3 and TrainArgs().clustered_training_share == 0
+    # the rest of the worlds are drawn as the config draws them: grouped already, or grouped half the time
+    clustered = load_config(ROOT / "mission_configs" / "clustered.yaml")
+    for config, grouped in ((clustered, 1.0), (load_config(PAPER, users__layout="mixed"), 0.4 + 0.6 * 0.5)):
+        args = TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, clustered_training_share=0.4)
+        assert mappo.Trainer(args, config).worlds.env.params.clustered_share == pytest.approx(grouped)
 
 
 def test_a_card_lists_the_settings_its_run_reads_and_no_other():
