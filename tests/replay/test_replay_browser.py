@@ -1,7 +1,8 @@
 """``acr replay --web`` in a real browser: Debian's chromium, headless, software-rendered
 (SwiftShader), driven by playwright through the system binary (playwright's own browser
-downloads cannot be fetched here). The map view must draw every UAV in its colour; the
-screenshot is kept as a test artifact (``tests/artifacts/replay_web.png``, path printed)."""
+downloads cannot be fetched here). The map view must draw every UAV in its colour (of agents that
+flew the very same track, the one drawn on top); the screenshot is kept as a test artifact
+(``tests/artifacts/replay_web.png``, path printed)."""
 
 from __future__ import annotations
 
@@ -56,6 +57,17 @@ def map_view(img: np.ndarray) -> np.ndarray | None:
     return img[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1]
 
 
+def seen_alike(result, num_agents: int, num_non_agents: int) -> list[list[int]]:
+    """The UAVs grouped by what the map can tell apart: agents that ended every step in the same
+    place after the same actions draw one track and one circle, so only the top one can show;
+    each non-agent hovers in a place of its own."""
+    tracks: dict[tuple, list[int]] = {}
+    for i in range(num_agents):
+        xy = tuple(tuple(np.round(step[i], 1)) for step in result.agent_xy)
+        tracks.setdefault((xy, tuple(a[i] for a in result.actions)), []).append(i)
+    return list(tracks.values()) + [[num_agents + k] for k in range(num_non_agents)]
+
+
 def colour_pixels(view: np.ndarray, colours: np.ndarray, tol: int = 16) -> list[int]:
     px = view.reshape(-1, 3).astype(np.int16)
     return [int((np.abs(px - c.astype(np.int16)) <= tol).all(-1).sum()) for c in colours]
@@ -86,8 +98,9 @@ def test_the_web_viewer_draws_every_uav_in_its_colour(short_flight, tmp_path):
     chromium = shutil.which("chromium")
     if chromium is None:
         pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
-    out, cfg, _ = short_flight
+    out, cfg, result = short_flight
     colours = PALETTE[: cfg.fleet.num_agents + cfg.fleet.num_non_agents]
+    groups = seen_alike(result, cfg.fleet.num_agents, cfg.fleet.num_non_agents)
     server, url = _serve(out / "mission.rrd")
     blocked: list[str] = []
     try:
@@ -111,7 +124,7 @@ def test_the_web_viewer_draws_every_uav_in_its_colour(short_flight, tmp_path):
                     png = page.screenshot(timeout=180_000)  # a frame takes tens of seconds while it loads
                     view = map_view(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")))
                     counts = colour_pixels(view, colours) if view is not None else [0] * len(colours)
-                    if min(counts) >= MIN_PIXELS:
+                    if _every_group_shows(counts, groups):
                         break
                     time.sleep(3.0)
                 first_picture_s = time.monotonic() - t0
@@ -123,5 +136,10 @@ def test_the_web_viewer_draws_every_uav_in_its_colour(short_flight, tmp_path):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(png)
     print(f"\nscreenshot: {ARTIFACT} ({first_picture_s:.0f} s to the full map; pixels per UAV {counts})")
-    print(f"requests kept off the network: {len(blocked)}")
-    assert min(counts) >= MIN_PIXELS, f"UAV colours in the map view: {counts} (screenshot {ARTIFACT})"
+    print(f"requests kept off the network: {len(blocked)}; UAVs the map can tell apart: {groups}")
+    assert _every_group_shows(counts, groups), f"UAV colours in the map view: {counts} (screenshot {ARTIFACT})"
+    assert len(groups) > cfg.fleet.num_non_agents + 1, f"the agents all flew one track: {groups}"
+
+
+def _every_group_shows(counts: list[int], groups: list[list[int]]) -> bool:
+    return all(max(counts[i] for i in group) >= MIN_PIXELS for group in groups)
