@@ -104,7 +104,7 @@ class UsersConfig(_Strict):
         return {"uniform": 0.0, "clustered": 1.0}.get(self.layout, self.clusters.share)
 
     @model_serializer(mode="wrap")
-    def _uniform_has_no_clusters(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+    def _without_unread_cluster_settings(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
         """Each layout dumps without the settings it does not read, so configs and policy cards
         written before an option keep their digests."""
         data = handler(self)

@@ -32,8 +32,8 @@ def _flag(
     With ``by_algorithm`` (``paper=..., mappo=...``) the default is None and is resolved per algorithm
     on construction: the two trainers count the same iterations but want different amounts of them.
     ``schemes`` names the only schemes whose networks read the setting (None: every scheme's)."""
-    meta = {"flag": True, "help": help, "minimum": minimum, "maximum": maximum, "by_algorithm": by_algorithm}
-    meta["schemes"] = schemes
+    meta = {"flag": True, "help": help, "minimum": minimum, "maximum": maximum, "schemes": schemes}
+    meta["by_algorithm"] = by_algorithm
     meta["type"] = type(default if default is not None else next(iter(by_algorithm.values())))
     return field(default=default, metadata=meta)
 

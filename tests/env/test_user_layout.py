@@ -31,7 +31,9 @@ def test_clustered_users_lie_in_their_groups():
 
 
 def test_a_mixed_layout_groups_each_world_s_users_with_the_share_s_probability():
-    p = model.MdpParams.from_config(load_config(None, users__layout="mixed", users__clusters__share=0.3))
+    mixed = load_config(None, users__layout="mixed", users__clusters__share=0.3)
+    assert mixed.model_dump()["users"]["clusters"]["share"] == 0.3  # a mixed config's digest holds its share
+    p = model.MdpParams.from_config(mixed)
     users, _ = model.sample_layout(p, np.random.default_rng(1), 2000)
     group = np.arange(p.num_users) % p.user_clusters
     # a world's mean distance from its users to their group's centre: ~125 m when grouped, ~900 m when not
