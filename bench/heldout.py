@@ -45,8 +45,7 @@ def _users(value: float | None) -> str:
 def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> dict[str, float | None]:
     """One controller's held-out figures; with ``unheard`` also the proposed scheme's support
     with the leader's mean zeroed, with ``clustered`` (a config) its share held above 720p there."""
-    controller = ActFnController("c", act) if callable(act) else act
-    r = rollout(controller, cfg, worlds, seed, fixed_layout=False)
+    r = rollout(act, cfg, worlds, seed, fixed_layout=False)
     out = {
         "support": float(np.mean(r["support_rate_late"])),
         "empty": float(np.mean(r["agents_empty"])),
@@ -58,10 +57,10 @@ def figures(act, cfg, worlds: int, seed: int, unheard=None, clustered=None) -> d
         "clustered_above_720p": None,
     }
     if unheard is not None:
-        u = rollout(ActFnController("u", unheard), cfg, worlds, seed, fixed_layout=False)
+        u = rollout(unheard, cfg, worlds, seed, fixed_layout=False)
         out["unheard"] = float(np.mean(u["support_rate_late"]))
     if clustered is not None:
-        c = rollout(controller, clustered, worlds, seed, fixed_layout=False)
+        c = rollout(act, clustered, worlds, seed, fixed_layout=False)
         out["clustered_above_720p"] = float(np.mean(c["held_above_lowest"]))
     return out
 

@@ -95,7 +95,7 @@ def evaluate_sweep(
                 policy = load_policy(sweep_dir / run_id / "policy.pt", run_cfg)
                 policies.append(policy)
                 per_run[run_id] = rollout(
-                    SchemeController(policy, seed), run_cfg, episodes, seed, on_step=lambda: bar.update(1)
+                    SchemeController(policy), run_cfg, episodes, seed, on_step=lambda: bar.update(1)
                 )
             for c in baselines:
                 bar.set_postfix_str(c.name)

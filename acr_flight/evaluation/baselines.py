@@ -102,7 +102,7 @@ def surveillance_of(best_agent_key: np.ndarray, na_key: np.ndarray) -> np.ndarra
 
 def random_controller(seed: int = 0) -> ActFnController:
     """Uniform random actions (protocol.random_policy)."""
-    return ActFnController("random", random_policy(seed), seed)
+    return ActFnController("random", random_policy(seed))
 
 
 def hover_controller() -> ActFnController:

@@ -36,14 +36,12 @@ class EvaluationError(ConfigError):
 class SchemeController(ActFnController):
     """A learned scheme's policy as a Controller; it keeps the policy, which --through-mavlink flies."""
 
-    def __init__(self, policy: Policy, seed: int = 0):
-        super().__init__(policy.scheme, policy.act, seed)
+    def __init__(self, policy: Policy):
+        super().__init__(policy.scheme, policy.act)
         self.policy = policy
 
 
-def scheme_controllers(
-    policies: str | Path, config: MissionConfig, seed: int = 0
-) -> tuple[list[Controller], list[str]]:
+def scheme_controllers(policies: str | Path, config: MissionConfig) -> tuple[list[Controller], list[str]]:
     """The learned schemes whose ``<scheme>.pt`` is in ``policies``, and a warning per missing one."""
     root = Path(policies)
     if not root.is_dir():
@@ -59,7 +57,7 @@ def scheme_controllers(
         policy = load_policy(path, config)
         if policy.scheme != scheme:
             raise EvaluationError(f"{path}: holds a {policy.scheme} policy, not {scheme}")
-        found.append(SchemeController(policy, seed))
+        found.append(SchemeController(policy))
     return found, missing
 
 
@@ -82,7 +80,7 @@ def evaluate(
         raise EvaluationError(f"--episodes must be at least 1, got {episodes}")
     cfg = load_config(config, protocol__fixed_layout=True)
     try:
-        schemes, warns = scheme_controllers(policies, cfg, seed)
+        schemes, warns = scheme_controllers(policies, cfg)
     except PolicyMismatch as e:
         raise EvaluationError(str(e)) from None
     controllers = schemes + baseline_controllers(seed)

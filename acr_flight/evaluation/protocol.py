@@ -51,14 +51,15 @@ class Controller(Protocol):
 class ActFnController:
     """An ``act(obs, alive, leader)`` function (a ``Policy.act``, ``random_policy``, ``hover_policy``)
     as a Controller. The leader of the proposed scheme is drawn uniformly per episode
-    (docs/model.md) from ``seed``."""
+    (docs/model.md) from the episodes' own seed (``env.seed``), so one set of worlds has one set
+    of leaders whichever path scores a policy on them."""
 
-    def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], seed: int = 0):
-        self.name, self.act_fn, self.seed = name, act_fn, seed
+    def __init__(self, name: str, act_fn: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]):
+        self.name, self.act_fn = name, act_fn
         self.leader = np.zeros(0, dtype=np.int64)
 
     def reset(self, env: VectorEnv) -> None:
-        self.leader = np.random.default_rng(self.seed).integers(0, env.num_agents, env.num_envs)
+        self.leader = np.random.default_rng(env.seed).integers(0, env.num_agents, env.num_envs)
 
     def act(self, obs: np.ndarray, env: VectorEnv) -> np.ndarray:
         return np.asarray(self.act_fn(obs, env.state.agent_alive, self.leader), dtype=np.int64)
@@ -106,7 +107,7 @@ def rollout(
     resolution); ``trajectory`` of episode 0 for the behaviour figure.
     """
     if not isinstance(controller, Controller):
-        controller = ActFnController("policy", controller, seed)
+        controller = ActFnController("policy", controller)
     cfg = load_config(config, protocol__fixed_layout=fixed_layout)
     env = VectorEnv(cfg, num_envs=episodes, seed=seed, autoreset=False)
     p, s = env.params, env.state

@@ -49,6 +49,8 @@ class VectorEnv:
         self.params = model.MdpParams.from_config(self.config)
         self.num_envs = num_envs
         self.autoreset = autoreset
+        #: the seed of the episodes under way: their worlds, and (``ActFnController``) their leaders
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.obs_dim = model.obs_dim(self.params)
         self.num_agents = self.params.num_agents
@@ -93,6 +95,7 @@ class VectorEnv:
 
     def reset(self, seed: int | None = None) -> np.ndarray:
         if seed is not None:
+            self.seed = seed
             self.rng = np.random.default_rng(seed)
         self.state, geometry = self._initial_state(self.num_envs)
         self.last_info = {}

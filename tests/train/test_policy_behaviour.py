@@ -4,11 +4,11 @@ The worlds come from seed 70,000, which no training (seeds 0..), validation (10,
 (20,000 + seed), selection of the shipped run (30,000) or benchmark (50,000) draws from.
 ``bench/heldout.py`` gives the full figures on 200 worlds. These are floors the shipped actors meet
 with a margin for 40 worlds' noise (measured on these worlds for the shipped actors: proposed
-support 0.704, 4.4 % of its agents empty (comp1 6.2 %, comp2 5.6 %), highest mean resolution
-896 p, 87 % of clustered users held above 720 p). Issue 14's support target (0.80) is met by no
+support 0.696, 2.5 % of its agents empty (comp1 6.2 %, comp2 5.6 %), highest mean resolution
+945 p, 87 % of clustered users held above 720 p). Issue 14's support target (0.80) is met by no
 trainer here, and its leader and message targets are not met by every actor: the shipped proposed
 actor (seed 2 of ``mappo_mixed/``) is one of the two seeds whose message is worth next to nothing
-on the 200 held-out worlds (here +0.008). They are not tests, so that a red test means a
+on the 200 held-out worlds (here +0.001). They are not tests, so that a red test means a
 regression; the figures for them are in docs/sweeps/README.md.
 """
 
