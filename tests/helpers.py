@@ -12,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
@@ -27,6 +28,20 @@ KEY = bytes(range(1, 33))
 #: The simulator's warm-up shortened (vehicle s) for tests that are not about it; the real-like
 #: defaults are ArduPilot 10 / 20 / 40 s and PX4 2 / 3 / 5 s to fix, home and ready.
 QUICK_WARMUP = {"gps_fix_after_s": 1.0, "home_after_s": 1.5, "ekf_ready_after_s": 2.0}
+
+
+def group_spread_m(p: model.MdpParams, users: np.ndarray) -> np.ndarray:
+    """Per world (B,), the mean distance of its users (B, N, 2) to their group's centre, over the
+    groups of ``users.clusters`` (user n in group n mod G): ~125 m when a world's users were drawn
+    in groups, ~900 m when drawn uniformly. A world counts as grouped below 4 sigma."""
+    group = np.arange(p.num_users) % p.user_clusters
+    return np.mean(
+        [
+            np.linalg.norm(users[:, group == g] - users[:, group == g].mean(1, keepdims=True), axis=-1).mean(1)
+            for g in range(p.user_clusters)
+        ],
+        axis=0,
+    )
 
 
 def interrupt_session(proc: subprocess.Popen, timeout_s: float) -> int | None:

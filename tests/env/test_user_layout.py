@@ -5,7 +5,7 @@ import pytest
 
 from acr_flight import model
 from acr_flight.config import ConfigError, load_config
-from helpers import ROOT
+from helpers import ROOT, group_spread_m
 
 CLUSTERED = ROOT / "mission_configs" / "clustered.yaml"
 
@@ -35,15 +35,7 @@ def test_a_mixed_layout_groups_each_world_s_users_with_the_share_s_probability()
     assert mixed.model_dump()["users"]["clusters"]["share"] == 0.3  # a mixed config's digest holds its share
     p = model.MdpParams.from_config(mixed)
     users, _ = model.sample_layout(p, np.random.default_rng(1), 2000)
-    group = np.arange(p.num_users) % p.user_clusters
-    # a world's mean distance from its users to their group's centre: ~125 m when grouped, ~900 m when not
-    spread = np.mean(
-        [
-            np.linalg.norm(users[:, group == g] - users[:, group == g].mean(1, keepdims=True), axis=-1).mean(1)
-            for g in range(4)
-        ],
-        axis=0,
-    )
+    spread = group_spread_m(p, users)
     grouped = spread < 4 * p.cluster_sigma_m
     assert (spread[grouped] < 2 * p.cluster_sigma_m).all() and (spread[~grouped] > 5 * p.cluster_sigma_m).all()
     assert grouped.mean() == pytest.approx(0.3, abs=0.04)

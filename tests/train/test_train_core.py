@@ -7,7 +7,7 @@ import torch
 from acr_flight.config import load_config
 from acr_flight.learn.algorithm1 import ReplayBuffer, TrainArgs, critic_target, epsilon_at
 from acr_flight.learn.worlds import Transition
-from helpers import PAPER
+from helpers import PAPER, group_spread_m
 
 
 def test_critic_target_hand_case():
@@ -104,8 +104,14 @@ def test_a_clustered_training_share_mixes_groups_into_the_training_worlds_only()
     from helpers import ROOT
 
     cfg = load_config(PAPER)
-    trainer = mappo.Trainer(TrainArgs(algorithm="mappo", scheme="comp2", num_envs=2, clustered_training_share=0.4), cfg)
-    assert trainer.worlds.env.params.clustered_share == 0.4 and trainer.worlds.env.config.users.layout == "mixed"
+    args = TrainArgs(algorithm="mappo", scheme="comp2", num_envs=400, clustered_training_share=0.4)
+    trainer = mappo.Trainer(args, cfg)
+    env = trainer.worlds.env
+    assert env.params.clustered_share == 0.4 and env.config.users.layout == "mixed"
+    # the users the training worlds hold: 0.4 of them grouped (binomial sd 0.025 over 400 worlds)
+    assert (group_spread_m(env.params, env.state.user_xy) < 4 * env.params.cluster_sigma_m).mean() == pytest.approx(
+        0.4, abs=0.1
+    )
     assert trainer.config.digest() == cfg.digest()  # the run's config, its validation and its card: the paper's
     assert trainer.selection.config.users.layout == "uniform"
     assert TrainArgs(algorithm="mappo").clustered_training_share == 0.3 and TrainArgs().clustered_training_share == 0
