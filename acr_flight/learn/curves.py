@@ -25,7 +25,7 @@ def read_metrics(path: str | Path) -> dict[str, list[float]]:
     return {k: [float(r[k]) for r in rows] for k in (rows[0] if rows else {})}
 
 
-def _smooth(y: list[float], k: int = 10) -> list[float]:
+def smooth(y: list[float], k: int = 10) -> list[float]:
     """Trailing mean over k rows, so the trend shows through per-window noise."""
     out, acc = [], 0.0
     for i, v in enumerate(y):
@@ -39,7 +39,7 @@ def _band(ax, x, runs: list[dict[str, list[float]]], key: str, **style) -> None:
     from acr_flight.evaluation.intervals import mean_interval
 
     n = min(len(r.get(key, [])) for r in runs)
-    mean, lo, hi = mean_interval([_smooth(r.get(key, [])[:n]) for r in runs])
+    mean, lo, hi = mean_interval([smooth(r.get(key, [])[:n]) for r in runs])
     (line,) = ax.plot(x[:n], mean, **style)
     if len(runs) > 1:
         ax.fill_between(x[:n], lo, hi, color=line.get_color(), alpha=0.2, lw=0)
