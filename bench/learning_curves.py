@@ -47,15 +47,21 @@ def main() -> None:
     cfg = load_config(None)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     width = max(len(label) for label, _ in a.runs)
-    print(f"{'run':{width}} {'iterations':>10} {'wall s':>7} {'support':>8} {'empty':>6}   (selection worlds)")
+    print("200 selection worlds (seed 30,000)")
+    print(f"{'run':{width}} {'seed':>4} {'iterations':>10} {'wall s':>7} {'support':>8} {'empty':>6}")
+    colours: dict[str, str] = {}
     for label, folder in a.runs:
         card = json.loads((folder / "policy.json").read_text())
         metrics = read_metrics(folder / "metrics.csv")
         seconds_per_iteration = card["training_wall_time_s"] / card["iterations"]
-        ax.plot(np.asarray(metrics["iteration"]) * seconds_per_iteration, smooth(metrics["support_rate"]), label=label)
+        x = np.asarray(metrics["iteration"]) * seconds_per_iteration
+        # a label given again (another seed) keeps its colour and its one legend entry
+        style = {"color": colours[label]} if label in colours else {"label": label}
+        (line,) = ax.plot(x, smooth(metrics["support_rate"]), lw=1.2, **style)
+        colours.setdefault(label, line.get_color())
         r = rollout(load_policy(folder / "policy.pt", cfg).act, cfg, WORLDS, SELECTION_SEED, fixed_layout=False)
         print(
-            f"{label:{width}} {card['iterations']:>10} {card['training_wall_time_s']:>7.0f}"
+            f"{label:{width}} {card['seed']:>4} {card['iterations']:>10} {card['training_wall_time_s']:>7.0f}"
             f" {np.mean(r['support_rate_late']):>8.3f} {np.mean(r['agents_empty']):>6.3f}",
             flush=True,
         )
