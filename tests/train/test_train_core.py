@@ -51,6 +51,8 @@ def test_replay_buffer_ring_and_sample():
 
 
 def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
+    import dataclasses
+
     from acr_flight import model
     from acr_flight.config import load_config
     from acr_flight.learn.run import _same_params
@@ -60,6 +62,10 @@ def test_resume_accepts_a_bridge_only_config_change_but_not_a_model_change():
     assert _same_params(base, model.MdpParams.from_config(load_config(PAPER, energy__reserve_wh=5.0)))
     assert not _same_params(base, model.MdpParams.from_config(load_config(PAPER, users__num_users=20)))
     assert not _same_params(None, base)
+    # a uniform config's checkpoint from before user_clusters was always the group count held 0
+    assert _same_params(dataclasses.replace(base, user_clusters=0), base)
+    mixed = model.MdpParams.from_config(load_config(PAPER, users__layout="mixed"))
+    assert not _same_params(dataclasses.replace(mixed, user_clusters=2), mixed)
 
 
 def test_a_checkpoint_from_before_the_shared_leader_layers_resumes_with_the_leader_s_own():
