@@ -350,11 +350,11 @@ NEEDED = {"HEARTBEAT", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS", "BATT
 
 
 def _near(target: float, tol: float):
-    return lambda x: x is not None and abs(x - target) <= tol
+    return lambda x: isinstance(x, (int, float)) and abs(x - target) <= tol  # '<missing>' is a mismatch
 
 
 def _within(lo: float, hi: float):
-    return lambda x: x is not None and lo <= x <= hi
+    return lambda x: isinstance(x, (int, float)) and lo <= x <= hi
 
 
 def _has(*texts: str):
