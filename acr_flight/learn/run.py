@@ -50,15 +50,9 @@ def training_digest(config: MissionConfig) -> str:
 
 
 def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
-    """Whether two configs give the same MDP (a bridge-only setting may differ).
-
-    The users' group count matters only where groups are drawn: checkpoints from before it was
-    always the config's count hold 0 for uniform users."""
-    unread = {"user_clusters"} if a is not None and a.clustered_share == b.clustered_share == 0 else set()
+    """Whether two configs give the same MDP (a bridge-only setting may differ)."""
     return a is not None and all(
-        np.array_equal(getattr(a, f.name, None), getattr(b, f.name))
-        for f in dataclasses.fields(b)
-        if f.name not in unread
+        np.array_equal(getattr(a, f.name, None), getattr(b, f.name)) for f in dataclasses.fields(b)
     )
 
 

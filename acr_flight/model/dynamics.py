@@ -51,15 +51,15 @@ def step_energy_wh(
 
 
 def sample_layout(p: MdpParams, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, np.ndarray]:
-    """Users uniform on the map, or in each world with probability ``p.clustered_share`` in
-    ``p.user_clusters`` tight groups; non-agent UAVs on a
+    """Users uniform on the map (or in ``p.user_clusters`` tight groups, in each world with
+    probability ``p.clustered_share``); non-agent UAVs on a
     ring around the centre, equally spaced in angle with a random rotation (docs/model.md).
 
     Returns user positions (B, N, 2) and non-agent positions (B, K, 2). The
     simulator draws its world with this same function, so a seed means one world.
     """
     scale = np.array([p.width_m, p.height_m])
-    if p.clustered_share:
+    if p.user_clusters:
         centres = p.cluster_margin_m + rng.random((batch, p.user_clusters, 2)) * (scale - 2 * p.cluster_margin_m)
         group = np.arange(p.num_users) % p.user_clusters  # sizes as even as N allows
         offsets = rng.normal(0.0, p.cluster_sigma_m, (batch, p.num_users, 2))

@@ -50,8 +50,8 @@ class MdpParams:
     rho_c: float
     rho_u: float
     overlap_threshold: float
-    user_clusters: int  # C: how many tight groups a grouped world's users form (``sample_layout``)
-    clustered_share: float  # the probability that a world's users are grouped: 0 uniform, 1 clustered
+    user_clusters: int  # 0: users uniform on the map; C: C tight groups (``sample_layout``)
+    clustered_share: float  # the probability that a world's users are grouped: 1 clustered, in (0, 1) mixed
     cluster_sigma_m: float
     cluster_margin_m: float
     coverage_grid_cells: int  # G: the observation's G x G grid of Lambda_m; 0 = none
@@ -97,7 +97,7 @@ class MdpParams:
             rho_c=cfg.reward.rho_c,
             rho_u=cfg.reward.rho_u,
             overlap_threshold=cfg.reward.overlap_threshold,
-            user_clusters=cfg.users.clusters.count,
+            user_clusters=cfg.users.clusters.count if cfg.users.clustered_share else 0,
             clustered_share=cfg.users.clustered_share,
             cluster_sigma_m=cfg.users.clusters.sigma_m,
             cluster_margin_m=cfg.users.clusters.margin_m,
