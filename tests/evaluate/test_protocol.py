@@ -1,7 +1,5 @@
 """The test protocol scores a policy the same whichever way it is handed in."""
 
-from pathlib import Path
-
 import numpy as np
 
 from acr_flight.config import load_config
@@ -9,8 +7,8 @@ from acr_flight.evaluation.evaluate import SchemeController
 from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
 from acr_flight.model.env import VectorEnv
+from helpers import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 FIGURES = ("support_rate", "support_rate_late", "leader_users", "member_users", "agents_empty")
 
 
