@@ -33,11 +33,14 @@ _POSITION_ONLY = 0b110111111000
 
 
 class FlightBackend:
-    """``flight_mode``: the mode the survey is flown in; ``arm_mode``: the mode to arm in."""
+    """``flight_mode``: the mode the survey is flown in; ``arm_mode``: the mode to arm in;
+    ``modes_after``: the modes each of the bridge's commands may leave the vehicle in, as the
+    autopilot names them (any other mode means the pilot in command has it, ``authority``)."""
 
     autopilot: int
     flight_mode: str
     arm_mode: str
+    modes_after: dict[int, frozenset[str]]
 
     def __init__(self, vehicle, fence: Geofence, uav: int):
         self.v, self.fence, self.uav = vehicle, fence, uav
@@ -95,6 +98,12 @@ class ArduPilotGuided(FlightBackend):
     autopilot = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
     flight_mode = "GUIDED"
     arm_mode = "GUIDED"
+    modes_after = {
+        mav.MAV_CMD_NAV_TAKEOFF: frozenset({"GUIDED"}),
+        mav.MAV_CMD_DO_CHANGE_SPEED: frozenset({"GUIDED"}),  # with its setpoint
+        mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: frozenset({"RTL", "LAND"}),
+        mav.MAV_CMD_NAV_LAND: frozenset({"LAND"}),
+    }
 
     def settings(self, alt_m: float, speed_mps: float) -> list[tuple[str, float, bool]]:
         return [("RTL_ALT", round(alt_m * 100), True), ("WPNAV_SPEED", round(speed_mps * 100), False)]
@@ -123,6 +132,12 @@ class Px4Reposition(FlightBackend):
     autopilot = mav.MAV_AUTOPILOT_PX4
     flight_mode = "LOITER"
     arm_mode = "LOITER"
+    modes_after = {
+        mav.MAV_CMD_NAV_TAKEOFF: frozenset({"TAKEOFF", "LOITER"}),  # Hold once at altitude
+        mav.MAV_CMD_DO_REPOSITION: frozenset({"LOITER"}),
+        mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: frozenset({"RTL", "LAND"}),
+        mav.MAV_CMD_NAV_LAND: frozenset({"LAND"}),
+    }
 
     def settings(self, alt_m: float, speed_mps: float) -> list[tuple[str, float, bool]]:
         return [("RTL_RETURN_ALT", alt_m, True), ("RTL_CONE_ANG", 0, False)]

@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 from pymavlink import mavutil
 
+from acr_flight.bridge.authority import FLIGHT_COMMANDS, Authority
 from acr_flight.bridge.telemetry import VehicleState
 from acr_flight.bridge.wire import LinkError, MavlinkConnection, mav
 
@@ -45,10 +46,11 @@ class Pending:
         self.result: int | None = None
         self.abandoned = False
         self.cancelled = False
+        self.withheld: str | None = None  # never sent, or no longer: the pilot in command has the vehicle
 
     @property
     def done(self) -> bool:
-        return self.result is not None or self.abandoned or self.cancelled
+        return self.result is not None or self.abandoned or self.cancelled or self.withheld is not None
 
     @property
     def accepted(self) -> bool:
@@ -60,6 +62,8 @@ class Pending:
         self.next_s = time.monotonic() + RESEND_S
 
     def outcome(self) -> str:
+        if self.withheld is not None:
+            return f"{self.what}: not sent, {self.withheld}"
         if self.cancelled:
             return f"{self.what}: not needed (the vehicle's state showed it)"
         if self.abandoned:
@@ -68,9 +72,14 @@ class Pending:
 
 
 class Commander:
-    def __init__(self, link: MavlinkConnection, state: VehicleState, label: str):
-        self.link, self.state, self.label = link, state, label
+    """Every command to one vehicle goes through here, so this is where the pilot in command's
+    rule is kept: a flight command (``authority.FLIGHT_COMMANDS``) to a vehicle handed over is
+    withheld, never sent."""
+
+    def __init__(self, link: MavlinkConnection, state: VehicleState, label: str, authority: Authority):
+        self.link, self.state, self.label, self.authority = link, state, label, authority
         self._queues: dict[tuple[int, int], deque[Pending]] = {}
+        authority.on_takeover.append(lambda _: self.withhold_flight_commands())
 
     @property
     def target(self) -> int:
@@ -87,9 +96,11 @@ class Commander:
         component: int = 1,
         what: str | None = None,
         prelude: Callable[[], None] | None = None,
+        modes: frozenset[str] | None = None,
     ) -> Pending:
         """``prelude`` is sent before each copy: a message that has no ACK of its own (a setpoint)
-        and travels with this command, which the vehicle handles after it."""
+        and travels with this command, which the vehicle handles after it. ``modes``: the modes
+        the command leaves the vehicle in, where it names them (default: the flight backend's)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         target = self.target
 
@@ -98,7 +109,7 @@ class Commander:
                 prelude()
             self.link.mav.command_long_send(target, component, command, min(attempt, 255), *p)
 
-        return self._submit(Pending(what or _command_name(command), command, component, send))
+        return self._submit(Pending(what or _command_name(command), command, component, send), modes)
 
     def command_int(
         self,
@@ -119,7 +130,13 @@ class Commander:
 
         return self._submit(Pending(what or _command_name(command), command, component, send))
 
-    def _submit(self, pending: Pending) -> Pending:
+    def _submit(self, pending: Pending, modes: frozenset[str] | None = None) -> Pending:
+        if pending.command in FLIGHT_COMMANDS:
+            if not self.authority.may_command:
+                pending.withheld = f"the pilot in command has {self.label}"
+                log.info("%s: %s", self.label, pending.outcome())
+                return pending
+            self.authority.expect(pending.command, modes)
         queue = self._queues.setdefault((pending.command, pending.component), deque())
         queue.append(pending)
         if len(queue) == 1:
@@ -166,6 +183,15 @@ class Commander:
         elif queue:
             queue.remove(pending)
 
+    def withhold_flight_commands(self) -> None:
+        """Drop every flight command still waiting for its ACK: a re-sent copy would undo what the
+        pilot just did."""
+        for (command, _), queue in self._queues.items():
+            if command in FLIGHT_COMMANDS:
+                for pending in queue:
+                    pending.withheld = f"the pilot in command took {self.label}"
+                queue.clear()
+
     def _next(self, queue: deque[Pending]) -> None:
         queue.popleft()
         if queue:
@@ -178,7 +204,9 @@ class Commander:
     # ------------------------------------------------------------ modes
 
     def set_mode(self, name: str) -> Pending:
-        return self.command_long(mav.MAV_CMD_DO_SET_MODE, *mode_params(self.state, name), what=f"mode {name}")
+        return self.command_long(
+            mav.MAV_CMD_DO_SET_MODE, *mode_params(self.state, name), what=f"mode {name}", modes=frozenset({name})
+        )
 
 
 def mode_params(state: VehicleState, name: str) -> tuple[float, ...]:

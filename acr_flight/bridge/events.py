@@ -9,6 +9,7 @@ per (kind, uav) for conditions that persist.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 log = logging.getLogger(__name__)
@@ -33,6 +34,11 @@ class EventLog:
         self.events: list[Event] = []
         self.records: list[dict] = records if records is not None else []
         self._once: set[tuple[str, str | None]] = set()
+        self._listeners: list[Callable[[Event], None]] = []
+
+    def subscribe(self, listener: Callable[[Event], None]) -> None:
+        """``listener`` hears every event from now on, as it happens (the CLI prints some)."""
+        self._listeners.append(listener)
 
     def add(self, kind: str, text: str, step: int | None = None, uav: str | None = None, once: bool = False) -> None:
         if once:
@@ -45,6 +51,8 @@ class EventLog:
         log.info("%s%s%s", f"step {step}: " if step is not None else "", f"{uav}: " if uav else "", text)
         if self.recorder is not None:
             self.recorder.log_event(step or 0, f"{uav + ': ' if uav else ''}{text}")
+        for listener in self._listeners:
+            listener(event)
 
     def of_kind(self, kind: str) -> list[Event]:
         return [e for e in self.events if e.kind == kind]

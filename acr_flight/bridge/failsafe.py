@@ -1,5 +1,6 @@
 """The bridge's own safety layer: a geofence on every setpoint, vertical separation, preflight
-checks beyond readiness, and vehicle failsafes heard on the wire turned into mission events.
+checks beyond readiness, and what the vehicles do on their own (handovers to the pilot in
+command, failsafes, warnings) turned into mission events.
 
 The fence sits at the single point where a position leaves the bridge (``Geofence.admit``,
 called by every backend's ``goto``), and keeps a log of every setpoint it let through, so tests
@@ -13,6 +14,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from acr_flight.bridge.authority import Takeover
 from acr_flight.bridge.wire import mav
 from acr_flight.config import MissionConfig
 
@@ -153,50 +155,40 @@ def outside_problems(agents, fence: Geofence) -> list[str]:
     return out
 
 
-#: Modes a vehicle falls into on its own failsafes (battery, geofence, link loss), as mavutil names them.
-FAILSAFE_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "BRAKE", "AUTO_RTL", "POSCTL", "ALTCTL"})
-
-
 class FailsafeWatch:
-    """Turns what the agents report on their own into mission events: a mode change the bridge
-    did not command, a HEARTBEAT in EMERGENCY/FLIGHT_TERMINATION, and STATUSTEXT of warning
-    severity or worse heard once the mission has begun (boot chatter is only logged)."""
+    """Turns what the agents report on their own into mission events: each handover to the pilot
+    in command (``authority``) the moment it happens, a failsafe that only warns (HEARTBEAT in
+    CRITICAL in the bridge's own mode), and STATUSTEXT of warning severity or worse heard once the
+    mission has begun (boot chatter is only logged). ``step``: the decision step events are put at."""
 
     def __init__(self, agents, events):
         self.agents, self.events = agents, events
-        self.flight_mode: list[str | None] = [None] * len(agents)  # the mode the bridge flies each agent in
-        self.commanded: list[set[str]] = [set() for _ in agents]
-        self.last_mode: list[str | None] = [None] * len(agents)
-        self.failed_seen = [False] * len(agents)
+        self.step: int | None = None
+        self.takeovers: list[Takeover] = []
         self.texts_seen = [len(v.state.texts) for v in agents]
+        for v in agents:
+            v.authority.on_takeover.append(self._taken_over)
 
-    def expect(self, i: int, mode: str) -> None:
-        """The bridge itself put agent i into ``mode`` (or asked for it): not a failsafe."""
-        self.commanded[i].add(mode)
-
-    def fly_in(self, i: int, mode: str) -> None:
-        self.flight_mode[i] = mode
-        self.commanded[i] = {mode}
+    def _taken_over(self, takeover: Takeover) -> None:
+        self.takeovers.append(takeover)
+        self.events.add(
+            "taken_over",
+            f"the pilot in command has it ({takeover.why}, at {takeover.vehicle_time_s:.1f} s of its time): "
+            "the bridge sends it nothing more",
+            self.step,
+            takeover.uav,
+        )
 
     def observe(self, step: int) -> None:
+        self.step = step
         for i, v in enumerate(self.agents):
             st = v.state
-            if st.emergency and not self.failed_seen[i]:
-                self.failed_seen[i] = True
-                self.events.add("vehicle_failure", "vehicle failure (HEARTBEAT in emergency): masked", step, v.name)
+            if st.system_status == mav.MAV_STATE_CRITICAL and not v.taken_over and st.armed:
+                self.events.add(
+                    "failsafe_warning", f"the autopilot reports a failsafe (CRITICAL) in mode {st.mode}", step,
+                    v.name, once=True,
+                )  # fmt: skip
             for t in st.texts[self.texts_seen[i] :]:
                 if t.severity <= mav.MAV_SEVERITY_WARNING:
                     self.events.add("vehicle_says", t.text, step, v.name)
             self.texts_seen[i] = len(st.texts)
-            mode = st.mode
-            if mode is None or mode == self.last_mode[i]:
-                continue
-            self.last_mode[i] = mode
-            if (
-                self.flight_mode[i] is not None
-                and mode not in self.commanded[i]
-                and (mode in FAILSAFE_MODES or mode != self.flight_mode[i])
-            ):
-                self.events.add(
-                    "failsafe", f"vehicle failsafe: mode {mode} (flown in {self.flight_mode[i]})", step, v.name
-                )

@@ -6,9 +6,11 @@ share a landing column (the simulator's agents all launch from the map centre): 
 at a time, lowest first, once the whole group is over home, so nobody descends through another's
 level. Agents on separate pads land together (docs/autopilots.md 2.4: pads 10 m apart kept >= 5 m).
 
-An agent the bridge cannot hear is sent RTL again and again (its own RTL altitude parameter,
-set before take-off, keeps its height on the way) and is never assumed landed: unless it is
-heard disarmed on the ground, it is unaccounted for, and the mission says so.
+An agent the pilot in command has taken over (``authority``) is left to the pilot: nothing is
+sent to it, and it is not unaccounted for. An agent the bridge cannot hear is sent RTL again and
+again (its own RTL altitude parameter, set before take-off, keeps its height on the way) and is
+never assumed landed: unless it is heard disarmed on the ground, it is unaccounted for, and the
+mission says so.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ SELF_LANDING_MODES = frozenset({"RTL", "LAND", "SMART_RTL", "AUTO_RTL"})
 class _Agent:
     def __init__(self, v, alt_m: float):
         self.v, self.alt_m = v, alt_m
-        self.phase = "to_home"  # -> over_home -> landing -> down; or self (landing on its own), lost
+        self.phase = "to_home"  # -> over_home -> landing -> down; or self (landing on its own), lost, pilot
         self.pending: Pending | None = None
         self.sent_wall = self.sent_clock_s = -math.inf
 
@@ -95,18 +97,20 @@ class Homecoming:
     def run(self) -> list:
         """Bring them down; returns the vehicles unaccounted for (never heard disarmed on the ground)."""
         self.fleet.wait(self._done, "the fleet to land", HOME_TIMEOUT_S, quiet=True, tick_s=2.0, on_tick=self._tick)
-        missing = [a.v for a in self.agents if a.phase != "down"]
+        missing = [a.v for a in self.agents if a.phase not in ("down", "pilot")]
         for v in missing:
             self.events.add("unaccounted", "not seen landed: unaccounted for", self.step, v.name)
+        piloted = [a.v.name for a in self.agents if a.phase == "pilot"]
         if not missing:
-            self.events.add("landed", "all agents landed", self.step)
+            text = f"every agent it still commands landed; the pilot in command has {', '.join(piloted)}"
+            self.events.add("landed", text if piloted else "all agents landed", self.step)
         return missing
 
     def _done(self) -> bool:
-        if all(a.phase == "down" for a in self.agents):
+        if all(a.phase in ("down", "pilot") for a in self.agents):
             return True
         down = [a for a in self.agents if a.phase == "down"]
-        if not down or any(a.phase not in ("down", "lost") for a in self.agents):
+        if not down or any(a.phase not in ("down", "lost", "pilot") for a in self.agents):
             self._rest_down_s = None
             return False
         now = max(a.v.state.clock.now_s for a in down)
@@ -122,10 +126,14 @@ class Homecoming:
 
     def _advance(self, a: _Agent) -> None:
         v = a.v
-        if a.phase == "down":
+        if a.phase in ("down", "pilot"):
+            return
+        if v.taken_over:
+            a.phase = "pilot"
             return
         if a.on_ground():
             a.phase = "down"
+            v.authority.release()
             log.info("%s on the ground", v.name)
             return
         if self.fleet.lost(v):

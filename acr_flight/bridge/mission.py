@@ -3,7 +3,8 @@
 ``Mission.run`` = ``prepare`` (heartbeats, streams, readiness in vehicle time, preflight:
 nothing armed yet, so a problem refuses with ``Refused``) -> ``take_off`` -> ``fly`` (every
 decision step) -> ``come_home``. Any exception after arming holds every agent and brings it home
-(``emergency``) before it propagates.
+(``emergency``) before it propagates. An agent the pilot in command takes over (``authority``) is
+out of the mission from that moment: not alive to the policy, never commanded again, on any path.
 
 Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code) -> policy, with
 the leader link over the radio mesh -> a move alpha or beta away (clipped to the map) or a
@@ -176,6 +177,7 @@ class MissionResult:
     user_xy: list[list[float]] = field(default_factory=list)  # the users' last known positions
     leader: list[int | None] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)  # records {kind, step, uav, text}
+    taken_over: list[dict] = field(default_factory=list)  # authority.Takeover records: the pilot in command's
     decision_overhead_s: list[float] = field(default_factory=list)
     leader_link: dict = field(default_factory=dict)
 
@@ -455,11 +457,13 @@ class Mission:
             quiet=True,
             on_tick=lambda: [c.step() for c in climbs],
         )
-        errors = [c.error or f"{c.v.name}: take-off unfinished ({c.phase})" for c in climbs if c.phase != "done"]
+        errors = [
+            c.error or f"{c.v.name}: take-off unfinished ({c.phase})"
+            for c in climbs
+            if c.phase not in ("done", "taken_over")
+        ]
         if errors:
             raise LinkError("take-off failed: " + "; ".join(errors))
-        for i, v in enumerate(self.agents):
-            self.failsafes.fly_in(i, v.flight.flight_mode)
         self.waypoint_xy = np.tile(start, (self.p.num_agents, 1))
         self.events.add("airborne", "all agents at survey altitude, over the start point")
 
@@ -474,7 +478,7 @@ class Mission:
                 why = "lost (nothing heard)" if self.fleet.lost(v) else f"no GPS fix (fix_type {v.state.fix_type})"
                 self.events.add("masked", f"{why}: masked", self.result.steps, v.name)
         xy = np.stack([v.position_xy() for v in self.agents])
-        alive = ~self.masked & ~self.returning & np.array([not v.state.emergency for v in self.agents])
+        alive = ~self.masked & ~self.returning & np.array([self._flies(v) for v in self.agents])
         non_xy, non_alive = self._non_agents()
         return World(
             t=np.array([t]),
@@ -488,6 +492,11 @@ class Mission:
             user_xy=self.users.positions(p.num_users)[None],
             holder=np.full((1, p.num_users), -1) if holder is None else holder,
         )
+
+    @staticmethod
+    def _flies(v: Vehicle) -> bool:
+        """Neither failing nor handed over to the pilot in command."""
+        return not v.state.emergency and not v.taken_over
 
     def _non_agents(self) -> tuple[np.ndarray, np.ndarray]:
         """The non-agent UAVs from their own links (--watch), else from the ground station's
@@ -557,7 +566,7 @@ class Mission:
         targets = snap.agent_xy[0].copy()
         pendings = []
         for i, v in enumerate(self.agents):
-            if snap.agent_alive[0, i]:
+            if snap.agent_alive[0, i] and not v.taken_over:
                 targets[i], _, _, pending = command_action(
                     self.p, self.cfg, v, i, snap.agent_xy[0, i], int(snap.res_idx[0, i]), int(actions[i])
                 )
@@ -567,7 +576,7 @@ class Mission:
             refusal = v.camera.settle()
             if refusal is not None:
                 self.events.add("camera", f"camera refused: {refusal}: resolution unchanged", t, v.name)
-            elif pending is not None and not pending.accepted:
+            elif pending is not None and not pending.accepted and pending.withheld is None:
                 self.events.add("command", f"command dropped ({pending.outcome()})", t, v.name)
         return targets
 
@@ -583,6 +592,7 @@ class Mission:
             self.events.add("leader", f"leader is uav_{leader}", 0)
         for t in range(1, p.num_steps + 1):
             t_start = time.perf_counter()
+            self.failsafes.step = t
             self.pump()
             self._battery_failsafe(t)
             self._report(t)
@@ -603,7 +613,7 @@ class Mission:
             arrive_m = waypoint_radius_m(self.cfg)  # on its waypoint as on_waypoints has it
             arrived = self.fleet.wait(
                 lambda: all(
-                    np.linalg.norm(v.position_xy() - targets[i]) < arrive_m or v.state.emergency or self.fleet.lost(v)
+                    np.linalg.norm(v.position_xy() - targets[i]) < arrive_m or not self._flies(v) or self.fleet.lost(v)
                     for i, v in enumerate(self.agents)
                     if alive[i]
                 ),
@@ -629,11 +639,10 @@ class Mission:
         """An agent whose usable energy is spent (the env's drop-out) flies home on its reserve
         (RTL, at its own return altitude) and leaves the CommNet."""
         for i, v in enumerate(self.agents):
-            if self.returning[i] or self.masked[i] or v.state.emergency or v.battery_wh() > 0.0:
+            if self.returning[i] or self.masked[i] or not self._flies(v) or v.battery_wh() > 0.0:
                 continue
             self.returning[i] = True
             self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
-            self.failsafes.expect(i, "RTL")
             rtl = v.flight.rtl()
             if self.fleet.settle([rtl]):
                 self.events.add("command", f"RTL not acknowledged ({rtl.outcome()})", t, v.name)
@@ -654,10 +663,7 @@ class Mission:
 
     def come_home(self) -> list[str]:
         """Every agent over its home at its own altitude, then down, one landing column at a time;
-        returns the names of those unaccounted for."""
-        for i in range(self.p.num_agents):
-            self.failsafes.expect(i, "LAND")
-            self.failsafes.expect(i, "RTL")
+        returns the names of those unaccounted for (the pilot in command's are not)."""
         speed = move_speed_mps(self.cfg)
         home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, altitude_tolerance_m(self.cfg),
                           self.result.steps, self.lost_grace_s)  # fmt: skip
@@ -670,17 +676,21 @@ class Mission:
         self.events.add("emergency", f"{why}: hold, then home", self.result.steps)
         speed = move_speed_mps(self.cfg)
         try:
-            holds = [v.flight.hold(speed) for v in self.agents if v.state.armed and not self.fleet.lost(v)]
+            holds = [
+                v.flight.hold(speed)
+                for v in self.agents
+                if v.state.armed and not self.fleet.lost(v) and not v.taken_over
+            ]
             self.fleet.settle(holds)
             return self.come_home()
         except KeyboardInterrupt:
             self.events.add("emergency", "stopped watching the return home")
         except LinkError as e:  # the links themselves failed: every agent's own RTL is all that is left
-            self.events.add("emergency", f"return home not watched ({e}): RTL sent to every agent")
+            self.events.add("emergency", f"return home not watched ({e}): RTL sent to every agent it still commands")
             for v in self.agents:
-                v.flight.rtl()
+                v.flight.rtl()  # withheld by the commander for a vehicle the pilot in command has
             self.pump()
-        self.unaccounted = [v.name for v in self.agents if v.state.armed or self.fleet.lost(v)]
+        self.unaccounted = [v.name for v in self.agents if (v.state.armed or self.fleet.lost(v)) and not v.taken_over]
         return self.unaccounted
 
     def run(self, land: bool = True) -> MissionResult:
@@ -726,6 +736,7 @@ class Mission:
 
     def summary(self) -> dict:
         """summary.json's content: the result, the events, and how battery and camera were read."""
+        self.result.taken_over = [k.record() for k in self.failsafes.takeovers]
         return {
             **self.result.summary(),
             "unaccounted": self.unaccounted,

@@ -10,8 +10,11 @@ process boundaries as ACR_LEADER_EMBEDDING, and flies its action.
 Steps are the ground station's decision steps (its briefings). The agents form up first: each
 announces the first step it can fly, and the mission starts one step after the latest. A leader
 that goes silent is replaced within the step by the lowest-index agent still heard, which every
-agent computes alike. At the end each flies over its home at its own altitude and lands once
-every agent below it in its landing column has said it landed (or went silent).
+agent computes alike. An agent whose vehicle the pilot in command takes over (``authority``) sends
+that vehicle nothing more and says so on the mesh (ACR_AGENT_TAKEN_OVER): the others count it
+out, elect a new leader if it led, and do not wait for it in their landing columns. At the end
+each flies over its home at its own altitude and lands once every agent below it in its landing
+column has said it landed (or went silent).
 """
 
 from __future__ import annotations
@@ -31,7 +34,13 @@ from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
-from acr_flight.bridge.failsafe import Geofence, altitude_tolerance_m, outside_problems, vehicle_problems
+from acr_flight.bridge.failsafe import (
+    FailsafeWatch,
+    Geofence,
+    altitude_tolerance_m,
+    outside_problems,
+    vehicle_problems,
+)
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
@@ -102,6 +111,7 @@ class OnboardAgent:
         self.reassembler = leader_link.Reassembler()
         self.stats = leader_link.LinkStats()
         self.events = EventLog()
+        self.failsafes = FailsafeWatch([self.vehicle], self.events)
         self.waypoint: np.ndarray | None = None
         self.e_b = self.e_c = 0.0
         self.returning = False
@@ -128,7 +138,10 @@ class OnboardAgent:
 
     def _broadcast_state(self, step: int, ready_step: int = 0, action: int = NO_ACTION) -> None:
         xy = self._own_xy()
-        flags = mav.ACR_AGENT_RETURNING if self.returning else mav.ACR_AGENT_OPERATING
+        if self.vehicle.taken_over:
+            flags = mav.ACR_AGENT_TAKEN_OVER
+        else:
+            flags = mav.ACR_AGENT_RETURNING if self.returning else mav.ACR_AGENT_OPERATING
         if self.landed:
             flags |= mav.ACR_AGENT_LANDED
         self.mesh.mav.acr_agent_state_send(
@@ -175,7 +188,7 @@ class OnboardAgent:
         alt = self.cfg.survey_altitude_of(self.index)
         climb = TakeOff(self.vehicle, alt, altitude_tolerance_m(self.cfg), start, speed, arrive)
         self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
-        if climb.phase != "done":
+        if climb.phase not in ("done", "taken_over"):
             raise LinkError(climb.error or f"{self.vehicle.name}: take-off unfinished ({climb.phase})")
         self.waypoint = np.array(start)
 
@@ -222,7 +235,7 @@ class OnboardAgent:
                 alive[i] = bool(s.flags & mav.ACR_AGENT_OPERATING)
                 battery[i] = s.battery_wh
         i, v = self.index, self.vehicle
-        xy[i], res[i], alive[i] = self._own_xy(), v.camera.resolution_index, not self.returning
+        xy[i], res[i], alive[i] = self._own_xy(), v.camera.resolution_index, not self.returning and not v.taken_over
         battery[i] = v.battery_wh()
         energy = Energy.zeros(1, m)
         energy.flight_wh[0, i], energy.camera_wh[0, i] = self.e_b, self.e_c
@@ -267,7 +280,8 @@ class OnboardAgent:
 
     def step(self, t: int) -> None:
         p, v = self.p, self.vehicle
-        if not self.returning and v.battery_wh() <= 0:
+        self.failsafes.observe(t)
+        if not self.returning and not v.taken_over and v.battery_wh() <= 0:
             self.returning = True
             self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
             self.fleet.settle([v.flight.rtl()])
@@ -335,7 +349,13 @@ class OnboardAgent:
                 self.step(t)
         finally:
             self._write(
-                {"t": "end", "uav": self.index, "events": self.events.records, "leader_link": self.stats.summary()}
+                {
+                    "t": "end",
+                    "uav": self.index,
+                    "events": self.events.records,
+                    "leader_link": self.stats.summary(),
+                    "taken_over": [k.record() for k in self.failsafes.takeovers],
+                }
             )
             self.land()
 
@@ -345,6 +365,9 @@ class OnboardAgent:
         ``homecoming``. The vehicle's own RTL if its link fails."""
         v, alt = self.vehicle, self.cfg.survey_altitude_of(self.index)
         self.returning = True
+        if v.taken_over:
+            self._broadcast_state(self.p.num_steps + 2)
+            return
         home = v.state.home.xy
         speed = move_speed_mps(self.cfg)
         try:
@@ -359,7 +382,7 @@ class OnboardAgent:
             def column_clear() -> bool:
                 self._broadcast_state(self.p.num_steps + 2)
                 return all(
-                    s.flags & mav.ACR_AGENT_LANDED
+                    s.flags & (mav.ACR_AGENT_LANDED | mav.ACR_AGENT_TAKEN_OVER)
                     or s.sender > self.index  # higher agents fly higher (survey altitudes rise with the index)
                     or math.dist((s.x_m, s.y_m), home) > PAD_SEPARATION_M
                     for s in self.mesh.inbox.peer_states.values()
@@ -367,14 +390,17 @@ class OnboardAgent:
 
             self.fleet.wait(column_clear, "the agents below to land", self.p.step_s, quiet=True, tick_s=0.2)
             self.fleet.settle([v.flight.land()])
-            self.fleet.wait(lambda: not v.state.armed, "landing", 600.0)
+            self.fleet.wait(lambda: not v.state.armed or v.taken_over, "landing", 600.0)
+            if v.taken_over:
+                return
             self.landed = True
+            v.authority.release()
             for _ in range(20):  # say it a few times: datagrams get lost
                 self._broadcast_state(self.p.num_steps + 2)
                 self.fleet.sleep(0.5)
         except LinkError as e:
             log.warning("%s: landing not watched (%s): RTL", v.name, e)
-            v.flight.rtl()
+            v.flight.rtl()  # withheld by the commander if the pilot in command has it
             self.pump()
 
     def close(self) -> None:
@@ -396,6 +422,7 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -
             r = json.loads(line)
             if r["t"] == "end":
                 result.events.extend(r["events"])
+                result.taken_over.extend(r.get("taken_over", []))
                 for key, n in r["leader_link"].items():
                     if isinstance(n, int):
                         link_totals[key] = link_totals.get(key, 0) + n

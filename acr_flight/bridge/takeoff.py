@@ -60,7 +60,8 @@ class TakeOff:
 
     @property
     def done(self) -> bool:
-        return self.phase in ("done", "failed")
+        """Up and over the start, failed, or ``taken_over`` (the pilot in command has it)."""
+        return self.phase in ("done", "failed", "taken_over")
 
     def _enter(self, phase: str) -> None:
         self.phase, self.phase_s, self.pending = phase, self.v.state.clock.now_s, None
@@ -72,6 +73,9 @@ class TakeOff:
 
     def step(self) -> None:
         if self.done:
+            return
+        if self.v.taken_over:
+            self.phase = "taken_over"
             return
         st, now = self.v.state, self.v.state.clock.now_s
         if self.phase == "mode":

@@ -67,6 +67,7 @@ class VehicleState:
     mode: str | None = None  # mavutil's name of the HEARTBEAT's custom mode
     armed: bool = False
     emergency: bool = False  # HEARTBEAT system_status EMERGENCY or FLIGHT_TERMINATION
+    system_status: int | None = None  # HEARTBEAT's MAV_STATE
     heartbeats: int = 0
     messages: int = 0  # from the autopilot, for the liveness watch
     seen_ids: set[int] = field(default_factory=set)  # message ids the autopilot has sent
@@ -180,6 +181,7 @@ class TelemetryDecoder:
         st.autopilot, st.mav_type = msg.autopilot, msg.type
         st.mode = mavutil.mode_string_v10(msg)
         st.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        st.system_status = msg.system_status
         st.emergency = msg.system_status in (mav.MAV_STATE_FLIGHT_TERMINATION, mav.MAV_STATE_EMERGENCY)
         st.heartbeats += 1
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from acr_flight.bridge.authority import Authority
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.camera import Camera
 from acr_flight.bridge.commander import MAX_TRIES, Commander, Pending
@@ -76,7 +77,8 @@ class Vehicle:
         self.link = MavlinkConnection(url, signing_key=signing_key, link_id=link_id, tlog=tlog)
         self.state = VehicleState()
         self.inbox = AcrInbox(users, cfg.episode.step_s)
-        self.commander = Commander(self.link, self.state, name)
+        self.authority = Authority(name, self.state, self._modes_after)
+        self.commander = Commander(self.link, self.state, name, self.authority)
         self.decoder = TelemetryDecoder(
             self.state,
             cfg.map.origin,
@@ -106,13 +108,24 @@ class Vehicle:
         """Handle every message waiting; move commands and parameter requests on."""
         msgs = self.link.receive()
         for msg in msgs:
+            beats = self.state.heartbeats
             self.decoder.feed(msg)
+            if self.state.heartbeats != beats:
+                self.authority.observe()
         self.commander.service()
         if self.requests:
             for r in self.requests:
                 r.service()
             self.requests = [r for r in self.requests if not r.done]
         return len(msgs)
+
+    def _modes_after(self, command: int) -> frozenset[str]:
+        return self.flight.modes_after.get(command, frozenset()) if self.flight is not None else frozenset()
+
+    @property
+    def taken_over(self) -> bool:
+        """The pilot in command has it (``authority``): the bridge commands it no more."""
+        return not self.authority.may_command
 
     def param(self, name: str, value: float | None = None, tries: int = MAX_TRIES) -> ParamRequest:
         """Read a parameter, and set it to ``value`` if given and different."""

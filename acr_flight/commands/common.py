@@ -18,3 +18,9 @@ def output_dir(path: str | Path) -> Path:
     except OSError as e:
         raise ConfigError(f"--out {out}: cannot make the folder: {e.strerror}") from None
     return out
+
+
+def piloted(takeovers: list[dict]) -> str:
+    """'uav_1 (mode RTL), uav_3 (mode LOITER)': the vehicles handed over to the pilot in command
+    (summary.json's ``taken_over`` records), each in the mode it was in then."""
+    return ", ".join(f"{k['uav']} (mode {k['mode']})" for k in takeovers)

@@ -3,10 +3,15 @@ vehicles, one MAVLink URL each, with the bridge's failsafes, optional MAVLink si
 dry-run mode. The leader link travels on the radio mesh: ``--mesh URL`` (a simulator's hub,
 ``acr mesh``), or a hub this process runs for its own agents.
 
-Exit codes: 0 flown and every agent landed; 1 failed mid-mission (the fleet was held and sent
-home); 2 refused before arming anything (bad input, vehicle missing or not ready, preflight);
-3 flown, but an agent is unaccounted for (not seen landed); 130 stopped by Ctrl-C or SIGTERM
-(every agent held, then brought home).
+Exit codes: 0 flown and every agent it still commands landed; 1 failed mid-mission (the fleet
+was held and sent home); 2 refused before arming anything (bad input, vehicle missing or not
+ready, preflight); 3 flown, but an agent is unaccounted for (not seen landed); 130 stopped by
+Ctrl-C or SIGTERM (every agent held, then brought home).
+
+The pilot in command wins: a vehicle that changes mode when the bridge did not ask (an RC
+switch, another ground station, its own failsafe), disarms in the air or reports EMERGENCY is
+handed over for the rest of the mission. The bridge sends it nothing more, on any path, and it
+is not unaccounted for; the others fly on.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from pathlib import Path
 import yaml
 
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
+from acr_flight.commands.common import piloted
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 log = logging.getLogger(__name__)
@@ -199,6 +205,7 @@ class Deployment:
             recorder.close()
             self.say(f"refused, nothing armed: {e}")
             return EXIT_REFUSED
+        m.events.subscribe(lambda e: self.say(f"{e.uav}: {e.text}") if e.kind == "taken_over" else None)
         try:
             return self._run(m, t0)
         finally:
@@ -243,6 +250,9 @@ class Deployment:
             self._finish(m, {"error": str(e), "wall_time_s": time.monotonic() - t0})
             return EXIT_FAILED
         self._finish(m, {"wall_time_s": time.monotonic() - t0})
+        if m.failsafes.takeovers:
+            records = [k.record() for k in m.failsafes.takeovers]
+            self.say(f"the pilot in command has {piloted(records)}: the bridge left them alone")
         if m.unaccounted:
             self.say(f"unaccounted for (not seen landed): {', '.join(m.unaccounted)}")
             return EXIT_UNACCOUNTED

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
+from acr_flight.commands.common import piloted
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 
@@ -112,6 +113,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
             mesh_url=mesh_url,
             tlog_dir=out,
         )
+        mission.events.subscribe(_say_takeover)
         mission.prepare(briefing=briefing)
         mission.take_off()
         mission.fly()
@@ -171,8 +173,15 @@ def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
         )
     for e in summary["events"]:
         print(f"  event: {_event_line(e)}")
+    if summary.get("taken_over"):
+        print(f"  the pilot in command has: {piloted(summary['taken_over'])}")
     if summary.get("unaccounted"):
         print(f"  unaccounted for (not seen landed): {', '.join(summary['unaccounted'])}")
+
+
+def _say_takeover(e) -> None:
+    if e.kind == "taken_over":
+        print(f"acr mission: {e.uav}: {e.text}", file=sys.stderr, flush=True)
 
 
 def _event_line(e: dict) -> str:

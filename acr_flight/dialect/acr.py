@@ -377,8 +377,10 @@ ACR_AGENT_RETURNING = 2
 enums["ACR_AGENT_STATE_FLAGS"][2] = EnumEntry("ACR_AGENT_RETURNING", """The agent left the mission (battery reserve, failsafe, its end) and returns home.""")
 ACR_AGENT_LANDED = 4
 enums["ACR_AGENT_STATE_FLAGS"][4] = EnumEntry("ACR_AGENT_LANDED", """The agent is on the ground and disarmed: the next in its landing column may descend.""")
-ACR_AGENT_STATE_FLAGS_ENUM_END = 5
-enums["ACR_AGENT_STATE_FLAGS"][5] = EnumEntry("ACR_AGENT_STATE_FLAGS_ENUM_END", """""")
+ACR_AGENT_TAKEN_OVER = 8
+enums["ACR_AGENT_STATE_FLAGS"][8] = EnumEntry("ACR_AGENT_TAKEN_OVER", """The pilot in command has the agent's vehicle (a mode its companion did not ask for, a disarm in the air, EMERGENCY): it is out of the mission, its companion sends it nothing, and no other agent waits for it.""")
+ACR_AGENT_STATE_FLAGS_ENUM_END = 9
+enums["ACR_AGENT_STATE_FLAGS"][9] = EnumEntry("ACR_AGENT_STATE_FLAGS_ENUM_END", """""")
 
 # ACCELCAL_VEHICLE_POS
 enums["ACCELCAL_VEHICLE_POS"] = Enum()

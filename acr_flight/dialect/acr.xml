@@ -26,6 +26,9 @@
       <entry value="4" name="ACR_AGENT_LANDED">
         <description>The agent is on the ground and disarmed: the next in its landing column may descend.</description>
       </entry>
+      <entry value="8" name="ACR_AGENT_TAKEN_OVER">
+        <description>The pilot in command has the agent's vehicle (a mode its companion did not ask for, a disarm in the air, EMERGENCY): it is out of the mission, its companion sends it nothing, and no other agent waits for it.</description>
+      </entry>
     </enum>
   </enums>
   <messages>

@@ -1,6 +1,7 @@
 """The bridge's parts one at a time, each on real sockets where it has one: URLs, the geofence,
 the leader link's chunks, waypoints, clocks and deadlines, liveness, telemetry decoding, the
-battery mapping, parameter encodings, the commander, the failsafe watch and landing columns.
+battery mapping, parameter encodings, the commander, the pilot in command's rule (``authority``),
+the failsafe watch and landing columns.
 
 A scripted vehicle (a UDP socket and a pymavlink encoder) plays the autopilot's side."""
 
@@ -9,11 +10,13 @@ from __future__ import annotations
 import math
 import socket
 import time
+from functools import partial
 
 import numpy as np
 import pytest
 
 from acr_flight.bridge import leader_link
+from acr_flight.bridge.backends import ArduPilotGuided
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
 from acr_flight.bridge.events import EventLog
@@ -50,9 +53,9 @@ class Scripted:
         self.enc.srcComponent = component
         self.sock.sendto(bytes(msg.pack(self.enc)), self.addr)
 
-    def heartbeat(self, custom_mode: int = 4, armed: bool = False) -> None:
+    def heartbeat(self, custom_mode: int = 4, armed: bool = False, status: int = mav.MAV_STATE_ACTIVE) -> None:
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-        self.send(self.enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, self.autopilot, base, custom_mode, 4))
+        self.send(self.enc.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, self.autopilot, base, custom_mode, status))
 
     def at(self, time_s: float, x: float = 1200.0, y: float = 1200.0, fix: int = 3, alt_m: float = 0.0) -> None:
         lat, lon = map_to_geodetic(CFG.map.origin, x, y)
@@ -79,9 +82,13 @@ def vehicle():
     """A Vehicle on a free udpin port and the scripted autopilot talking to it."""
     made = []
 
-    def make(name: str = "uav_0", sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA):
+    def make(
+        name: str = "uav_0", sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA, flown: bool = False
+    ):
+        """``flown``: an agent the bridge flies (ArduPilot's backend), not a watched vehicle."""
         port = free_base_port(1)
-        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None)
+        backend = partial(ArduPilotGuided, fence=Geofence.from_config(CFG), uav=0) if flown else None
+        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None, backend=backend)
         s = Scripted(port, sysid, autopilot)
         made.append((v, s))
         s.heartbeat()
@@ -308,24 +315,103 @@ def test_commands_queue_per_id_match_acks_by_component_and_are_resent_until_answ
 # ---------------------------------------------------------------- failsafes, landing columns
 
 
-def test_failsafe_watch_reports_uncommanded_modes_and_warnings_heard_in_flight(vehicle):
-    v, s = vehicle()
+GUIDED, RTL, LAND, LOITER = 4, 6, 9, 5  # ArduCopter's custom modes
+FLIGHT_MESSAGES = {"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_GLOBAL_INT"}
+
+
+def flight_messages(s: Scripted) -> list:
+    """What the bridge sent that flies the vehicle (streams and parameter reads do not)."""
+    return [
+        m
+        for m in s.received()
+        if m.get_type() in FLIGHT_MESSAGES and getattr(m, "command", None) != mav.MAV_CMD_SET_MESSAGE_INTERVAL
+    ]
+
+
+def test_an_uncommanded_mode_hands_the_vehicle_to_the_pilot_and_nothing_flies_it_after(vehicle):
+    v, s = vehicle(flown=True)
     s.send(s.enc.statustext_encode(6, b"GPS 1: detected u-blox", 0, 0))  # boot chatter
     pump(v, lambda: len(v.state.texts) == 1)
     events = EventLog()
     watch = FailsafeWatch([v], events)
-    watch.fly_in(0, "GUIDED")
-    s.heartbeat(custom_mode=4, armed=True)  # GUIDED: as flown
+    s.heartbeat(custom_mode=LOITER)
+    pump(v, lambda: v.state.mode == "LOITER")
+    assert not v.taken_over  # before the bridge commands anything, a mode is nobody's business
+    waiting = v.commander.set_mode("GUIDED")  # never ACKed: re-sent until the takeover drops it
+    s.heartbeat(custom_mode=GUIDED, armed=True)  # its heartbeat says what the bridge asked
     s.send(s.enc.statustext_encode(4, b"Battery 1 is low", 0, 0))
     pump(v, lambda: len(v.state.texts) == 2)
     watch.observe(3)
-    s.heartbeat(custom_mode=6, armed=True)  # RTL, not commanded
+    assert not v.taken_over
+    s.heartbeat(custom_mode=RTL, armed=True)  # another ground station sends it home
     pump(v, lambda: v.state.mode == "RTL")
-    watch.observe(4)
-    assert [(e.kind, e.step, e.text) for e in events.events] == [
-        ("vehicle_says", 3, "Battery 1 is low"),
-        ("failsafe", 4, "vehicle failsafe: mode RTL (flown in GUIDED)"),
+    assert v.taken_over and waiting.withheld is not None
+    assert [(e.kind, e.step, e.uav) for e in events.events] == [
+        ("vehicle_says", 3, "uav_0"),
+        ("taken_over", 3, "uav_0"),
     ]
+    assert watch.takeovers[0].mode == "RTL" and "did not ask" in watch.takeovers[0].why
+    flight_messages(s)  # what went before the takeover
+    attempts = [v.flight.goto(1000.0, 1000.0, 30.0, 5.0), v.flight.rtl(), v.flight.land(), v.flight.arm()]
+    attempts += [v.commander.set_mode("GUIDED"), v.flight.take_off(30.0)]
+    assert all(p is not None and p.done and not p.accepted and p.withheld for p in attempts)
+    streams = v.request_streams()  # still watched: streams go
+    deadline = time.monotonic() + 2.5  # past the commander's re-send period
+    while time.monotonic() < deadline:
+        v.pump()
+        time.sleep(0.01)
+    assert flight_messages(s) == []
+    assert streams and not any(p.withheld for p in streams)
+
+
+def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
+    """A heartbeat still on its way from before a command is no takeover; once the vehicle shows
+    the newest command's mode, the older ones no longer explain a mode change."""
+    v, s = vehicle(flown=True)
+    v.commander.set_mode("GUIDED")
+    s.heartbeat(custom_mode=GUIDED, armed=True)
+    pump(v, lambda: v.state.armed)
+    v.flight.land()
+    s.heartbeat(custom_mode=GUIDED, armed=True)  # sent before LAND arrived
+    pump(v, lambda: v.state.heartbeats >= 3)
+    assert not v.taken_over
+    s.heartbeat(custom_mode=LAND, armed=True)
+    pump(v, lambda: v.state.mode == "LAND")
+    s.heartbeat(custom_mode=LAND, armed=False)  # landed and disarmed, as LAND does
+    pump(v, lambda: not v.state.armed)
+    assert not v.taken_over
+    s.heartbeat(custom_mode=GUIDED, armed=False)  # GUIDED is no longer the bridge's
+    pump(v, lambda: v.state.mode == "GUIDED")
+    assert v.taken_over
+
+
+@pytest.mark.parametrize("how", ["disarm_in_the_air", "emergency"])
+def test_a_disarm_in_the_air_or_an_emergency_hands_the_vehicle_over(vehicle, how):
+    v, s = vehicle(flown=True)
+    v.commander.set_mode("GUIDED")
+    s.heartbeat(custom_mode=GUIDED, armed=True)
+    s.at(10.0, alt_m=25.0)
+    pump(v, lambda: v.state.armed and (v.state.rel_alt_m or 0) > 20)
+    s.heartbeat(custom_mode=GUIDED, armed=True)
+    pump(v, lambda: v.state.heartbeats >= 3)
+    assert not v.taken_over
+    if how == "emergency":
+        s.heartbeat(custom_mode=GUIDED, armed=True, status=mav.MAV_STATE_EMERGENCY)
+    else:
+        s.heartbeat(custom_mode=GUIDED, armed=False)
+    pump(v, lambda: v.taken_over)
+    assert ("EMERGENCY" if how == "emergency" else "disarmed in the air") in v.authority.takeover.why
+
+
+def test_a_vehicle_the_bridge_landed_is_released(vehicle):
+    v, s = vehicle(flown=True)
+    v.commander.set_mode("GUIDED")
+    s.heartbeat(custom_mode=GUIDED, armed=True)
+    pump(v, lambda: v.state.armed)
+    v.authority.release()
+    s.heartbeat(custom_mode=LOITER, armed=False)  # the ground crew's business now
+    pump(v, lambda: v.state.mode == "LOITER")
+    assert not v.taken_over
 
 
 def test_agents_on_one_launch_pad_share_a_landing_column(vehicle):
