@@ -1,5 +1,7 @@
 """One simulated autopilot: modes, pre-arm checks, arming and the auto-disarm, take-off, setpoints,
-repositions, speeds, RTL and landing, as PX4 or ArduCopter do them (``Flavour``).
+repositions, speeds, RTL and landing, and its own failsafes (battery, geofence), as PX4 or
+ArduCopter do them (``Flavour``). Commands and mode changes from any ground station on its link
+are obeyed alike, as the real stacks obey them.
 
 The autopilot flies the vehicle only through the physics' targets and limits (``physics.Fleet``);
 its position estimate warms up in vehicle time (``estimator.Estimator``). Every action returns the
@@ -28,6 +30,8 @@ log = logging.getLogger(__name__)
 SLOW_LANDING_BELOW_M = 10.0
 #: ArduPilot repeats its failing pre-arm check this often while disarmed (vehicle s).
 PREARM_TEXT_EVERY_S = 30.0
+#: In the air the failsafes are looked at this often (vehicle s), hovering or not.
+FAILSAFE_CHECK_S = 1.0
 #: PX4's OFFBOARD wants a setpoint stream above 2 Hz before it switches.
 OFFBOARD_STREAM_S = 0.5
 #: COM_OBL_RC_ACT -> the mode PX4 falls back to when the offboard stream is lost.
@@ -96,6 +100,7 @@ class Autopilot:
         self._next_prearm_text_s = PREARM_TEXT_EVERY_S
         self._next_check_s = 0.0
         self._was_airborne = False
+        self.failsafes_fired: set[str] = set()  # "battery", "fence": each acts once, as on the real stacks
         self.world, self.link, self.streams, self.mission = world, link, streams, mission
         self.camera = None  # the world adds its camera.Camera (which needs the vehicle), unless it has none
 
@@ -451,6 +456,8 @@ class Autopilot:
             if now_s - self.armed_on_ground_s >= self.param_si("auto_disarm_s"):
                 self.disarm(why="auto_disarmed")
                 return
+        if self.airborne:
+            self._check_failsafes()
         nav, (x, y, z) = self.mode.nav, self.pos
         if self.phase == "climb_takeoff" and z >= self.takeoff_alt_m - 0.3:
             self.phase = ""
@@ -471,6 +478,36 @@ class Autopilot:
         elif self.phase == "landed" and now_s >= self.phase_until_s:
             self._landing_disarm()
 
+    def _check_failsafes(self) -> None:
+        """The battery's critical level, then the geofence: each, once crossed, sends the vehicle
+        into its action's mode (unless it is already coming down) and says so."""
+        fs, params = self.flavour.failsafes, self.params
+        fired = None
+        if "battery" not in self.failsafes_fired:
+            level = params[fs.battery_level_param]
+            if fs.battery_level_in_mah:
+                level /= max(params[self.flavour.capacity_param], 1.0)
+            if level > 0 and self.fleet.energy_wh[self.index] <= level * self.fleet.capacity_wh:
+                fired = "battery", fs.battery_actions.get(int(params[fs.battery_action_param]))
+        if fired is None and "fence" not in self.failsafes_fired and self._outside_fence(fs):
+            fired = "fence", fs.fence_actions.get(int(params[fs.fence_action_param]))
+        if fired is None:
+            return
+        kind, mode = fired
+        self.failsafes_fired.add(kind)
+        self.events.append(f"{kind} failsafe: {mode or 'warning only'}")
+        self.say(f"{kind}_failsafe", mav.MAV_SEVERITY_CRITICAL)
+        if mode is not None and self.mode.nav not in (Nav.RTL, Nav.LAND):
+            self.set_mode(mode)
+
+    def _outside_fence(self, fs) -> bool:
+        params = self.params
+        if fs.fence_enable_param is not None and params[fs.fence_enable_param] <= 0:
+            return False
+        radius, ceiling = params[fs.fence_radius_param], params[fs.fence_alt_param]
+        x, y, z = self.pos
+        return (radius > 0 and math.hypot(x - self.home[0], y - self.home[1]) > radius) or (0 < ceiling < z)
+
     def _announce(self, now_s: float) -> None:
         """Warm-up milestones (ArduPilot's texts, home and origin once set) and ArduPilot's
         repeated pre-arm text while disarmed and not ready."""
@@ -487,6 +524,8 @@ class Autopilot:
                 self.say("using_gps")
         left = self._milestones[self._milestones_done :]
         pending = left[0][0] if left else math.inf
+        if self.armed and self.airborne:
+            pending = min(pending, now_s + FAILSAFE_CHECK_S)
         if "prearm" in self.flavour.texts and not self.armed and not est.position_ok(now_s):
             if now_s >= self._next_prearm_text_s:
                 self._next_prearm_text_s = now_s + PREARM_TEXT_EVERY_S

@@ -56,6 +56,25 @@ class Warmup:
 
 
 @dataclass(frozen=True)
+class Failsafes:
+    """The stack's own failsafes, set by its own parameters (in ``param_defaults``, so a ground
+    station reads and sets them as on the real stack): the battery's critical level, a fraction
+    of the pack or the mAh left, and the geofence, a radius and a ceiling around home. Each
+    action parameter holds the stack's code; ``*_actions`` maps a code to the mode it enters (a
+    code not there only warns)."""
+
+    battery_level_param: str
+    battery_level_in_mah: bool
+    battery_action_param: str
+    battery_actions: dict[int, str]
+    fence_enable_param: str | None  # ArduPilot's FENCE_ENABLE; PX4's fence is on where a distance is set
+    fence_radius_param: str
+    fence_alt_param: str
+    fence_action_param: str
+    fence_actions: dict[int, str]
+
+
+@dataclass(frozen=True)
 class Flavour:
     name: str
     autopilot: int  # MAV_AUTOPILOT
@@ -117,6 +136,7 @@ class Flavour:
     offboard_without_stream_accepted: bool
     setpoints_on_ground: bool  # PX4 OFFBOARD takes off towards a setpoint; ArduPilot GUIDED ignores it
     mode_after_landing: str | None  # PX4 shows LOITER once disarmed after RTL/LAND; ArduPilot keeps it
+    failsafes: Failsafes
 
     def by_name(self, name: str) -> Mode | None:
         return next((m for m in self.modes if m.name == name.upper()), None)
@@ -220,8 +240,14 @@ PX4 = Flavour(
         "COM_DISARM_LAND": 2.0,
         "COM_OF_LOSS_T": 1.0,
         "COM_OBL_RC_ACT": 0.0,
+        # failsafes, as PX4 1.16.2 SITL reports them: return at 7 %, geofence off (no distance), hold
+        "BAT_CRIT_THR": 0.07,
+        "COM_LOW_BAT_ACT": 3.0,
+        "GF_MAX_HOR_DIST": 0.0,
+        "GF_MAX_VER_DIST": 0.0,
+        "GF_ACTION": 2.0,
     },
-    int_params=frozenset({"MAV_SYS_ID", "RTL_CONE_ANG", "COM_OBL_RC_ACT"}),
+    int_params=frozenset({"MAV_SYS_ID", "RTL_CONE_ANG", "COM_OBL_RC_ACT", "COM_LOW_BAT_ACT", "GF_ACTION"}),
     sysid_param="MAV_SYS_ID",
     split_custom_mode=True,
     capacity_param="BAT1_CAPACITY",
@@ -258,6 +284,8 @@ PX4 = Flavour(
         "landed": "Landing detected",
         "landing_disarmed": "Disarmed by landing",
         "offboard_lost": "Failsafe activated",
+        "battery_failsafe": "Failsafe activated: critical battery level",
+        "fence_failsafe": "Failsafe activated: geofence violation",
     },
     reposition_by_command_long=True,
     reposition_speed_honoured=True,
@@ -268,6 +296,17 @@ PX4 = Flavour(
     offboard_without_stream_accepted=True,
     setpoints_on_ground=True,
     mode_after_landing="LOITER",
+    failsafes=Failsafes(
+        battery_level_param="BAT_CRIT_THR",
+        battery_level_in_mah=False,
+        battery_action_param="COM_LOW_BAT_ACT",
+        battery_actions={2: "LAND", 3: "RTL"},
+        fence_enable_param=None,
+        fence_radius_param="GF_MAX_HOR_DIST",
+        fence_alt_param="GF_MAX_VER_DIST",
+        fence_action_param="GF_ACTION",
+        fence_actions={2: "LOITER", 3: "RTL", 5: "LAND"},
+    ),
 )
 
 _APM_MODES = (
@@ -325,6 +364,13 @@ ARDUPILOT = Flavour(
         "RTL_LOIT_TIME": 5000.0,
         "WPNAV_RADIUS": 200.0,
         "DISARM_DELAY": 10.0,
+        # failsafes, ArduCopter's defaults: the battery's off (no level), the fence disabled
+        "BATT_CRT_MAH": 0.0,
+        "BATT_FS_CRT_ACT": 0.0,
+        "FENCE_ENABLE": 0.0,
+        "FENCE_RADIUS": 300.0,
+        "FENCE_ALT_MAX": 100.0,
+        "FENCE_ACTION": 1.0,
     },
     int_params=frozenset(),
     sysid_param="SYSID_THISMAV",
@@ -363,6 +409,8 @@ ARDUPILOT = Flavour(
         "origin_set": "EKF3 IMU0 origin set",
         "using_gps": "EKF3 IMU0 is using GPS",
         "no_message": "No ap_message for mavlink id ({})",
+        "battery_failsafe": "Battery 1 is critical",
+        "fence_failsafe": "Fence Breached",
     },
     reposition_by_command_long=False,
     reposition_speed_honoured=False,
@@ -373,6 +421,17 @@ ARDUPILOT = Flavour(
     offboard_without_stream_accepted=False,
     setpoints_on_ground=False,
     mode_after_landing=None,
+    failsafes=Failsafes(
+        battery_level_param="BATT_CRT_MAH",
+        battery_level_in_mah=True,
+        battery_action_param="BATT_FS_CRT_ACT",
+        battery_actions={1: "LAND", 2: "RTL"},
+        fence_enable_param="FENCE_ENABLE",
+        fence_radius_param="FENCE_RADIUS",
+        fence_alt_param="FENCE_ALT_MAX",
+        fence_action_param="FENCE_ACTION",
+        fence_actions={1: "RTL", 2: "LAND", 4: "BRAKE"},
+    ),
 )
 
 FLAVOURS = {f.name: f for f in (PX4, ARDUPILOT)}

@@ -60,7 +60,7 @@ _FAILING = {
 @dataclass(frozen=True)
 class Takeover:
     """A vehicle handed over to the pilot in command: why, in which mode, and when (the vehicle's
-    own clock, and the bridge's wall clock)."""
+    own clock, and the bridge's wall clock in Unix seconds, as .tlog timestamps are)."""
 
     uav: str
     why: str
@@ -116,6 +116,8 @@ class Authority:
     def observe(self) -> Takeover | None:
         """Look at the HEARTBEAT just decoded; returns the takeover if this one is it."""
         st = self.state
+        if self.landing and self._was_armed and not st.armed:
+            self.released = True  # down where the bridge sent it (PX4 then shows LOITER on the ground)
         if not self.engaged or self.released or self.takeover is not None:
             self._track(st)
             return None
@@ -131,7 +133,7 @@ class Authority:
             if st.mode in self.newest:
                 self.allowed = set(self.newest)
             return None
-        self.takeover = Takeover(self.name, why, st.mode, round(st.clock.now_s, 2), time.monotonic())
+        self.takeover = Takeover(self.name, why, st.mode, round(st.clock.now_s, 2), time.time())
         log.warning("%s: handed over to the pilot in command: %s", self.name, why)
         for listener in self.on_takeover:
             listener(self.takeover)

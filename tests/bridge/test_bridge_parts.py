@@ -377,12 +377,24 @@ def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
     assert not v.taken_over
     s.heartbeat(custom_mode=LAND, armed=True)
     pump(v, lambda: v.state.mode == "LAND")
-    s.heartbeat(custom_mode=LAND, armed=False)  # landed and disarmed, as LAND does
-    pump(v, lambda: not v.state.armed)
     assert not v.taken_over
-    s.heartbeat(custom_mode=GUIDED, armed=False)  # GUIDED is no longer the bridge's
+    s.heartbeat(custom_mode=GUIDED, armed=True)  # the pilot stops the landing: GUIDED is no longer the bridge's
     pump(v, lambda: v.state.mode == "GUIDED")
     assert v.taken_over
+
+
+def test_a_vehicle_down_where_the_bridge_landed_it_is_released(vehicle):
+    """PX4 shows LOITER once disarmed after LAND or RTL: on the ground that is nobody's takeover."""
+    v, s = vehicle(flown=True, autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    v.commander.set_mode("GUIDED")
+    s.heartbeat(custom_mode=GUIDED, armed=True)
+    pump(v, lambda: v.state.armed)
+    v.flight.rtl()
+    s.heartbeat(custom_mode=RTL, armed=True)
+    pump(v, lambda: v.state.mode == "RTL")
+    s.heartbeat(custom_mode=LOITER, armed=False)  # landed, disarmed, and in another mode at once
+    pump(v, lambda: not v.state.armed)
+    assert not v.taken_over and v.authority.released
 
 
 @pytest.mark.parametrize("how", ["disarm_in_the_air", "emergency"])
