@@ -10,6 +10,8 @@ import os
 import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +111,140 @@ def assert_no_battery_emptied_in_air(fleet) -> None:
     """The simulator's own record (a deploy test's ``SimFleet``): no vehicle failed for an empty battery."""
     for i, events in enumerate(fleet.vehicle_events()):
         assert "failed: battery" not in events, (i, events)
+
+
+# ---------------------------------------------------------------- the pilot in command
+
+#: The commands that fly a vehicle (as bridge/authority.py has them): none may reach a vehicle
+#: once the pilot in command has it.
+FLIGHT_COMMAND_IDS = frozenset(
+    {
+        apm.MAV_CMD_COMPONENT_ARM_DISARM,
+        apm.MAV_CMD_DO_SET_MODE,
+        apm.MAV_CMD_NAV_TAKEOFF,
+        apm.MAV_CMD_NAV_LAND,
+        apm.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        apm.MAV_CMD_DO_REPOSITION,
+        apm.MAV_CMD_DO_CHANGE_SPEED,
+    }
+)
+#: The ground station's own system id: neither the bridge's (245) nor the observers' (240).
+PILOT_SYSID = 200
+
+
+class Pilot:
+    """A second ground station on one vehicle's own link, independent of the bridge: it sends what
+    a safety pilot sends (RTL, a mode) and keeps every HEARTBEAT it hears as (wall s, mode, armed),
+    in a thread, until ``close``."""
+
+    def __init__(self, url: str, sysid: int):
+        from pymavlink import mavutil  # after the project's import has set MAVLINK20
+
+        self.sysid = sysid
+        self.conn = mavutil.mavlink_connection(
+            url, dialect="ardupilotmega", source_system=PILOT_SYSID, source_component=190, autoreconnect=True
+        )
+        self.beats: list[tuple[float, str, bool]] = []
+        self.autopilot: int | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from pymavlink import mavutil
+
+        next_hello = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() >= next_hello:  # a GCS heartbeat: the vehicle learns this address
+                next_hello = time.monotonic() + 1.0
+                self.conn.mav.heartbeat_send(apm.MAV_TYPE_GCS, apm.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
+            if msg is None or msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
+                continue
+            if msg.autopilot == apm.MAV_AUTOPILOT_INVALID:
+                continue
+            self.autopilot = msg.autopilot
+            armed = bool(msg.base_mode & apm.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.beats.append((time.monotonic(), mavutil.mode_string_v10(msg), armed))
+
+    def rtl(self) -> None:
+        self.conn.mav.command_long_send(self.sysid, 1, apm.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def set_mode(self, name: str) -> None:
+        """DO_SET_MODE in the vehicle's own flavour (as an RC mode switch would set it)."""
+        from pymavlink import mavutil
+
+        if self.autopilot == apm.MAV_AUTOPILOT_PX4:
+            base, main, sub = mavutil.px4_map[name]
+            params = (float(base), float(main), float(sub))
+        else:
+            number = mavutil.mode_mapping_byname(apm.MAV_TYPE_QUADROTOR)[name]
+            params = (float(apm.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(number), 0.0)
+        self.conn.mav.command_long_send(self.sysid, 1, apm.MAV_CMD_DO_SET_MODE, 0, *params, 0, 0, 0, 0)
+
+    def wait_mode(self, name: str, timeout_s: float, since: float = 0.0) -> float:
+        """Wall time of the first heartbeat in mode ``name`` from ``since`` on."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            hits = [t for t, mode, _ in self.beats if mode == name and t >= since]
+            if hits:
+                return hits[0]
+            time.sleep(0.05)
+        raise AssertionError(f"sysid {self.sysid} never showed {name}; modes {sorted({m for _, m, _ in self.beats})}")
+
+    def take(self, mode: str, timeout_s: float = 60.0) -> float:
+        """Send the vehicle into ``mode`` (RTL by its command, any other by DO_SET_MODE) until it
+        shows it, again every 2 s (a datagram can be lost); returns the wall time it first did."""
+        start = time.monotonic()
+        while True:
+            if mode == "RTL":
+                self.rtl()
+            else:
+                self.set_mode(mode)
+            try:
+                return self.wait_mode(mode, 2.0, since=start)
+            except AssertionError:
+                if time.monotonic() > start + timeout_s:
+                    raise
+
+    def modes_after(self, t0: float) -> list[tuple[str, bool]]:
+        """(mode, armed) of every heartbeat from ``t0`` on, repeats folded."""
+        out: list[tuple[str, bool]] = []
+        for t, mode, armed in self.beats:
+            if t >= t0 and (not out or out[-1] != (mode, armed)):
+                out.append((mode, armed))
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.conn.close()
+
+
+def assert_kept_in(pilot: Pilot, mode: str, since: float) -> list[tuple[str, bool]]:
+    """From ``since`` the vehicle stayed in the pilot's ``mode`` until it disarmed (whatever it
+    shows once disarmed on the ground is the ground crew's); returns the mode timeline."""
+    timeline = pilot.modes_after(since)
+    for seen, armed in timeline:
+        if not armed:
+            break
+        assert seen == mode, f"sysid {pilot.sysid} left the pilot's {mode}: {timeline}"
+    return timeline
+
+
+def bridge_flight_commands_after(tlog: Path, t_unix: float) -> list[str]:
+    """The flight commands and setpoints the bridge sent on a link after ``t_unix`` (its .tlog)."""
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    out = []
+    while (m := log.recv_match()) is not None:
+        if m.get_srcSystem() != 245 or getattr(m, "_timestamp", 0.0) < t_unix:
+            continue
+        kind = m.get_type()
+        if kind.startswith("SET_POSITION_TARGET") or (
+            kind in ("COMMAND_LONG", "COMMAND_INT") and m.command in FLIGHT_COMMAND_IDS
+        ):
+            out.append(f"{kind} {getattr(m, 'command', '')}")
+    log.close()
+    return out
