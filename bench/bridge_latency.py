@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from acr_flight.bridge import lifecycle
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
@@ -58,7 +59,7 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed", num_non_agent
             mesh_url=sim_mesh_url(base),
         )
         try:
-            result = mission.run(land=False)
+            result = lifecycle.run(mission, land=False)
         finally:
             mission.close()
             stop_process(sim)

@@ -134,38 +134,50 @@ PILOT_SYSID = 200
 
 class Pilot:
     """A second ground station on one vehicle's own link, independent of the bridge: it sends what
-    a safety pilot sends (RTL, a mode) and keeps every HEARTBEAT it hears as (wall s, mode, armed),
-    in a thread, until ``close``."""
+    a safety pilot sends (RTL, a mode) and keeps every HEARTBEAT it hears as (wall s, mode, armed).
+    ``Pilot.connect(url, sysid)`` opens its own link and listens in a thread until ``close``; an
+    observer that already holds the vehicle's link makes one on it and ``feed``s it heartbeats."""
 
-    def __init__(self, url: str, sysid: int):
-        from pymavlink import mavutil  # after the project's import has set MAVLINK20
-
-        self.sysid = sysid
-        self.conn = mavutil.mavlink_connection(
-            url, dialect="ardupilotmega", source_system=PILOT_SYSID, source_component=190, autoreconnect=True
-        )
+    def __init__(self, conn, sysid: int):
+        self.conn, self.sysid = conn, sysid
         self.beats: list[tuple[float, str, bool]] = []
         self.autopilot: int | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
 
-    def _run(self) -> None:
-        from pymavlink import mavutil
+    @classmethod
+    def connect(cls, url: str, sysid: int) -> Pilot:
+        from pymavlink import mavutil  # after the project's import has set MAVLINK20
 
+        conn = mavutil.mavlink_connection(
+            url, dialect="ardupilotmega", source_system=PILOT_SYSID, source_component=190, autoreconnect=True
+        )
+        pilot = cls(conn, sysid)
+        pilot._thread = threading.Thread(target=pilot._listen, daemon=True)
+        pilot._thread.start()
+        return pilot
+
+    def _listen(self) -> None:
         next_hello = 0.0
         while not self._stop.is_set():
             if time.monotonic() >= next_hello:  # a GCS heartbeat: the vehicle learns this address
                 next_hello = time.monotonic() + 1.0
                 self.conn.mav.heartbeat_send(apm.MAV_TYPE_GCS, apm.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.1)
-            if msg is None or msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
-                continue
-            if msg.autopilot == apm.MAV_AUTOPILOT_INVALID:
-                continue
-            self.autopilot = msg.autopilot
-            armed = bool(msg.base_mode & apm.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.beats.append((time.monotonic(), mavutil.mode_string_v10(msg), armed))
+            if msg is not None:
+                self.feed(msg)
+
+    def feed(self, msg) -> None:
+        """One HEARTBEAT heard on the link: kept if it is the vehicle's autopilot's."""
+        from pymavlink import mavutil
+
+        if msg.get_srcSystem() != self.sysid or msg.get_srcComponent() != 1:
+            return
+        if msg.autopilot == apm.MAV_AUTOPILOT_INVALID:
+            return
+        self.autopilot = msg.autopilot
+        armed = bool(msg.base_mode & apm.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.beats.append((time.monotonic(), mavutil.mode_string_v10(msg), armed))
 
     def rtl(self) -> None:
         self.conn.mav.command_long_send(self.sysid, 1, apm.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -216,9 +228,11 @@ class Pilot:
         return out
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-        self.conn.close()
+        """Stop listening and close the link (only a link of its own)."""
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(5)
+            self.conn.close()
 
 
 def assert_kept_in(pilot: Pilot, mode: str, since: float) -> list[tuple[str, bool]]:

@@ -1,9 +1,9 @@
 """A surveillance mission flown through MAVLink: the env's decision loop, fed by telemetry.
 
-``Mission.run`` = ``prepare`` (heartbeats, streams, readiness in vehicle time, preflight:
-nothing armed yet, so a problem refuses with ``Refused``) -> ``take_off`` -> ``fly`` (every
-decision step) -> ``come_home``. Any exception after arming holds every agent and brings it home
-(``emergency``) before it propagates. An agent the pilot in command takes over (``authority``) is
+``lifecycle.fly`` runs a mission: ``prepare`` (heartbeats, streams, readiness in vehicle time,
+preflight: nothing armed yet, so a problem refuses with ``Refused``) -> ``take_off`` -> ``fly``
+(every decision step) -> ``come_home``; on any exception after arming, ``emergency`` holds every
+agent and brings it home. An agent the pilot in command takes over (``authority``) is
 out of the mission from that moment: not alive to the policy, never commanded again, on any path.
 
 Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code) -> policy, with
@@ -692,20 +692,6 @@ class Mission:
             self.pump()
         self.unaccounted = [v.name for v in self.agents if (v.state.armed or self.fleet.lost(v)) and not v.taken_over]
         return self.unaccounted
-
-    def run(self, land: bool = True) -> MissionResult:
-        """Prepare, take off, fly every decision step, and (by default) come home."""
-        self.prepare()
-        try:
-            self.take_off()
-            self.fly()
-        except BaseException as e:
-            why = "interrupted by the operator" if isinstance(e, KeyboardInterrupt) else f"{type(e).__name__}: {e}"
-            self.emergency(why)
-            raise
-        if land:
-            self.come_home()
-        return self.result
 
     # ------------------------------------------------------------ dry run
 

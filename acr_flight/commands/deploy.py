@@ -21,7 +21,6 @@ import logging
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 import yaml
@@ -31,8 +30,6 @@ from acr_flight.commands.common import piloted
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 log = logging.getLogger(__name__)
-
-EXIT_FAILED, EXIT_REFUSED, EXIT_UNACCOUNTED, EXIT_INTERRUPTED = 1, 2, 3, 130
 
 
 def register(sub) -> None:
@@ -176,7 +173,6 @@ class Deployment:
         from acr_flight.model import MdpParams
         from acr_flight.replay.recording import MissionRecorder
 
-        t0 = time.monotonic()
         self.out.mkdir(parents=True, exist_ok=True)
         recorder = MissionRecorder(
             self.out / "mission.rrd",
@@ -204,66 +200,41 @@ class Deployment:
         except LinkError as e:
             recorder.close()
             self.say(f"refused, nothing armed: {e}")
-            return EXIT_REFUSED
+            return 2  # lifecycle.EXIT_REFUSED: the links would not open
         m.events.subscribe(lambda e: self.say(f"{e.uav}: {e.text}") if e.kind == "taken_over" else None)
         try:
-            return self._run(m, t0)
+            return self._run(m)
         finally:
             from acr_flight.replay.tlog import read_mission_flight
 
             m.close()  # the links first: their .tlogs complete
             recorder.close(read_mission_flight(self.out, self.cfg))
 
-    def _run(self, m, t0: float) -> int:
-        from acr_flight.bridge.wire import LinkError
+    def _run(self, m) -> int:
+        from acr_flight.bridge import lifecycle
 
-        try:
-            m.prepare(self.args.connect_timeout, self.briefing, dry_run=self.args.dry_run)
-        except LinkError as e:
-            self.say(f"refused, nothing armed: {e}")
-            self._finish(m, {"error": str(e), "refused": True})
-            return EXIT_REFUSED
-        except KeyboardInterrupt:
-            self._finish(m, {"interrupted": True})
-            return EXIT_INTERRUPTED
-        if self.args.dry_run:
-            would = m.dry_run()
-            for line in would:
-                self.say(f"dry run, would send: {line}")
-            self._finish(m, {"would_send": would})
-            return 0
-        try:
-            m.take_off()
-            self.say(f"airborne, flying {m.p.num_steps} steps ({self.scheme}, {self.args.autopilot})")
-            m.fly()
-            m.come_home()
-        except KeyboardInterrupt:
-            self.say("interrupted by the operator: every vehicle holds, then comes home")
-            m.emergency("interrupted by the operator")
-            self._finish(m, {"interrupted": True, "wall_time_s": time.monotonic() - t0})
-            return EXIT_INTERRUPTED
-        except Exception as e:  # after arming every failure, a bug included, brings the fleet home
-            if not isinstance(e, LinkError):
-                log.exception("internal error after arming")
-            self.say(f"failed: {e}; every vehicle holds, then comes home")
-            m.emergency(f"failure: {e}")
-            self._finish(m, {"error": str(e), "wall_time_s": time.monotonic() - t0})
-            return EXIT_FAILED
-        self._finish(m, {"wall_time_s": time.monotonic() - t0})
+        outcome = lifecycle.fly(
+            m,
+            briefing=self.briefing,
+            connect_timeout_s=self.args.connect_timeout,
+            dry_run=self.args.dry_run,
+            say=self.say,
+        )
+        self._finish(m, outcome.record())
+        if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED) or self.args.dry_run:
+            return outcome.exit_code
         if m.failsafes.takeovers:
             records = [k.record() for k in m.failsafes.takeovers]
             self.say(f"the pilot in command has {piloted(records)}: the bridge left them alone")
         if m.unaccounted:
             self.say(f"unaccounted for (not seen landed): {', '.join(m.unaccounted)}")
-            return EXIT_UNACCOUNTED
-        self.say(f"{m.result.steps} steps -> {self.out}/summary.json, {self.out}/mission.rrd")
-        return 0
+        else:
+            self.say(f"{m.result.steps} steps -> {self.out}/summary.json, {self.out}/mission.rrd")
+        return outcome.exit_code
 
     def _finish(self, m, extra: dict) -> None:
         from acr_flight.bridge.mission import write_setpoints, write_summary
 
         self.extra["setpoints_sent"] = sum(1 for s in m.fence.log if s.via != "dry-run")
-        if m.unaccounted:
-            extra = {**extra, "error": extra.get("error") or f"unaccounted for: {', '.join(m.unaccounted)}"}
         write_summary(m.summary(), self.out, {**self.extra, **extra})
         write_setpoints(m.fence.log, self.out)

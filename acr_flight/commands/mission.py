@@ -84,65 +84,59 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
+    from acr_flight.bridge import lifecycle
     from acr_flight.bridge.mission import Mission, write_setpoints, write_summary
     from acr_flight.bridge.wire import LinkError
     from acr_flight.replay.tlog import read_mission_flight
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
-    sim = None
-    if not agents:
-        base = args.base_port or free_base_port(m + k)
-        sim = start_simulator(args.config, base, args.seed, args.autopilot)
-        agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
-        watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
-    mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
-    recorder = _recorder(args, cfg, out)
-    mission = None
-    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
     t0 = time.monotonic()
+    recorder = _recorder(args, cfg, out)  # before the simulator: a recording that cannot open starts nothing
+    sim = mission = None
+    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
     try:
-        mission = Mission(
-            cfg,
-            policy,
-            agents,
-            watch,
-            lockstep=sim is not None,
-            autopilot=args.autopilot,
-            seed=args.seed,
-            recorder=recorder,
-            mesh_url=mesh_url,
-            tlog_dir=out,
-        )
+        if not agents:
+            base = args.base_port or free_base_port(m + k)
+            sim = start_simulator(args.config, base, args.seed, args.autopilot)
+            agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
+            watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
+        mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
+        try:
+            mission = Mission(
+                cfg,
+                policy,
+                agents,
+                watch,
+                lockstep=sim is not None,
+                autopilot=args.autopilot,
+                seed=args.seed,
+                recorder=recorder,
+                mesh_url=mesh_url,
+                tlog_dir=out,
+            )
+        except LinkError as e:
+            print(f"acr mission: refused, nothing armed: {e}", file=sys.stderr)
+            return lifecycle.EXIT_REFUSED
         mission.events.subscribe(_say_takeover)
-        mission.prepare(briefing=briefing)
-        mission.take_off()
-        mission.fly()
-        mission.come_home()
-    except Exception as e:  # after arming every failure, a bug included, brings the fleet home
-        if not isinstance(e, LinkError):
-            log.exception("internal error")
-        print(f"acr mission: {e}", file=sys.stderr)
-        if mission is not None:
-            if mission.armed_any:
-                mission.emergency(f"failure: {e}")
-            write_summary(mission.summary(), out, {**extra, "error": str(e)})
-        return 2 if mission is None or not mission.armed_any else 1
-    except KeyboardInterrupt:
-        print("acr mission: interrupted; bringing the fleet home", file=sys.stderr)
-        if mission is not None:
-            if mission.armed_any:
-                mission.emergency("interrupted by the operator")
-            write_summary(mission.summary(), out, {**extra, "interrupted": True})
-        return 130
+        outcome = lifecycle.fly(mission, briefing=briefing, say=_say)
     finally:
         if mission is not None:
             write_setpoints(mission.fence.log, out)
             mission.close()  # the links first: their .tlogs complete
-        recorder.close(read_mission_flight(out, cfg))
+        recorder.close(read_mission_flight(out, cfg) if mission is not None else None)
         if sim is not None:
             stop_process(sim)
-    _report(mission.summary(), out, {**extra, "wall_time_s": time.monotonic() - t0}, cfg)
-    return 3 if mission.unaccounted else 0
+    extra |= outcome.record() | {"wall_time_s": round(time.monotonic() - t0, 2)}
+    if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED):
+        write_summary(mission.summary(), out, extra)
+        return outcome.exit_code
+    _report(mission.summary(), out, extra, cfg)
+    return outcome.exit_code
+
+
+def _say(text: str) -> None:
+    if not text.startswith("airborne"):
+        print(f"acr mission: {text}", file=sys.stderr, flush=True)
 
 
 def _recorder(args: argparse.Namespace, cfg, out: Path):

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from acr_flight.bridge import lifecycle
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import MissionConfig
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
@@ -40,7 +41,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             sim = start_simulator(str(path), base, seed, autopilot)
             sim.wait_ready()
             try:
-                return mission.run(land=False)
+                return lifecycle.run(mission, land=False)
             finally:
                 stop_process(sim)
         finally:

@@ -17,7 +17,7 @@ import numpy as np
 
 from acr_flight import geo
 from acr_flight.config import load_config
-from helpers import ROOT
+from helpers import ROOT, Pilot, assert_kept_in, bridge_flight_commands_after
 
 HOME_AMSL_M = 30.0
 PAD_SPACING_M = 10.0
@@ -56,7 +56,9 @@ def homes() -> list[tuple[float, float, float, float]]:
 
 
 class Observer:
-    """Samples every vehicle's position and arming on its own second link, in a thread."""
+    """Samples every vehicle's position and arming on its own second link, in a thread; on the same
+    links it is each vehicle's second ground station (``pilots[k]``, ``helpers.Pilot``), which
+    keeps the mode timeline and sends what a safety pilot sends."""
 
     def __init__(self, fleet):
         os.environ.setdefault("MAVLINK20", "1")
@@ -69,6 +71,7 @@ class Observer:
                 v.observer_url, dialect="ardupilotmega", source_system=240, source_component=190, autoreconnect=True
             )
             self.conns.append(conn)
+        self.pilots = [Pilot(conn, v.sysid) for conn, v in zip(self.conns, self.vehicles)]
         self.samples: list[list[tuple]] = [[] for _ in self.vehicles]  # (wall, x, y, rel_alt, armed)
         self.armed = [False] * len(self.vehicles)
         self._stop = threading.Event()
@@ -88,6 +91,7 @@ class Observer:
                         continue
                     if msg.get_type() == "HEARTBEAT" and msg.autopilot != 8:
                         self.armed[k] = bool(msg.base_mode & 128)
+                        self.pilots[k].feed(msg)
                     elif msg.get_type() == "GLOBAL_POSITION_INT" and (msg.lat or msg.lon):
                         x, y = geo.geodetic_to_map(CFG.map.origin, msg.lat / 1e7, msg.lon / 1e7)
                         self.samples[k].append((time.monotonic(), x, y, msg.relative_alt / 1e3, self.armed[k]))
@@ -157,6 +161,87 @@ def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
         "--connect-timeout",
         "60",
     ]
+
+
+class DeployRun:
+    """``acr deploy`` as its own process, its stderr read in a thread: ``airborne`` is set once it
+    says the fleet is up. Stop it with ``stop`` (killed if still running), on every path."""
+
+    def __init__(self, argv: list[str]):
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "acr_flight.cli", *argv],
+            cwd=ROOT,
+            stderr=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self.lines: list[str] = []
+        self.airborne = threading.Event()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.lines.append(line)
+            if "airborne" in line:
+                self.airborne.set()
+
+    def wait_airborne(self) -> None:
+        assert self.airborne.wait(RUN_TIMEOUT_S / 2), self.tail()
+        time.sleep(CFG.episode.step_s / 4)  # into the first decision step, in the air
+
+    def wait(self) -> int:
+        return self.proc.wait(RUN_TIMEOUT_S)
+
+    def tail(self) -> str:
+        return "".join(self.lines[-30:])
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def fly_with_pilot(fleet, obs: Observer, argv: list[str], takes: dict[int, str]) -> tuple[int, dict[int, float], str]:
+    """Deploy, and once the fleet is in its first decision step let each agent's second ground
+    station (the observer's link) take it into a mode; returns the exit code, the wall time each
+    vehicle first showed the pilot's mode, and the deploy's stderr."""
+    run = DeployRun(argv)
+    taken: dict[int, float] = {}
+    try:
+        run.wait_airborne()
+        for i, mode in takes.items():
+            taken[i] = obs.pilots[i].take(mode)
+        rc = run.wait()
+    finally:
+        run.stop()
+    return rc, taken, "".join(run.lines)
+
+
+def check_takeover(obs: Observer, summary: dict, out: Path, taken: dict[int, float], landing: bool) -> dict:
+    """The pilot's view and the bridge's log of each vehicle taken: handed over in the pilot's mode,
+    kept in it until disarmed (``landing``: waits up to 2 minutes for that), not in the policy's
+    alive mask from then on, no flight command sent it after; returns each mode timeline."""
+    handed = {k["uav"]: k for k in summary["taken_over"]}
+    report = {}
+    for i, t in taken.items():
+        name, pilot = f"uav_{i}", obs.pilots[i]
+        mode = next(m for tt, m, _ in pilot.beats if tt >= t)
+        assert name in handed and handed[name]["mode"] == mode, summary["taken_over"]
+        if landing:
+            deadline = time.monotonic() + 120.0
+            while pilot.modes_after(t)[-1][1] and time.monotonic() < deadline:
+                time.sleep(0.5)
+        timeline = assert_kept_in(pilot, mode, t)
+        if landing:
+            assert timeline[-1][1] is False, f"{name} not seen disarmed: {timeline}"
+        sent = bridge_flight_commands_after(out / f"{name}.tlog", handed[name]["wall_time_s"])
+        assert sent == [], f"{name}: the bridge flew it after the handover: {sent}"
+        step = next(e["step"] for e in summary["events"] if e["kind"] == "taken_over" and e["uav"] == name)
+        assert not any(alive[i] for alive in summary["agent_alive"][step or 0 :]), summary["agent_alive"]
+        report[name] = {"why": handed[name]["why"], "timeline": timeline, "step": step}
+    return report
 
 
 def summary_of(out: Path) -> dict:

@@ -6,21 +6,29 @@ mid-mission) last. Stacks come from ACR_PX4_SITL (``sitl.py``)."""
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
-import threading
 import time
 
 import pytest
 import sitl
 import yaml
-from flying import AGENTS, CFG, RUN_TIMEOUT_S, check_flight, deploy_args, homes, record, run_cli, summary_of
+from flying import (
+    AGENTS,
+    CFG,
+    RUN_TIMEOUT_S,
+    DeployRun,
+    check_flight,
+    check_takeover,
+    deploy_args,
+    fly_with_pilot,
+    homes,
+    record,
+    run_cli,
+    summary_of,
+)
 
 from acr_flight import cli
 from acr_flight.config import load_config
-from helpers import ROOT
 
 pytestmark = [pytest.mark.autopilot, pytest.mark.slow, pytest.mark.timeout(RUN_TIMEOUT_S + 120)]
 
@@ -90,6 +98,24 @@ def test_px4_mission_run_with_endpoints(px4, files, tmp_path, observer_of):
     record("px4 mission run --endpoints", wall, summary, report)
 
 
+def test_px4_a_second_ground_station_sends_one_vehicle_home_and_the_bridge_leaves_it(px4, files, tmp_path, observer_of):
+    """Mid-mission another GCS sends uav_1 home (MAV_CMD_NAV_RETURN_TO_LAUNCH): PX4 enters RTL, the
+    bridge hands it over, never sends it a command again (no Hold, no reposition, no land), and
+    the others fly the mission and land; exit 0, uav_1 taken over and not unaccounted for."""
+    obs = observer_of(px4)
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    rc, taken, err = fly_with_pilot(px4, obs, deploy_args(px4, files, out, "px4", watch=True), {1: "RTL"})
+    wall = time.monotonic() - t0
+    summary = summary_of(out)
+    assert rc == 0, err[-3000:]
+    assert "uav_1: the pilot in command has it" in err and "the pilot in command has uav_1 (mode RTL)" in err, err
+    assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+    report = check_takeover(obs, summary, out, taken, landing=True)
+    report |= check_flight(obs, t0, out, [0, 2, 3])
+    record("px4 deploy, a second GCS sends uav_1 home", wall, summary, report)
+
+
 def test_px4_deploy_without_watch_and_a_vehicle_killed_mid_mission(px4, files, tmp_path, observer_of):
     """uav_1's autopilot dies in the air: the others fly on and land; uav_1 is never assumed
     landed, the summary says it is unaccounted for and the exit code is 3."""
@@ -97,34 +123,13 @@ def test_px4_deploy_without_watch_and_a_vehicle_killed_mid_mission(px4, files, t
     out = tmp_path / "out"
     t0 = time.monotonic()
     # once the others are down, uav_1 is called home 30 s more of their time (300 s by default)
-    argv = [*deploy_args(px4, files, out, "px4", watch=False), "--lost-grace", "30"]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "acr_flight.cli", *argv],
-        cwd=ROOT,
-        stderr=subprocess.PIPE,
-        stdout=subprocess.DEVNULL,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    lines: list[str] = []
-    airborne = threading.Event()
-
-    def read():
-        for line in proc.stderr:
-            lines.append(line)
-            if "airborne" in line:
-                airborne.set()
-
-    threading.Thread(target=read, daemon=True).start()
+    run = DeployRun([*deploy_args(px4, files, out, "px4", watch=False), "--lost-grace", "30"])
     try:
-        assert airborne.wait(RUN_TIMEOUT_S / 2), "".join(lines[-30:])
-        time.sleep(CFG.episode.step_s / 4)  # into the first decision step, in the air
+        run.wait_airborne()
         sitl._signal(px4.vehicles[1], signal.SIGKILL)
-        assert proc.wait(RUN_TIMEOUT_S) == 3, "".join(lines[-30:])
+        assert run.wait() == 3, run.tail()
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        run.stop()
     wall = time.monotonic() - t0
     summary = summary_of(out)
     assert summary["unaccounted"] == ["uav_1"], summary["unaccounted"]

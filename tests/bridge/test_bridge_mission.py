@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from acr_flight import dialect, model
+from acr_flight.bridge import lifecycle
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
@@ -137,7 +138,7 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed, mesh_url=mesh)
     try:
-        result = mission.run(land=False)
+        result = lifecycle.run(mission, land=False)
     finally:
         mission.close()
     assert result.steps == 6

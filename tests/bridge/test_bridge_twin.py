@@ -10,6 +10,7 @@ not at the mission's first step.
 import numpy as np
 import pytest
 
+from acr_flight.bridge import lifecycle
 from acr_flight.bridge.mission import Mission
 from acr_flight.learn.policy import load_policy
 from acr_flight.model.env import VectorEnv
@@ -38,7 +39,7 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
         mesh_url=mesh,
     )
     try:
-        result = mission.run(land=False)
+        result = lifecycle.run(mission, land=False)
     finally:
         mission.close()
     assert result.steps == STEPS
@@ -59,7 +60,7 @@ def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
         pytest.skip("policies/proposed.pt is not trained yet")
     mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5, mesh_url=mesh)
     try:
-        result = mission.run(land=False)
+        result = lifecycle.run(mission, land=False)
     finally:
         mission.close()
     assert result.steps == 4

@@ -6,12 +6,21 @@ flight command to them after the handover; the others fly the mission and land; 
 
 from __future__ import annotations
 
+import json
+import signal
+import subprocess
+import sys
 import threading
+import time
 
 import numpy as np
 import pytest
+import yaml
 
-from helpers import Pilot, assert_kept_in, bridge_flight_commands_after, kinds, write_policy
+from acr_flight.config import load_config
+from acr_flight.launch import free_base_port
+from acr_sim.simulator import LOCAL_PORT_OFFSET
+from helpers import ROOT, Pilot, assert_kept_in, bridge_flight_commands_after, kinds, write_policy
 
 pytestmark = pytest.mark.slow
 
@@ -44,7 +53,7 @@ def test_a_second_ground_station_takes_vehicles_and_the_bridge_never_takes_them_
     # burst of telemetry at its end, so a mode held within it would show to nobody
     fleet = sim_fleet(autopilot, seed=3, lockstep=False, speedup=10.0, fleet__non_agent_failure_prob=0.0)
     world, modes = fleet.world, TAKEN[autopilot]
-    pilots = {i: Pilot(f"udpout:127.0.0.1:{world.vehicles[i].link.local_port}", i + 1) for i in modes}
+    pilots = {i: Pilot.connect(f"udpout:127.0.0.1:{world.vehicles[i].link.local_port}", i + 1) for i in modes}
     taken: dict[int, float] = {}
     try:
         thread = _take_at(world, pilots, modes, MID_MISSION_S, taken)
@@ -77,3 +86,43 @@ def test_a_second_ground_station_takes_vehicles_and_the_bridge_never_takes_them_
     finally:
         for p in pilots.values():
             p.close()
+
+
+def test_onboard_agents_hand_a_vehicle_to_the_pilot_and_fly_on(tmp_path):
+    """The same rule for one ``acr agent`` process per UAV (``acr mission run --distributed``, the
+    simulator running free at 10x): the leader's vehicle sent home by a second ground station is
+    left to the pilot by its own agent, the others count it out and elect another leader."""
+    cfg = load_config(episode__num_steps=4, fleet__non_agent_failure_prob=0.0)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    base = free_base_port(cfg.fleet.num_agents + cfg.fleet.num_non_agents)
+    out = tmp_path / "run"
+    argv = ["mission", "run", str(config), "--scheme", "proposed", "--out", str(out), "--distributed"]
+    argv += ["--speedup", "10", "--base-port", str(base), "--seed", str(SEED)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "acr_flight.cli", *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    pilot = Pilot.connect(f"udpout:127.0.0.1:{base + LOCAL_PORT_OFFSET + LEADER}", LEADER + 1)
+    try:
+        deadline = time.monotonic() + 120
+        while not any(armed for _, _, armed in pilot.beats):
+            assert time.monotonic() < deadline and proc.poll() is None, "the leader never armed"
+            time.sleep(0.2)
+        time.sleep(8.0)  # about 80 s of sim time later: in the air, into the first steps
+        taken = pilot.take("RTL")
+        _, err = proc.communicate(timeout=240)
+        assert proc.returncode == 0, err.decode()[-3000:]
+        summary = json.loads((out / "summary.json").read_text())
+        assert [k["uav"] for k in summary["taken_over"]] == [f"uav_{LEADER}"], summary["taken_over"]
+        assert summary["taken_over"][0]["mode"] == "RTL" and summary["steps"] == 4
+        timeline = assert_kept_in(pilot, "RTL", taken)
+        assert timeline[-1][1] is False, timeline
+        handed = summary["taken_over"][0]["wall_time_s"]
+        assert bridge_flight_commands_after(out / f"uav_{LEADER}.tlog", handed) == []
+        assert summary["leader"][-1] != LEADER
+        assert any(e["kind"] == "taken_over" for e in summary["events"])
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=60)
+        pilot.close()
