@@ -14,6 +14,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="acr",
         description="Train, simulate, fly and replay cooperative CommNet multi-UAV surveillance (ACR).",
     )
+    parser.add_argument("--version", action="version", version=f"acr-flight {_version()}")
     loud = parser.add_mutually_exclusive_group()
     loud.add_argument(
         "-v", "--verbose", action="count", default=0, help="log progress (-v) or debug detail (-vv) to stderr"
@@ -24,6 +25,16 @@ def build_parser() -> argparse.ArgumentParser:
     for register in _registrars():
         register(sub)
     return parser
+
+
+def _version() -> str:
+    """The installed distribution's version (a source tree that is not installed says so)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("acr-flight")
+    except PackageNotFoundError:
+        return "(not installed)"
 
 
 def _registrars():

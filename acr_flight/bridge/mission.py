@@ -71,6 +71,10 @@ OPTIONAL_PARAM_TRIES = 2
 LEADER_DEADLINE_S = 0.5
 
 
+#: summary.json's schema (docs/interfaces.md): 2 added ``taken_over`` and this field itself.
+SUMMARY_SCHEMA_VERSION = 2
+
+
 class Refused(LinkError):
     """Preflight said no: nothing was armed."""
 
@@ -211,7 +215,8 @@ class MissionResult:
             recorder.log_step(self.steps, world, float(out.support_rate[0]), leader, actions)
 
     def summary(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        """summary.json's mission figures, under its schema version (docs/interfaces.md)."""
+        return {"schema_version": SUMMARY_SCHEMA_VERSION, **{k: getattr(self, k) for k in self.__dataclass_fields__}}
 
 
 class Mission:

@@ -38,6 +38,7 @@ from acr_flight.bridge.failsafe import (
     FailsafeWatch,
     Geofence,
     altitude_tolerance_m,
+    config_problems,
     outside_problems,
     vehicle_problems,
 )
@@ -178,6 +179,7 @@ class OnboardAgent:
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
         problems = agent_problems(v) + vehicle_problems([v]) + outside_problems([v], self.fence)
+        problems += config_problems(self.cfg, self.fence)
         problems = problems or apply_settings(self.fleet, [v], self.cfg)
         if problems:
             raise LinkError("preflight failed: " + "; ".join(problems))

@@ -21,3 +21,10 @@ def test_debug_records_show_with_vv_and_not_by_default():
 def test_quiet_and_verbose_together_is_bad_input():
     proc = acr("-q", "-v", "flops")
     assert proc.returncode == 2 and "not allowed with argument" in proc.stderr
+
+
+def test_version_is_the_installed_distributions():
+    from importlib.metadata import version
+
+    proc = acr("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"acr-flight {version('acr-flight')}", proc
