@@ -111,7 +111,11 @@ def open_native(path: str | Path) -> int:
 
 
 def port_free(bind: str, port: int) -> bool:
-    with socket.socket() as s:
+    """Whether a server could listen on ``port``: with SO_REUSEADDR, as the servers themselves bind,
+    so a port a viewer stopped a minute ago (its connections in TIME-WAIT) counts as free."""
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((bind, port))
         except OSError:
@@ -133,6 +137,15 @@ class _OneFile(http.server.SimpleHTTPRequestHandler):
 
     def log_message(self, *args) -> None:  # not on the terminal the URL was printed to
         pass
+
+
+class _FileServer(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+
+    def handle_error(self, request, client_address) -> None:
+        """A browser that closes its connection mid-reply (a reload, a closed tab) is no error."""
+        if not isinstance(sys.exc_info()[1], ConnectionError):
+            super().handle_error(request, client_address)
 
 
 class WebViewer:
@@ -172,7 +185,7 @@ class WebViewer:
                 raise ViewerError(f"port {p} on {self.bind} is taken (the viewer needs --port P and P+1): give --port")
         handler = type("RecordingHandler", (_OneFile,), {"path_served": self.path})
         family = socket.AF_INET6 if ":" in self.bind else socket.AF_INET
-        server_class = type("Server", (http.server.ThreadingHTTPServer,), {"address_family": family})
+        server_class = type("Server", (_FileServer,), {"address_family": family})
         self._files = server_class((self.bind, self.file_port), handler)
         threading.Thread(target=self._files.serve_forever, name="rrd-file-server", daemon=True).start()
         env = dict(os.environ)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import socket
+import struct
 import subprocess
 import sys
 import time
@@ -13,6 +15,8 @@ import pytest
 
 from acr_flight.launch import free_base_port
 from helpers import ROOT, acr, interrupt_session
+
+_last_port: dict[str, int] = {}  # the first run's ports, which the restart takes again
 
 
 def _no_display_env() -> dict:
@@ -53,9 +57,21 @@ def test_without_a_display_it_says_so_and_suggests_web(short_flight):
     assert time.monotonic() - t0 < 30  # said at once, not after the viewer's own failure
 
 
-def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight):
+def _reset_mid_reply(port: int, path: str) -> None:
+    """A browser that asks for the recording and drops the connection at once (a reload)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as s:
+        s.sendall(f"GET /{path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode())
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # close with a reset
+
+
+@pytest.mark.parametrize("restart", [False, True], ids=["first", "restarted-at-once"])
+def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight, restart):
+    """Also: a browser dropping its connection prints no traceback, and a viewer started again on the
+    same ports straight after the last one stopped (its connections in TIME-WAIT) serves."""
     out, _, _ = short_flight
-    port = free_base_port(2)
+    port = _last_port.get("port") if restart else None
+    port = port or free_base_port(2)
+    _last_port["port"] = port
     proc = subprocess.Popen(
         [sys.executable, "-m", "acr_flight.cli", "replay", str(out / "mission.rrd"), "--web", "--port", str(port)],
         env=_no_display_env(),
@@ -78,10 +94,14 @@ def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight):
             assert page.status == 200 and b"<html" in page.read().lower()
         for p in (port, port + 1):  # the page and the recording's proxy: 127.0.0.1, nothing else
             assert _listening(p) == ["0100007F"], (p, _listening(p))
+        for _ in range(3):
+            _reset_mid_reply(port + 1, "mission.rrd")
         viewers = _children(proc.pid)
         assert viewers, "no rerun server process under acr replay"
         assert interrupt_session(proc, 30) == 0
         assert "stopped" in proc.stdout.read()
+        err = proc.stderr.read()
+        assert "Traceback" not in err and "Error" not in err, err
     finally:
         interrupt_session(proc, 5)
     for pid in viewers:
