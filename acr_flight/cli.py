@@ -75,6 +75,15 @@ EXTRAS = {
     "tensorboardX": "sweep",
 }
 
+#: Commands whose own extra holds everything they import: it is the one to name.
+COMMAND_EXTRAS = {"export": "export", "sweep": "sweep"}
+
+
+def missing_extra(command: str, module: str) -> str | None:
+    """The extra to install for a command that failed to import ``module`` (None: not ours)."""
+    extra = EXTRAS.get(module.partition(".")[0])
+    return None if extra is None else COMMAND_EXTRAS.get(command, extra)
+
 
 def configure_logging(verbose: int, quiet: bool) -> None:
     """One stderr handler on the root logger, set once per process: warnings by default, -v info,
@@ -96,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acr: {e}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as e:
-        extra = EXTRAS.get((e.name or "").partition(".")[0])
+        extra = missing_extra(args.command, e.name or "")
         if extra is None:
             raise
         print(f"acr {args.command}: needs {e.name}, not installed: pip install 'acr-flight[{extra}]'", file=sys.stderr)

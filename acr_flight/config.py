@@ -342,9 +342,11 @@ def load_config(path: str | Path | MissionConfig | None = None, **overrides: Any
         except OSError as e:
             raise ConfigError(f"{source}: cannot read mission config: {e.strerror}") from None
         try:
-            data = yaml.safe_load(text) or {}
+            data = yaml.safe_load(text)
         except yaml.YAMLError as e:
             raise ConfigError(f"{source}: not valid YAML: {e}") from None
+        if data is None or data == {}:  # a file flown as the defaults by mistake would look like a mission
+            raise ConfigError(f"{source}: the config is empty (leave the config out to fly the paper's)")
         if not isinstance(data, dict):
             raise ConfigError(f"{source}: a mission config must be a mapping of sections")
     if overrides:

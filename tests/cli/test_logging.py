@@ -28,3 +28,12 @@ def test_version_is_the_installed_distributions():
 
     proc = acr("--version")
     assert proc.returncode == 0 and proc.stdout.strip() == f"acr-flight {version('acr-flight')}", proc
+
+
+def test_a_missing_package_names_the_extra_of_the_command_that_needs_it():
+    from acr_flight.cli import missing_extra
+
+    assert missing_extra("export", "torch") == "export"  # [train] alone would not bring onnx
+    assert missing_extra("train", "torch.nn") == "train"
+    assert missing_extra("mission", "rerun") == "viz"
+    assert missing_extra("mission", "numpy") is None  # a core dependency: a real error

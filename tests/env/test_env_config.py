@@ -51,3 +51,11 @@ def test_unreadable_and_non_mapping(tmp_path):
     p.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_config(p)
+
+
+@pytest.mark.parametrize("text", ["", "# nothing here yet\n", "{}\n"])
+def test_an_empty_config_is_refused_not_flown_as_the_defaults(tmp_path, text):
+    p = tmp_path / "empty.yaml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match="empty"):
+        load_config(p)
