@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from acr_flight.commands.common import output_dir
 from acr_flight.config import PAPER_CONFIG
 from acr_flight.resources import shipped_policies
@@ -51,6 +53,7 @@ def run(args) -> int:
     """Bad arguments raise EvaluationError (a ConfigError), which ``acr`` turns into one line and exit 2."""
     from acr_flight.evaluation.evaluate import EvaluationError, evaluate
 
+    t0 = time.monotonic()  # the command's own wall time is what it prints, loading and figures included
     if args.sweep is not None:
         from acr_flight.evaluation.across_seeds import evaluate_sweep
 
@@ -63,7 +66,7 @@ def run(args) -> int:
         results, meta = evaluate_sweep(args.sweep, out, args.episodes, args.seed, progress=not args.no_progress)
         print(
             f"acr evaluate: {len(meta['runs'])} runs of {args.sweep} x {meta['episodes']} episodes in "
-            f"{meta['wall_time_s']} s; wrote {out / 'report.md'}, results.json and figures"
+            f"{time.monotonic() - t0:.1f} s; wrote {out / 'report.md'}, results.json and figures"
         )
         return 0
     out = output_dir(args.out)
@@ -78,7 +81,7 @@ def run(args) -> int:
         through_mavlink=args.through_mavlink,
     )
     print(
-        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
+        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {time.monotonic() - t0:.1f} s; "
         f"wrote {out / 'report.md'}, results.json and figures"
     )
     return 0

@@ -73,7 +73,14 @@ def plot_training(
     fig, ax = plt.subplots(figsize=(6, 4))
     for label, d in data.items():
         _band(ax, d[0].get("iteration", []), d, "critic_loss", label=f"{seeds[label]} critic")
-    ax.set(xlabel="iteration", ylabel="critic loss (MSBE)", title="(b) Training loss", yscale="log")
+    positive = any(v > 0 for d in data.values() for run in d for v in run.get("critic_loss", []))
+    # log-scaled once there is a loss to show (a run too short to update the critic has none)
+    ax.set(
+        xlabel="iteration",
+        ylabel="critic loss (MSBE)",
+        title="(b) Training loss",
+        yscale="log" if positive else "linear",
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(paths[1], dpi=100)

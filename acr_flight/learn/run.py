@@ -173,7 +173,7 @@ def train(
                     support=f"{row['support_rate']:.2f}",
                     refresh=False,
                 )
-                bar.update(args.log_every)
+                bar.update(trainer.iteration - bar.n)
             if trainer.iteration % args.eval_every == 0:
                 trainer.validate()
             if trainer.iteration % args.checkpoint_every == 0:
@@ -185,6 +185,9 @@ def train(
                 save_checkpoint(trainer, ckpt)
                 log.debug("checkpoint at iteration %d: %s", trainer.iteration, ckpt)
         trainer.train_seconds += time.perf_counter() - t0
+        if trainer.iteration < args.log_every and trainer.iteration > 0 and not stop["now"]:
+            writer.writerow(trainer.flush_window())  # a run shorter than one row still has its figures
+        bar.update(trainer.iteration - bar.n)
         f.flush()
         save_checkpoint(trainer, ckpt)
     finally:

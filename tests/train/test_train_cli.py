@@ -232,3 +232,12 @@ def test_out_pointing_at_a_file_is_one_line_and_exit_2(tmp_path, capsys):
     assert main(["train", "--scheme", "comp1", "--out", str(tmp_path / "taken"), "--iterations", "1"]) == 2
     err = capsys.readouterr().err
     assert err == f"acr: --out {tmp_path / 'taken'}: a file is in the way (expected a folder)\n"
+
+
+@pytest.mark.slow
+def test_a_run_shorter_than_one_metrics_row_still_logs_and_plots_it_quietly(tmp_path):
+    r = acr("train", "--scheme", "comp2", "--iterations", "20", "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    rows = _rows(tmp_path / "run" / "metrics.csv")
+    assert [int(row["iteration"]) for row in rows] == [20]  # paper default: a row every 100
+    assert "Warning" not in r.stderr and "20/20" in r.stderr, r.stderr
