@@ -95,7 +95,7 @@ class Fleet:
         for m in self.mesh:
             n += m.pump()
         for v, lost in self.liveness.update(free_running=not self.lockstep):
-            log.warning("%s %s", v.name, "lost" if lost else "heard again")
+            log.info("%s %s", v.name, "silent" if lost else "heard again")
             self.on_change(v, lost)
         return n
 

@@ -326,6 +326,13 @@ class Mission:
         self.fleet.pump()
 
     def _liveness_changed(self, v: Vehicle, lost: bool) -> None:
+        """An agent's link that stops is "lost" (a warning: the bridge flies it no more); a watched
+        non-agent that goes silent has failed, which is the mission's own event (``non_agent_failed``,
+        the paper's malfunctions), not a warning."""
+        if v in self.watched:
+            return
+        if lost:
+            log.warning("%s: lost (nothing heard)", v.name)
         self.events.add("lost" if lost else "heard_again", "lost (nothing heard)" if lost else "heard again",
                         self.result.steps, v.name)  # fmt: skip
 
