@@ -61,14 +61,13 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"acr: interrupted; checkpoint saved in {args.out}/checkpoint.pt (continue with --resume)")
         return 130
-    proto = card["test_protocol"]
     print(
         json.dumps(
             {
                 "policy": str(Path(args.out) / "policy.pt"),
-                "iterations": card["iterations"],
-                "training_wall_time_s": card["training_wall_time_s"],
-                "support_rate_mean_t20_40": round(proto["support_rate_mean_t20_40"], 3),
+                "iterations": card.iterations,
+                "training_wall_time_s": card.training_wall_time_s,
+                "support_rate_mean_t20_40": round(card.test_protocol.support_rate_mean_t20_40, 3),
             }
         )
     )

@@ -29,6 +29,7 @@ from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn import algorithm1, mappo
 from acr_flight.learn.args import TrainArgs, settings_of
+from acr_flight.learn.card import HeldOutFigure, PolicyCard, TestProtocol
 from acr_flight.learn.policy import Policy, save_policy
 from acr_flight.learn.trainer import Trainer, check_format
 
@@ -115,7 +116,7 @@ def train(
     resume: bool = False,
     progress: bool = True,
     tensorboard: bool = False,
-) -> dict:
+) -> PolicyCard:
     """Run the trainer of ``args.algorithm`` to ``args.iterations`` in ``out``; returns the policy card.
 
     SIGINT finishes the current iteration, checkpoints and raises KeyboardInterrupt.
@@ -220,7 +221,7 @@ def source_commit() -> str | None:
     return commit + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
-def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
+def finish(trainer: Trainer, config_path: str, out: Path) -> PolicyCard:
     """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol and held-out figures."""
     a, cfg = trainer.args, trainer.config
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)
@@ -233,50 +234,48 @@ def finish(trainer: Trainer, config_path: str, out: Path) -> dict:
     sr = figures["support_rate"]
     heldout_seed = 20_000 + a.seed  # random worlds no selection ever saw (validation uses 10,000 + seed)
     heldout = rollout(policy.act, cfg, a.validation_episodes, seed=heldout_seed, fixed_layout=False)
-    card = {
-        "scheme": a.scheme,
-        "config": str(config_path),
-        "config_digest": cfg.digest(),
-        "training_config_digest": training_digest(cfg),
-        "trained_config_digests": trainer.config_digests,
-        "obs_layout_version": model.OBS_LAYOUT_VERSION,
-        "obs_dim": trainer.env.obs_dim,
-        "num_agents": trainer.env.num_agents,
-        "algorithm": a.algorithm,
-        "trained_by": trainer.TRAINED_BY,
-        "iterations": trainer.iteration,
-        "iteration_definition": trainer.ITERATION_DEFINITION,
-        "seed": a.seed,
-        "training_wall_time_s": round(trainer.train_seconds, 1),
-        "torch_threads": a.threads,
-        "hyperparameters": {
+    card = PolicyCard(
+        scheme=a.scheme,
+        config=str(config_path),
+        config_digest=cfg.digest(),
+        training_config_digest=training_digest(cfg),
+        trained_config_digests=trainer.config_digests,
+        obs_layout_version=model.OBS_LAYOUT_VERSION,
+        obs_dim=trainer.env.obs_dim,
+        num_agents=trainer.env.num_agents,
+        algorithm=a.algorithm,
+        trained_by=trainer.TRAINED_BY,
+        iterations=trainer.iteration,
+        iteration_definition=trainer.ITERATION_DEFINITION,
+        seed=a.seed,
+        training_wall_time_s=round(trainer.train_seconds, 1),
+        torch_threads=a.threads,
+        hyperparameters={
             k: v for k, v in settings_of(a).items() if k not in ("scheme", "algorithm", "iterations", "seed")
         },
-        "selected_iteration": trainer.best["iteration"],
-        "selection": f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
-        f"seed {10_000 + a.seed}) "
-        f"checked every {a.eval_every} iterations and at the end",
-        "validation_support_rate_mean_t20_40": round(trainer.best["score"], 4),
-        "heldout_validation_support_rate_mean_t20_40": {
-            "worlds": a.validation_episodes,
-            "seed": heldout_seed,
-            "value": round(float(np.mean(heldout["support_rate"][19:])), 4),
-            "note": "random worlds used by no run's selection, never the test world",
-        },
-        "trained_at_commit": source_commit(),
-        "final_actor_test_support_rate_mean_t20_40": round(float(np.mean(final_sr[19:])), 4),
-        **({"target_update": f"soft, tau={a.tau} every iteration"} if a.algorithm == "paper" else {}),
-        "exploration": trainer.EXPLORATION,
-        "test_protocol": {
-            "episodes": 25,
-            "seed": a.seed,
-            "fixed_layout": True,
-            "layout_seed": cfg.protocol.layout_seed,
-            **figures,
-            "support_rate_mean_t20_40": float(np.mean(sr[19:])),
-        },
-    }
+        selected_iteration=trainer.best["iteration"],
+        selection=f"best validation support rate (mean t=20..T, {a.validation_episodes} random worlds, "
+        f"seed {10_000 + a.seed}) checked every {a.eval_every} iterations and at the end",
+        validation_support_rate_mean_t20_40=round(trainer.best["score"], 4),
+        heldout_validation_support_rate_mean_t20_40=HeldOutFigure(
+            worlds=a.validation_episodes,
+            seed=heldout_seed,
+            value=round(float(np.mean(heldout["support_rate"][19:])), 4),
+        ),
+        trained_at_commit=source_commit(),
+        final_actor_test_support_rate_mean_t20_40=round(float(np.mean(final_sr[19:])), 4),
+        target_update=f"soft, tau={a.tau} every iteration" if a.algorithm == "paper" else None,
+        exploration=trainer.EXPLORATION,
+        test_protocol=TestProtocol(
+            episodes=25,
+            seed=a.seed,
+            fixed_layout=True,
+            layout_seed=cfg.protocol.layout_seed,
+            figures=figures,
+            support_rate_mean_t20_40=float(np.mean(sr[19:])),
+        ),
+    )
     save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})
-    (out / "policy.json").write_text(json.dumps(card, indent=1))
+    (out / "policy.json").write_text(json.dumps(card.record(), indent=1))
     log.info("wrote %s and its card (selected iteration %d)", out / "policy.pt", trainer.best["iteration"])
     return card

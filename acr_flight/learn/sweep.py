@@ -173,13 +173,13 @@ def train_run(run_dir: str, run: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     card = train(args, out / "config.yaml", out, resume=resumed, progress=False, tensorboard=True)
     return {
-        "iterations": card["iterations"],
+        "iterations": card.iterations,
         "resumed": resumed,
         "wall_time_s": round(time.perf_counter() - t0, 1),
-        "training_wall_time_s": card["training_wall_time_s"],
-        "selected_iteration": card["selected_iteration"],
-        "validation_support_rate_mean_t20_40": card["validation_support_rate_mean_t20_40"],
-        "test_support_rate_mean_t20_40": round(card["test_protocol"]["support_rate_mean_t20_40"], 4),
+        "training_wall_time_s": card.training_wall_time_s,
+        "selected_iteration": card.selected_iteration,
+        "validation_support_rate_mean_t20_40": card.validation_support_rate_mean_t20_40,
+        "test_support_rate_mean_t20_40": round(card.test_protocol.support_rate_mean_t20_40, 4),
     }
 
 
