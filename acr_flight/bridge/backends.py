@@ -1,4 +1,5 @@
-"""How each autopilot is flown: one ``FlightBackend`` per autopilot, chosen when the vehicle is made.
+"""How each autopilot is flown: one ``FlightBackend`` per autopilot, chosen per vehicle from the
+``autopilot`` of its HEARTBEAT (``BACKENDS``, keyed by MAV_AUTOPILOT), so one mission flies a mixed fleet.
 
 Both are plain pymavlink on the vehicle's one link (docs/autopilots.md 4: one socket, one URL, signing,
 the project's dialect), and every position leaves through the mission's geofence here.
@@ -153,4 +154,17 @@ class Px4Reposition(FlightBackend):
         return math.nan, math.nan
 
 
-BACKENDS = {"ardupilot": ArduPilotGuided, "px4": Px4Reposition}
+#: The backend of each autopilot the bridge flies, by the HEARTBEAT's MAV_AUTOPILOT value.
+BACKENDS: dict[int, type[FlightBackend]] = {b.autopilot: b for b in (ArduPilotGuided, Px4Reposition)}
+#: ``--autopilot``'s names, by MAV_AUTOPILOT value.
+AUTOPILOT_NAMES = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mav.MAV_AUTOPILOT_PX4: "px4"}
+AUTOPILOT_BY_NAME = {name: value for value, name in AUTOPILOT_NAMES.items()}
+
+
+def describe_autopilot(value: int | None) -> str:
+    """A HEARTBEAT's autopilot as an operator reads it: ``MAV_AUTOPILOT_PX4 (px4)``."""
+    if value is None:
+        return "no autopilot"
+    entry = mav.enums["MAV_AUTOPILOT"].get(value)
+    name = entry.name if entry is not None else f"MAV_AUTOPILOT {value}"
+    return f"{name} ({AUTOPILOT_NAMES[value]})" if value in AUTOPILOT_NAMES else name

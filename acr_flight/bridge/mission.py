@@ -19,7 +19,6 @@ import json
 import logging
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,7 +26,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import battery, leader_link
-from acr_flight.bridge.backends import BACKENDS
+from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.commander import MAX_TRIES, Pending, mode_params
 from acr_flight.bridge.estimation import UserMap
@@ -46,7 +45,7 @@ from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.bridge.wire import LinkError
+from acr_flight.bridge.wire import LinkError, Refusal
 from acr_flight.config import MissionConfig
 from acr_flight.model import Energy, World
 
@@ -70,7 +69,7 @@ OPTIONAL_PARAM_TRIES = 2
 LEADER_DEADLINE_S = 0.5
 
 
-class Refused(LinkError):
+class Refused(Refusal):
     """Preflight said no: nothing was armed."""
 
 
@@ -223,7 +222,7 @@ class Mission:
         watch_urls: list[str],
         *,
         lockstep: bool,
-        autopilot: str = "px4",
+        autopilot: str | None = None,
         seed: int = 0,
         scheme: str | None = None,
         recorder: MissionRecorder | None = None,
@@ -238,13 +237,15 @@ class Mission:
         lost_grace_s: float = LOST_GRACE_S,
     ):
         """``mesh_url``: the radio mesh's hub (a simulator's, ``acr mesh``'s); None starts one in
-        this process. ``tlog_dir``: where each vehicle link's .tlog goes (None: not written).
-        ``lost_grace_s``: how long lost agents are called home once the rest are down (homecoming)."""
+        this process. ``autopilot``: the operator's override, checked against every agent's HEARTBEAT
+        (None: each agent is flown as its HEARTBEAT's autopilot). ``tlog_dir``: where each vehicle
+        link's .tlog goes (None: not written). ``lost_grace_s``: how long lost agents are called home
+        once the rest are down (homecoming)."""
         self.cfg, self.policy = cfg, policy
         self.p = model.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
-        if autopilot not in BACKENDS:
+        if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
             raise ValueError(f"unknown autopilot {autopilot!r}: px4 or ardupilot")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
         self.autopilot, self.lockstep, self.signing_key = autopilot, lockstep, signing_key
@@ -263,7 +264,6 @@ class Mission:
         self.fleet: Fleet | None = None
         agents, watched = [], []
         try:
-            backend = BACKENDS[autopilot]
             for i, url in enumerate(agent_urls):
                 agents.append(
                     Vehicle(
@@ -271,7 +271,8 @@ class Mission:
                         url,
                         cfg,
                         users=self.users,
-                        backend=partial(backend, fence=self.fence, uav=i),
+                        flight={"fence": self.fence, "uav": i},
+                        autopilot=autopilot,
                         signing_key=signing_key,
                         link_id=i,
                         tlog=tlog_dir / f"uav_{i}.tlog" if tlog_dir else None,
@@ -350,11 +351,7 @@ class Mission:
                 )
             time.sleep(0.01)
         for v in self.agents:
-            if v.state.autopilot != v.flight.autopilot:
-                raise Refused(
-                    f"{v.name} ({v.url}) is a {v.autopilot_name or f'MAV_AUTOPILOT {v.state.autopilot}'} vehicle, "
-                    f"not {self.autopilot}: give --autopilot {v.autopilot_name}"
-                )
+            v.choose_flight()
         self.fleet.settle([p for v in self.links for p in v.request_streams()])
         for v in self.links:
             refused = v.fall_back_to_data_streams()
@@ -735,6 +732,7 @@ class Mission:
                 "capacity_mah": {v.name: v.gauge.capacity_mah for v in self.agents},
             },
             "camera": {v.name: v.camera.describe() for v in self.agents},
+            "autopilots": {v.name: v.autopilot_name or v.state.autopilot for v in self.links},
             "tlogs": sorted(str(v.link.tlog.path) for v in self.links if v.link.tlog is not None),
             "rejected_signature": sum(v.link.rejected_signature for v in self.links),
         }

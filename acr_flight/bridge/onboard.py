@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,7 +26,6 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link
-from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
@@ -72,7 +70,7 @@ class OnboardAgent:
         url: str,
         *,
         mesh_url: str,
-        autopilot: str = "px4",
+        autopilot: str | None = None,
         leader: int | None,
         report: Path,
         signing_key: bytes | None = None,
@@ -90,7 +88,8 @@ class OnboardAgent:
             url,
             cfg,
             users=self.users,
-            backend=partial(BACKENDS[autopilot], fence=self.fence, uav=index),
+            flight={"fence": self.fence, "uav": index},
+            autopilot=autopilot,
             signing_key=signing_key,
             tlog=tlog,
         )
@@ -155,8 +154,7 @@ class OnboardAgent:
         self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
         if v.state.sysid is None:
             raise LinkError(f"{v.name}: no heartbeat from {v.url}")
-        if v.state.autopilot != v.flight.autopilot:
-            raise LinkError(f"{v.name}: {v.url} is a {v.autopilot_name} vehicle, not the autopilot given")
+        v.choose_flight()
         self.fleet.settle(v.request_streams())
         v.fall_back_to_data_streams()
         self.mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key)

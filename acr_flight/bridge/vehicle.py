@@ -2,7 +2,8 @@
 (``wire``), its telemetry (``telemetry``: state and decoder), the project's messages heard on it
 (``inbox``), commands (``commander``), parameters (``params``), its camera (``camera``), its
 battery mapped onto the MDP's budget (``battery``), and the way it flies (``backends``, chosen
-at construction from the autopilot; None for a watched non-agent, which is never commanded).
+from the autopilot its HEARTBEAT names, ``choose_flight``; None for a watched non-agent, which is
+never commanded).
 
 ``pump`` reads the link and moves every command and parameter request on; nothing here blocks.
 """
@@ -11,7 +12,9 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
+from typing import Any
 
+from acr_flight.bridge.backends import AUTOPILOT_BY_NAME, AUTOPILOT_NAMES, BACKENDS, FlightBackend, describe_autopilot
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.camera import Camera
 from acr_flight.bridge.commander import MAX_TRIES, Commander, Pending
@@ -19,7 +22,7 @@ from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.inbox import AcrInbox
 from acr_flight.bridge.params import ParamRequest
 from acr_flight.bridge.telemetry import TelemetryDecoder, VehicleState
-from acr_flight.bridge.wire import MavlinkConnection, mav
+from acr_flight.bridge.wire import MavlinkConnection, Refusal, mav
 from acr_flight.config import MissionConfig
 
 log = logging.getLogger(__name__)
@@ -52,12 +55,13 @@ DATA_STREAM_OF = {
 PX4_UNNEEDED_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
 #: The capacity parameter of the first battery, in mAh.
 CAPACITY_PARAM = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "BATT_CAPACITY", mav.MAV_AUTOPILOT_PX4: "BAT1_CAPACITY"}
-AUTOPILOT_NAMES = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mav.MAV_AUTOPILOT_PX4: "px4"}
 
 
 class Vehicle:
-    """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``backend``: a
-    ``backends.FlightBackend`` class for an agent, None for a watched vehicle."""
+    """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``flight``: the flight
+    backend's keyword arguments (``fence``, ``uav``) for an agent, None for a watched vehicle.
+    ``autopilot``: the operator's ``--autopilot``, an override checked against the HEARTBEAT (None:
+    fly what the HEARTBEAT says)."""
 
     def __init__(
         self,
@@ -66,7 +70,8 @@ class Vehicle:
         cfg: MissionConfig,
         *,
         users: UserMap | None,
-        backend=None,
+        flight: dict | None = None,
+        autopilot: str | None = None,
         signing_key: bytes | None = None,
         link_id: int = 0,
         tlog: Path | None = None,
@@ -90,7 +95,10 @@ class Vehicle:
         self.gauge = BatteryGauge.from_config(cfg)
         self.requests: list[ParamRequest] = []
         self.stream_requests: dict[int, Pending] = {}  # message id -> its SET_MESSAGE_INTERVAL
-        self.flight = backend(self) if backend is not None else None
+        if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
+            raise ValueError(f"unknown autopilot {autopilot!r}: {' or '.join(AUTOPILOT_BY_NAME)}")
+        self.expected_autopilot, self._flight_args = autopilot, flight
+        self.flight: Any = None  # a FlightBackend once ``choose_flight`` has heard the autopilot
 
     @property
     def url(self) -> str:
@@ -98,7 +106,27 @@ class Vehicle:
 
     @property
     def autopilot_name(self) -> str | None:
-        return AUTOPILOT_NAMES.get(self.state.autopilot)
+        return AUTOPILOT_NAMES.get(self.state.autopilot) if self.state.autopilot is not None else None
+
+    def choose_flight(self) -> FlightBackend:
+        """The backend of the autopilot its HEARTBEAT names (``backends.BACKENDS``); ``Refusal``
+        (nothing armed) when the bridge flies no such autopilot or the operator's ``--autopilot``
+        says otherwise. An agent's backend is known only once the vehicle is heard."""
+        heard, where = self.state.autopilot, f"{self.name} ({self.url})"
+        if self.expected_autopilot is not None and AUTOPILOT_BY_NAME[self.expected_autopilot] != heard:
+            raise Refusal(
+                f"{where}: --autopilot {self.expected_autopilot} given, but its HEARTBEAT says "
+                f"{describe_autopilot(heard)}"
+            )
+        backend = BACKENDS.get(heard) if heard is not None else None
+        if backend is None:
+            flown = " and ".join(describe_autopilot(a) for a in BACKENDS)
+            raise Refusal(f"{where}: its HEARTBEAT says {describe_autopilot(heard)}; the bridge flies {flown} only")
+        if self._flight_args is None:
+            raise ValueError(f"{self.name} is watched, not flown")
+        if not isinstance(self.flight, backend):
+            self.flight = backend(self, **self._flight_args)
+        return self.flight
 
     # ------------------------------------------------------------ the link
 

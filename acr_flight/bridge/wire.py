@@ -39,6 +39,10 @@ class LinkError(RuntimeError):
     """A vehicle that does not answer, refuses a command, or cannot be reached."""
 
 
+class Refusal(LinkError):
+    """The bridge will not fly this: nothing was armed (a one-line error, exit 2)."""
+
+
 class UrlError(ConfigError):
     """A MAVLink URL that names no link (a one-line error, exit 2)."""
 

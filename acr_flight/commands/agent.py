@@ -16,7 +16,12 @@ def register(sub) -> None:
     )
     p.add_argument("--endpoint", required=True, help="MAVLink URL of this UAV's vehicle")
     p.add_argument("--mesh", required=True, help="MAVLink URL of the radio mesh's hub (e.g. udpout:127.0.0.1:P)")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default=None,
+        help="an override, checked against the vehicle's HEARTBEAT (default: the autopilot it names)",
+    )
     p.add_argument(
         "--policy",
         required=True,
@@ -33,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     """The agent's own process (its log lines go to the CLI's stderr handler)."""
     from acr_flight.actor import load_actor
     from acr_flight.bridge.onboard import OnboardAgent
-    from acr_flight.bridge.wire import LinkError, normalise_url
+    from acr_flight.bridge.wire import LinkError, Refusal, normalise_url
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
@@ -57,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         agent.run()
+    except Refusal as e:  # nothing armed: the vehicle does not fit
+        print(f"acr agent: {e}", file=sys.stderr)
+        return 2
     except LinkError as e:
         print(f"acr agent: {e}", file=sys.stderr)
         return 1

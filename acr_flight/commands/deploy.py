@@ -42,7 +42,13 @@ def register(sub) -> None:
         required=True,
         help="comma-separated MAVLink URLs of the agents, one per vehicle (udpin:0.0.0.0:14540 or udpin://0.0.0.0:14540)",
     )
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), required=True)
+    p.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        default=None,
+        help="an override, checked against each vehicle's HEARTBEAT "
+        "(default: each is flown as the autopilot its HEARTBEAT names)",
+    )
     p.add_argument("--policy", required=True, help="policy file")
     p.add_argument(
         "--scheme", choices=("proposed", "comp1", "comp2"), default=None, help="scheme (default: the policy's)"
@@ -227,7 +233,8 @@ class Deployment:
             return 0
         try:
             m.take_off()
-            self.say(f"airborne, flying {m.p.num_steps} steps ({self.scheme}, {self.args.autopilot})")
+            flown = ", ".join(sorted({v.autopilot_name for v in m.agents}))
+            self.say(f"airborne, flying {m.p.num_steps} steps ({self.scheme}, {flown})")
             m.fly()
             m.come_home()
         except KeyboardInterrupt:

@@ -42,8 +42,9 @@ def register(sub) -> None:
     run.add_argument(
         "--autopilot",
         choices=("px4", "ardupilot"),
-        default="px4",
-        help="the endpoints' autopilot, or the flavour of the simulator this command starts",
+        default=None,
+        help="with --endpoints an override, checked against each vehicle's HEARTBEAT (default: the autopilot "
+        "its HEARTBEAT names); without, the flavour of the simulator this command starts (default px4)",
     )
     run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
     run.add_argument(
@@ -91,7 +92,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
     sim = None
     if not agents:
         base = args.base_port or free_base_port(m + k)
-        sim = start_simulator(args.config, base, args.seed, args.autopilot)
+        sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4")
         agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
         watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
     mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
@@ -193,7 +194,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
     mesh_url = args.mesh or sim_mesh_url(base)
-    sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)
+    sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
     agents = []
     try:
         for i in range(m):
@@ -210,8 +211,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
                         f"udpin:127.0.0.1:{base + i}",
                         "--mesh",
                         mesh_url,
-                        "--autopilot",
-                        args.autopilot,
+                        *(["--autopilot", args.autopilot] if args.autopilot else []),
                         "--policy",
                         policy,
                         "--config",

@@ -137,7 +137,17 @@ def run_cli(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedP
     )
 
 
-def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
+class Fleets:
+    """Several SITL fleets (of one stack or both) seen as one: their vehicles and URLs in order."""
+
+    def __init__(self, *fleets):
+        self.vehicles = [v for f in fleets for v in f.vehicles]
+        self.urls = [v.url for v in self.vehicles]
+
+
+def deploy_args(fleet, files, out: Path, stack: str | None, watch: bool) -> list[str]:
+    """``acr deploy``'s arguments for ``fleet``'s agents (and its next vehicle, watched); ``stack``:
+    the ``--autopilot`` given (None: none, each vehicle flown as its HEARTBEAT says)."""
     urls = fleet.urls
     return [
         "deploy",
@@ -146,8 +156,7 @@ def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
         "--endpoints",
         ",".join(urls[:AGENTS]),
         *(["--watch", urls[AGENTS]] if watch else []),
-        "--autopilot",
-        stack,
+        *(["--autopilot", stack] if stack else []),
         "--policy",
         str(files["policy"]),
         "--briefing",

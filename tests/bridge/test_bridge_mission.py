@@ -25,6 +25,16 @@ from acr_flight.resources import shipped_policy
 MODULES_PROBE = Path(__file__).parent / "modules_probe"
 
 
+def _tlog_messages(path: Path) -> list:
+    """Every frame of a .tlog (8-byte timestamp, then the frame), parsed."""
+    conn = dialect.connect(str(path))
+    out = []
+    while (msg := conn.recv_msg()) is not None:
+        out.append(msg)
+    conn.close()
+    return out
+
+
 def _policy(tmp_path, scheme: str, cfg) -> str:
     """A policy file for the config (untrained weights: the wiring is what is tested here)."""
     p = model.MdpParams.from_config(cfg)
@@ -164,6 +174,36 @@ def _agent_packages(modules_dir: Path) -> list[set[str]]:
 
 #: What an agent on onnxruntime must never import.
 NOT_ONBOARD = {"torch", "gymnasium", "pettingzoo", "rerun", "onnx"}
+
+
+def test_agent_refuses_a_vehicle_whose_heartbeat_contradicts_its_autopilot_in_one_line(tmp_path, capsys):
+    """`acr agent --autopilot px4` on an ArduPilot vehicle: exit 2, one line naming the vehicle, its
+    URL and what its HEARTBEAT says; it never armed."""
+    from acr_flight import cli
+
+    cfg = load_config(fleet__num_agents=1)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    base = free_base_port(1 + cfg.fleet.num_non_agents)
+    sim = start_simulator(str(config), base, 0, "ardupilot", speedup=5)
+    url = f"udpin:127.0.0.1:{base}"
+    try:
+        rc = cli.main(
+            ["agent", "--uav", "0", "--endpoint", url, "--mesh", sim_mesh_url(base), "--autopilot", "px4"]
+            + ["--policy", _policy(tmp_path, "proposed", cfg), "--config", str(config)]
+            + ["--report", str(tmp_path / "a.jsonl"), "--tlog", str(tmp_path / "uav_0.tlog")]
+        )
+    finally:
+        stop_process(sim)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert err == (
+        f"acr agent: uav_0 ({url}): --autopilot px4 given, but its HEARTBEAT says "
+        "MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
+    )
+    assert not (tmp_path / "a.jsonl").read_text()  # not one step reported
+    sent = [m.get_type() for m in _tlog_messages(tmp_path / "uav_0.tlog") if m.get_srcSystem() == 245]
+    assert "COMMAND_LONG" not in sent, sent  # nothing asked of the vehicle, least of all to arm
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge import leader_link
+from acr_flight.bridge.backends import BACKENDS, ArduPilotGuided, Px4Reposition
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
 from acr_flight.bridge.events import EventLog
@@ -25,7 +26,7 @@ from acr_flight.bridge.mission import on_waypoints
 from acr_flight.bridge.params import decode, encode
 from acr_flight.bridge.telemetry import Battery
 from acr_flight.bridge.vehicle import Vehicle
-from acr_flight.bridge.wire import UrlError, normalise_url
+from acr_flight.bridge.wire import Refusal, UrlError, normalise_url
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
 from acr_flight.geo import map_to_geodetic
@@ -79,10 +80,11 @@ def vehicle():
     """A Vehicle on a free udpin port and the scripted autopilot talking to it."""
     made = []
 
-    def make(name: str = "uav_0", sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA):
+    def make(name: str = "uav_0", sysid: int = 1, heartbeat: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA, **kw):
+        """``heartbeat``: the autopilot the scripted vehicle's HEARTBEAT names; ``kw`` go to ``Vehicle``."""
         port = free_base_port(1)
-        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None)
-        s = Scripted(port, sysid, autopilot)
+        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None, **kw)
+        s = Scripted(port, sysid, heartbeat)
         made.append((v, s))
         s.heartbeat()
         pump(v, lambda: v.state.sysid == sysid)
@@ -129,6 +131,40 @@ def test_bad_urls_are_one_line_errors(bad):
     with pytest.raises(UrlError) as e:
         normalise_url(bad)
     assert "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------- the autopilot, from the HEARTBEAT
+
+
+def _agent_args() -> dict:
+    return {"flight": {"fence": Geofence.from_config(CFG), "uav": 0}}
+
+
+@pytest.mark.parametrize("autopilot, backend", [(mav.MAV_AUTOPILOT_PX4, Px4Reposition),
+                                                (mav.MAV_AUTOPILOT_ARDUPILOTMEGA, ArduPilotGuided)])  # fmt: skip
+def test_each_vehicle_is_flown_as_the_autopilot_its_heartbeat_names(vehicle, autopilot, backend):
+    v, _ = vehicle(heartbeat=autopilot, **_agent_args())
+    assert v.flight is None  # nothing is known of it before it is heard
+    assert type(v.choose_flight()) is backend and v.flight.uav == 0
+    assert BACKENDS[autopilot] is backend
+
+
+def test_an_override_that_contradicts_the_heartbeat_is_refused_naming_vehicle_url_and_heartbeat(vehicle):
+    v, _ = vehicle("uav_2", heartbeat=mav.MAV_AUTOPILOT_ARDUPILOTMEGA, autopilot="px4", **_agent_args())
+    with pytest.raises(Refusal) as e:
+        v.choose_flight()
+    assert str(e.value) == (
+        f"uav_2 ({v.url}): --autopilot px4 given, but its HEARTBEAT says MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
+    )
+    assert v.flight is None
+
+
+def test_an_autopilot_the_bridge_does_not_fly_is_refused_in_one_line(vehicle):
+    v, _ = vehicle(heartbeat=mav.MAV_AUTOPILOT_GENERIC, **_agent_args())
+    with pytest.raises(Refusal) as e:
+        v.choose_flight()
+    assert "its HEARTBEAT says MAV_AUTOPILOT_GENERIC; the bridge flies" in str(e.value) and "\n" not in str(e.value)
+    assert v.flight is None
 
 
 # ---------------------------------------------------------------- geofence, waypoints

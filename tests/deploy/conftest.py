@@ -47,9 +47,13 @@ class SimFleet:
         self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
         self.autopilot, self.lockstep = autopilot, lockstep
 
-    def deploy(self, out: Path, policy: Path, *extra: str, brief: bool = True) -> tuple[int, dict, list[dict]]:
+    def deploy(
+        self, out: Path, policy: Path, *extra: str, brief: bool = True, autopilot: str | None = "simulated"
+    ) -> tuple[int, dict, list[dict]]:
         """``acr deploy`` in this process; returns (exit code, summary.json, setpoints.json).
-        ``brief``: hand it the users' positions as an operator's briefing file."""
+        ``brief``: hand it the users' positions as an operator's briefing file. ``autopilot``: the
+        ``--autopilot`` given ("simulated": the simulator's flavour; None: no ``--autopilot``)."""
+        autopilot = self.autopilot if autopilot == "simulated" else autopilot
         briefing = out.parent / f"briefing-{self.base}.json"
         briefing.write_text(json.dumps({"users": self.world.users_xy.tolist()}))
         argv = [
@@ -61,8 +65,7 @@ class SimFleet:
             ",".join(self.agents),
             "--watch",
             ",".join(self.watch),
-            "--autopilot",
-            self.autopilot,
+            *(["--autopilot", autopilot] if autopilot else []),
             "--policy",
             str(policy),
             "--out",

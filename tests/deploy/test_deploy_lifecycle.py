@@ -115,6 +115,44 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     assert all("armed" not in ev for ev in fleet.vehicle_events())
 
 
+@pytest.mark.parametrize("autopilot, backend", [("ardupilot", "ArduPilotGuided"), ("px4", "Px4Reposition")])
+def test_without_autopilot_each_vehicle_is_flown_as_its_heartbeat_says(sim_fleet, tmp_path, autopilot, backend):
+    fleet = sim_fleet(autopilot, seed=2)
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--dry-run", autopilot=None)
+    assert rc == 0, summary.get("error")
+    m, k = fleet.cfg.fleet.num_agents, fleet.cfg.fleet.num_non_agents
+    names = [f"uav_{i}" for i in range(m)] + [f"non_agent_{j}" for j in range(k)]
+    assert summary["autopilots"] == dict.fromkeys(names, autopilot) and summary["autopilot"] is None
+    take_offs = [line for line in summary["would_send"] if "take off" in line]
+    assert len(take_offs) == m and all(f"({backend})" in line for line in take_offs), take_offs
+
+
+@pytest.mark.parametrize("command", ["deploy", "mission run"])
+def test_an_autopilot_override_the_heartbeat_contradicts_is_one_line_exit_2_nothing_armed(
+    sim_fleet, tmp_path, capsys, command
+):
+    from acr_flight import cli
+
+    fleet = sim_fleet("ardupilot", seed=2)
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    if command == "deploy":
+        rc, summary, _ = fleet.deploy(tmp_path / "out", policy, autopilot="px4")
+        assert summary["refused"], summary
+    else:
+        argv = ["mission", "run", str(fleet.config_path), "--policy", str(policy), "--out", str(tmp_path / "out"),
+                "--endpoints", ",".join(fleet.agents), "--autopilot", "px4"]  # fmt: skip
+        rc = cli.main(argv)
+    err = capsys.readouterr().err
+    expected = (
+        f"uav_0 ({fleet.agents[0]}): --autopilot px4 given, but its HEARTBEAT says "
+        "MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
+    )
+    assert rc == 2 and expected in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert _armed_or_moved(fleet) == []
+
+
 def _airborne_elsewhere(fleet) -> None:
     """uav_1 is already flying, in a mode another pilot chose."""
     v = fleet.world.vehicles[1]
