@@ -3,7 +3,8 @@ more forgiving than the real stacks (issue 13: tests/autopilot/test_conformance.
 
 ``from acr_sim import Simulator``: ``Simulator(cfg, autopilot="px4", base_port=14540, mesh_port=None,
 lockstep=True, seed=0, signing_key=None)``, then ``start()`` / ``advance(seconds)`` / ``stop()`` or use
-it as a context manager. Vehicle i (system id i+1) sends to 127.0.0.1:(base_port+i); the radio mesh
+it as a context manager. Vehicle i (system id i+1) sends to 127.0.0.1:(base_port+i) (with ``one_port``
+all to base_port, told apart by system id); the radio mesh
 (leader link, ground-station briefings) is a UDP hub on 127.0.0.1:mesh_port (default base_port+2000).
 It never imports the bridge; the two meet on the wire.
 

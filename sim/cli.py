@@ -37,6 +37,12 @@ def register(subparsers) -> None:
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
     p.add_argument("--local-base-port", type=int, default=None, help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
+    p.add_argument(
+        "--one-port",
+        action="store_true",
+        help="every vehicle sends to 127.0.0.1:P, as PX4 instances 10 and above do (a client tells them "
+        "apart by system id: udpin:127.0.0.1:P#SYSID)",
+    )
     p.add_argument("--mesh-port", type=int, default=None, help="the mesh hub's UDP port; default P+2000")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
@@ -111,6 +117,7 @@ def run(args) -> int:
             autopilot=args.autopilot,
             base_port=args.base_port,
             local_base_port=args.local_base_port,
+            one_port=args.one_port,
             mesh_port=args.mesh_port,
             lockstep=args.lockstep,
             speedup=args.speedup,

@@ -134,7 +134,9 @@ def resolve_warmup(flavour: Flavour, sim) -> Warmup:
 
 class Simulator:
     """Vehicle i (system id i + 1, component 1, camera component 100) sends to 127.0.0.1:(base_port + i)
-    from its own socket 127.0.0.1:(local_base_port + i); the mesh hub listens on 127.0.0.1:mesh_port."""
+    from its own socket 127.0.0.1:(local_base_port + i); with ``one_port`` every vehicle sends to
+    127.0.0.1:base_port, as PX4 SITL instances 10 and above send their API link to 14549. The mesh hub
+    listens on 127.0.0.1:mesh_port."""
 
     def __init__(
         self,
@@ -147,8 +149,10 @@ class Simulator:
         speedup: float = 1.0,
         seed: int = 0,
         signing_key: bytes | str | None = None,
+        one_port: bool = False,
     ):
         self.cfg = cfg if isinstance(cfg, MissionConfig) else load_config(cfg)
+        self.one_port = one_port
         if autopilot not in FLAVOURS:
             raise SimError(f"unknown autopilot {autopilot!r}: use px4 or ardupilot")
         if speedup <= 0:
@@ -224,7 +228,7 @@ class Simulator:
             link = Link(
                 i + 1,
                 self.local_base_port + i,
-                self.base_port + i,
+                self.remote_port(i),
                 self.signing_key,
                 random.Random(f"{seed}-link-{i}"),
                 sim.packet_loss_pct,
@@ -263,6 +267,10 @@ class Simulator:
             v.mode = self.flavour.by_name(self.flavour.hold_mode)
             v.hold_here()
 
+    def remote_port(self, i: int) -> int:
+        """Where vehicle i sends."""
+        return self.base_port if self.one_port else self.base_port + i
+
     @property
     def num_agents(self) -> int:
         return self.p.num_agents
@@ -277,7 +285,7 @@ class Simulator:
                 "sysid": v.sysid,
                 "role": "agent" if v.index < self.num_agents else "non-agent",
                 "flavour": self.flavour.name,
-                "port": self.base_port + v.index,
+                "port": self.remote_port(v.index),
                 "local_port": v.link.local_port,
                 "camera": v.camera is not None,
             }

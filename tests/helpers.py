@@ -68,6 +68,23 @@ def acr(*args, timeout=120):
     )
 
 
+def tlog_messages(path: Path) -> list:
+    """Every frame of a .tlog (an 8-byte timestamp, then the frame), parsed with the project's dialect."""
+    from acr_flight import dialect
+
+    conn = dialect.connect(str(path))
+    out = []
+    while (msg := conn.recv_msg()) is not None:
+        out.append(msg)
+    conn.close()
+    return out
+
+
+def tlog_systems(path: Path) -> set[int]:
+    """The system ids of a .tlog's frames (the bridge is 245)."""
+    return {m.get_srcSystem() for m in tlog_messages(path)}
+
+
 def write_policy(path: Path, scheme: str, cfg, **shape) -> Path:
     """A policy file that fits the config (untrained weights: the wiring is what is tested);
     ``shape`` passes hidden / comm_layers / dense_layers to ``build_nets``."""

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from pymavlink import mavutil
 
 from acr_flight.bridge.telemetry import VehicleState
-from acr_flight.bridge.wire import LinkError, MavlinkConnection, mav
+from acr_flight.bridge.wire import Endpoint, LinkError, mav
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ class Pending:
 
 
 class Commander:
-    def __init__(self, link: MavlinkConnection, state: VehicleState, label: str):
+    def __init__(self, link: Endpoint, state: VehicleState, label: str):
         self.link, self.state, self.label = link, state, label
         self._queues: dict[tuple[int, int], deque[Pending]] = {}
 

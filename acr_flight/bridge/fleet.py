@@ -30,6 +30,9 @@ LOST_WALL_S = 20.0
 LOCKSTEP_ASK_S = 0.25
 #: Lockstep: the world's time must show on every heard link within this (wall) once one shows it.
 LOCKSTEP_STRAGGLER_S = 1.0
+#: How long (wall) to listen for a second HEARTBEAT of every vehicle after the first (a loaded host
+#: runs SITL below real time); preflight looks again later.
+HEAR_ALL_WALL_S = 5.0
 
 
 class Liveness:
@@ -98,6 +101,17 @@ class Fleet:
             log.warning("%s %s", v.name, "lost" if lost else "heard again")
             self.on_change(v, lost)
         return n
+
+    def hear_every_autopilot(self, wall_s: float = HEAR_ALL_WALL_S) -> None:
+        """Pump until each vehicle behind a URL without ``#SYSID`` has sent a second HEARTBEAT, or
+        ``wall_s`` passed: autopilots beat at 1 Hz, so by then every other autopilot on its link has
+        beaten too (``Vehicle.link_problems``). Running free only: in lockstep nothing beats unasked."""
+        end = time.monotonic() + wall_s
+        while not self.lockstep and time.monotonic() < end:
+            if all(v.state.heartbeats >= 2 for v in self.vehicles if v.pinned_sysid is None):
+                return
+            self.pump()
+            time.sleep(0.005)
 
     def lost(self, v: Vehicle) -> bool:
         return self.liveness.is_lost(v)

@@ -45,7 +45,7 @@ from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.bridge.wire import LinkError, Refusal
+from acr_flight.bridge.wire import LinkError, LinkPool, Refusal, check_endpoints
 from acr_flight.config import MissionConfig
 from acr_flight.model import Energy, World
 
@@ -263,6 +263,8 @@ class Mission:
         self.hub = None
         self.fleet: Fleet | None = None
         agents, watched = [], []
+        check_endpoints(agent_urls + watch_urls)
+        links = LinkPool()  # the entries of one URL (URL#SYSID) share its socket
         try:
             for i, url in enumerate(agent_urls):
                 agents.append(
@@ -277,6 +279,7 @@ class Mission:
                         link_id=i,
                         tlog=tlog_dir / f"uav_{i}.tlog" if tlog_dir else None,
                         lockstep=lockstep,
+                        links=links,
                     )
                 )
             for k, url in enumerate(watch_urls):
@@ -290,6 +293,7 @@ class Mission:
                         link_id=len(agent_urls) + k,
                         tlog=tlog_dir / f"non_agent_{k}.tlog" if tlog_dir else None,
                         lockstep=lockstep,
+                        links=links,
                     )
                 )
             if mesh_url is None:
@@ -350,6 +354,9 @@ class Mission:
                     f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(f"{v.name} ({v.url})" for v in missing)
                 )
             time.sleep(0.01)
+        self.fleet.hear_every_autopilot()
+        for v in self.links:
+            v.refuse_shared_link()
         for v in self.agents:
             v.choose_flight()
         self.fleet.settle([p for v in self.links for p in v.request_streams()])
@@ -408,7 +415,7 @@ class Mission:
     def preflight(self, dry_run: bool = False) -> None:
         """Refuse to fly, before arming anything, when a vehicle or the config is not fit; then
         (unless a dry run) set each agent's return altitude and speed."""
-        problems = []
+        problems = [p for v in self.links for p in v.link_problems()]  # heard since connecting
         for v in self.agents:
             problems += agent_problems(v, self.require_camera)
             self.events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)

@@ -154,6 +154,8 @@ class OnboardAgent:
         self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
         if v.state.sysid is None:
             raise LinkError(f"{v.name}: no heartbeat from {v.url}")
+        self.fleet.hear_every_autopilot()
+        v.refuse_shared_link()
         v.choose_flight()
         self.fleet.settle(v.request_streams())
         v.fall_back_to_data_streams()
@@ -162,6 +164,7 @@ class OnboardAgent:
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
+        v.refuse_shared_link()  # heard since connecting
         problems = agent_problems(v) + vehicle_problems([v]) + outside_problems([v], self.fence)
         problems = problems or apply_settings(self.fleet, [v], self.cfg)
         if problems:

@@ -15,7 +15,7 @@ import time
 
 from acr_flight.bridge.commander import MAX_TRIES, RESEND_S
 from acr_flight.bridge.telemetry import VehicleState
-from acr_flight.bridge.wire import MavlinkConnection, mav
+from acr_flight.bridge.wire import Endpoint, mav
 
 log = logging.getLogger(__name__)
 
@@ -49,9 +49,7 @@ class ParamRequest:
     ("setting" ->) "done"; or "missing" (never answered: no such parameter) or "refused" (read,
     but the echo never showed the new value). ``value_read`` is what the vehicle had."""
 
-    def __init__(
-        self, link: MavlinkConnection, state: VehicleState, name: str, value: float | None, max_tries: int = MAX_TRIES
-    ):
+    def __init__(self, link: Endpoint, state: VehicleState, name: str, value: float | None, max_tries: int = MAX_TRIES):
         self.link, self.state, self.name, self.value = link, state, name, value
         self.max_tries = max_tries
         self.value_read: float | None = None

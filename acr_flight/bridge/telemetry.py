@@ -62,6 +62,8 @@ class Battery:
 @dataclass
 class VehicleState:
     sysid: int | None = None
+    #: other systems whose autopilot HEARTBEAT came on this link (several vehicles behind one URL)
+    other_systems: set[int] = field(default_factory=set)
     autopilot: int | None = None
     mav_type: int | None = None
     mode: str | None = None  # mavutil's name of the HEARTBEAT's custom mode
@@ -118,8 +120,11 @@ class TelemetryDecoder:
         acr_handlers: dict[str, Callable],
         on_reboot: Callable[[], object] = lambda: None,
         label: str = "vehicle",
+        sysid: int | None = None,
     ):
+        """``sysid``: the only system taken for the vehicle (``URL#SYSID``); None: the first autopilot heard."""
         self.state, self.origin, self.gps_sigma_m = state, origin, gps_sigma_m
+        self.only_sysid = sysid
         self.on_ack, self.on_reboot, self.label = on_ack, on_reboot, label
         self.acr = acr_handlers
         self._chunks: dict[int, list[str]] = {}
@@ -148,12 +153,15 @@ class TelemetryDecoder:
             handler(msg)
             return
         st, src, comp = self.state, msg.get_srcSystem(), msg.get_srcComponent()
+        autopilot_beat = kind == "HEARTBEAT" and comp == _AUTOPILOT and msg.autopilot != mav.MAV_AUTOPILOT_INVALID
         if st.sysid is None:
-            if kind != "HEARTBEAT" or comp != _AUTOPILOT or msg.autopilot == mav.MAV_AUTOPILOT_INVALID:
+            if not autopilot_beat or self.only_sysid not in (None, src):
                 return
             st.sysid = src
             log.info("%s: system id %d (autopilot %d, type %d)", self.label, src, msg.autopilot, msg.type)
         if src != st.sysid:
+            if autopilot_beat:
+                st.other_systems.add(src)
             return
         handler = self._any_component_handlers.get(kind)
         if handler is not None:

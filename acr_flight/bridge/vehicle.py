@@ -22,7 +22,7 @@ from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.inbox import AcrInbox
 from acr_flight.bridge.params import ParamRequest
 from acr_flight.bridge.telemetry import TelemetryDecoder, VehicleState
-from acr_flight.bridge.wire import MavlinkConnection, Refusal, mav
+from acr_flight.bridge.wire import LinkPool, Refusal, mav, split_sysid
 from acr_flight.config import MissionConfig
 
 log = logging.getLogger(__name__)
@@ -61,7 +61,8 @@ class Vehicle:
     """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``flight``: the flight
     backend's keyword arguments (``fence``, ``uav``) for an agent, None for a watched vehicle.
     ``autopilot``: the operator's ``--autopilot``, an override checked against the HEARTBEAT (None:
-    fly what the HEARTBEAT says)."""
+    fly what the HEARTBEAT says). ``links``: the mission's ``LinkPool``, where entries of one URL
+    (``URL#SYSID``) share a socket (None: a pool of its own)."""
 
     def __init__(
         self,
@@ -76,9 +77,11 @@ class Vehicle:
         link_id: int = 0,
         tlog: Path | None = None,
         lockstep: bool = False,
+        links: LinkPool | None = None,
     ):
         self.name, self.cfg, self.lockstep = name, cfg, lockstep
-        self.link = MavlinkConnection(url, signing_key=signing_key, link_id=link_id, tlog=tlog)
+        self.link = (links or LinkPool()).open(url, signing_key=signing_key, link_id=link_id, tlog=tlog)
+        self.pinned_sysid = split_sysid(url)[1]
         self.state = VehicleState()
         self.inbox = AcrInbox(users, cfg.episode.step_s)
         self.commander = Commander(self.link, self.state, name)
@@ -90,6 +93,7 @@ class Vehicle:
             self.inbox.handlers(),
             on_reboot=self.request_streams,
             label=name,
+            sysid=self.pinned_sysid,
         )
         self.camera = Camera(self.commander, self.state, len(cfg.camera.resolutions_p))
         self.gauge = BatteryGauge.from_config(cfg)
@@ -107,6 +111,23 @@ class Vehicle:
     @property
     def autopilot_name(self) -> str | None:
         return AUTOPILOT_NAMES.get(self.state.autopilot) if self.state.autopilot is not None else None
+
+    def link_problems(self) -> list[str]:
+        """A URL without ``#SYSID`` means the one vehicle that answers there: several autopilots
+        heard on it is a refusal that names them."""
+        if self.pinned_sysid is not None or not self.state.other_systems or self.state.sysid is None:
+            return []
+        ids = sorted({self.state.sysid, *self.state.other_systems})
+        return [
+            f"{self.name} ({self.url}): system ids {', '.join(map(str, ids))} answer there; "
+            f"pick one with {self.url}#SYSID, e.g. {self.url}#{ids[0]}"
+        ]
+
+    def refuse_shared_link(self) -> None:
+        """``Refusal`` (nothing armed) with ``link_problems``, if any."""
+        problems = self.link_problems()
+        if problems:
+            raise Refusal("; ".join(problems))
 
     def choose_flight(self) -> FlightBackend:
         """The backend of the autopilot its HEARTBEAT names (``backends.BACKENDS``); ``Refusal``

@@ -3,7 +3,10 @@
 Everything above this module sees parsed messages and a pymavlink ``MAVLink`` object to send
 with. URLs come in pymavlink's spelling (``udpin:0.0.0.0:14540``, ``tcp:127.0.0.1:5760``,
 ``/dev/ttyUSB0,57600``) or MAVSDK's (``udpin://0.0.0.0:14540``, ``tcpout://127.0.0.1:5760``,
-``serial:///dev/ttyUSB0:57600``); both name the same link.
+``serial:///dev/ttyUSB0:57600``); both name the same link. ``URL#SYSID`` picks the vehicle of system
+id SYSID out of several on one link: the entries of one URL share one socket (``LinkPool``), which
+hands each vehicle the frames its system sends and sends its replies to the address that system
+speaks from.
 
 On UDP a datagram boundary is a frame boundary, so each datagram is parsed by a fresh parser:
 a truncated or garbled datagram can never swallow the frames of the next one. Byte streams
@@ -15,6 +18,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
 from pymavlink import mavutil
@@ -51,9 +55,44 @@ _UDP_SCHEMES = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout"}
 _TCP_SCHEMES = {"tcp": "tcp", "tcpout": "tcp", "tcpin": "tcpin"}
 
 
+def split_sysid(url: str) -> tuple[str, int | None]:
+    """``URL#SYSID`` -> (URL, SYSID); a URL without ``#`` -> (URL, None). UrlError for a bad SYSID."""
+    link, sep, sysid = url.strip().rpartition("#")
+    if not sep:
+        return url.strip(), None
+    if not sysid.isdigit() or not 1 <= int(sysid) <= 255:
+        raise UrlError(f"{url!r}: the system id after '#' must be a number in 1..255, not {sysid!r}")
+    return link, int(sysid)
+
+
 def normalise_url(url: str) -> str:
-    """The pymavlink spelling of a MAVLink URL given in pymavlink's or MAVSDK's; raises UrlError."""
-    text = url.strip()
+    """The pymavlink spelling of a MAVLink URL given in pymavlink's or MAVSDK's, with its ``#SYSID``
+    if it has one; raises UrlError."""
+    link, sysid = split_sysid(url)
+    return _normalise_link(link, url) + (f"#{sysid}" if sysid is not None else "")
+
+
+def check_endpoints(urls: list[str]) -> None:
+    """One mission's vehicle URLs: a link is named once without ``#``, or by every entry on it
+    with a system id of its own; UrlError otherwise."""
+    seen: dict[str, list[int | None]] = {}
+    for url in urls:
+        link, sysid = split_sysid(normalise_url(url))
+        seen.setdefault(link, []).append(sysid)
+    for link, sysids in seen.items():
+        if len(sysids) > 1 and None in sysids:
+            raise UrlError(
+                f"{link} is given {len(sysids)} times: give each entry its vehicle's system id, {link}#SYSID"
+            )
+        pinned = [i for i in sysids if i is not None]
+        twice = sorted({i for i in pinned if pinned.count(i) > 1})
+        if twice:
+            raise UrlError(f"{link}#{twice[0]} is given more than once: one entry per vehicle")
+
+
+def _normalise_link(text: str, url: str) -> str:
+    """``normalise_url`` of a URL without ``#`` (``url``: as given, for the errors)."""
+    text = text.strip()
     if not text:
         raise UrlError("empty MAVLink URL")
     if text.startswith("/") or text.startswith("serial:"):
@@ -98,13 +137,42 @@ def _serial(text: str, url: str) -> str:
     return f"{device},{baud}"
 
 
-class MavlinkConnection:
-    """A pymavlink link that reads every waiting message without blocking.
+class Endpoint:
+    """What each end the bridge speaks from does: a HEARTBEAT every 1 / HEARTBEAT_HZ s (``heartbeat_type``:
+    MAV_TYPE_GCS towards autopilots, see HEARTBEAT_HZ; MAV_TYPE_ONBOARD_CONTROLLER on the radio mesh;
+    None: none), and, with a ``tlog``, every frame in both directions written there."""
 
-    ``heartbeat_type`` is what the bridge says it is: MAV_TYPE_GCS towards autopilots (see
-    HEARTBEAT_HZ), MAV_TYPE_ONBOARD_CONTROLLER on the radio mesh. With ``tlog`` every frame
-    in both directions is written there as a MAVLink telemetry log.
-    """
+    mav: Any  # the encoder frames are sent with (pymavlink's MAVLink)
+    url: str
+
+    def _start(self, tlog: Path | None, heartbeat_type: int | None) -> None:
+        self.tlog = Tlog(tlog) if tlog is not None else None
+        if self.tlog is not None:
+            self.mav.set_send_callback(lambda msg: self.tlog.write(msg.get_msgbuf()))
+        self.heartbeat_type = heartbeat_type
+        self._next_heartbeat = 0.0
+
+    def _beat_if_due(self) -> None:
+        if self.heartbeat_type is not None and time.monotonic() >= self._next_heartbeat:
+            self.heartbeat()
+
+    def _logged(self, msgs: list) -> list:
+        if self.tlog is not None:
+            for msg in msgs:
+                self.tlog.write(msg.get_msgbuf())
+        return msgs
+
+    def heartbeat(self) -> None:
+        self._next_heartbeat = time.monotonic() + 1.0 / HEARTBEAT_HZ
+        try:
+            self.mav.heartbeat_send(self.heartbeat_type, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+        except OSError as e:  # a udpin link before any peer spoke, or a dropped TCP link
+            log.debug("%s: heartbeat not sent (%s)", self.url, e)
+
+
+class MavlinkConnection(Endpoint):
+    """A pymavlink link that reads every waiting message without blocking. ``addresses``: on UDP,
+    where each system id last spoke from (where a ``SystemLink`` sends to that system)."""
 
     def __init__(
         self,
@@ -115,9 +183,11 @@ class MavlinkConnection:
         signing_key: bytes | None = None,
         link_id: int = 0,
         tlog: Path | None = None,
-        heartbeat_type: int = mav.MAV_TYPE_GCS,
+        heartbeat_type: int | None = mav.MAV_TYPE_GCS,
     ):
         self.url = normalise_url(url)
+        if "#" in self.url:
+            raise UrlError(f"{url!r}: one vehicle of a shared link is opened through a LinkPool")
         self.given_url = url
         try:
             self.conn = dialect.connect(
@@ -130,21 +200,18 @@ class MavlinkConnection:
             raise LinkError(f"{url}: cannot open the link ({e.strerror or e})") from None
         self.mav = self.conn.mav
         self.datagrams = isinstance(self.conn, mavutil.mavudp)
+        self.listens = self.datagrams and self.conn.udp_server  # udpin: it answers whoever spoke
         if signing_key is not None:
             # link_id apart per link: each (system, component, link) stream's timestamps must rise.
             self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=link_id)
-        self.tlog = Tlog(tlog) if tlog is not None else None
-        if self.tlog is not None:
-            self.mav.set_send_callback(lambda msg: self.tlog.write(msg.get_msgbuf()))
-        self.heartbeat_type = heartbeat_type
-        self._next_heartbeat = 0.0
+        self._start(tlog, heartbeat_type)
+        self.addresses: dict[int, tuple[str, int]] = {}
         self.rejected_signature = 0  # frames dropped for a missing, wrong or replayed signature
         self.rejected_malformed = 0  # datagrams the parser could not make sense of
 
     def receive(self) -> list:
         """Every message waiting on the link (BAD_DATA dropped and counted); sends a heartbeat when due."""
-        if time.monotonic() >= self._next_heartbeat:
-            self.heartbeat()
+        self._beat_if_due()
         out = []
         while True:
             batch = self._read_datagram() if self.datagrams else self._read_stream()
@@ -155,26 +222,31 @@ class MavlinkConnection:
                     if getattr(msg, "reason", "") == "Invalid signature":
                         self.rejected_signature += 1
                     continue
-                if self.tlog is not None:
-                    self.tlog.write(msg.get_msgbuf())
                 out.append(msg)
-        return out
+        return self._logged(out)
 
     def _read_datagram(self) -> list | None:
         try:
-            data = self.conn.recv()
-        except OSError:
+            data, address = self.conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+        except OSError:  # nothing waiting (EAGAIN), or an ICMP error of an earlier send
             return None
         if not data:
             return None
+        if self.listens:  # pymavlink's own record of its peers, where its write() sends
+            self.conn.clients.add(address)
+            self.conn.clients_last_alive[address] = time.time()
         rx = mav.MAVLink(None)
         rx.robust_parsing = True  # garbage and bad signatures come back as BAD_DATA, not exceptions
         rx.signing = self.mav.signing  # shared: its per-stream timestamps catch replays across datagrams
         try:
-            return rx.parse_buffer(data) or []
+            msgs = rx.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on some garbage (struct, index errors)
             self.rejected_malformed += 1
             return []
+        for msg in msgs:
+            if msg.get_type() != "BAD_DATA":
+                self.addresses[msg.get_srcSystem()] = address
+        return msgs
 
     def _read_stream(self) -> list | None:
         try:
@@ -183,12 +255,18 @@ class MavlinkConnection:
             return None
         return None if msg is None else [msg]
 
-    def heartbeat(self) -> None:
-        self._next_heartbeat = time.monotonic() + 1.0 / HEARTBEAT_HZ
-        try:
-            self.mav.heartbeat_send(self.heartbeat_type, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
-        except OSError as e:  # a udpin link before any peer spoke, or a dropped TCP link
-            log.debug("%s: heartbeat not sent (%s)", self.url, e)
+    def send_to_system(self, sysid: int, frame: bytes) -> None:
+        """A frame for system ``sysid`` alone: to the address it speaks from on a udpin link (nowhere
+        before it has spoken), to the one peer of any other link."""
+        if not self.listens:
+            self.conn.write(frame)
+            return
+        address = self.addresses.get(sysid)
+        if address is not None:
+            try:
+                self.conn.port.sendto(frame, address)
+            except OSError as e:
+                log.debug("%s: frame for system %d not sent (%s)", self.url, sysid, e)
 
     def close(self) -> None:
         try:
@@ -197,3 +275,106 @@ class MavlinkConnection:
             pass
         if self.tlog is not None:
             self.tlog.close()
+
+
+class _ToSystem:
+    """The 'file' a ``SystemLink``'s encoder writes to: its system's address on the shared link."""
+
+    def __init__(self, link: MavlinkConnection, sysid: int):
+        self.link, self.sysid = link, sysid
+
+    def write(self, frame: bytes) -> None:
+        self.link.send_to_system(self.sysid, frame)
+
+
+class SystemLink(Endpoint):
+    """One vehicle (``URL#SYSID``) of a link several share: the frames its system sends, and those of
+    systems no entry claims (a ground station's); an encoder of its own, signed with its own
+    ``link_id``, whose frames go to that system alone; its own heartbeat and .tlog."""
+
+    def __init__(
+        self,
+        shared: SharedLink,
+        sysid: int,
+        given_url: str,
+        signing_key: bytes | None,
+        link_id: int,
+        tlog: Path | None,
+    ):
+        self.shared, self.sysid, self.given_url, self.url = shared, sysid, given_url, shared.link.url
+        self.datagrams = shared.link.datagrams
+        self.mav = mav.MAVLink(_ToSystem(shared.link, sysid), srcSystem=BRIDGE_SYSID, srcComponent=BRIDGE_COMPID)
+        if signing_key is not None:
+            self.mav.signing.secret_key, self.mav.signing.sign_outgoing = signing_key, True
+            self.mav.signing.link_id = link_id
+            self.mav.signing.timestamp = shared.link.mav.signing.timestamp
+        self._start(tlog, mav.MAV_TYPE_GCS)
+        self.queue: list = []
+
+    @property
+    def rejected_signature(self) -> int:
+        """The shared socket's count, on its first vehicle only (a bad frame names no system for sure)."""
+        return self.shared.link.rejected_signature if self.shared.first is self else 0
+
+    def receive(self) -> list:
+        self._beat_if_due()
+        self.shared.pump()
+        out, self.queue = self.queue, []
+        return self._logged(out)
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+        self.shared.release(self)
+
+
+class SharedLink:
+    """One socket for every ``URL#SYSID`` entry of one URL, demultiplexed by the sender's system id."""
+
+    def __init__(self, url: str, signing_key: bytes | None, link_id: int, on_close):
+        self.link = MavlinkConnection(url, signing_key=signing_key, link_id=link_id, heartbeat_type=None)
+        self.views: dict[int, SystemLink] = {}
+        self.first: SystemLink | None = None
+        self._on_close = on_close
+
+    def open(self, sysid: int, given_url: str, signing_key: bytes | None, link_id: int, tlog: Path | None):
+        view = SystemLink(self, sysid, given_url, signing_key, link_id, tlog)
+        self.views[sysid] = view
+        self.first = self.first or view
+        return view
+
+    def pump(self) -> None:
+        for msg in self.link.receive():
+            own = self.views.get(msg.get_srcSystem())
+            for view in [own] if own is not None else self.views.values():
+                view.queue.append(msg)
+
+    def release(self, view: SystemLink) -> None:
+        self.views.pop(view.sysid, None)
+        if not self.views:
+            self.link.close()
+            self._on_close(self)
+
+
+class LinkPool:
+    """The vehicle links of one mission: a URL without ``#`` is a link of its own, as it always was;
+    the ``URL#SYSID`` entries of one URL share one socket (one ``SharedLink``)."""
+
+    def __init__(self):
+        self.shared: dict[str, SharedLink] = {}
+
+    def open(
+        self, url: str, *, signing_key: bytes | None = None, link_id: int = 0, tlog: Path | None = None
+    ) -> MavlinkConnection | SystemLink:
+        link_url, sysid = split_sysid(normalise_url(url))
+        if sysid is None:
+            if link_url in self.shared:
+                raise UrlError(f"{url}: this link is shared; give the vehicle's system id, {link_url}#SYSID")
+            return MavlinkConnection(url, signing_key=signing_key, link_id=link_id, tlog=tlog)
+        shared = self.shared.get(link_url)
+        if shared is None:
+            shared = SharedLink(link_url, signing_key, link_id, lambda s: self.shared.pop(link_url, None))
+            self.shared[link_url] = shared
+        elif sysid in shared.views:
+            raise UrlError(f"{link_url}#{sysid} is given more than once: one entry per vehicle")
+        return shared.open(sysid, url, signing_key, link_id, tlog)

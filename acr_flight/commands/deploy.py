@@ -40,7 +40,8 @@ def register(sub) -> None:
     p.add_argument(
         "--endpoints",
         required=True,
-        help="comma-separated MAVLink URLs of the agents, one per vehicle (udpin:0.0.0.0:14540 or udpin://0.0.0.0:14540)",
+        help="comma-separated MAVLink URLs of the agents, one per vehicle (udpin:0.0.0.0:14540 or "
+        "udpin://0.0.0.0:14540; URL#SYSID picks one of several vehicles on one link)",
     )
     p.add_argument(
         "--autopilot",
@@ -93,13 +94,24 @@ def register(sub) -> None:
 
 
 def urls(text: str | None) -> list[str]:
-    """Comma-separated MAVLink URLs, each checked (a bad one is a one-line error, exit 2)."""
+    """Comma-separated MAVLink URLs (``URL#SYSID`` picks one vehicle of several on a link), each
+    checked (a bad one is a one-line error, exit 2)."""
     from acr_flight.bridge.wire import normalise_url
 
     out = [u.strip() for u in (text or "").split(",") if u.strip()]
     for u in out:
         normalise_url(u)
     return out
+
+
+def vehicle_urls(endpoints: str | None, watch: str | None) -> tuple[list[str], list[str]]:
+    """The agents' and the watched vehicles' URLs, checked together: a link shared by several
+    entries needs a distinct ``#SYSID`` on each (one-line error, exit 2)."""
+    from acr_flight.bridge.wire import check_endpoints
+
+    agents, watched = urls(endpoints), urls(watch)
+    check_endpoints(agents + watched)
+    return agents, watched
 
 
 def load_briefing(path: str) -> list[tuple[float, float]]:
@@ -136,7 +148,7 @@ def run_command(args: argparse.Namespace) -> int:
     scheme = args.scheme or policy.scheme
     if policy.scheme != scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {scheme!r}")
-    agents, watch = urls(args.endpoints), urls(args.watch)
+    agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
         urls(args.mesh)
     if len(agents) != cfg.fleet.num_agents:

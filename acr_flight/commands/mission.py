@@ -59,7 +59,7 @@ def register(sub) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.actor import load_actor
-    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls
+    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls, vehicle_urls
 
     cfg = load_config(args.config)
     policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
@@ -67,7 +67,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     if args.distributed and args.endpoints:
         raise ConfigError("--distributed starts its own simulator; give no --endpoints")
-    agents, watch = urls(args.endpoints), urls(args.watch)
+    agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
         urls(args.mesh)
     if args.endpoints and len(agents) != cfg.fleet.num_agents:

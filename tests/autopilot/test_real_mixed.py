@@ -9,14 +9,26 @@ import time
 
 import pytest
 import sitl
-from flying import AGENTS, CFG, RUN_TIMEOUT_S, Fleets, check_flight, deploy_args, homes, record, run_cli, summary_of
+from flying import (
+    AGENTS,
+    CFG,
+    RUN_TIMEOUT_S,
+    Fleets,
+    Observer,
+    check_flight,
+    deploy_args,
+    homes,
+    record,
+    run_cli,
+    summary_of,
+)
 
 pytestmark = [pytest.mark.autopilot, pytest.mark.slow, pytest.mark.timeout(RUN_TIMEOUT_S + 180)]
 
 ARDUPILOTS = 2  # uav_0 and uav_1; the rest are PX4
 
 
-def test_a_mixed_fleet_flies_one_mission_each_vehicle_as_its_heartbeat_says(files, tmp_path, observer_of):
+def test_a_mixed_fleet_flies_one_mission_each_vehicle_as_its_heartbeat_says(files, tmp_path):
     sitl.require("ardupilot")
     sitl.require("px4")
     pads = homes()[:AGENTS]
@@ -30,10 +42,13 @@ def test_a_mixed_fleet_flies_one_mission_each_vehicle_as_its_heartbeat_says(file
         ) as px4,
     ):
         fleet = Fleets(ardupilot, px4)
-        obs = observer_of(fleet)
-        t0 = time.monotonic()
-        proc = run_cli(*deploy_args(fleet, files, out, None, watch=False))
-        wall = time.monotonic() - t0
+        obs = Observer(fleet)  # closed before the fleets stop: its links must not outlive the vehicles
+        try:
+            t0 = time.monotonic()
+            proc = run_cli(*deploy_args(fleet, files, out, None, watch=False))
+            wall = time.monotonic() - t0
+        finally:
+            obs.close()
         assert proc.returncode == 0, proc.stderr[-3000:]
         summary = summary_of(out)
         assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []

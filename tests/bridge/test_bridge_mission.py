@@ -20,19 +20,10 @@ from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import save_policy
 from acr_flight.replay.recording import read_recording
 from acr_flight.resources import shipped_policy
+from helpers import tlog_messages
 
 #: Holds a sitecustomize that has a process write the packages it imported as it exits.
 MODULES_PROBE = Path(__file__).parent / "modules_probe"
-
-
-def _tlog_messages(path: Path) -> list:
-    """Every frame of a .tlog (8-byte timestamp, then the frame), parsed."""
-    conn = dialect.connect(str(path))
-    out = []
-    while (msg := conn.recv_msg()) is not None:
-        out.append(msg)
-    conn.close()
-    return out
 
 
 def _policy(tmp_path, scheme: str, cfg) -> str:
@@ -202,7 +193,7 @@ def test_agent_refuses_a_vehicle_whose_heartbeat_contradicts_its_autopilot_in_on
         "MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
     )
     assert not (tmp_path / "a.jsonl").read_text()  # not one step reported
-    sent = [m.get_type() for m in _tlog_messages(tmp_path / "uav_0.tlog") if m.get_srcSystem() == 245]
+    sent = [m.get_type() for m in tlog_messages(tmp_path / "uav_0.tlog") if m.get_srcSystem() == 245]
     assert "COMMAND_LONG" not in sent, sent  # nothing asked of the vehicle, least of all to arm
 
 

@@ -26,11 +26,12 @@ from acr_flight.bridge.mission import on_waypoints
 from acr_flight.bridge.params import decode, encode
 from acr_flight.bridge.telemetry import Battery
 from acr_flight.bridge.vehicle import Vehicle
-from acr_flight.bridge.wire import Refusal, UrlError, normalise_url
+from acr_flight.bridge.wire import LinkPool, Refusal, UrlError, check_endpoints, normalise_url, split_sysid
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
 from acr_flight.geo import map_to_geodetic
 from acr_flight.launch import free_base_port
+from helpers import tlog_systems
 
 mav = mavlink_module()
 CFG = load_config()
@@ -131,6 +132,113 @@ def test_bad_urls_are_one_line_errors(bad):
     with pytest.raises(UrlError) as e:
         normalise_url(bad)
     assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "given, expected",
+    [
+        ("udpin:0.0.0.0:14549#12", ("udpin:0.0.0.0:14549", 12)),
+        ("udpin://0.0.0.0:14549#1", ("udpin:0.0.0.0:14549", 1)),
+        ("tcp:127.0.0.1:5760#255", ("tcp:127.0.0.1:5760", 255)),
+        ("udpin:0.0.0.0:14540", ("udpin:0.0.0.0:14540", None)),
+    ],
+)
+def test_a_sysid_after_hash_picks_one_vehicle_of_a_link(given, expected):
+    assert split_sysid(normalise_url(given)) == expected
+    assert normalise_url(given) == expected[0] + (f"#{expected[1]}" if expected[1] else "")
+
+
+@pytest.mark.parametrize(
+    "bad, says",
+    [
+        ("udpin:0.0.0.0:14549#0", "must be a number in 1..255, not '0'"),
+        ("udpin:0.0.0.0:14549#256", "must be a number in 1..255, not '256'"),
+        ("udpin:0.0.0.0:14549#", "must be a number in 1..255, not ''"),
+        ("udpin:0.0.0.0:14549#x1", "not 'x1'"),
+        ("udpin:0.0.0.0:14549#-3", "not '-3'"),
+        ("udpin:0.0.0.0:port#3", "the port 'port' is not a number"),
+    ],
+)
+def test_bad_sysids_are_one_line_errors(bad, says):
+    with pytest.raises(UrlError) as e:
+        normalise_url(bad)
+    assert says in str(e.value) and "\n" not in str(e.value), e.value
+
+
+@pytest.mark.parametrize(
+    "urls, says",
+    [
+        (["udpin:0.0.0.0:14549#11", "udpin://0.0.0.0:14549#12", "udpin:0.0.0.0:14550"], None),
+        (["udpin:0.0.0.0:14549", "udpin://0.0.0.0:14549"], "udpin:0.0.0.0:14549 is given 2 times"),
+        (["udpin:0.0.0.0:14549#11", "udpin:0.0.0.0:14549"], "give each entry its vehicle's system id"),
+        (["udpin:0.0.0.0:14549#11", "udpin://0.0.0.0:14549#11"], "udpin:0.0.0.0:14549#11 is given more than once"),
+    ],
+)
+def test_a_shared_link_needs_a_distinct_sysid_on_every_entry(urls, says):
+    if says is None:
+        check_endpoints(urls)
+        return
+    with pytest.raises(UrlError) as e:
+        check_endpoints(urls)
+    assert says in str(e.value), e.value
+
+
+def test_vehicles_of_one_link_share_its_socket_and_each_hears_and_answers_its_own_system(tmp_path):
+    """Three scripted autopilots (systems 11, 12, 13) send to one port: the entries #11 and #12
+    share one socket; each hears only its own system, its commands reach that system alone, and its
+    .tlog holds its own frames. Nothing sent to 13, which no entry names."""
+    port = free_base_port(1)
+    pool = LinkPool()
+    vs = [
+        Vehicle(
+            f"uav_{k}", f"udpin:127.0.0.1:{port}#{11 + k}", CFG, users=None, links=pool, tlog=tmp_path / f"{k}.tlog"
+        )
+        for k in range(2)
+    ]
+    assert vs[0].link.shared is vs[1].link.shared and len(pool.shared) == 1
+    autopilots = [Scripted(port, sysid) for sysid in (11, 12, 13)]
+    try:
+        deadline = time.monotonic() + 3
+        while not all(v.state.sysid is not None for v in vs):
+            assert time.monotonic() < deadline, [v.state.sysid for v in vs]
+            for a in autopilots:
+                a.heartbeat()
+            for v in vs:
+                v.pump()
+            time.sleep(0.01)
+        assert [v.state.sysid for v in vs] == [11, 12] and all(v.link_problems() == [] for v in vs)
+        for v in vs:
+            v.commander.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arm")
+        time.sleep(0.1)
+        heard = [[m for m in a.received() if m.get_type() == "COMMAND_LONG"] for a in autopilots]
+        assert [[m.target_system for m in h] for h in heard] == [[11], [12], []], heard
+    finally:
+        for v in vs:
+            v.close()
+        for a in autopilots:
+            a.close()
+    assert pool.shared == {}  # the socket closed with its last vehicle
+    for k in range(2):
+        assert tlog_systems(tmp_path / f"{k}.tlog") == {11 + k, 245}, k
+
+
+def test_a_url_without_sysid_where_several_autopilots_answer_is_refused_naming_them(vehicle):
+    v, s = vehicle("uav_1", sysid=3)
+    port = int(v.url.rpartition(":")[2])
+    others = [Scripted(port, sysid) for sysid in (250, 4, 9)]
+    others[0].autopilot = mav.MAV_AUTOPILOT_INVALID  # a ground station: its beat does not count
+    try:
+        for o in others:
+            o.heartbeat()
+        pump(v, lambda: v.state.other_systems == {4, 9})
+        with pytest.raises(Refusal) as e:
+            v.refuse_shared_link()
+    finally:
+        for o in others:
+            o.close()
+    assert str(e.value) == (
+        f"uav_1 ({v.url}): system ids 3, 4, 9 answer there; pick one with {v.url}#SYSID, e.g. {v.url}#3"
+    )
 
 
 # ---------------------------------------------------------------- the autopilot, from the HEARTBEAT

@@ -27,8 +27,10 @@ class SimFleet:
         lockstep: bool,
         speedup: float,
         signing_key: bytes | None,
+        one_port: bool = False,
         **overrides,
     ):
+        """``one_port``: every vehicle sends to one port, and the bridge tells them apart by system id."""
         self.cfg = load_config(**overrides)
         self.config_path = tmp_path / f"mission-{autopilot}-{seed}.yaml"
         self.config_path.write_text(yaml.safe_dump(self.cfg.model_dump(mode="json")))
@@ -42,9 +44,13 @@ class SimFleet:
             speedup=speedup,
             seed=seed,
             signing_key=signing_key,
+            one_port=one_port,
         ).start()
-        self.agents = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m)]
-        self.watch = [f"udpin:127.0.0.1:{self.base + m + i}" for i in range(k)]
+        if one_port:
+            urls = [f"udpin:127.0.0.1:{self.base}#{i + 1}" for i in range(m + k)]
+        else:
+            urls = [f"udpin:127.0.0.1:{self.base + i}" for i in range(m + k)]
+        self.agents, self.watch = urls[:m], urls[m:]
         self.autopilot, self.lockstep = autopilot, lockstep
 
     def deploy(
@@ -99,10 +105,11 @@ def sim_fleet(tmp_path):
         lockstep: bool = True,
         speedup: float = 1.0,
         signing_key: bytes | None = None,
+        one_port: bool = False,
         **overrides,
     ) -> SimFleet:
         overrides.setdefault("episode__num_steps", 4)
-        fleets.append(SimFleet(tmp_path, autopilot, seed, lockstep, speedup, signing_key, **overrides))
+        fleets.append(SimFleet(tmp_path, autopilot, seed, lockstep, speedup, signing_key, one_port, **overrides))
         return fleets[-1]
 
     yield start

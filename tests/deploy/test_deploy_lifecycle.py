@@ -13,12 +13,13 @@ import threading
 import time
 
 import pytest
+import yaml
 
 from acr_flight.bridge.mesh import MeshHub
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_flight.replay.recording import read_recording
-from helpers import QUICK_WARMUP, ROOT, write_policy
+from helpers import QUICK_WARMUP, ROOT, tlog_systems, write_policy
 
 
 def _armed_or_moved(fleet) -> list[str]:
@@ -151,6 +152,56 @@ def test_an_autopilot_override_the_heartbeat_contradicts_is_one_line_exit_2_noth
     assert rc == 2 and expected in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert _armed_or_moved(fleet) == []
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_every_vehicle_behind_one_port_flies_picked_by_its_system_id(sim_fleet, tmp_path, autopilot):
+    """`acr sim --one-port`: all seven vehicles send to one port, the bridge's entries are PORT#SYSID on one
+    socket. Every agent is armed, flies and lands by its own commands, and each .tlog holds its own system."""
+    fleet = sim_fleet(autopilot, seed=2, one_port=True, fleet__non_agent_failure_prob=0.0)
+    policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
+    rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy)
+    assert rc == 0, summary.get("error")
+    m = fleet.cfg.fleet.num_agents
+    assert summary["steps"] == 4 and summary["unaccounted"] == []
+    assert not [e for e in summary["events"] if e["kind"] in ("lost", "non_agents")], summary["events"]
+    assert {s["uav"] for s in setpoints} == set(range(m))
+    for i, events in enumerate(fleet.vehicle_events()[:m]):
+        assert any("armed" in e for e in events), (i, events)
+        assert fleet.world.snapshot(i)["alt_m"] < 0.5 and not fleet.world.snapshot(i)["armed"], i
+    for i, url in enumerate(fleet.agents + fleet.watch):
+        name = f"uav_{i}" if i < m else f"non_agent_{i - m}"
+        assert tlog_systems(tmp_path / "out" / f"{name}.tlog") == {i + 1, 245}, (name, url)
+
+
+def test_a_url_without_sysid_where_several_vehicles_answer_is_refused_naming_them(tmp_path, capsys):
+    """`acr agent --endpoint udpin:127.0.0.1:P` where the four vehicles of `acr sim --one-port` answer:
+    exit 2, one line naming their system ids and the URL#SYSID to give; nothing armed."""
+    from acr_flight import cli
+    from acr_sim import Simulator
+
+    cfg = load_config(fleet__num_agents=1)
+    config = tmp_path / "mission.yaml"
+    config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    base = free_base_port(1 + cfg.fleet.num_non_agents)
+    url = f"udpin:127.0.0.1:{base}"
+    world = Simulator(cfg, autopilot="px4", base_port=base, speedup=4, one_port=True).start()
+    try:
+        rc = cli.main(
+            ["agent", "--uav", "0", "--endpoint", url, "--mesh", f"udpout:127.0.0.1:{world.mesh_port}"]
+            + ["--policy", str(write_policy(tmp_path / "p.pt", "proposed", cfg)), "--config", str(config)]
+            + ["--report", str(tmp_path / "a.jsonl")]
+        )
+        armed = [world.snapshot(i)["armed"] for i in range(cfg.fleet.num_agents)]
+    finally:
+        world.stop()
+        world.close()
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, err
+    assert (
+        err == f"acr agent: uav_0 ({url}): system ids 1, 2, 3, 4 answer there; pick one with {url}#SYSID, e.g. {url}#1"
+    )
+    assert armed == [False]
 
 
 def _airborne_elsewhere(fleet) -> None:
