@@ -168,6 +168,26 @@ def deploy_args(fleet, files, out: Path, stack: str | None, watch: bool) -> list
     ]
 
 
+def deploy_observed(
+    fleet, files, out: Path, stack: str | None = None
+) -> tuple[subprocess.CompletedProcess, dict, dict, float]:
+    """``acr deploy`` of every vehicle of ``fleet`` as an agent (none watched), each watched by an
+    ``Observer`` closed before the fleet stops (its links must not outlive the vehicles). Checks
+    that it flew every step and the flight (``check_flight``); returns (process, summary, the
+    observer's report, wall seconds)."""
+    obs = Observer(fleet)
+    try:
+        t0 = time.monotonic()
+        proc = run_cli(*deploy_args(fleet, files, out, stack, watch=False))
+        wall = time.monotonic() - t0
+    finally:
+        obs.close()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = summary_of(out)
+    assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+    return proc, summary, check_flight(obs, t0, out, list(range(AGENTS))), wall
+
+
 def summary_of(out: Path) -> dict:
     return json.loads((out / "summary.json").read_text())
 

@@ -19,7 +19,10 @@ Ports (measured, see docs/autopilots.md):
 - PX4 instance I takes /tmp/px4_lock-I and /tmp/px4-sock-I and, with the stock rc, sends to the
   shared 14549/14550. A private ``px4-rc.mavlink`` first on PATH (rcS sources it by name) starts
   only the API link, ``mavlink start -x -u L -r 4000000 -f -m onboard -o P``, with L and P chosen
-  free here. URL: ``udpin:127.0.0.1:P``.
+  free here. URL: ``udpin:127.0.0.1:P``. With ``stock_api_link`` the stock px4-rc.mavlink runs
+  instead (sourced by the private one, which then adds the thin streams and the observer link):
+  instance I's API link listens on 14580+I and sends to 14540+I, or for I of 10 and above to the
+  shared 14549, where the vehicles are told apart by system id: ``udpin:127.0.0.1:14549#SYSID``.
 - Instance ids come from 20..39, held with flock'ed files between our own fleets, and skipped
   while their ports are busy or another PX4 holds the id. PX4's bin/px4-* helpers may be plain
   3-byte files (a copy that lost its symlinks), so a private folder of real symlinks is run.
@@ -155,6 +158,21 @@ class _Lock:
             self.fd = None
 
 
+def _wait_for_udp_port(port: int, timeout_s: float) -> _Lock:
+    """The lock of a fixed UDP port (PX4's shared 14549), once no fleet of ours holds it and nothing
+    binds it, waiting up to ``timeout_s`` (wall); SitlError naming the port after that."""
+    lock = _Lock(LOCK_DIR / f"udp-{port}.lock")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if lock.acquire():
+            if _udp_free(port):
+                return lock
+            lock.release()
+        if time.monotonic() > deadline:
+            raise SitlError(f"UDP {port} stayed busy for {timeout_s:.0f} s (another fleet or process binds it)")
+        time.sleep(1.0)
+
+
 def _px4_instance_free(i: int) -> bool:
     """No running PX4 holds /tmp/px4_lock-i (PX4 takes an flock on it)."""
     path = Path(f"/tmp/px4_lock-{i}")
@@ -190,6 +208,7 @@ class Vehicle:
     locks: list[_Lock] = field(default_factory=list)
     ready: dict = field(default_factory=dict)  # what wait_ready measured
     observer_url: str | None = None  # a second link, for a test's independent view of the vehicle
+    check_url: str | None = None  # the link sitl.py's own checks use where ``url`` is shared (default: url)
 
     @property
     def pid(self) -> int | None:
@@ -375,7 +394,12 @@ class SitlFleet:
     @contextlib.contextmanager
     def _client(self, v: Vehicle):
         """A MAVLink ``Client`` of vehicle ``v`` for the block, closed after it."""
-        c = Client(v.url, v.sysid, exited=v.exited, describe=lambda: f"vehicle {v.index} (instance {v.instance})")
+        c = Client(
+            v.check_url or v.url,
+            v.sysid,
+            exited=v.exited,
+            describe=lambda: f"vehicle {v.index} (instance {v.instance})",
+        )
         try:
             yield c
         finally:
@@ -409,6 +433,9 @@ class SitlFleet:
 
         def one(v: Vehicle) -> None:
             with self._client(v) as c:
+                if v.check_url:  # a minimal-mode link sends GPS_RAW_INT only when asked
+                    c.wait(lambda: c.heartbeat is not None, timeout_s, "first HEARTBEAT")
+                    c.command(COMMAND["SET_MESSAGE_INTERVAL"], 24, 5e5, timeout_s=2.0, tries=5)
                 c.wait(lambda: c.fix_type >= 3, timeout_s, "3D GPS fix")
 
         with ThreadPoolExecutor(max_workers=self.n) as pool:
@@ -539,10 +566,24 @@ PX4_THIN_RATES = (
 PX4_NOISY_STREAMS = (30, 31, 105, 331, 32, 141, 83, 132, 85, 36, 74, 111, 230, 12901, 12904, 8, 380, 62, 87)
 
 
+#: The UDP ports PX4's stock px4-rc.mavlink binds for instance I (API, GCS, payload, gimbal, SIH display).
+PX4_STOCK_LOCAL_PORTS = (14580, 18570, 14280, 13030, 19450)
+#: Where the stock API link of instances 10 and above sends (etc/init.d-posix/px4-rc.mavlink).
+PX4_SHARED_API_PORT = 14549
+#: How long (wall) a fleet waits for the shared port, held by another of our fleets or a stray process.
+SHARED_PORT_WAIT_S = 300.0
+
+
+def px4_stock_api_ports(i: int) -> tuple[int, int]:
+    """(local, remote) of instance i's API link in PX4's stock px4-rc.mavlink."""
+    return 14580 + i, PX4_SHARED_API_PORT if i > 9 else 14540 + i
+
+
 class Px4Fleet(SitlFleet):
     """PX4 SITL with the SIH quadrotor (airframe 10040). ``params``: one dict per vehicle, passed as
     PX4_PARAM_<name> (SI units, e.g. RTL_RETURN_ALT in m). ``rc_lines``: extra lines for the
-    instance's px4-rc.mavlink (e.g. ``mavlink stream -u {local} -s ATTITUDE -r 0``)."""
+    instance's px4-rc.mavlink (e.g. ``mavlink stream -u {local} -s ATTITUDE -r 0``). ``stock_api_link``:
+    PX4's own MAVLink start-up (its ports; instances >= 10 share 14549), with an observer link."""
 
     kind = "px4"
 
@@ -554,9 +595,12 @@ class Px4Fleet(SitlFleet):
         rc_lines: tuple[str, ...] = (),
         thin_streams: bool = True,
         observer: bool = False,
+        stock_api_link: bool = False,
         **kw,
     ):
         self.px4_root = Path(root or _configured(ENV_PX4, "bin/px4"))
+        self.stock_api_link = stock_api_link
+        observer = observer or stock_api_link  # sitl.py's own checks need a link of their own there
         self.rc_lines = tuple(rc_lines)
         #: a second MAVLink link per vehicle (minimal mode: the observer asks for its streams)
         self.observer = observer  # ``Vehicle.observer_url``
@@ -578,29 +622,54 @@ class Px4Fleet(SitlFleet):
                 (self.bindir / entry.name).symlink_to(target)
 
     def _allocate(self, k: int) -> Vehicle:
-        i, ilock = self._take_instance(_px4_instance_free)
-        remote, rlock = self._take_udp_port(LINK_PORT_BASE + 2 * i)
-        local, llock = self._take_udp_port(remote + 1)
-        wd = self.root / f"vehicle{k}-i{i}"
-        (wd / "rc").mkdir(parents=True)
-        ports = {"link": remote, "px4_local": local}
-        v = Vehicle(k, i, i + 1, f"udpin:127.0.0.1:{remote}", wd, self.homes[k], ports, locks=[ilock, rlock, llock])
+        if self.stock_api_link:
+            v = self._allocate_stock(k)
+        else:
+            i, ilock = self._take_instance(_px4_instance_free)
+            remote, rlock = self._take_udp_port(LINK_PORT_BASE + 2 * i)
+            local, llock = self._take_udp_port(remote + 1)
+            wd = self.root / f"vehicle{k}-i{i}"
+            (wd / "rc").mkdir(parents=True)
+            ports = {"link": remote, "px4_local": local}
+            v = Vehicle(k, i, i + 1, f"udpin:127.0.0.1:{remote}", wd, self.homes[k], ports, locks=[ilock, rlock, llock])
         if self.observer:
             o_remote, orlock = self._take_udp_port(local + 1)
             o_local, ollock = self._take_udp_port(o_remote + 1)
             v.ports.update(observer=o_remote, observer_local=o_local)
             v.locks += [orlock, ollock]
             v.observer_url = f"udpin:127.0.0.1:{o_remote}"
+            if self.stock_api_link:
+                v.check_url = v.observer_url
         return v
+
+    def _allocate_stock(self, k: int) -> Vehicle:
+        """An instance whose stock ports are free; the API port it sends to is ``url`` with its system id."""
+
+        def stock_ports_free(i: int) -> bool:
+            return _px4_instance_free(i) and all(_udp_free(base + i) for base in PX4_STOCK_LOCAL_PORTS)
+
+        i, ilock = self._take_instance(stock_ports_free)
+        local, remote = px4_stock_api_ports(i)
+        locks = [ilock]
+        if not any(remote == v.ports["link"] for v in self.vehicles):  # a shared port is held once a fleet
+            locks.append(_wait_for_udp_port(remote, SHARED_PORT_WAIT_S))
+        wd = self.root / f"vehicle{k}-i{i}"
+        (wd / "rc").mkdir(parents=True)
+        sysid = i + 1
+        url = f"udpin:127.0.0.1:{remote}" + (f"#{sysid}" if remote == PX4_SHARED_API_PORT else "")
+        return Vehicle(k, i, sysid, url, wd, self.homes[k], {"link": remote, "px4_local": local}, locks=locks)
 
     def _spawn(self, v: Vehicle) -> None:
         local, remote = v.ports["px4_local"], v.ports["link"]
-        lines = [
-            "#!/bin/sh",
-            "# written by sitl.py: the API link only, to a port chosen for this vehicle",
-            f"mavlink start -x -u {local} -r 4000000 -f -m onboard -o {remote}",
-            *(ln.format(local=local, remote=remote) for ln in self.rc_lines),
-        ]
+        if self.stock_api_link:
+            stock = self.px4_root / "etc" / "init.d-posix" / "px4-rc.mavlink"
+            start = ["# written by sitl.py: PX4's own MAVLink start-up, then what follows", f". {stock}"]
+        else:
+            start = [
+                "# written by sitl.py: the API link only, to a port chosen for this vehicle",
+                f"mavlink start -x -u {local} -r 4000000 -f -m onboard -o {remote}",
+            ]
+        lines = ["#!/bin/sh", *start, *(ln.format(local=local, remote=remote) for ln in self.rc_lines)]
         if self.observer:
             lines.append(
                 f"mavlink start -x -u {v.ports['observer_local']} -r 200000 -m minimal -o {v.ports['observer']}"

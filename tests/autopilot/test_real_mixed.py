@@ -5,23 +5,9 @@ ArduPilot, DO_REPOSITION in LOITER on PX4), watched by the independent observer 
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import sitl
-from flying import (
-    AGENTS,
-    CFG,
-    RUN_TIMEOUT_S,
-    Fleets,
-    Observer,
-    check_flight,
-    deploy_args,
-    homes,
-    record,
-    run_cli,
-    summary_of,
-)
+from flying import AGENTS, RUN_TIMEOUT_S, Fleets, deploy_observed, homes, record
 
 pytestmark = [pytest.mark.autopilot, pytest.mark.slow, pytest.mark.timeout(RUN_TIMEOUT_S + 180)]
 
@@ -41,22 +27,11 @@ def test_a_mixed_fleet_flies_one_mission_each_vehicle_as_its_heartbeat_says(file
             lambda: sitl.Px4Fleet(AGENTS - ARDUPILOTS, speedup=2, homes=pads[ARDUPILOTS:], observer=True)
         ) as px4,
     ):
-        fleet = Fleets(ardupilot, px4)
-        obs = Observer(fleet)  # closed before the fleets stop: its links must not outlive the vehicles
-        try:
-            t0 = time.monotonic()
-            proc = run_cli(*deploy_args(fleet, files, out, None, watch=False))
-            wall = time.monotonic() - t0
-        finally:
-            obs.close()
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        summary = summary_of(out)
-        assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+        proc, summary, report, wall = deploy_observed(Fleets(ardupilot, px4), files, out)
         stacks = ["ardupilot"] * ARDUPILOTS + ["px4"] * (AGENTS - ARDUPILOTS)
         assert summary["autopilots"] == {f"uav_{i}": s for i, s in enumerate(stacks)}, summary["autopilots"]
         assert summary["autopilot"] is None  # none was given
         assert "(proposed, ardupilot, px4)" in proc.stderr, proc.stderr[-2000:]
-        report = check_flight(obs, t0, out, list(range(AGENTS)))
     # each pack read as its own stack reports it: ArduPilot measures energy, PX4 SIH's is a timer
     for step in summary["energy_measured_wh"]:
         assert all(e is not None and e > 0 for e in step[:ARDUPILOTS]), step
