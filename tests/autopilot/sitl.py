@@ -632,8 +632,9 @@ class Px4Fleet(SitlFleet):
             (wd / "rc").mkdir(parents=True)
             ports = {"link": remote, "px4_local": local}
             v = Vehicle(k, i, i + 1, f"udpin:127.0.0.1:{remote}", wd, self.homes[k], ports, locks=[ilock, rlock, llock])
-        if self.observer:
-            o_remote, orlock = self._take_udp_port(local + 1)
+        if self.observer:  # from our own port range, past the API link's ports where sitl.py chose them
+            start = LINK_PORT_BASE + 2 * v.instance if self.stock_api_link else v.ports["px4_local"] + 1
+            o_remote, orlock = self._take_udp_port(start)
             o_local, ollock = self._take_udp_port(o_remote + 1)
             v.ports.update(observer=o_remote, observer_local=o_local)
             v.locks += [orlock, ollock]
