@@ -350,9 +350,7 @@ class Mission:
             if not missing:
                 break
             if time.monotonic() > end:
-                raise Refused(
-                    f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(f"{v.name} ({v.url})" for v in missing)
-                )
+                raise Refused(f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(v.unheard() for v in missing))
             time.sleep(0.01)
         self.fleet.hear_every_autopilot()
         for v in self.links:

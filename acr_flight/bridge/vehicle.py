@@ -112,6 +112,12 @@ class Vehicle:
     def autopilot_name(self) -> str | None:
         return AUTOPILOT_NAMES.get(self.state.autopilot) if self.state.autopilot is not None else None
 
+    def unheard(self) -> str:
+        """``name (url)`` of a vehicle not heard, with the other systems that did answer there."""
+        others = sorted(self.state.other_systems | self.link.unclaimed_systems)
+        heard = f", where system ids {', '.join(map(str, others))} answer" if others else ""
+        return f"{self.name} ({self.url}{heard})"
+
     def link_problems(self) -> list[str]:
         """A URL without ``#SYSID`` means the one vehicle that answers there: several autopilots
         heard on it is a refusal that names them."""

@@ -144,6 +144,8 @@ class Endpoint:
 
     mav: Any  # the encoder frames are sent with (pymavlink's MAVLink)
     url: str
+    #: autopilots heard on a shared link that no entry names (none on a link of one vehicle)
+    unclaimed_systems: frozenset[int] | set[int] = frozenset()
 
     def _start(self, tlog: Path | None, heartbeat_type: int | None) -> None:
         self.tlog = Tlog(tlog) if tlog is not None else None
@@ -288,9 +290,9 @@ class _ToSystem:
 
 
 class SystemLink(Endpoint):
-    """One vehicle (``URL#SYSID``) of a link several share: the frames its system sends, and those of
-    systems no entry claims (a ground station's); an encoder of its own, signed with its own
-    ``link_id``, whose frames go to that system alone; its own heartbeat and .tlog."""
+    """One vehicle (``URL#SYSID``) of a link several share: the frames its system sends; an encoder
+    of its own, signed with its own ``link_id``, whose frames go to that system alone; its own
+    heartbeat and .tlog."""
 
     def __init__(
         self,
@@ -310,6 +312,7 @@ class SystemLink(Endpoint):
             self.mav.signing.timestamp = shared.link.mav.signing.timestamp
         self._start(tlog, mav.MAV_TYPE_GCS)
         self.queue: list = []
+        self.unclaimed_systems = shared.unclaimed
 
     @property
     def rejected_signature(self) -> int:
@@ -329,12 +332,14 @@ class SystemLink(Endpoint):
 
 
 class SharedLink:
-    """One socket for every ``URL#SYSID`` entry of one URL, demultiplexed by the sender's system id."""
+    """One socket for every ``URL#SYSID`` entry of one URL, demultiplexed by the sender's system id;
+    frames of systems no entry names are dropped (their autopilots noted in ``unclaimed``)."""
 
     def __init__(self, url: str, signing_key: bytes | None, link_id: int, on_close):
         self.link = MavlinkConnection(url, signing_key=signing_key, link_id=link_id, heartbeat_type=None)
         self.views: dict[int, SystemLink] = {}
         self.first: SystemLink | None = None
+        self.unclaimed: set[int] = set()
         self._on_close = on_close
 
     def open(self, sysid: int, given_url: str, signing_key: bytes | None, link_id: int, tlog: Path | None):
@@ -345,9 +350,11 @@ class SharedLink:
 
     def pump(self) -> None:
         for msg in self.link.receive():
-            own = self.views.get(msg.get_srcSystem())
-            for view in [own] if own is not None else self.views.values():
+            view = self.views.get(msg.get_srcSystem())
+            if view is not None:
                 view.queue.append(msg)
+            elif msg.get_type() == "HEARTBEAT" and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
+                self.unclaimed.add(msg.get_srcSystem())
 
     def release(self, view: SystemLink) -> None:
         self.views.pop(view.sysid, None)

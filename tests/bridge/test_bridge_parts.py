@@ -222,6 +222,22 @@ def test_vehicles_of_one_link_share_its_socket_and_each_hears_and_answers_its_ow
         assert tlog_systems(tmp_path / f"{k}.tlog") == {11 + k, 245}, k
 
 
+def test_a_sysid_nobody_answers_for_is_never_taken_from_another_system_and_says_who_did():
+    port = free_base_port(1)
+    v = Vehicle("uav_0", f"udpin:127.0.0.1:{port}#12", CFG, users=None)
+    autopilots = [Scripted(port, sysid) for sysid in (11, 13)]
+    try:
+        for a in autopilots:
+            a.heartbeat()
+        pump(v, lambda: "system ids 11, 13" in v.unheard())
+        assert v.state.sysid is None and v.state.heartbeats == 0
+        assert v.unheard() == f"uav_0 (udpin:127.0.0.1:{port}#12, where system ids 11, 13 answer)"
+    finally:
+        v.close()
+        for a in autopilots:
+            a.close()
+
+
 def test_a_url_without_sysid_where_several_autopilots_answer_is_refused_naming_them(vehicle):
     v, s = vehicle("uav_1", sysid=3)
     port = int(v.url.rpartition(":")[2])
