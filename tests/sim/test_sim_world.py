@@ -3,6 +3,7 @@ launch pads, no relaying between vehicles, the mesh hub and its briefings; the C
 
 from __future__ import annotations
 
+import select
 import signal
 import socket
 import subprocess
@@ -361,3 +362,35 @@ def test_one_lockstep_request_advances_at_most_an_hour(make_world):
     g.wait_until(lambda m: m.get_type() == "ACR_SIM_TIME", timeout=300)  # an hour of sim time, on a loaded host
     assert 3600 * 1_000_000 <= w.now_us <= 3600 * 1_000_000 + 2_000_000
     assert g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION) == mav.MAV_RESULT_ACCEPTED
+
+
+def test_cli_one_port_sends_every_vehicle_to_one_port_told_apart_by_system_id(base_port_for):
+    """`acr sim --one-port`: each vehicle says it sends to P, and on one socket bound there every
+    system id 1..N speaks, each from its own port (as PX4 SITL instances 10 and above on 14549)."""
+    n = load_config().num_uavs
+    base = base_port_for(n)
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--base-port", str(base), "--one-port", "--speedup", "5"]
+    conn = connect(f"udpin:127.0.0.1:{base}")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        lines = [proc.stdout.readline() for _ in range(n)]
+        assert all(f"sends to 127.0.0.1:{base} from 127.0.0.1:{base + 1000 + i}" in ln for i, ln in enumerate(lines))
+        senders: dict[int, set] = {}
+        deadline = time.monotonic() + 30
+        while len(senders) < n and time.monotonic() < deadline:
+            data, addr = conn.port.recvfrom(65535) if _readable(conn.port) else (b"", None)
+            for msg in mav.MAVLink(None).parse_buffer(data) or []:
+                if msg.get_type() == "HEARTBEAT":
+                    senders.setdefault(msg.get_srcSystem(), set()).add(addr[1])
+        assert senders == {i + 1: {base + 1000 + i} for i in range(n)}, senders
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        finally:
+            proc.kill()
+            conn.close()
+
+
+def _readable(sock, timeout_s: float = 0.1) -> bool:
+    return bool(select.select([sock], [], [], timeout_s)[0])
