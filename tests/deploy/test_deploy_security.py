@@ -149,8 +149,12 @@ def test_fuzz_sample_of_bench_fuzz_keeps_both_inputs_working(target):
     assert r.get("poll_errors", []) == [] and r.get("handler_errors", 0) == 0, r
 
 
-def test_signed_deploy_flies_and_the_key_never_appears_in_logs_recordings_or_summaries(sim_fleet, tmp_path, capsys):
-    fleet = sim_fleet("ardupilot", seed=6, signing_key=KEY, episode__num_steps=3)
+@pytest.mark.parametrize("one_port", [False, True], ids=["own-ports", "one-port"])
+def test_signed_deploy_flies_and_the_key_never_appears_in_logs_recordings_or_summaries(
+    sim_fleet, tmp_path, capsys, one_port
+):
+    """Also behind one port (URL#SYSID), where each vehicle's frames are signed on its own link id."""
+    fleet = sim_fleet("ardupilot", seed=6, signing_key=KEY, episode__num_steps=3, one_port=one_port)
     key_file = tmp_path / "key"
     key_file.write_text(KEY.hex())
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
