@@ -20,7 +20,7 @@ from pymavlink import mavutil
 
 from acr_flight.bridge.authority import FLIGHT_COMMANDS, Authority
 from acr_flight.bridge.telemetry import VehicleState
-from acr_flight.bridge.wire import LinkError, MavlinkConnection, mav
+from acr_flight.bridge.wire import Endpoint, LinkError, mav
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +76,7 @@ class Commander:
     rule is kept: a flight command (``authority.FLIGHT_COMMANDS``) to a vehicle handed over is
     withheld, never sent."""
 
-    def __init__(self, link: MavlinkConnection, state: VehicleState, label: str, authority: Authority):
+    def __init__(self, link: Endpoint, state: VehicleState, label: str, authority: Authority):
         self.link, self.state, self.label, self.authority = link, state, label, authority
         self._queues: dict[tuple[int, int], deque[Pending]] = {}
         authority.on_takeover.append(lambda _: self.withhold_flight_commands())

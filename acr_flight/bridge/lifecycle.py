@@ -83,7 +83,8 @@ def fly(
         return outcome(EXIT_FLOWN, would_send=would)
     try:
         mission.take_off()
-        say(f"airborne, flying {mission.p.num_steps} steps ({mission.scheme})")
+        flown = ", ".join(sorted({v.autopilot_name or "?" for v in mission.agents}))
+        say(f"airborne, flying {mission.p.num_steps} steps ({mission.scheme}, {flown})")
         mission.fly()
         if land:
             mission.come_home()

@@ -20,7 +20,6 @@ import json
 import logging
 import time
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,7 +27,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import battery, leader_link
-from acr_flight.bridge.backends import BACKENDS
+from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.commander import MAX_TRIES, Pending, mode_params
 from acr_flight.bridge.estimation import UserMap
@@ -47,7 +46,7 @@ from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.bridge.wire import LinkError
+from acr_flight.bridge.wire import LinkError, LinkPool, Refusal, check_endpoints
 from acr_flight.config import MissionConfig
 from acr_flight.model import Energy, World
 
@@ -75,7 +74,7 @@ LEADER_DEADLINE_S = 0.5
 SUMMARY_SCHEMA_VERSION = 2
 
 
-class Refused(LinkError):
+class Refused(Refusal):
     """Preflight said no: nothing was armed."""
 
 
@@ -230,7 +229,7 @@ class Mission:
         watch_urls: list[str],
         *,
         lockstep: bool,
-        autopilot: str = "px4",
+        autopilot: str | None = None,
         seed: int = 0,
         scheme: str | None = None,
         recorder: MissionRecorder | None = None,
@@ -245,13 +244,15 @@ class Mission:
         lost_grace_s: float = LOST_GRACE_S,
     ):
         """``mesh_url``: the radio mesh's hub (a simulator's, ``acr mesh``'s); None starts one in
-        this process. ``tlog_dir``: where each vehicle link's .tlog goes (None: not written).
-        ``lost_grace_s``: how long lost agents are called home once the rest are down (homecoming)."""
+        this process. ``autopilot``: the operator's override, checked against every agent's HEARTBEAT
+        (None: each agent is flown as its HEARTBEAT's autopilot). ``tlog_dir``: where each vehicle
+        link's .tlog goes (None: not written). ``lost_grace_s``: how long lost agents are called home
+        once the rest are down (homecoming)."""
         self.cfg, self.policy = cfg, policy
         self.p = model.MdpParams.from_config(cfg)
         if len(agent_urls) != self.p.num_agents:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
-        if autopilot not in BACKENDS:
+        if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
             raise ValueError(f"unknown autopilot {autopilot!r}: px4 or ardupilot")
         self.scheme = scheme or (policy.scheme if policy else "comp2")
         self.autopilot, self.lockstep, self.signing_key = autopilot, lockstep, signing_key
@@ -269,8 +270,9 @@ class Mission:
         self.hub = None
         self.fleet: Fleet | None = None
         agents, watched = [], []
+        check_endpoints(agent_urls + watch_urls)
+        links = LinkPool()  # the entries of one URL (URL#SYSID) share its socket
         try:
-            backend = BACKENDS[autopilot]
             for i, url in enumerate(agent_urls):
                 agents.append(
                     Vehicle(
@@ -278,11 +280,13 @@ class Mission:
                         url,
                         cfg,
                         users=self.users,
-                        backend=partial(backend, fence=self.fence, uav=i),
+                        flight={"fence": self.fence, "uav": i},
+                        autopilot=autopilot,
                         signing_key=signing_key,
                         link_id=i,
                         tlog=tlog_dir / f"uav_{i}.tlog" if tlog_dir else None,
                         lockstep=lockstep,
+                        links=links,
                     )
                 )
             for k, url in enumerate(watch_urls):
@@ -296,6 +300,7 @@ class Mission:
                         link_id=len(agent_urls) + k,
                         tlog=tlog_dir / f"non_agent_{k}.tlog" if tlog_dir else None,
                         lockstep=lockstep,
+                        links=links,
                     )
                 )
             if mesh_url is None:
@@ -359,16 +364,13 @@ class Mission:
             if not missing:
                 break
             if time.monotonic() > end:
-                raise Refused(
-                    f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(f"{v.name} ({v.url})" for v in missing)
-                )
+                raise Refused(f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(v.unheard() for v in missing))
             time.sleep(0.01)
+        self.fleet.hear_every_autopilot()
+        for v in self.links:
+            v.refuse_shared_link()
         for v in self.agents:
-            if v.state.autopilot != v.flight.autopilot:
-                raise Refused(
-                    f"{v.name} ({v.url}) is a {v.autopilot_name or f'MAV_AUTOPILOT {v.state.autopilot}'} vehicle, "
-                    f"not {self.autopilot}: give --autopilot {v.autopilot_name}"
-                )
+            v.choose_flight()
         self.fleet.settle([p for v in self.links for p in v.request_streams()])
         for v in self.links:
             refused = v.fall_back_to_data_streams()
@@ -425,7 +427,7 @@ class Mission:
     def preflight(self, dry_run: bool = False) -> None:
         """Refuse to fly, before arming anything, when a vehicle or the config is not fit; then
         (unless a dry run) set each agent's return altitude and speed."""
-        problems = []
+        problems = [p for v in self.links for p in v.link_problems()]  # heard since connecting
         for v in self.agents:
             problems += agent_problems(v, self.require_camera)
             self.events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)
@@ -744,6 +746,7 @@ class Mission:
                 "capacity_mah": {v.name: v.gauge.capacity_mah for v in self.agents},
             },
             "camera": {v.name: v.camera.describe() for v in self.agents},
+            "autopilots": {v.name: v.autopilot_name or v.state.autopilot for v in self.links},
             "tlogs": sorted(str(v.link.tlog.path) for v in self.links if v.link.tlog is not None),
             "rejected_signature": sum(v.link.rejected_signature for v in self.links),
         }

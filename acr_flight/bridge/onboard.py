@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,7 +29,6 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link
-from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
@@ -82,7 +80,7 @@ class OnboardAgent:
         url: str,
         *,
         mesh_url: str,
-        autopilot: str = "px4",
+        autopilot: str | None = None,
         leader: int | None,
         report: Path,
         signing_key: bytes | None = None,
@@ -100,7 +98,8 @@ class OnboardAgent:
             url,
             cfg,
             users=self.users,
-            backend=partial(BACKENDS[autopilot], fence=self.fence, uav=index),
+            flight={"fence": self.fence, "uav": index},
+            autopilot=autopilot,
             signing_key=signing_key,
             tlog=tlog,
         )
@@ -169,8 +168,9 @@ class OnboardAgent:
         self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
         if v.state.sysid is None:
             raise LinkError(f"{v.name}: no heartbeat from {v.url}")
-        if v.state.autopilot != v.flight.autopilot:
-            raise LinkError(f"{v.name}: {v.url} is a {v.autopilot_name} vehicle, not the autopilot given")
+        self.fleet.hear_every_autopilot()
+        v.refuse_shared_link()
+        v.choose_flight()
         self.fleet.settle(v.request_streams())
         v.fall_back_to_data_streams()
         self.mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key)
@@ -178,6 +178,7 @@ class OnboardAgent:
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
+        v.refuse_shared_link()  # heard since connecting
         problems = agent_problems(v) + vehicle_problems([v]) + outside_problems([v], self.fence)
         problems += config_problems(self.cfg, self.fence)
         problems = problems or apply_settings(self.fleet, [v], self.cfg)

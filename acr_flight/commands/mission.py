@@ -43,8 +43,9 @@ def register(sub) -> None:
     run.add_argument(
         "--autopilot",
         choices=("px4", "ardupilot"),
-        default="px4",
-        help="the endpoints' autopilot, or the flavour of the simulator this command starts",
+        default=None,
+        help="with --endpoints an override, checked against each vehicle's HEARTBEAT (default: the autopilot "
+        "its HEARTBEAT names); without, the flavour of the simulator this command starts (default px4)",
     )
     run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
     run.add_argument(
@@ -59,7 +60,7 @@ def register(sub) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.actor import load_actor
-    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls
+    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls, vehicle_urls
 
     cfg = load_config(args.config)
     policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
@@ -67,7 +68,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     if args.distributed and args.endpoints:
         raise ConfigError("--distributed starts its own simulator; give no --endpoints")
-    agents, watch = urls(args.endpoints), urls(args.watch)
+    agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
         urls(args.mesh)
     if args.endpoints and len(agents) != cfg.fleet.num_agents:
@@ -97,7 +98,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
     try:
         if not agents:
             base = args.base_port or free_base_port(m + k)
-            sim = start_simulator(args.config, base, args.seed, args.autopilot)
+            sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4")
             agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
             watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
@@ -196,7 +197,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
     mesh_url = args.mesh or sim_mesh_url(base)
-    sim = start_simulator(args.config, base, args.seed, args.autopilot, speedup=args.speedup)
+    sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
     agents = []
     try:
         for i in range(m):
@@ -213,8 +214,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
                         f"udpin:127.0.0.1:{base + i}",
                         "--mesh",
                         mesh_url,
-                        "--autopilot",
-                        args.autopilot,
+                        *(["--autopilot", args.autopilot] if args.autopilot else []),
                         "--policy",
                         policy,
                         "--config",

@@ -141,7 +141,17 @@ def run_cli(*args: str, timeout: float = RUN_TIMEOUT_S) -> subprocess.CompletedP
     )
 
 
-def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
+class Fleets:
+    """Several SITL fleets (of one stack or both) seen as one: their vehicles and URLs in order."""
+
+    def __init__(self, *fleets):
+        self.vehicles = [v for f in fleets for v in f.vehicles]
+        self.urls = [v.url for v in self.vehicles]
+
+
+def deploy_args(fleet, files, out: Path, stack: str | None, watch: bool) -> list[str]:
+    """``acr deploy``'s arguments for ``fleet``'s agents (and its next vehicle, watched); ``stack``:
+    the ``--autopilot`` given (None: none, each vehicle flown as its HEARTBEAT says)."""
     urls = fleet.urls
     return [
         "deploy",
@@ -150,8 +160,7 @@ def deploy_args(fleet, files, out: Path, stack: str, watch: bool) -> list[str]:
         "--endpoints",
         ",".join(urls[:AGENTS]),
         *(["--watch", urls[AGENTS]] if watch else []),
-        "--autopilot",
-        stack,
+        *(["--autopilot", stack] if stack else []),
         "--policy",
         str(files["policy"]),
         "--briefing",
@@ -242,6 +251,26 @@ def check_takeover(obs: Observer, summary: dict, out: Path, taken: dict[int, flo
         assert not any(alive[i] for alive in summary["agent_alive"][step or 0 :]), summary["agent_alive"]
         report[name] = {"why": handed[name]["why"], "timeline": timeline, "step": step}
     return report
+
+
+def deploy_observed(
+    fleet, files, out: Path, stack: str | None = None
+) -> tuple[subprocess.CompletedProcess, dict, dict, float]:
+    """``acr deploy`` of every vehicle of ``fleet`` as an agent (none watched), each watched by an
+    ``Observer`` closed before the fleet stops (its links must not outlive the vehicles). Checks
+    that it flew every step and the flight (``check_flight``); returns (process, summary, the
+    observer's report, wall seconds)."""
+    obs = Observer(fleet)
+    try:
+        t0 = time.monotonic()
+        proc = run_cli(*deploy_args(fleet, files, out, stack, watch=False))
+        wall = time.monotonic() - t0
+    finally:
+        obs.close()
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = summary_of(out)
+    assert summary["steps"] == CFG.episode.num_steps and summary["unaccounted"] == []
+    return proc, summary, check_flight(obs, t0, out, list(range(AGENTS))), wall
 
 
 def summary_of(out: Path) -> dict:

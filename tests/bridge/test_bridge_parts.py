@@ -10,13 +10,12 @@ from __future__ import annotations
 import math
 import socket
 import time
-from functools import partial
 
 import numpy as np
 import pytest
 
 from acr_flight.bridge import leader_link
-from acr_flight.bridge.backends import ArduPilotGuided
+from acr_flight.bridge.backends import BACKENDS, ArduPilotGuided, Px4Reposition
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
 from acr_flight.bridge.events import EventLog
@@ -28,11 +27,12 @@ from acr_flight.bridge.mission import on_waypoints
 from acr_flight.bridge.params import decode, encode
 from acr_flight.bridge.telemetry import Battery
 from acr_flight.bridge.vehicle import Vehicle
-from acr_flight.bridge.wire import UrlError, normalise_url
+from acr_flight.bridge.wire import LinkPool, Refusal, UrlError, check_endpoints, normalise_url, split_sysid
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
 from acr_flight.geo import map_to_geodetic
 from acr_flight.launch import free_base_port
+from helpers import tlog_systems
 
 mav = mavlink_module()
 CFG = load_config()
@@ -83,16 +83,24 @@ def vehicle():
     made = []
 
     def make(
-        name: str = "uav_0", sysid: int = 1, autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA, flown: bool = False
+        name: str = "uav_0",
+        sysid: int = 1,
+        heartbeat: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        flown: bool = False,
+        **kw,
     ):
-        """``flown``: an agent the bridge flies (ArduPilot's backend), not a watched vehicle."""
+        """``heartbeat``: the autopilot the scripted vehicle's HEARTBEAT names; ``flown``: an agent the
+        bridge flies (its backend chosen once heard), not a watched vehicle; ``kw`` go to ``Vehicle``."""
         port = free_base_port(1)
-        backend = partial(ArduPilotGuided, fence=Geofence.from_config(CFG), uav=0) if flown else None
-        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None, backend=backend)
-        s = Scripted(port, sysid, autopilot)
+        if flown:
+            kw["flight"] = {"fence": Geofence.from_config(CFG), "uav": 0}
+        v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None, **kw)
+        s = Scripted(port, sysid, heartbeat)
         made.append((v, s))
         s.heartbeat()
         pump(v, lambda: v.state.sysid == sysid)
+        if flown:
+            v.choose_flight()
         return v, s
 
     yield make
@@ -136,6 +144,163 @@ def test_bad_urls_are_one_line_errors(bad):
     with pytest.raises(UrlError) as e:
         normalise_url(bad)
     assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "given, expected",
+    [
+        ("udpin:0.0.0.0:14549#12", ("udpin:0.0.0.0:14549", 12)),
+        ("udpin://0.0.0.0:14549#1", ("udpin:0.0.0.0:14549", 1)),
+        ("tcp:127.0.0.1:5760#255", ("tcp:127.0.0.1:5760", 255)),
+        ("udpin:0.0.0.0:14540", ("udpin:0.0.0.0:14540", None)),
+    ],
+)
+def test_a_sysid_after_hash_picks_one_vehicle_of_a_link(given, expected):
+    assert split_sysid(normalise_url(given)) == expected
+    assert normalise_url(given) == expected[0] + (f"#{expected[1]}" if expected[1] else "")
+
+
+@pytest.mark.parametrize(
+    "bad, says",
+    [
+        ("udpin:0.0.0.0:14549#0", "must be a number in 1..255, not '0'"),
+        ("udpin:0.0.0.0:14549#256", "must be a number in 1..255, not '256'"),
+        ("udpin:0.0.0.0:14549#", "must be a number in 1..255, not ''"),
+        ("udpin:0.0.0.0:14549#x1", "not 'x1'"),
+        ("udpin:0.0.0.0:14549#-3", "not '-3'"),
+        ("udpin:0.0.0.0:port#3", "the port 'port' is not a number"),
+    ],
+)
+def test_bad_sysids_are_one_line_errors(bad, says):
+    with pytest.raises(UrlError) as e:
+        normalise_url(bad)
+    assert says in str(e.value) and "\n" not in str(e.value), e.value
+
+
+@pytest.mark.parametrize(
+    "urls, says",
+    [
+        (["udpin:0.0.0.0:14549#11", "udpin://0.0.0.0:14549#12", "udpin:0.0.0.0:14550"], None),
+        (["udpin:0.0.0.0:14549", "udpin://0.0.0.0:14549"], "udpin:0.0.0.0:14549 is given 2 times"),
+        (["udpin:0.0.0.0:14549#11", "udpin:0.0.0.0:14549"], "give each entry its vehicle's system id"),
+        (["udpin:0.0.0.0:14549#11", "udpin://0.0.0.0:14549#11"], "udpin:0.0.0.0:14549#11 is given more than once"),
+    ],
+)
+def test_a_shared_link_needs_a_distinct_sysid_on_every_entry(urls, says):
+    if says is None:
+        check_endpoints(urls)
+        return
+    with pytest.raises(UrlError) as e:
+        check_endpoints(urls)
+    assert says in str(e.value), e.value
+
+
+def test_vehicles_of_one_link_share_its_socket_and_each_hears_and_answers_its_own_system(tmp_path):
+    """Three scripted autopilots (systems 11, 12, 13) send to one port: the entries #11 and #12
+    share one socket; each hears only its own system, its commands reach that system alone, and its
+    .tlog holds its own frames. Nothing sent to 13, which no entry names."""
+    port = free_base_port(1)
+    pool = LinkPool()
+    vs = [
+        Vehicle(
+            f"uav_{k}", f"udpin:127.0.0.1:{port}#{11 + k}", CFG, users=None, links=pool, tlog=tmp_path / f"{k}.tlog"
+        )
+        for k in range(2)
+    ]
+    assert vs[0].link.shared is vs[1].link.shared and len(pool.shared) == 1
+    autopilots = [Scripted(port, sysid) for sysid in (11, 12, 13)]
+    try:
+        deadline = time.monotonic() + 3
+        while not all(v.state.sysid is not None for v in vs):
+            assert time.monotonic() < deadline, [v.state.sysid for v in vs]
+            for a in autopilots:
+                a.heartbeat()
+            for v in vs:
+                v.pump()
+            time.sleep(0.01)
+        assert [v.state.sysid for v in vs] == [11, 12] and all(v.link_problems() == [] for v in vs)
+        for v in vs:
+            v.commander.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arm")
+        time.sleep(0.1)
+        heard = [[m for m in a.received() if m.get_type() == "COMMAND_LONG"] for a in autopilots]
+        assert [[m.target_system for m in h] for h in heard] == [[11], [12], []], heard
+    finally:
+        for v in vs:
+            v.close()
+        for a in autopilots:
+            a.close()
+    assert pool.shared == {}  # the socket closed with its last vehicle
+    for k in range(2):
+        assert tlog_systems(tmp_path / f"{k}.tlog") == {11 + k, 245}, k
+
+
+def test_a_sysid_nobody_answers_for_is_never_taken_from_another_system_and_says_who_did():
+    port = free_base_port(1)
+    v = Vehicle("uav_0", f"udpin:127.0.0.1:{port}#12", CFG, users=None)
+    autopilots = [Scripted(port, sysid) for sysid in (11, 13)]
+    try:
+        for a in autopilots:
+            a.heartbeat()
+        pump(v, lambda: "system ids 11, 13" in v.unheard())
+        assert v.state.sysid is None and v.state.heartbeats == 0
+        assert v.unheard() == f"uav_0 (udpin:127.0.0.1:{port}#12, where system ids 11, 13 answer)"
+    finally:
+        v.close()
+        for a in autopilots:
+            a.close()
+
+
+def test_a_url_without_sysid_where_several_autopilots_answer_is_refused_naming_them(vehicle):
+    v, s = vehicle("uav_1", sysid=3)
+    port = int(v.url.rpartition(":")[2])
+    others = [Scripted(port, sysid) for sysid in (250, 4, 9)]
+    others[0].autopilot = mav.MAV_AUTOPILOT_INVALID  # a ground station: its beat does not count
+    try:
+        for o in others:
+            o.heartbeat()
+        pump(v, lambda: v.state.other_systems == {4, 9})
+        with pytest.raises(Refusal) as e:
+            v.refuse_shared_link()
+    finally:
+        for o in others:
+            o.close()
+    assert str(e.value) == (
+        f"uav_1 ({v.url}): system ids 3, 4, 9 answer there; pick one with {v.url}#SYSID, e.g. {v.url}#3"
+    )
+
+
+# ---------------------------------------------------------------- the autopilot, from the HEARTBEAT
+
+
+def _agent_args() -> dict:
+    return {"flight": {"fence": Geofence.from_config(CFG), "uav": 0}}
+
+
+@pytest.mark.parametrize("autopilot, backend", [(mav.MAV_AUTOPILOT_PX4, Px4Reposition),
+                                                (mav.MAV_AUTOPILOT_ARDUPILOTMEGA, ArduPilotGuided)])  # fmt: skip
+def test_each_vehicle_is_flown_as_the_autopilot_its_heartbeat_names(vehicle, autopilot, backend):
+    v, _ = vehicle(heartbeat=autopilot, **_agent_args())
+    assert v.flight is None  # nothing is known of it before it is heard
+    assert type(v.choose_flight()) is backend and v.flight.uav == 0
+    assert BACKENDS[autopilot] is backend
+
+
+def test_an_override_that_contradicts_the_heartbeat_is_refused_naming_vehicle_url_and_heartbeat(vehicle):
+    v, _ = vehicle("uav_2", heartbeat=mav.MAV_AUTOPILOT_ARDUPILOTMEGA, autopilot="px4", **_agent_args())
+    with pytest.raises(Refusal) as e:
+        v.choose_flight()
+    assert str(e.value) == (
+        f"uav_2 ({v.url}): --autopilot px4 given, but its HEARTBEAT says MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
+    )
+    assert v.flight is None
+
+
+def test_an_autopilot_the_bridge_does_not_fly_is_refused_in_one_line(vehicle):
+    v, _ = vehicle(heartbeat=mav.MAV_AUTOPILOT_GENERIC, **_agent_args())
+    with pytest.raises(Refusal) as e:
+        v.choose_flight()
+    assert "its HEARTBEAT says MAV_AUTOPILOT_GENERIC; the bridge flies" in str(e.value) and "\n" not in str(e.value)
+    assert v.flight is None
 
 
 # ---------------------------------------------------------------- geofence, waypoints
@@ -385,7 +550,7 @@ def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
 
 def test_a_vehicle_down_where_the_bridge_landed_it_is_released(vehicle):
     """PX4 shows LOITER once disarmed after LAND or RTL: on the ground that is nobody's takeover."""
-    v, s = vehicle(flown=True, autopilot=mav.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    v, s = vehicle(flown=True)
     v.commander.set_mode("GUIDED")
     s.heartbeat(custom_mode=GUIDED, armed=True)
     pump(v, lambda: v.state.armed)
