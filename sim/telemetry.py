@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import math
 
+from acr_flight import gnss
 from acr_sim.estimator import EKF_USABLE
 from acr_sim.flavour import Nav, apm, mav
 
 #: PX4 counts a GCS as connected for this long (vehicle s) after its last HEARTBEAT.
 GCS_TIMEOUT_S = 3.0
 _TEXT_BYTES = 50
+#: The smallest accuracy a fixed receiver reports (m): none claims a perfect fix, noise or not.
+GPS_ACC_FLOOR_M = 0.3
 
 _SENSORS = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -277,23 +280,27 @@ def gps_global_origin(v):
 
 
 def gps_raw_int(v):
-    """Fixed: the flavour's fix type. Before: nothing usable (ArduPilot's SITL reports fix_type 1
-    with a few satellites and a wrong position once the receiver answers)."""
+    """Fixed: the flavour's fix type, and its accuracy as the noise it adds: h_acc = v_acc = the
+    GPS sigma (at least ``GPS_ACC_FLOOR_M``), eph = epv the DOP that ``acr_flight.gnss`` reads
+    back as the same sigma (docs/autopilots.md 0.7). Before: nothing usable (ArduPilot's SITL
+    reports fix_type 1 with a few satellites and a wrong position once the receiver answers)."""
     t, est = v.now_s, v.estimator
     x, y, z = reported_position(v)
     lat, lon = v.lat_lon_e7(x, y)
     alt_mm = int((v.home_amsl_m + z) * 1000)
     speed = math.hypot(*v.fleet.vel[v.index, :2])
     cog = int(round(math.degrees(math.atan2(v.fleet.vel[v.index, 0], v.fleet.vel[v.index, 1])) * 100)) % 36000
-    acc_mm = int(max(v.world.gps_sigma_m, 0.3) * 1000)
+    sigma = max(v.world.gps_sigma_m, GPS_ACC_FLOOR_M)
+    acc_mm, dop = int(round(sigma * 1000)), gnss.dop_from_sigma(sigma)
     if est.has_fix(t):
         fix, satellites = v.flavour.gps_fix_type, 10
     elif est.gps_detected(t) and v.flavour.fixless_gps_position and est.fix_lost_s is None:
-        fix, satellites, acc_mm = mav.GPS_FIX_TYPE_NO_FIX, 3, 99_999
+        fix, satellites, acc_mm, dop = mav.GPS_FIX_TYPE_NO_FIX, 3, 99_999, gnss.UNKNOWN_DOP
         lat += int(_FIXLESS_OFFSET_DEG[0] * 1e7)
         lon += int(_FIXLESS_OFFSET_DEG[1] * 1e7)
     else:
         fix, satellites, lat, lon, alt_mm, acc_mm = mav.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 0, 99_999
+        dop = gnss.UNKNOWN_DOP
         if not est.gps_detected(t):
             fix = mav.GPS_FIX_TYPE_NO_GPS
     return v.link.mav.gps_raw_int_encode(
@@ -302,8 +309,8 @@ def gps_raw_int(v):
         lat,
         lon,
         alt_mm,
-        80,
-        120,
+        dop,
+        dop,
         int(speed * 100),
         cog,
         satellites,

@@ -59,6 +59,18 @@ class Battery:
     reports: int = 0
 
 
+@dataclass(frozen=True)
+class GpsAccuracy:
+    """GPS_RAW_INT's own accuracy fields as sent: ``h_acc``/``v_acc`` in mm (MAVLink 2 extensions:
+    0 where the sender leaves them out) and ``eph``/``epv`` (DOP x 100, UINT16_MAX unknown).
+    ``bridge.tolerance`` turns them into metres."""
+
+    h_acc_mm: int
+    v_acc_mm: int
+    eph: int
+    epv: int
+
+
 @dataclass
 class VehicleState:
     sysid: int | None = None
@@ -73,6 +85,7 @@ class VehicleState:
     clock: VehicleClock = field(default_factory=VehicleClock)
     fix_type: int | None = None
     satellites: int | None = None
+    gps_accuracy: GpsAccuracy | None = None  # the latest GPS_RAW_INT's
     track: PositionTrack | None = None  # map metres, fixes only
     position_time_s: float | None = None
     rel_alt_m: float | None = None
@@ -185,6 +198,9 @@ class TelemetryDecoder:
 
     def _gps_raw(self, msg) -> None:
         self.state.fix_type, self.state.satellites = msg.fix_type, msg.satellites_visible
+        self.state.gps_accuracy = GpsAccuracy(
+            int(getattr(msg, "h_acc", 0)), int(getattr(msg, "v_acc", 0)), int(msg.eph), int(msg.epv)
+        )
 
     def _global_position(self, msg) -> None:
         st = self.state
