@@ -94,13 +94,9 @@ class Geofence:
             out, self.breaches = self.breaches, []
         return out
 
-    def contains_xy(self, x_m: float, y_m: float) -> bool:
-        return 0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m
-
-
-def altitude_tolerance_m(cfg: MissionConfig) -> float:
-    """How close a reported altitude must be to count as reached: 1 m, or 3 sigma of GPS noise."""
-    return max(1.0, 3.0 * cfg.sim.gps_noise_sigma_m)
+    def contains_xy(self, x_m: float, y_m: float, margin_m: float = 0.0) -> bool:
+        """Inside the map, or outside it by no more than ``margin_m``."""
+        return -margin_m <= x_m <= self.width_m + margin_m and -margin_m <= y_m <= self.height_m + margin_m
 
 
 def config_problems(cfg: MissionConfig, fence: Geofence) -> list[str]:
@@ -141,11 +137,15 @@ def vehicle_problems(agents) -> list[str]:
     return out
 
 
-def outside_problems(agents, fence: Geofence) -> list[str]:
+def outside_problems(agents, fence: Geofence, margins_m: dict[str, float] | None = None) -> list[str]:
+    """Agents whose launch point lies outside the map by more than their fence margin (by name,
+    ``tolerance.Tolerances.fence_margin_m``; 0 where not given): one reported just outside may
+    stand inside, within its own GPS error."""
     out = []
     for v in agents:
         xy = v.position_xy()
-        if xy is not None and not fence.contains_xy(float(xy[0]), float(xy[1])):
+        margin = (margins_m or {}).get(v.name, 0.0)
+        if xy is not None and not fence.contains_xy(float(xy[0]), float(xy[1]), margin):
             out.append(
                 f"{v.name}: at ({xy[0]:.0f}, {xy[1]:.0f}) m, outside the {fence.width_m:.0f} x {fence.height_m:.0f} m "
                 "mission area: take off from inside it"

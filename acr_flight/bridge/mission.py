@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from acr_flight import model
-from acr_flight.bridge import battery, leader_link
+from acr_flight.bridge import battery, leader_link, tolerance
 from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.commander import MAX_TRIES, Pending, mode_params
@@ -35,7 +35,6 @@ from acr_flight.bridge.events import EventLog
 from acr_flight.bridge.failsafe import (
     FailsafeWatch,
     Geofence,
-    altitude_tolerance_m,
     config_problems,
     outside_problems,
     vehicle_problems,
@@ -56,8 +55,6 @@ if TYPE_CHECKING:  # annotations only: an onboard agent imports this module with
 
 log = logging.getLogger(__name__)
 
-#: A vehicle reported this close to its waypoint is taken to be on it (see ``on_waypoints``).
-ON_WAYPOINT_M = 2.0
 #: Moves fly this much above the cruise speed, so that one, with its acceleration and braking,
 #: ends inside its decision step (alpha is exactly one minute at cruise). The power model is
 #: flat above cruise, so the energy of a step is unchanged.
@@ -74,21 +71,26 @@ class Refused(LinkError):
     """Preflight said no: nothing was armed."""
 
 
-def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, cfg: MissionConfig) -> np.ndarray:
-    """The MDP's positions are the waypoints of its moves: an agent reported within
-    ``waypoint_radius_m`` of its waypoint is placed on it, so fix quantisation and noise neither
-    accumulate from step to step nor break the MDP's exact ties; one that is farther (blown off,
-    failing) is placed where it reports."""
+def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, arrival_m) -> np.ndarray:
+    """The MDP's positions are the waypoints of its moves: an agent reported within its arrival
+    radius (``arrival_m``: one, or one per agent; ``tolerance.Tolerances``) of its waypoint is
+    placed on it, so fix quantisation and noise neither accumulate from step to step nor break
+    the MDP's exact ties; one that is farther (blown off, failing) is placed where it reports."""
     if waypoint_xy is None:
         return measured_xy
-    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < waypoint_radius_m(cfg)
+    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < np.asarray(arrival_m)
     return np.where(on[..., None], waypoint_xy, measured_xy)
 
 
-def waypoint_radius_m(cfg: MissionConfig) -> float:
-    """How close to its waypoint (or to the start point) an agent counts as there:
-    ``ON_WAYPOINT_M``, or three sigma of the GPS noise where that is more."""
-    return max(ON_WAYPOINT_M, 3 * cfg.sim.gps_noise_sigma_m)
+def accuracy_problems(agents: list[Vehicle], cfg: MissionConfig) -> tuple[dict[str, tolerance.Tolerances], list[str]]:
+    """Each agent's tolerances from the accuracy it reports, and why any is too poor to fly."""
+    tols, problems = {}, []
+    for v in agents:
+        tol = tolerance.from_report(v.state.gps_accuracy, cfg)
+        problems += tolerance.problems(v.name, tol, cfg)
+        if tol is not None:
+            tols[v.name] = tol
+    return tols, problems
 
 
 def move_speed_mps(cfg: MissionConfig) -> float:
@@ -178,6 +180,7 @@ class MissionResult:
     events: list[dict] = field(default_factory=list)  # records {kind, step, uav, text}
     decision_overhead_s: list[float] = field(default_factory=list)
     leader_link: dict = field(default_factory=dict)
+    tolerances: dict = field(default_factory=dict)  # by agent name: tolerance.Tolerances.record()
 
     def record(
         self,
@@ -307,6 +310,7 @@ class Mission:
         self.masked = np.zeros(self.p.num_agents, dtype=bool)  # lost or fixless: out of the CommNet
         self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
         self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
+        self.tolerances: dict[str, tolerance.Tolerances] = {}  # by agent name, from preflight
         self.armed_any = False  # past the point where an exception must bring the fleet home
         self.unaccounted: list[str] = []
         self._non_agents_known: set[int] = set()  # watched or briefed at least once
@@ -415,7 +419,10 @@ class Mission:
         for v in self.agents:
             problems += agent_problems(v, self.require_camera)
             self.events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)
-        problems += vehicle_problems(self.agents) + outside_problems(self.agents, self.fence)
+        self.tolerances, accuracy = accuracy_problems(self.agents, self.cfg)
+        self.result.tolerances = {name: t.record() for name, t in self.tolerances.items()}
+        margins = {name: t.fence_margin_m for name, t in self.tolerances.items()}
+        problems += accuracy + vehicle_problems(self.agents) + outside_problems(self.agents, self.fence, margins)
         problems += config_problems(self.cfg, self.fence)
         if not problems:
             problems += self._users_problems()
@@ -442,11 +449,11 @@ class Mission:
     def take_off(self) -> None:
         """Arm and climb every agent at once, each to its own survey altitude."""
         self.armed_any = True
-        tol = altitude_tolerance_m(self.cfg)
-        start, speed, arrive = self.p.start_xy, move_speed_mps(self.cfg), waypoint_radius_m(self.cfg)
-        climbs = [
-            TakeOff(v, self.cfg.survey_altitude_of(i), tol, start, speed, arrive) for i, v in enumerate(self.agents)
-        ]
+        start, speed = self.p.start_xy, move_speed_mps(self.cfg)
+        climbs = []
+        for i, v in enumerate(self.agents):
+            tol = self.tolerances_of(i)
+            climbs.append(TakeOff(v, self.cfg.survey_altitude_of(i), tol.altitude_m, start, speed, tol.arrival_m))
         self.fleet.wait(
             lambda: all(c.done for c in climbs),
             "take-off",
@@ -463,6 +470,14 @@ class Mission:
         self.waypoint_xy = np.tile(start, (self.p.num_agents, 1))
         self.events.add("airborne", "all agents at survey altitude, over the start point")
 
+    def tolerances_of(self, i: int) -> tolerance.Tolerances:
+        """Agent i's tolerances, as preflight took them from its reports."""
+        return self.tolerances[self.agents[i].name]
+
+    def arrival_m(self) -> np.ndarray:
+        """Each agent's arrival radius (M,)."""
+        return np.array([self.tolerances_of(i).arrival_m for i in range(len(self.agents))])
+
     def snapshot(self, t: int, energy: Energy, holder: np.ndarray | None = None) -> World:
         """The world as the latest telemetry has it (B = 1; agents on their waypoints, see
         ``on_waypoints``), after ``t`` steps whose last cost ``energy``; ``holder`` is the
@@ -478,7 +493,7 @@ class Mission:
         non_xy, non_alive = self._non_agents()
         return World(
             t=np.array([t]),
-            agent_xy=on_waypoints(xy, self.waypoint_xy, self.cfg)[None],
+            agent_xy=on_waypoints(xy, self.waypoint_xy, self.arrival_m())[None],
             res_idx=np.array([[v.camera.resolution_index for v in self.agents]]),
             battery_wh=np.array([[v.battery_wh() for v in self.agents]]),
             agent_alive=alive[None],
@@ -600,10 +615,10 @@ class Mission:
             consumed_before = [v.consumed_wh() for v in self.agents]
             self.fleet.sleep(p.step_s)
             self.waypoint_xy = np.where(alive[:, None], targets, self.waypoint_xy)
-            arrive_m = waypoint_radius_m(self.cfg)  # on its waypoint as on_waypoints has it
+            arrive = self.arrival_m()  # on its waypoint as on_waypoints has it
             arrived = self.fleet.wait(
                 lambda: all(
-                    np.linalg.norm(v.position_xy() - targets[i]) < arrive_m or v.state.emergency or self.fleet.lost(v)
+                    np.linalg.norm(v.position_xy() - targets[i]) < arrive[i] or v.state.emergency or self.fleet.lost(v)
                     for i, v in enumerate(self.agents)
                     if alive[i]
                 ),
@@ -659,7 +674,8 @@ class Mission:
             self.failsafes.expect(i, "LAND")
             self.failsafes.expect(i, "RTL")
         speed = move_speed_mps(self.cfg)
-        home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, altitude_tolerance_m(self.cfg),
+        alt_tol = max((t.altitude_m for t in self.tolerances.values()), default=tolerance.ALTITUDE_FLOOR_M)
+        home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, alt_tol,
                           self.result.steps, self.lost_grace_s)  # fmt: skip
         self.unaccounted = [v.name for v in home.run()]
         return self.unaccounted

@@ -26,24 +26,24 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from acr_flight import model
-from acr_flight.bridge import leader_link
+from acr_flight.bridge import leader_link, tolerance
 from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
-from acr_flight.bridge.failsafe import Geofence, altitude_tolerance_m, outside_problems, vehicle_problems
+from acr_flight.bridge.failsafe import Geofence, outside_problems, vehicle_problems
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
 from acr_flight.bridge.mission import (
     MissionResult,
+    accuracy_problems,
     agent_problems,
     apply_settings,
     command_action,
     energy_delta_wh,
     move_speed_mps,
     on_waypoints,
-    waypoint_radius_m,
 )
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
@@ -103,6 +103,7 @@ class OnboardAgent:
         self.stats = leader_link.LinkStats()
         self.events = EventLog()
         self.waypoint: np.ndarray | None = None
+        self.tol: tolerance.Tolerances | None = None  # from this vehicle's reports, at preflight
         self.e_b = self.e_c = 0.0
         self.returning = False
         self.landed = False
@@ -124,7 +125,7 @@ class OnboardAgent:
             f.write(json.dumps(record) + "\n")
 
     def _own_xy(self) -> np.ndarray:
-        return on_waypoints(self.vehicle.position_xy(), self.waypoint, self.cfg)
+        return on_waypoints(self.vehicle.position_xy(), self.waypoint, self.tol.arrival_m if self.tol else 0.0)
 
     def _broadcast_state(self, step: int, ready_step: int = 0, action: int = NO_ACTION) -> None:
         xy = self._own_xy()
@@ -164,16 +165,19 @@ class OnboardAgent:
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
-        problems = agent_problems(v) + vehicle_problems([v]) + outside_problems([v], self.fence)
+        tols, accuracy = accuracy_problems([v], self.cfg)
+        self.tol = tols.get(v.name)
+        margins = {v.name: self.tol.fence_margin_m} if self.tol else None
+        problems = agent_problems(v) + accuracy + vehicle_problems([v]) + outside_problems([v], self.fence, margins)
         problems = problems or apply_settings(self.fleet, [v], self.cfg)
         if problems:
             raise LinkError("preflight failed: " + "; ".join(problems))
         self.fleet.settle(v.camera.request_status())
 
     def take_off(self) -> None:
-        start, speed, arrive = self.p.start_xy, move_speed_mps(self.cfg), waypoint_radius_m(self.cfg)
+        start, speed, tol = self.p.start_xy, move_speed_mps(self.cfg), self.tol
         alt = self.cfg.survey_altitude_of(self.index)
-        climb = TakeOff(self.vehicle, alt, altitude_tolerance_m(self.cfg), start, speed, arrive)
+        climb = TakeOff(self.vehicle, alt, tol.altitude_m, start, speed, tol.arrival_m)
         self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
         if climb.phase != "done":
             raise LinkError(climb.error or f"{self.vehicle.name}: take-off unfinished ({climb.phase})")
@@ -335,7 +339,13 @@ class OnboardAgent:
                 self.step(t)
         finally:
             self._write(
-                {"t": "end", "uav": self.index, "events": self.events.records, "leader_link": self.stats.summary()}
+                {
+                    "t": "end",
+                    "uav": self.index,
+                    "events": self.events.records,
+                    "leader_link": self.stats.summary(),
+                    "tolerances": self.tol.record() if self.tol else None,
+                }
             )
             self.land()
 
@@ -396,6 +406,8 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -
             r = json.loads(line)
             if r["t"] == "end":
                 result.events.extend(r["events"])
+                if r.get("tolerances"):
+                    result.tolerances[f"uav_{r['uav']}"] = r["tolerances"]
                 for key, n in r["leader_link"].items():
                     if isinstance(n, int):
                         link_totals[key] = link_totals.get(key, 0) + n

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from acr_flight.bridge import leader_link
+from acr_flight.bridge import leader_link, tolerance
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
 from acr_flight.bridge.events import EventLog
@@ -23,7 +23,7 @@ from acr_flight.bridge.homecoming import _Agent, _groups
 from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.bridge.mission import on_waypoints
 from acr_flight.bridge.params import decode, encode
-from acr_flight.bridge.telemetry import Battery
+from acr_flight.bridge.telemetry import Battery, GpsAccuracy
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.wire import UrlError, normalise_url
 from acr_flight.config import load_config
@@ -143,10 +143,11 @@ def test_geofence_clamps_into_the_map_pins_each_agents_altitude_and_refuses_nan(
     assert [uav for uav, _ in fence.take_breaches()] == [1, 2] and fence.take_breaches() == []
 
 
-def test_on_waypoints_snaps_only_nearby_reports():
+def test_on_waypoints_snaps_only_reports_within_each_agents_arrival_radius():
     way = np.array([[100.0, 100.0], [500.0, 500.0]])
-    got = on_waypoints(np.array([[101.5, 100.0], [510.0, 500.0]]), way, CFG)
-    assert got.tolist() == [[100.0, 100.0], [510.0, 500.0]]
+    reports = np.array([[101.5, 100.0], [510.0, 500.0]])
+    assert on_waypoints(reports, way, 2.0).tolist() == [[100.0, 100.0], [510.0, 500.0]]
+    assert on_waypoints(reports, way, np.array([1.0, 12.0])).tolist() == [[101.5, 100.0], [500.0, 500.0]]
 
 
 # ---------------------------------------------------------------- leader link chunks
@@ -210,6 +211,21 @@ def test_positions_count_only_with_a_3d_fix_and_real_coordinates(vehicle):
     s.at(3.0, 800.0, 900.0, fix=3)
     pump(v, lambda: v.position_xy() is not None)
     assert v.position_xy() == pytest.approx([800.0, 900.0], abs=0.05)
+
+
+def test_gps_accuracy_is_decoded_from_the_mavlink2_extensions_and_without_them(vehicle):
+    """h_acc / v_acc ride in GPS_RAW_INT's MAVLink 2 extensions; a sender that leaves them out
+    (a MAVLink 1 one, or one whose receiver gives none: MAVLink 2 cuts the zero bytes off the
+    frame) leaves only eph / epv, which is where ``tolerance`` falls back to the DOPs."""
+    v, s = vehicle()
+    s.send(s.enc.gps_raw_int_encode(1_000_000, 3, 1, 1, 0, 121, 200, 0, 0, 10, 0, 300, 1780))
+    pump(v, lambda: v.state.gps_accuracy is not None)
+    assert v.state.gps_accuracy == GpsAccuracy(h_acc_mm=300, v_acc_mm=1780, eph=121, epv=200)
+    assert tolerance.from_report(v.state.gps_accuracy, CFG).source == "h_acc/v_acc"
+    s.send(s.enc.gps_raw_int_encode(2_000_000, 3, 1, 1, 0, 121, 200, 0, 0, 10))
+    pump(v, lambda: v.state.gps_accuracy.h_acc_mm == 0)
+    assert v.state.gps_accuracy == GpsAccuracy(h_acc_mm=0, v_acc_mm=0, eph=121, epv=200)
+    assert tolerance.from_report(v.state.gps_accuracy, CFG).source == "eph/epv"
 
 
 def test_ekf_flags_gate_readiness(vehicle):

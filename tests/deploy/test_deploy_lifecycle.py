@@ -132,6 +132,18 @@ REFUSALS = {
         "uav_0: no usable battery above",
     ),
     "flying_in_another_mode": ({}, _airborne_elsewhere, "uav_1: already armed"),
+    # the simulator reports its GPS noise as h_acc / v_acc: 3 m vertical, over half the 5 m separation
+    "vertical_accuracy_too_poor": (
+        {"sim__gps_noise_sigma_m": 3.0},
+        None,
+        "uav_0: vertical accuracy 3.0 m (h_acc/v_acc), over half the agents' 5 m vertical separation",
+    ),
+    # 2 m makes a 6 m arrival radius, over a quarter of 20 m moves
+    "horizontal_accuracy_too_poor": (
+        {"sim__gps_noise_sigma_m": 2.0, "actions__alpha_m": 20.0, "actions__beta_m": 14.0},
+        None,
+        "uav_3: horizontal accuracy 2.0 m (h_acc/v_acc) makes an arrival radius of 6.0 m, over 0.25 of the 20 m move",
+    ),
     "policy_does_not_fit": ({}, None, "acr:"),
 }
 
