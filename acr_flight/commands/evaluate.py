@@ -43,6 +43,11 @@ def register(subparsers) -> None:
         help="also fly every scheme's episodes through the simulator and the MAVLink bridge, "
         "and report both and their difference (about 6 s per episode)",
     )
+    p.add_argument(
+        "--autopilot",
+        choices=("px4", "ardupilot"),
+        help="with --through-mavlink: the autopilot the simulator plays and the bridge flies (default px4)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar")
     p.set_defaults(func=run)
 
@@ -51,6 +56,8 @@ def run(args) -> int:
     """Bad arguments raise EvaluationError (a ConfigError), which ``acr`` turns into one line and exit 2."""
     from acr_flight.evaluation.evaluate import EvaluationError, evaluate
 
+    if args.autopilot is not None and not args.through_mavlink:
+        raise EvaluationError("--autopilot says which autopilot --through-mavlink flies: give --through-mavlink too")
     if args.sweep is not None:
         from acr_flight.evaluation.across_seeds import evaluate_sweep
 
@@ -76,6 +83,7 @@ def run(args) -> int:
         args.training_runs,
         progress=not args.no_progress,
         through_mavlink=args.through_mavlink,
+        autopilot=args.autopilot or "px4",
     )
     print(
         f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "

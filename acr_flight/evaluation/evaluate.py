@@ -28,6 +28,9 @@ from acr_flight.learn.policy import Policy, common_architecture, load_policy
 
 log = logging.getLogger(__name__)
 
+#: The simulator flavours (and bridge backends) ``--through-mavlink`` can fly, as ``acr sim --autopilot``.
+AUTOPILOTS = ("px4", "ardupilot")
+
 
 class EvaluationError(ConfigError):
     """Arguments the evaluation cannot run with; like a bad config, the CLI exits 2 with the message."""
@@ -70,14 +73,18 @@ def evaluate(
     training_runs: list[str | Path] | None = None,
     progress: bool = True,
     through_mavlink: bool = False,
+    autopilot: str = "px4",
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run every scheme and baseline under the test protocol; write report.md, the figures,
     results.json (one entry per controller, docs/interfaces.md) and meta.json (the run's
-    provenance and timings). Returns (results, meta)."""
+    provenance and timings). ``autopilot``: the flavour (px4 or ardupilot) ``through_mavlink``
+    flies. Returns (results, meta)."""
     from acr_flight.learn.policy import PolicyMismatch
 
     if episodes < 1:
         raise EvaluationError(f"--episodes must be at least 1, got {episodes}")
+    if autopilot not in AUTOPILOTS:
+        raise EvaluationError(f"--autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
     cfg = load_config(config, protocol__fixed_layout=True)
     try:
         schemes, warns = scheme_controllers(policies, cfg)
@@ -87,15 +94,15 @@ def evaluate(
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the nets see 100 rows a step: extra threads only contend on a shared CPU
     try:
-        return _evaluate(
-            controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress, through_mavlink
-        )
+        flavour = autopilot if through_mavlink else None
+        return _evaluate(controllers, warns, cfg, episodes, Path(out), seed, training_runs or [], progress, flavour)
     finally:
         torch.set_num_threads(threads)
 
 
-def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress, through_mavlink=False):
-    """Roll every controller out, then write the figures, results.json and report.md."""
+def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progress, through_mavlink=None):
+    """Roll every controller out, then write the figures, results.json and report.md.
+    ``through_mavlink``: the autopilot flavour to fly the schemes through MAVLink on (None: not)."""
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
@@ -116,7 +123,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
             seconds[c.name] = round(time.perf_counter() - t0, 2)
             log.info("%s: %d episodes in %.2f s", c.name, episodes, seconds[c.name])
     if through_mavlink:
-        _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress)
+        _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress, through_mavlink)
     wall = round(time.perf_counter() - t_all, 2)
     _add_summaries(results, cfg)
     meta = {
@@ -125,6 +132,7 @@ def _evaluate(controllers, warns, cfg, episodes, out, seed, training_runs, progr
         "seconds_per_controller": seconds,
         "skipped": warns,
         "architecture": common_architecture([c.policy for c in controllers if isinstance(c, SchemeController)]),
+        "through_mavlink_autopilot": through_mavlink,
     }
     figures = write_figures(results, cfg, out, training_runs)
     write_outputs(out, results, meta, render_report(results, cfg, meta, figures))
@@ -158,8 +166,9 @@ def write_outputs(out: Path, results: dict[str, Any], meta: dict[str, Any], repo
     log.info("wrote %s: report.md, results.json, meta.json and the figures", out)
 
 
-def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -> None:
-    """--through-mavlink: each learned scheme's episodes again, through the simulator and the bridge."""
+def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress, autopilot: str = "px4") -> None:
+    """--through-mavlink: each learned scheme's episodes again, through the simulator (its
+    ``autopilot`` flavour) and the bridge."""
     from tqdm import tqdm
 
     from acr_flight.evaluation.through_mavlink import rollout_through_mavlink
@@ -169,7 +178,9 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress) -
         for c in schemes:
             bar.set_postfix_str(c.name)
             t0 = time.perf_counter()
-            wire = rollout_through_mavlink(cfg, c.policy, episodes, seed, on_episode=lambda: bar.update(1))
+            wire = rollout_through_mavlink(
+                cfg, c.policy, episodes, seed, on_episode=lambda: bar.update(1), autopilot=autopilot
+            )
             env_sr, wire_sr = np.asarray(results[c.name]["support_rate"]), np.asarray(wire["support_rate"])
             wire["support_rate_difference"] = (wire_sr - env_sr).tolist()
             results[c.name]["through_mavlink"] = wire

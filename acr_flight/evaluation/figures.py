@@ -74,13 +74,18 @@ def _plot_users_per_uav(results, cfg, path):
 def _plot_through_mavlink(results, path):
     """Support rate over t for each scheme: the env (solid) against the same episodes flown through MAVLink."""
     fig, ax = plt.subplots(figsize=(6, 3.6))
+    flavours = set()
     for name, r in results.items():
         if "through_mavlink" not in r:
             continue
+        wire = r["through_mavlink"]
+        flavour = wire.get("autopilot", "px4")
+        flavours.add(flavour)
         t = np.arange(1, len(r["support_rate"]) + 1)
         (line,) = ax.plot(t, r["support_rate"], lw=2, label=f"{name} (env)")
-        ax.plot(t, r["through_mavlink"]["support_rate"], ls="--", color=line.get_color(), label=f"{name} (MAVLink)")
-    ax.set(title="Support rate: env vs through MAVLink", xlabel="t", ylabel="users held / N", ylim=(0, 1))
+        ax.plot(t, wire["support_rate"], ls="--", color=line.get_color(), label=f"{name} (MAVLink, {flavour})")
+    title = f"Support rate: env vs through MAVLink ({', '.join(sorted(flavours))} flavour)"
+    ax.set(title=title, xlabel="t", ylabel="users held / N", ylim=(0, 1))
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)

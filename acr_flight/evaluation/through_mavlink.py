@@ -2,7 +2,9 @@
 
 ``acr evaluate --through-mavlink`` holds these figures beside the env's, so the
 report shows what the wire costs: position fixes, the leader link, take-off
-energy, the simulator's own malfunction draws.
+energy, the simulator's own malfunction draws. ``--autopilot`` picks the flavour: the
+simulator speaks it and the bridge flies it with that stack's backend (the bridge refuses a
+vehicle whose HEARTBEAT names another autopilot, so an episode flown is one of that flavour).
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, sto
 from acr_flight.learn.policy import Policy
 
 
-def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = "px4"):
-    """One mission on a new lockstep simulator seeded ``seed``; returns its MissionResult."""
+def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = "px4", tlog_dir: Path | None = None):
+    """One mission on a new lockstep simulator of the ``autopilot`` flavour, seeded ``seed``;
+    returns its MissionResult. ``tlog_dir``: where each vehicle link's .tlog goes (None: none)."""
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "mission.yaml"
@@ -35,6 +38,7 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             autopilot=autopilot,
             seed=seed,
             mesh_url=sim_mesh_url(base),  # the simulator's ground station briefs the users there
+            tlog_dir=tlog_dir,
         )
         try:
             sim = start_simulator(str(path), base, seed, autopilot)
@@ -47,17 +51,20 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             mission.close()
 
 
-def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0, on_episode=None) -> dict:
+def rollout_through_mavlink(
+    cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0, on_episode=None, autopilot: str = "px4"
+) -> dict:
     """Per-t figures averaged over episodes, in the form of ``acr_flight.evaluate.rollout``'s
-    support_rate / mean_resolution / users_per_uav. A step an episode did not reach (every
-    agent home on its reserve) counts as zero support."""
+    support_rate / mean_resolution / users_per_uav, flown on the ``autopilot`` flavour (recorded
+    as ``autopilot``). A step an episode did not reach (every agent home on its reserve) counts
+    as zero support."""
     t_max, u = cfg.episode.num_steps, cfg.num_uavs
     support = np.zeros((episodes, t_max))
     resolution = np.full((episodes, t_max), np.nan)
     users = np.zeros((episodes, t_max, u))
     events = []
     for e in range(episodes):
-        r = fly_episode(cfg, policy, seed + e)
+        r = fly_episode(cfg, policy, seed + e, autopilot)
         n = r.steps
         support[e, :n] = r.support_rate
         resolution[e, :n] = r.mean_resolution
@@ -66,6 +73,7 @@ def rollout_through_mavlink(cfg: MissionConfig, policy: Policy, episodes: int, s
         if on_episode is not None:
             on_episode()
     return {
+        "autopilot": autopilot,
         "support_rate": support.mean(0).tolist(),
         "mean_resolution": np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
         "users_per_uav": users.mean(0).tolist(),
