@@ -48,6 +48,13 @@ def test_ardupilot_deploy_flies_four_vehicles(ardupilot, files, tmp_path, observ
     report = check_flight(obs, t0, tmp_path / "out", list(range(AGENTS)))
     assert all(len(s) == AGENTS for s in summary["energy_measured_wh"])
     assert all(e is not None and e > 0 for s in summary["energy_measured_wh"] for e in s)  # ArduPilot measures
+    # tolerances from what each vehicle reports (SITL's GPS: h_acc = v_acc = 0.3 m, docs/autopilots.md 0.7),
+    # 3 sigma raised to the 2 m / 1 m floors
+    assert {(t["source"], t["horizontal_sigma_m"], t["vertical_sigma_m"]) for t in summary["tolerances"].values()} == {
+        ("h_acc/v_acc", 0.3, 0.3)
+    }
+    assert {(t["arrival_m"], t["altitude_m"]) for t in summary["tolerances"].values()} == {(2.0, 1.0)}
+    assert len(summary["tolerances"]) == AGENTS
     if watch:
         assert not [e for e in summary["events"] if e["kind"] == "non_agents"]
     assert {f"uav_{i}.tlog" for i in range(AGENTS)} <= {p.name for p in (tmp_path / "out").iterdir()}

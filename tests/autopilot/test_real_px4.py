@@ -59,6 +59,13 @@ def test_px4_deploy_flies_four_vehicles(px4, files, tmp_path, observer_of, watch
     # PX4 SIH's battery is a timer: its percentage is read as reported, its energy is not provided
     assert all(e is None for s in summary["energy_measured_wh"] for e in s)
     assert set(summary["battery"]["source"].values()) == {"battery_remaining"}
+    # tolerances from what each vehicle reports (SIH's GPS: h_acc 0.9 m, v_acc 1.78 m, docs/autopilots.md 0.7),
+    # not from the config's simulator noise (0 m here)
+    assert sorted(summary["tolerances"]) == [f"uav_{i}" for i in range(AGENTS)]
+    for t in summary["tolerances"].values():
+        assert t["source"] == "h_acc/v_acc", t
+        assert (t["horizontal_sigma_m"], t["vertical_sigma_m"]) == (0.9, 1.78), t
+        assert (t["arrival_m"], t["altitude_m"]) == (2.7, 2.5), t  # 3 sigma; altitude capped at half of 5 m
     record("px4 deploy --watch", wall, summary, report)
 
 

@@ -36,7 +36,7 @@ def _policy(tmp_path, scheme: str, cfg) -> str:
 @pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["proposed", "comp1"])
 def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
-    cfg = load_config(episode__num_steps=5)
+    cfg = load_config(episode__num_steps=5, sim__gps_noise_sigma_m=1.0)
     config = tmp_path / "mission.yaml"
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
     out = tmp_path / "run"
@@ -76,6 +76,18 @@ def test_mission_run_writes_summary_and_recording(tmp_path, scheme):
     assert link["received"] + link["missing_at_deadline"] == 3 * 5 and link["received"] > 0
     assert link["partial_means"] == len(link["partial_mean_steps"]) <= 5
     assert len(summary["energy_measured_wh"]) == 5 and all(len(s) == 4 for s in summary["energy_measured_wh"])
+    # each agent's tolerances, from the 1 m GPS noise the simulator reports as h_acc / v_acc
+    assert summary["tolerances"] == {
+        f"uav_{i}": {
+            "arrival_m": 3.0,
+            "altitude_m": 2.5,  # 3 m, capped at half the 5 m vertical separation
+            "fence_margin_m": 3.0,
+            "source": "h_acc/v_acc",
+            "horizontal_sigma_m": 1.0,
+            "vertical_sigma_m": 1.0,
+        }
+        for i in range(4)
+    }
     for i in range(4):  # every vehicle link's telemetry log, readable by pymavlink
         tlog = dialect.connect(str(out / f"uav_{i}.tlog"))
         kinds = {m.get_type() for m in iter(lambda: tlog.recv_match(), None)}
@@ -235,6 +247,8 @@ def test_distributed_agents_fly_as_separate_processes(tmp_path, runtime):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 4
     assert all(len(summary["users_per_agent"][t]) == 4 for t in range(4))
+    assert sorted(summary["tolerances"]) == [f"uav_{i}" for i in range(4)]  # each agent's own, from its report
+    assert {t["source"] for t in summary["tolerances"].values()} == {"h_acc/v_acc"}
     link = summary["leader_link"]  # every embedding arrived or was counted missing (the host is loaded)
     assert link["received"] + link["missing_at_deadline"] == 3 * 4 and link["received"] > 0
     for i in range(4):  # each agent process wrote its own report

@@ -29,7 +29,8 @@ SCENARIOS = {
         {"sim__battery_faults": [{"vehicle": 2, "at_s": MID_MISSION_S, "drop_wh": 95.0}]},
         ("battery", "uav_2"),
     ),
-    "gps_noise": ({"sim__gps_noise_sigma_m": 3.0}, ("landed", None)),
+    # 2 m: 3 m would be refused at preflight (vertical, over half the 5 m separation: test_deploy_lifecycle)
+    "gps_noise": ({"sim__gps_noise_sigma_m": 2.0}, ("landed", None)),
     "packet_loss_all_links": ({"sim__packet_loss_pct": 10.0}, ("landed", None)),
 }
 
@@ -62,6 +63,12 @@ def test_fault_mission_goes_on_inside_the_fence(sim_fleet, tmp_path, autopilot, 
     assert kinds(summary, *expected), summary["events"]
     assert_fenced(setpoints, fleet.cfg, summary)
     assert_no_battery_emptied_in_air(fleet)
+    if scenario == "gps_noise":  # the tolerances flown were sized from the noise the simulator reports
+        tols = summary["tolerances"]
+        assert sorted(tols) == [f"uav_{i}" for i in range(4)]
+        assert {(t["source"], t["horizontal_sigma_m"], t["arrival_m"], t["altitude_m"]) for t in tols.values()} == {
+            ("h_acc/v_acc", 2.0, 6.0, 2.5)
+        }
     if scenario == "agent_link_cut":
         assert summary["unaccounted"] == [f"uav_{CUT}"]
     if scenario == "leader_killed":

@@ -62,7 +62,6 @@ def _tlog_messages(path: Path) -> list:
     return list(iter(lambda: log.recv_match(), None))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("autopilot,mav_autopilot", [("ardupilot", 3), ("px4", 12)])  # MAV_AUTOPILOT_*
 def test_an_episode_flies_the_flavour_asked_for(tmp_path, autopilot, mav_autopilot):
     """The vehicle's own HEARTBEATs in the link's .tlog name the autopilot asked for, and the bridge
