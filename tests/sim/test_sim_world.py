@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from acr_flight import gnss
 from acr_flight.config import load_config
 from acr_flight.dialect import connect
 from acr_flight.model import MdpParams, draw_failures, sample_layout
@@ -322,6 +323,21 @@ def test_gps_noise_on_reported_positions(make_world):
     pos = [m for m in g.step(8.0, dt=0.1) if m.get_type() == "LOCAL_POSITION_NED"]
     xs = np.array([m.x for m in pos])
     assert len(xs) > 20 and 1.0 < xs.std() < 6.0
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_gps_raw_int_reports_the_noise_it_adds(make_world, autopilot):
+    """h_acc = v_acc = the GPS sigma, eph = epv the DOP the bridge reads back as it (``acr_flight.gnss``);
+    before the fix nothing usable (eph / epv unknown), so no bridge sizes a tolerance from it."""
+    w = make_world(autopilot, sim={"gps_noise_sigma_m": 3.0})  # fixed at 2 s (PX4), 10 s (ArduPilot)
+    g = make_world.gcs(w, 0)
+    g.hello()
+    before = [m for m in g.step(0.5) if m.get_type() == "GPS_RAW_INT" and m.fix_type < 3]
+    assert before and {(m.eph, m.epv) for m in before} == {(65535, 65535)}
+    g.wait_ready()
+    fixed = [m for m in g.step(3.0) if m.get_type() == "GPS_RAW_INT"]
+    assert fixed and {(m.h_acc, m.v_acc, m.eph, m.epv) for m in fixed} == {(3000, 3000, 60, 60)}
+    assert gnss.sigma_from_dop_m(fixed[-1].eph) == 3.0
 
 
 @pytest.mark.slow
