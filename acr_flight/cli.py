@@ -14,6 +14,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="acr",
         description="Train, simulate, fly and replay cooperative CommNet multi-UAV surveillance (ACR).",
     )
+    parser.add_argument("--version", action="version", version=f"acr-flight {_version()}")
     loud = parser.add_mutually_exclusive_group()
     loud.add_argument(
         "-v", "--verbose", action="count", default=0, help="log progress (-v) or debug detail (-vv) to stderr"
@@ -24,6 +25,16 @@ def build_parser() -> argparse.ArgumentParser:
     for register in _registrars():
         register(sub)
     return parser
+
+
+def _version() -> str:
+    """The installed distribution's version (a source tree that is not installed says so)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("acr-flight")
+    except PackageNotFoundError:
+        return "(not installed)"
 
 
 def _registrars():
@@ -64,6 +75,15 @@ EXTRAS = {
     "tensorboardX": "sweep",
 }
 
+#: Commands whose own extra holds everything they import: it is the one to name.
+COMMAND_EXTRAS = {"export": "export", "sweep": "sweep"}
+
+
+def missing_extra(command: str, module: str) -> str | None:
+    """The extra to install for a command that failed to import ``module`` (None: not ours)."""
+    extra = EXTRAS.get(module.partition(".")[0])
+    return None if extra is None else COMMAND_EXTRAS.get(command, extra)
+
 
 def configure_logging(verbose: int, quiet: bool) -> None:
     """One stderr handler on the root logger, set once per process: warnings by default, -v info,
@@ -85,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"acr: {e}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as e:
-        extra = EXTRAS.get((e.name or "").partition(".")[0])
+        extra = missing_extra(args.command, e.name or "")
         if extra is None:
             raise
         print(f"acr {args.command}: needs {e.name}, not installed: pip install 'acr-flight[{extra}]'", file=sys.stderr)

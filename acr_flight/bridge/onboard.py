@@ -34,7 +34,13 @@ from acr_flight.bridge.backends import BACKENDS
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
-from acr_flight.bridge.failsafe import FailsafeWatch, Geofence, outside_problems, vehicle_problems
+from acr_flight.bridge.failsafe import (
+    FailsafeWatch,
+    Geofence,
+    config_problems,
+    outside_problems,
+    vehicle_problems,
+)
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
@@ -176,6 +182,7 @@ class OnboardAgent:
         self.tol = tols.get(v.name)
         margins = {v.name: self.tol.fence_margin_m} if self.tol else None
         problems = agent_problems(v) + accuracy + vehicle_problems([v]) + outside_problems([v], self.fence, margins)
+        problems += config_problems(self.cfg, self.fence)
         problems = problems or apply_settings(self.fleet, [v], self.cfg)
         if problems:
             raise LinkError("preflight failed: " + "; ".join(problems))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 from acr_flight.commands.common import output_dir
 from acr_flight.config import PAPER_CONFIG
 from acr_flight.resources import shipped_policies
@@ -58,6 +60,7 @@ def run(args) -> int:
 
     if args.autopilot is not None and not args.through_mavlink:
         raise EvaluationError("--autopilot says which autopilot --through-mavlink flies: give --through-mavlink too")
+    t0 = time.monotonic()  # the command's own wall time is what it prints, loading and figures included
     if args.sweep is not None:
         from acr_flight.evaluation.across_seeds import evaluate_sweep
 
@@ -70,7 +73,7 @@ def run(args) -> int:
         results, meta = evaluate_sweep(args.sweep, out, args.episodes, args.seed, progress=not args.no_progress)
         print(
             f"acr evaluate: {len(meta['runs'])} runs of {args.sweep} x {meta['episodes']} episodes in "
-            f"{meta['wall_time_s']} s; wrote {out / 'report.md'}, results.json and figures"
+            f"{time.monotonic() - t0:.1f} s; wrote {out / 'report.md'}, results.json and figures"
         )
         return 0
     out = output_dir(args.out)
@@ -86,7 +89,7 @@ def run(args) -> int:
         autopilot=args.autopilot or "px4",
     )
     print(
-        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {meta['wall_time_s']} s; "
+        f"acr evaluate: {meta['episodes']} episodes x {len(results)} controllers in {time.monotonic() - t0:.1f} s; "
         f"wrote {out / 'report.md'}, results.json and figures"
     )
     return 0
