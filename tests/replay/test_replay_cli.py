@@ -14,9 +14,8 @@ from pathlib import Path
 import pytest
 
 from acr_flight.launch import free_base_port
+from acr_flight.replay.viewer import port_free
 from helpers import ROOT, acr, interrupt_session
-
-_last_port: dict[str, int] = {}  # the first run's ports, which the restart takes again
 
 
 def _no_display_env() -> dict:
@@ -64,14 +63,11 @@ def _reset_mid_reply(port: int, path: str) -> None:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # close with a reset
 
 
-@pytest.mark.parametrize("restart", [False, True], ids=["first", "restarted-at-once"])
-def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight, restart):
-    """Also: a browser dropping its connection prints no traceback, and a viewer started again on the
-    same ports straight after the last one stopped (its connections in TIME-WAIT) serves."""
+def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight):
+    """Also: a browser dropping its connection prints no traceback, and once stopped both ports count
+    as free again at once for the next viewer, their served connections still in TIME-WAIT."""
     out, _, _ = short_flight
-    port = _last_port.get("port") if restart else None
-    port = port or free_base_port(2)
-    _last_port["port"] = port
+    port = free_base_port(2)
     proc = subprocess.Popen(
         [sys.executable, "-m", "acr_flight.cli", "replay", str(out / "mission.rrd"), "--web", "--port", str(port)],
         env=_no_display_env(),
@@ -96,6 +92,8 @@ def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight, r
             assert _listening(p) == ["0100007F"], (p, _listening(p))
         for _ in range(3):
             _reset_mid_reply(port + 1, "mission.rrd")
+        with urllib.request.urlopen(f"http://127.0.0.1:{port + 1}/mission.rrd", timeout=30) as rrd:
+            assert rrd.status == 200 and rrd.read()
         viewers = _children(proc.pid)
         assert viewers, "no rerun server process under acr replay"
         assert interrupt_session(proc, 30) == 0
@@ -107,6 +105,7 @@ def test_web_serves_on_loopback_only_and_stops_cleanly_on_ctrl_c(short_flight, r
     for pid in viewers:
         assert not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text().lower()
     assert _listening(port) == [] and _listening(port + 1) == []
+    assert port_free("127.0.0.1", port) and port_free("127.0.0.1", port + 1)
 
 
 @pytest.mark.parametrize(
