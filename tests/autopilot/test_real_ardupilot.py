@@ -38,11 +38,15 @@ def ardupilot():
         yield fleet
 
 
-def test_ardupilot_preflight_refuses_before_the_ekf_has_a_position(ardupilot, files, tmp_path, capsys):
+def test_ardupilot_preflight_refuses_before_the_ekf_has_a_position(files, tmp_path, capsys):
     """Straight after boot: ArduPilot gets a fix at ~10 s and an EKF position at ~40 s of its time;
-    asked to be ready within 15 s the bridge refuses, names the vehicle and arms nothing."""
-    argv = deploy_args(ardupilot, files, tmp_path / "out", "ardupilot", watch=False)
-    rc = cli.main([*argv, "--ready-timeout", "15"])
+    asked to be ready within 15 s the bridge refuses, names the vehicle and arms nothing. A fleet of
+    its own at 1x: at 10x an idle host's vehicles were ready (4 s of wall time) before the bridge
+    had loaded its policy, and the test flew instead of refusing."""
+    sitl.require("ardupilot")
+    with sitl.ArduPilotFleet(AGENTS, speedup=1, homes=homes()[:AGENTS]) as young:
+        argv = deploy_args(young, files, tmp_path / "out", "ardupilot", watch=False)
+        rc = cli.main([*argv, "--ready-timeout", "15"])
     err = capsys.readouterr().err
     assert rc == 2, err
     assert "uav_0: " in err and ("no 3D GPS fix" in err or "EKF has no absolute position" in err), err
