@@ -177,6 +177,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
 def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_default(monkeypatch, tmp_path):
     """The flags are built from TrainArgs' fields (one declaration): each, set to another value, arrives."""
     import argparse
+    from types import SimpleNamespace
 
     import acr_flight.learn.run
     from acr_flight.commands import train as cmd
@@ -186,7 +187,8 @@ def test_every_training_flag_reaches_train_args_and_a_left_out_one_takes_its_def
 
     def fake_train(targs, config_path, out, resume=False, progress=True, tensorboard=False):
         seen.append(targs)
-        return {"iterations": 1, "training_wall_time_s": 0.0, "test_protocol": {"support_rate_mean_t20_40": 0.0}}
+        proto = SimpleNamespace(support_rate_mean_t20_40=0.0)  # the fields of a PolicyCard the command prints
+        return SimpleNamespace(iterations=1, training_wall_time_s=0.0, test_protocol=proto)
 
     monkeypatch.setattr(acr_flight.learn.run, "train", fake_train)
     parser = argparse.ArgumentParser()
