@@ -4,7 +4,7 @@ arm and take off, the decision loop, then home and down.
 
 There is one safety path, taken on every exit once anything is armed: an exception (a bug
 included), Ctrl-C or SIGTERM (the commands turn it into Ctrl-C) hold every agent the bridge
-still commands and bring it home (``Mission.emergency``). A lost link is the homecoming's (RTL
+still commands and bring it home (``emergency``). A lost link is the homecoming's (RTL
 until it answers); a vehicle the pilot in command has taken is never commanded on any of these
 paths (``authority``). Before arming, any problem refuses with nothing armed.
 """
@@ -16,7 +16,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from acr_flight.bridge.mission import Mission, MissionResult
+from acr_flight.bridge.actions import move_speed_mps
+from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.record import MissionResult
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError
 
@@ -90,17 +92,42 @@ def fly(
             mission.come_home()
     except KeyboardInterrupt:
         say("interrupted by the operator: every vehicle it still commands holds, then comes home")
-        mission.emergency("interrupted by the operator")
+        emergency(mission, "interrupted by the operator")
         return outcome(EXIT_INTERRUPTED, interrupted=True)
     except Exception as e:  # after arming every failure, a bug included, brings the fleet home
         if not isinstance(e, LinkError):
             log.exception("internal error after arming")
         say(f"failed: {e}; every vehicle it still commands holds, then comes home")
-        mission.emergency(f"failure: {e}")
+        emergency(mission, f"failure: {e}")
         return outcome(EXIT_FAILED, error=str(e))
     if mission.unaccounted:
         return outcome(EXIT_UNACCOUNTED, error=f"unaccounted for: {', '.join(mission.unaccounted)}")
     return outcome(EXIT_FLOWN)
+
+
+def emergency(mission: Mission, why: str) -> list[str]:
+    """After an exception with agents armed: hold every heard armed agent the bridge still commands
+    where it is, then bring the fleet home; returns those unaccounted for. A second Ctrl-C stops
+    watching (the vehicles fly on by themselves); links that fail leave each agent its own RTL."""
+    mission.events.add("emergency", f"{why}: hold, then home", mission.result.steps)
+    speed = move_speed_mps(mission.cfg)
+    fleet = mission.fleet
+    assert fleet is not None  # made with the links, before anything can be armed
+    try:
+        holds = [
+            v.flight.hold(speed) for v in mission.agents if v.state.armed and not fleet.lost(v) and not v.taken_over
+        ]
+        fleet.settle(holds)
+        return mission.come_home()
+    except KeyboardInterrupt:
+        mission.events.add("emergency", "stopped watching the return home")
+    except LinkError as e:
+        mission.events.add("emergency", f"return home not watched ({e}): RTL sent to every agent it still commands")
+        for v in mission.agents:
+            v.flight.rtl()  # withheld by the commander for a vehicle the pilot in command has
+        mission.pump()
+    mission.unaccounted = [v.name for v in mission.agents if (v.state.armed or fleet.lost(v)) and not v.taken_over]
+    return mission.unaccounted
 
 
 class MissionFailed(LinkError):

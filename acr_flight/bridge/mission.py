@@ -2,9 +2,11 @@
 
 ``lifecycle.fly`` runs a mission: ``prepare`` (heartbeats, streams, readiness in vehicle time,
 preflight: nothing armed yet, so a problem refuses with ``Refused``) -> ``take_off`` -> ``fly``
-(every decision step) -> ``come_home``; on any exception after arming, ``emergency`` holds every
-agent and brings it home. An agent the pilot in command takes over (``authority``) is
-out of the mission from that moment: not alive to the policy, never commanded again, on any path.
+(every decision step) -> ``come_home``; on any exception after arming, ``lifecycle.emergency``
+holds every agent and brings it home. An agent the pilot in command takes over (``authority``)
+is out of the mission from that moment: not alive to the policy, never commanded again, on any
+path. What one agent's action and preflight are lives in ``actions`` and ``preflight`` (shared
+with the onboard agents); the record, in ``record``.
 
 Each decision step: telemetry snapshot -> ``model.observe`` (the env's own code) -> policy, with
 the leader link over the radio mesh -> a move alpha or beta away (clipped to the map) or a
@@ -16,10 +18,8 @@ real PX4 or ArduPilot vehicles.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -27,9 +27,9 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import battery, leader_link, tolerance
+from acr_flight.bridge.actions import command_action, move_speed_mps, on_waypoints, plan_action
 from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
-from acr_flight.bridge.commander import MAX_TRIES, Pending, mode_params
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
 from acr_flight.bridge.failsafe import (
@@ -42,6 +42,8 @@ from acr_flight.bridge.failsafe import (
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import Homecoming
 from acr_flight.bridge.mesh import MeshHub, MeshLink
+from acr_flight.bridge.preflight import OPTIONAL_PARAM_TRIES, accuracy_problems, agent_problems, apply_settings
+from acr_flight.bridge.record import MissionResult, energy_delta_wh
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
@@ -55,170 +57,14 @@ if TYPE_CHECKING:  # annotations only: an onboard agent imports this module with
 
 log = logging.getLogger(__name__)
 
-#: Moves fly this much above the cruise speed, so that one, with its acceleration and braking,
-#: ends inside its decision step (alpha is exactly one minute at cruise). The power model is
-#: flat above cruise, so the energy of a step is unchanged.
-MOVE_SPEED_FACTOR = 1.1
 #: How long (vehicle time) a camera has to send CAMERA_INFORMATION once asked.
 CAMERA_WAIT_S = 3.0
-#: Tries (RESEND_S apart) of a parameter the flight backend can do without.
-OPTIONAL_PARAM_TRIES = 2
 #: Leader-link deadlines: vehicle time running free; wall time in lockstep, where it stands still.
 LEADER_DEADLINE_S = 0.5
 
 
-#: summary.json's schema (docs/interfaces.md): 2 added ``taken_over`` and this field itself.
-SUMMARY_SCHEMA_VERSION = 2
-
-
 class Refused(Refusal):
     """Preflight said no: nothing was armed."""
-
-
-def on_waypoints(measured_xy: np.ndarray, waypoint_xy: np.ndarray | None, arrival_m) -> np.ndarray:
-    """The MDP's positions are the waypoints of its moves: an agent reported within its arrival
-    radius (``arrival_m``: one, or one per agent; ``tolerance.Tolerances``) of its waypoint is
-    placed on it, so fix quantisation and noise neither accumulate from step to step nor break
-    the MDP's exact ties; one that is farther (blown off, failing) is placed where it reports."""
-    if waypoint_xy is None:
-        return measured_xy
-    on = np.linalg.norm(measured_xy - waypoint_xy, axis=-1) < np.asarray(arrival_m)
-    return np.where(on[..., None], waypoint_xy, measured_xy)
-
-
-def accuracy_problems(agents: list[Vehicle], cfg: MissionConfig) -> tuple[dict[str, tolerance.Tolerances], list[str]]:
-    """Each agent's tolerances from the accuracy it reports, and why any is too poor to fly."""
-    tols, problems = {}, []
-    for v in agents:
-        tol = tolerance.from_report(v.state.gps_accuracy, cfg)
-        problems += tolerance.problems(v.name, tol, cfg)
-        if tol is not None:
-            tols[v.name] = tol
-    return tols, problems
-
-
-def move_speed_mps(cfg: MissionConfig) -> float:
-    """The speed every move, return and hold is flown at (``MOVE_SPEED_FACTOR`` above cruise)."""
-    return MOVE_SPEED_FACTOR * cfg.fleet.cruise_speed_mps
-
-
-def plan_action(p: model.MdpParams, xy: np.ndarray, res_idx: int, action: int) -> tuple[np.ndarray, int, float]:
-    """An agent's action as the MDP has it (``model.apply_actions``): its new waypoint, resolution
-    index and the distance it flies."""
-    target, new_res, flown = model.apply_actions(
-        p, np.asarray(xy)[None, None], np.array([[res_idx]]), np.array([[True]]), np.array([[action]])
-    )
-    return target[0, 0], int(new_res[0, 0]), float(flown[0, 0])
-
-
-def command_action(
-    p: model.MdpParams, cfg: MissionConfig, v: Vehicle, index: int, xy: np.ndarray, res_idx: int, action: int
-) -> tuple[np.ndarray, int, float, Pending | None]:
-    """Send one agent's action: a move at its own survey altitude, or a camera resolution. Returns
-    ``plan_action``'s figures and the command on its way (None: nothing needed an answer)."""
-    target, new_res, flown = plan_action(p, xy, res_idx, action)
-    pending = None
-    if action >= 8:
-        if new_res != res_idx:
-            pending = v.camera.set_resolution(new_res)
-    else:
-        speed = move_speed_mps(cfg)
-        pending = v.flight.goto(*target, cfg.survey_altitude_of(index), speed)
-    return target, new_res, flown, pending
-
-
-def agent_problems(v: Vehicle, require_camera: bool = False) -> list[str]:
-    """What keeps one agent on the ground whatever the others do: no battery above the reserve,
-    no mode to fly or come home in, no camera where one is required."""
-    problems = []
-    e = v.cfg.energy
-    if v.battery_wh() < 0.01 * (e.battery_wh + e.reserve_wh):  # below 1 %, what battery_remaining resolves
-        problems.append(f"{v.name}: no usable battery above the {v.cfg.energy.reserve_wh} Wh reserve")
-    for mode in (v.flight.flight_mode, "RTL", "LAND"):
-        try:
-            mode_params(v.state, mode)
-        except LinkError as e:
-            problems.append(f"{v.name}: {e}")
-    if require_camera and v.camera.component is None:
-        problems.append(f"{v.name}: no MAVLink camera answered (CAMERA_INFORMATION), and --require-camera")
-    return problems
-
-
-def apply_settings(fleet: Fleet, agents: list[Vehicle], cfg: MissionConfig) -> list[str]:
-    """Set each agent's backend parameters (its own return altitude, the speed); returns the
-    required ones that would not take."""
-    speed = move_speed_mps(cfg)
-    requests = []
-    for v in agents:
-        for name, value, required in v.flight.settings(cfg.survey_altitude_of(v.flight.uav), speed):
-            requests.append((v, v.param(name, value, MAX_TRIES if required else OPTIONAL_PARAM_TRIES), required))
-    fleet.settle([r for _, r, _ in requests])
-    problems = []
-    for v, r, required in requests:
-        if not r.accepted:
-            if required:
-                problems.append(f"{v.name}: {r.outcome()}")
-            else:
-                log.info("%s: %s (optional)", v.name, r.outcome())
-    return problems
-
-
-@dataclass
-class MissionResult:
-    steps: int = 0
-    support_rate: list[float] = field(default_factory=list)
-    mean_resolution: list[float] = field(default_factory=list)
-    users_per_agent: list[list[int]] = field(default_factory=list)
-    users_per_uav: list[list[int]] = field(default_factory=list)
-    holder: list[list[int]] = field(default_factory=list)
-    rewards: list[list[float]] = field(default_factory=list)
-    actions: list[list[int]] = field(default_factory=list)
-    energy_wh: list[float] = field(default_factory=list)  # per agent, the model's, whole mission
-    energy_model_wh: list[list[float]] = field(default_factory=list)  # per step, per agent: e^b + e^c
-    energy_measured_wh: list[list[float | None]] = field(default_factory=list)  # per step, per agent
-    battery_wh: list[list[float]] = field(default_factory=list)
-    agent_xy: list[list[list[float]]] = field(default_factory=list)  # per step, per agent, where it ended
-    agent_alive: list[list[bool]] = field(default_factory=list)
-    user_xy: list[list[float]] = field(default_factory=list)  # the users' last known positions
-    leader: list[int | None] = field(default_factory=list)
-    events: list[dict] = field(default_factory=list)  # records {kind, step, uav, text}
-    taken_over: list[dict] = field(default_factory=list)  # authority.Takeover records: the pilot in command's
-    decision_overhead_s: list[float] = field(default_factory=list)
-    leader_link: dict = field(default_factory=dict)
-    tolerances: dict = field(default_factory=dict)  # by agent name: tolerance.Tolerances.record()
-
-    def record(
-        self,
-        world: World,
-        out: model.StepOutcome,
-        actions,
-        leader: int | None,
-        recorder: MissionRecorder | None = None,
-        measured_wh: list[float | None] | None = None,
-    ) -> None:
-        """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``)."""
-        m, alive = len(actions), world.agent_alive[0]
-        self.steps = int(world.t[0])
-        self.support_rate.append(float(out.support_rate[0]))
-        self.mean_resolution.append(float(out.resolution_p[0][alive].mean()) if alive.any() else 0.0)
-        self.users_per_agent.append(out.users_per_uav[0, :m].tolist())
-        self.users_per_uav.append(out.users_per_uav[0].tolist())
-        self.holder.append(out.holder[0].tolist())
-        self.rewards.append(out.rewards.total[0].tolist())
-        self.actions.append([int(a) for a in actions])
-        self.energy_model_wh.append((world.energy.flight_wh[0] + world.energy.camera_wh[0]).round(4).tolist())
-        self.energy_measured_wh.append(measured_wh if measured_wh is not None else [None] * m)
-        self.battery_wh.append(world.battery_wh[0].tolist())
-        self.agent_xy.append(world.agent_xy[0].round(2).tolist())
-        self.agent_alive.append(alive.tolist())
-        self.user_xy = world.user_xy[0].round(2).tolist()
-        self.leader.append(leader)
-        if recorder is not None:
-            recorder.log_step(self.steps, world, float(out.support_rate[0]), leader, actions)
-
-    def summary(self) -> dict:
-        """summary.json's mission figures, under its schema version (docs/interfaces.md)."""
-        return {"schema_version": SUMMARY_SCHEMA_VERSION, **{k: getattr(self, k) for k in self.__dataclass_fields__}}
 
 
 class Mission:
@@ -700,29 +546,6 @@ class Mission:
         self.unaccounted = [v.name for v in home.run()]
         return self.unaccounted
 
-    def emergency(self, why: str) -> list[str]:
-        """After an exception with agents armed: hold every heard armed agent where it is, then
-        bring the fleet home. A second Ctrl-C stops watching; the vehicles fly on by themselves."""
-        self.events.add("emergency", f"{why}: hold, then home", self.result.steps)
-        speed = move_speed_mps(self.cfg)
-        try:
-            holds = [
-                v.flight.hold(speed)
-                for v in self.agents
-                if v.state.armed and not self.fleet.lost(v) and not v.taken_over
-            ]
-            self.fleet.settle(holds)
-            return self.come_home()
-        except KeyboardInterrupt:
-            self.events.add("emergency", "stopped watching the return home")
-        except LinkError as e:  # the links themselves failed: every agent's own RTL is all that is left
-            self.events.add("emergency", f"return home not watched ({e}): RTL sent to every agent it still commands")
-            for v in self.agents:
-                v.flight.rtl()  # withheld by the commander for a vehicle the pilot in command has
-            self.pump()
-        self.unaccounted = [v.name for v in self.agents if (v.state.armed or self.fleet.lost(v)) and not v.taken_over]
-        return self.unaccounted
-
     # ------------------------------------------------------------ dry run
 
     def dry_run(self) -> list[str]:
@@ -772,24 +595,3 @@ class Mission:
             self.fleet.close()
         if self.hub is not None:
             self.hub.stop()
-
-
-def energy_delta_wh(now: float | None, before: float | None) -> float | None:
-    """A step's measured energy from the consumed energy at its ends (None where unknown)."""
-    return None if now is None or before is None else round(now - before, 4)
-
-
-def write_setpoints(fence_log, out_dir: Path) -> Path:
-    """setpoints.json: every setpoint as the geofence passed it on, in the order sent."""
-    path = out_dir / "setpoints.json"
-    path.write_text(json.dumps([s.__dict__ for s in fence_log]))
-    return path
-
-
-def write_summary(summary: dict, out_dir: Path, extra: dict | None = None) -> Path:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "summary.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({**summary, **(extra or {})}, indent=1))
-    tmp.replace(path)
-    return path

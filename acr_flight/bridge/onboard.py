@@ -29,6 +29,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link, tolerance
+from acr_flight.bridge.actions import command_action, move_speed_mps, on_waypoints
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
@@ -42,16 +43,8 @@ from acr_flight.bridge.failsafe import (
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
-from acr_flight.bridge.mission import (
-    MissionResult,
-    accuracy_problems,
-    agent_problems,
-    apply_settings,
-    command_action,
-    energy_delta_wh,
-    move_speed_mps,
-    on_waypoints,
-)
+from acr_flight.bridge.preflight import accuracy_problems, agent_problems, apply_settings
+from acr_flight.bridge.record import MissionResult, energy_delta_wh
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, READY_TIMEOUT_S

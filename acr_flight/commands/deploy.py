@@ -251,7 +251,7 @@ class Deployment:
         return outcome.exit_code
 
     def _finish(self, m, extra: dict) -> None:
-        from acr_flight.bridge.mission import write_setpoints, write_summary
+        from acr_flight.bridge.record import write_setpoints, write_summary
 
         self.extra["setpoints_sent"] = sum(1 for s in m.fence.log if s.via != "dry-run")
         write_summary(m.summary(), self.out, {**self.extra, **extra})

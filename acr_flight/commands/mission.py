@@ -86,7 +86,8 @@ def run_command(args: argparse.Namespace) -> int:
 
 def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
     from acr_flight.bridge import lifecycle
-    from acr_flight.bridge.mission import Mission, write_setpoints, write_summary
+    from acr_flight.bridge.mission import Mission
+    from acr_flight.bridge.record import write_setpoints, write_summary
     from acr_flight.bridge.wire import LinkError
     from acr_flight.replay.tlog import read_mission_flight
 
@@ -148,7 +149,7 @@ def _recorder(args: argparse.Namespace, cfg, out: Path):
 
 
 def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
-    from acr_flight.bridge.mission import write_summary
+    from acr_flight.bridge.record import write_summary
     from acr_flight.replay.mission_png import plot_mission
     from acr_flight.replay.tlog import read_mission_flight
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge import leader_link, tolerance
+from acr_flight.bridge.actions import on_waypoints
 from acr_flight.bridge.backends import BACKENDS, ArduPilotGuided, Px4Reposition
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
@@ -23,7 +24,6 @@ from acr_flight.bridge.failsafe import FailsafeWatch, Geofence
 from acr_flight.bridge.fleet import LOST_AFTER_S, Fleet
 from acr_flight.bridge.homecoming import _Agent, _groups
 from acr_flight.bridge.mesh import MeshHub, MeshLink
-from acr_flight.bridge.mission import on_waypoints
 from acr_flight.bridge.params import decode, encode
 from acr_flight.bridge.telemetry import Battery, GpsAccuracy
 from acr_flight.bridge.vehicle import Vehicle
