@@ -1,6 +1,6 @@
-"""One mission's lifecycle, the same for every command that flies a ``Mission`` from this process
-(``acr deploy``, ``acr mission run``, ``acr evaluate --through-mavlink``): connect and preflight,
-arm and take off, the decision loop, then home and down.
+"""One mission's lifecycle, the same for every command that flies one (``acr deploy``, ``acr mission
+run``, ``acr evaluate --through-mavlink``: a ``Mission``; ``acr agent``: an onboard agent):
+connect and preflight, arm and take off, the decision loop, then home and down.
 
 There is one safety path, taken on every exit once anything is armed: an exception (a bug
 included), Ctrl-C or SIGTERM (the commands turn it into Ctrl-C) hold every agent the bridge
@@ -15,12 +15,17 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from acr_flight.bridge.actions import move_speed_mps
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.events import EventLog
+from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.record import MissionResult
+from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError
+from acr_flight.config import MissionConfig
+from acr_flight.model import MdpParams
 
 log = logging.getLogger(__name__)
 
@@ -28,6 +33,37 @@ log = logging.getLogger(__name__)
 #: fleet was held and sent home); refused before arming anything; flown, but an agent is
 #: unaccounted for (not seen landed); stopped by Ctrl-C or SIGTERM (held, then brought home).
 EXIT_FLOWN, EXIT_FAILED, EXIT_REFUSED, EXIT_UNACCOUNTED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+class Flown(Protocol):
+    """What the lifecycle flies: the central ``Mission`` (every agent from this process) and an
+    ``onboard.OnboardAgent`` (one agent, its companion computer), which differ only in where the
+    decision is made and how the leader's message travels."""
+
+    p: MdpParams
+    scheme: str
+    cfg: MissionConfig
+    events: EventLog
+    result: MissionResult
+    unaccounted: list[str]
+
+    @property
+    def agents(self) -> list[Vehicle]: ...
+
+    @property
+    def fleet(self) -> Fleet | None: ...
+
+    def prepare(self, connect_timeout_s: float, briefing: list | None = None, dry_run: bool = False) -> None: ...
+
+    def take_off(self) -> None: ...
+
+    def fly(self) -> MissionResult: ...
+
+    def come_home(self) -> list[str]: ...
+
+    def dry_run(self) -> list[str]: ...
+
+    def pump(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -55,7 +91,7 @@ class Outcome:
 
 
 def fly(
-    mission: Mission,
+    mission: Flown,
     *,
     briefing: list | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
@@ -105,7 +141,7 @@ def fly(
     return outcome(EXIT_FLOWN)
 
 
-def emergency(mission: Mission, why: str) -> list[str]:
+def emergency(mission: Flown, why: str) -> list[str]:
     """After an exception with agents armed: hold every heard armed agent the bridge still commands
     where it is, then bring the fleet home; returns those unaccounted for. A second Ctrl-C stops
     watching (the vehicles fly on by themselves); links that fail leave each agent its own RTL."""
@@ -134,7 +170,7 @@ class MissionFailed(LinkError):
     """A mission that was refused or failed (``Outcome.error`` says why)."""
 
 
-def run(mission: Mission, land: bool = True) -> MissionResult:
+def run(mission: Flown, land: bool = True) -> MissionResult:
     """``fly`` for library callers (evaluation episodes, benchmarks, tests): the result of a mission
     flown, or ``MissionFailed`` (``KeyboardInterrupt`` for Ctrl-C) once the fleet is safe."""
     outcome = fly(mission, land=land)

@@ -42,7 +42,13 @@ from acr_flight.bridge.failsafe import (
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import Homecoming
 from acr_flight.bridge.mesh import MeshHub, MeshLink
-from acr_flight.bridge.preflight import OPTIONAL_PARAM_TRIES, accuracy_problems, agent_problems, apply_settings
+from acr_flight.bridge.preflight import (
+    OPTIONAL_PARAM_TRIES,
+    accuracy_problems,
+    agent_problems,
+    apply_settings,
+    users_problems,
+)
 from acr_flight.bridge.record import MissionResult, energy_delta_wh
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
@@ -287,24 +293,11 @@ class Mission:
         problems += accuracy + vehicle_problems(self.agents) + outside_problems(self.agents, self.fence, margins)
         problems += config_problems(self.cfg, self.fence)
         if not problems:
-            problems += self._users_problems()
+            problems += users_problems(self.fleet, self.users, self.p)
         if not problems and not dry_run:
             problems += apply_settings(self.fleet, self.agents, self.cfg)
         if problems:
             raise Refused("preflight failed:\n  " + "\n  ".join(problems))
-
-    def _users_problems(self) -> list[str]:
-        """The users' positions: the operator's briefing, or the ground station's on the mesh
-        (it briefs once per decision step, so one step of waiting is enough)."""
-        n = self.p.num_users
-        if self.fleet.wait(
-            lambda: len(self.users.tracks) >= n, "briefing", self.p.step_s + 5.0, tick_s=1.0, quiet=True
-        ):
-            return []
-        return [
-            f"users unknown: {len(self.users.tracks)} of {n} briefed within {self.p.step_s + 5:.0f} s: "
-            "give --briefing FILE, or a --mesh with a ground station"
-        ]
 
     # ------------------------------------------------------------ flying
 

@@ -43,7 +43,7 @@ from acr_flight.bridge.failsafe import (
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
 from acr_flight.bridge.mesh import MeshLink
-from acr_flight.bridge.preflight import accuracy_problems, agent_problems, apply_settings
+from acr_flight.bridge.preflight import accuracy_problems, agent_problems, apply_settings, users_problems
 from acr_flight.bridge.record import MissionResult, energy_delta_wh
 from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
 from acr_flight.bridge.vehicle import Vehicle
@@ -109,6 +109,8 @@ class OnboardAgent:
         self.e_b = self.e_c = 0.0
         self.returning = False
         self.landed = False
+        self.result = MissionResult()  # only ``steps``: the agent's record is its report (``merge_reports``)
+        self.unaccounted: list[str] = []
 
     # ------------------------------------------------------------ plumbing
 
@@ -155,8 +157,17 @@ class OnboardAgent:
 
     # ------------------------------------------------------------ start
 
-    def prepare(self, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-        """Heartbeat, streams, the mesh, readiness and this agent's preflight; nothing armed yet."""
+    @property
+    def agents(self) -> list[Vehicle]:
+        """The vehicles this process commands: its own (``lifecycle``'s view of a mission)."""
+        return [self.vehicle]
+
+    def prepare(self, connect_timeout_s: float = CONNECT_TIMEOUT_S, briefing=None, dry_run: bool = False) -> None:
+        """Heartbeat, streams, the mesh, readiness and this agent's preflight (the same checks as
+        the central loop's, the users' briefing included); nothing armed yet. The users come from
+        the ground station on the mesh, or from ``briefing``."""
+        self.report.parent.mkdir(parents=True, exist_ok=True)
+        self.report.write_text("")
         v = self.vehicle
         self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
         if v.state.sysid is None:
@@ -177,7 +188,11 @@ class OnboardAgent:
         margins = {v.name: self.tol.fence_margin_m} if self.tol else None
         problems = agent_problems(v) + accuracy + vehicle_problems([v]) + outside_problems([v], self.fence, margins)
         problems += config_problems(self.cfg, self.fence)
-        problems = problems or apply_settings(self.fleet, [v], self.cfg)
+        if briefing is not None:
+            for uid, xy in enumerate(briefing):
+                self.users.observe(uid, xy, 0.0)
+        problems = problems or users_problems(self.fleet, self.users, self.p)
+        problems = problems or ([] if dry_run else apply_settings(self.fleet, [v], self.cfg))
         if problems:
             raise LinkError("preflight failed: " + "; ".join(problems))
         self.fleet.settle(v.camera.request_status())
@@ -335,29 +350,37 @@ class OnboardAgent:
 
     # ------------------------------------------------------------ the whole mission
 
-    def run(self) -> None:
-        self.report.parent.mkdir(parents=True, exist_ok=True)
-        self.report.write_text("")
-        self.prepare()
-        try:
-            self.take_off()
-            start = self.form_up()
-            for t in range(1, self.p.num_steps + 2):  # T steps, then one look at where the last one ended
-                k = start + t - 1
-                self.fleet.wait(lambda: self.briefing_step >= k, f"ground-station step {k}", 2 * self.p.step_s + 30.0)
-                self.step(t)
-        finally:
-            self._write(
-                {
-                    "t": "end",
-                    "uav": self.index,
-                    "events": self.events.records,
-                    "leader_link": self.stats.summary(),
-                    "tolerances": self.tol.record() if self.tol else None,
-                    "taken_over": [k.record() for k in self.failsafes.takeovers],
-                }
-            )
-            self.land()
+    def fly(self) -> MissionResult:
+        """Form up with the other agents, then fly every decision step (and one look at where the
+        last ended); ``lifecycle.fly`` runs it, the same lifecycle as the central loop's."""
+        start = self.form_up()
+        for t in range(1, self.p.num_steps + 2):
+            k = start + t - 1
+            self.fleet.wait(lambda: self.briefing_step >= k, f"ground-station step {k}", 2 * self.p.step_s + 30.0)
+            self.step(t)
+            self.result.steps = min(t, self.p.num_steps)
+        return self.result
+
+    def come_home(self) -> list[str]:
+        """The closing report record, then home and down (``land``); returns this agent's name if it
+        was not seen landed (a vehicle the pilot in command has is not unaccounted for)."""
+        self._write(
+            {
+                "t": "end",
+                "uav": self.index,
+                "events": self.events.records,
+                "leader_link": self.stats.summary(),
+                "tolerances": self.tol.record() if self.tol else None,
+                "taken_over": [k.record() for k in self.failsafes.takeovers],
+            }
+        )
+        self.land()
+        v = self.vehicle
+        self.unaccounted = [] if self.landed or v.taken_over or not v.state.armed else [v.name]
+        return self.unaccounted
+
+    def dry_run(self) -> list[str]:
+        return []
 
     def land(self) -> None:
         """Over home at its own altitude, then down once every agent below it in its landing column

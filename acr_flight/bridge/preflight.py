@@ -1,6 +1,7 @@
 """Preflight checks of one agent, the same for the central loop and the onboard agents: what keeps
 it on the ground whatever the others do (battery, modes, camera), whether its reported accuracy
-is good enough for the mission (``tolerance``), and its backend's parameters set before take-off."""
+is good enough for the mission (``tolerance``), the users' positions known, and its backend's
+parameters set before take-off."""
 
 from __future__ import annotations
 
@@ -9,10 +10,12 @@ import logging
 from acr_flight.bridge import tolerance
 from acr_flight.bridge.actions import move_speed_mps
 from acr_flight.bridge.commander import MAX_TRIES, mode_params
+from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.fleet import Fleet
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.wire import LinkError
 from acr_flight.config import MissionConfig
+from acr_flight.model import MdpParams
 
 log = logging.getLogger(__name__)
 
@@ -65,3 +68,15 @@ def apply_settings(fleet: Fleet, agents: list[Vehicle], cfg: MissionConfig) -> l
             else:
                 log.info("%s: %s (optional)", v.name, r.outcome())
     return problems
+
+
+def users_problems(fleet: Fleet, users: UserMap, p: MdpParams) -> list[str]:
+    """The users' positions: the operator's briefing, or the ground station's on the mesh (it briefs
+    once per decision step, so one step of waiting, in the vehicles' time, is enough)."""
+    n = p.num_users
+    if fleet.wait(lambda: len(users.tracks) >= n, "briefing", p.step_s + 5.0, tick_s=1.0, quiet=True):
+        return []
+    return [
+        f"users unknown: {len(users.tracks)} of {n} briefed within {p.step_s + 5:.0f} s: "
+        "give --briefing FILE, or a --mesh with a ground station"
+    ]

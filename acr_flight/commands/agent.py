@@ -37,8 +37,9 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     """The agent's own process (its log lines go to the CLI's stderr handler)."""
     from acr_flight.actor import load_actor
+    from acr_flight.bridge import lifecycle
     from acr_flight.bridge.onboard import OnboardAgent
-    from acr_flight.bridge.wire import LinkError, Refusal, normalise_url
+    from acr_flight.bridge.wire import LinkError, normalise_url
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
@@ -61,13 +62,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"acr agent: {e}", file=sys.stderr)
         return 2
     try:
-        agent.run()
-    except Refusal as e:  # nothing armed: the vehicle does not fit
-        print(f"acr agent: {e}", file=sys.stderr)
-        return 2
-    except LinkError as e:
-        print(f"acr agent: {e}", file=sys.stderr)
-        return 1
+        return lifecycle.fly(agent, say=lambda text: print(f"acr agent: {text}", file=sys.stderr, flush=True)).exit_code
     finally:
         agent.close()
-    return 0

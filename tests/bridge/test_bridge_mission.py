@@ -202,7 +202,7 @@ def test_agent_refuses_a_vehicle_whose_heartbeat_contradicts_its_autopilot_in_on
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert err == (
-        f"acr agent: uav_0 ({url}): --autopilot px4 given, but its HEARTBEAT says "
+        f"acr agent: refused, nothing armed: uav_0 ({url}): --autopilot px4 given, but its HEARTBEAT says "
         "MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
     )
     assert not (tmp_path / "a.jsonl").read_text()  # not one step reported
