@@ -303,6 +303,7 @@ class Mission:
 
     def take_off(self) -> None:
         """Arm and climb every agent at once, each to its own survey altitude."""
+        self.failsafes.step = 0  # a handover from here on is put at step 0: before the first decision
         self.armed_any = True
         start, speed = self.p.start_xy, move_speed_mps(self.cfg)
         climbs = []

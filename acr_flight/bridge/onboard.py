@@ -198,6 +198,7 @@ class OnboardAgent:
         self.fleet.settle(v.camera.request_status())
 
     def take_off(self) -> None:
+        self.failsafes.step = 0  # a handover from here on is put at step 0: before the first decision
         start, speed, tol = self.p.start_xy, move_speed_mps(self.cfg), self.tol
         alt = self.cfg.survey_altitude_of(self.index)
         climb = TakeOff(self.vehicle, alt, tol.altitude_m, start, speed, tol.arrival_m)

@@ -26,8 +26,8 @@ pytestmark = pytest.mark.slow
 
 SEED = 0
 LEADER = int(np.random.default_rng(SEED).integers(4))  # the mission's first draw picks the leader
-#: Decision steps start at about 22 s of sim time, 60 s apart: this is inside step 2.
-MID_MISSION_S = 100.0
+#: Sim seconds after the fleet is up (decision steps are 60 s): inside step 2.
+IN_THE_MISSION_S = 80.0
 #: stack -> {agent: the mode its pilot takes it into}
 TAKEN = {
     "px4": {LEADER: "RTL"},
@@ -35,9 +35,16 @@ TAKEN = {
 }
 
 
-def _take_at(world, pilots: dict[int, Pilot], modes: dict[int, str], at_s: float, taken: dict) -> threading.Thread:
+def _take_at(world, pilots: dict[int, Pilot], modes: dict[int, str], taken: dict) -> threading.Thread:
+    """Once every agent is up at its survey altitude, a step and a bit later (mid-mission), each
+    pilot takes its vehicle."""
+
     def run():
-        while world.running and world.now_s < at_s:
+        m = world.num_agents
+        while world.running and not all(world.snapshot(i)["alt_m"] > 15.0 for i in range(m)):
+            threading.Event().wait(0.01)
+        up_s = world.now_s
+        while world.running and world.now_s < up_s + IN_THE_MISSION_S:
             threading.Event().wait(0.01)
         for i, mode in modes.items():
             taken[i] = pilots[i].take(mode)
@@ -56,7 +63,7 @@ def test_a_second_ground_station_takes_vehicles_and_the_bridge_never_takes_them_
     pilots = {i: Pilot.connect(f"udpout:127.0.0.1:{world.vehicles[i].link.local_port}", i + 1) for i in modes}
     taken: dict[int, float] = {}
     try:
-        thread = _take_at(world, pilots, modes, MID_MISSION_S, taken)
+        thread = _take_at(world, pilots, modes, taken)
         policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
         rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--seed", str(SEED))
         thread.join(5)
@@ -73,6 +80,7 @@ def test_a_second_ground_station_takes_vehicles_and_the_bridge_never_takes_them_
             assert sent == [], f"{name}: the bridge flew it after the handover: {sent}"
             # out of the policy's alive mask from the step it was taken on
             step = kinds(summary, "taken_over", name)[0]["step"]
+            assert step >= 1, f"{name} taken before the mission began"
             assert not any(alive[i] for alive in summary["agent_alive"][step:]), summary["agent_alive"]
             if mode == "RTL":
                 assert timeline[-1][1] is False, f"{name} not seen disarmed: {timeline}"
