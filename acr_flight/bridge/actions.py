@@ -57,3 +57,12 @@ def command_action(
         speed = move_speed_mps(cfg)
         pending = v.flight.goto(*target, cfg.survey_altitude_of(index), speed)
     return target, new_res, flown, pending
+
+
+def home_on_reserve(v: Vehicle, events, step: int, fleet) -> None:
+    """An agent whose usable energy is spent (the env's drop-out) flies home on its reserve (RTL, at
+    its own return altitude) and leaves the CommNet; the caller marks it returning."""
+    events.add("battery", "battery at reserve: RTL, masked", step, v.name)
+    rtl = v.flight.rtl()
+    if fleet.settle([rtl]):
+        events.add("command", f"RTL not acknowledged ({rtl.outcome()})", step, v.name)

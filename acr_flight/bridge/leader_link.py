@@ -134,6 +134,16 @@ def next_leader(alive: np.ndarray) -> int:
     return int(np.flatnonzero(alive)[0])
 
 
+def hand_over(leader: int | None, alive: np.ndarray, events, step: int) -> int | None:
+    """The leader for this step: the same one while it is alive, else ``next_leader`` (said as an
+    event); None for a scheme without one, or when no agent is left to lead."""
+    if leader is None or alive[leader] or not alive.any():
+        return leader
+    new = next_leader(alive)
+    events.add("leader", f"leader uav_{leader} out, uav_{new} takes over as leader", step)
+    return new
+
+
 def member_send(policy, mesh, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
     """A member's part before the leader decides: send its embedding h1 to the leader."""
     stats.sent += send_vector(

@@ -27,7 +27,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import battery, leader_link, tolerance
-from acr_flight.bridge.actions import command_action, move_speed_mps, on_waypoints, plan_action
+from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, plan_action
 from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
@@ -470,9 +470,7 @@ class Mission:
             if not alive.any():
                 self.events.add("end", "no agent left", t)
                 break
-            if leader is not None and not alive[leader]:
-                old, leader = leader, leader_link.next_leader(alive)
-                self.events.add("leader", f"leader uav_{old} out, uav_{leader} takes over as leader", t)
+            leader = leader_link.hand_over(leader, alive, self.events, t)
             actions = self.choose_actions(t, model.observe(p, snap)[0], alive, leader)
             targets = self.send_actions(t, actions, snap)
             res.decision_overhead_s.append(time.perf_counter() - t_start)
@@ -511,10 +509,7 @@ class Mission:
             if self.returning[i] or self.masked[i] or not self._flies(v) or v.battery_wh() > 0.0:
                 continue
             self.returning[i] = True
-            self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
-            rtl = v.flight.rtl()
-            if self.fleet.settle([rtl]):
-                self.events.add("command", f"RTL not acknowledged ({rtl.outcome()})", t, v.name)
+            home_on_reserve(v, self.events, t, self.fleet)
 
     def _report(self, t: int) -> None:
         self.failsafes.observe(t)

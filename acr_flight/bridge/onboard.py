@@ -29,7 +29,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link, tolerance
-from acr_flight.bridge.actions import command_action, move_speed_mps, on_waypoints
+from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
@@ -298,8 +298,7 @@ class OnboardAgent:
         self.failsafes.observe(t)
         if not self.returning and not v.taken_over and v.battery_wh() <= 0:
             self.returning = True
-            self.events.add("battery", "battery at reserve: RTL, masked", t, v.name)
-            self.fleet.settle([v.flight.rtl()])
+            home_on_reserve(v, self.events, t, self.fleet)
         self._broadcast_state(t)
         m = p.num_agents
         self.fleet.wait(
@@ -310,9 +309,7 @@ class OnboardAgent:
         )
         snap = self._fleet_picture(t)
         alive = snap.agent_alive[0]
-        if self.leader is not None and not alive[self.leader] and alive.any():
-            old, self.leader = self.leader, leader_link.next_leader(alive)
-            self.events.add("leader", f"leader uav_{old} out, uav_{self.leader} takes over as leader", t)
+        self.leader = leader_link.hand_over(self.leader, alive, self.events, t)
         me = self.index
         record = {
             "t": t,
@@ -444,8 +441,8 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -
     for path in report_paths:
         for line in Path(path).read_text().splitlines():
             r = json.loads(line)
-            if r["t"] == "end":
-                result.events.extend(r["events"])
+            if r["t"] == "end":  # what every agent saw alike (a leader's handover) is said once
+                result.events.extend(e for e in r["events"] if e not in result.events)
                 if r.get("tolerances"):
                     result.tolerances[f"uav_{r['uav']}"] = r["tolerances"]
                 result.taken_over.extend(r.get("taken_over", []))

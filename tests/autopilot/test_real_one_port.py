@@ -39,7 +39,10 @@ def test_four_px4_behind_one_port_fly_one_mission_each_picked_by_its_system_id(f
         says = f"system ids {', '.join(map(str, sorted(sysids)))} answer there; pick one with {SHARED}#SYSID"
         last = refused.stderr.strip().splitlines()[-1:]
         assert refused.returncode == 2 and last and says in last[0], refused.stderr[-2000:]
-        assert last[0].startswith(f"acr agent: uav_0 ({SHARED}): ") and "Traceback" not in refused.stderr
+        assert (
+            last[0].startswith(f"acr agent: refused, nothing armed: uav_0 ({SHARED}): ")
+            and "Traceback" not in refused.stderr
+        )
 
         out = tmp_path / "out"
         _, summary, report, wall = deploy_observed(fleet, files, out)

@@ -198,9 +198,8 @@ def test_a_url_without_sysid_where_several_vehicles_answer_is_refused_naming_the
         world.close()
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
-    assert (
-        err == f"acr agent: uav_0 ({url}): system ids 1, 2, 3, 4 answer there; pick one with {url}#SYSID, e.g. {url}#1"
-    )
+    why = f"system ids 1, 2, 3, 4 answer there; pick one with {url}#SYSID, e.g. {url}#1"
+    assert err == f"acr agent: refused, nothing armed: uav_0 ({url}): {why}"
     assert armed == [False]
 
 
