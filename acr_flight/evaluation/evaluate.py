@@ -181,9 +181,8 @@ def _fly_schemes(controllers, results, cfg, episodes, seed, seconds, progress, a
             wire = rollout_through_mavlink(
                 cfg, c.policy, episodes, seed, on_episode=lambda: bar.update(1), autopilot=autopilot
             )
-            env_sr, wire_sr = np.asarray(results[c.name]["support_rate"]), np.asarray(wire["support_rate"])
-            wire["support_rate_difference"] = (wire_sr - env_sr).tolist()
-            results[c.name]["through_mavlink"] = wire
+            difference = wire.difference(results[c.name]["support_rate"])
+            results[c.name]["through_mavlink"] = wire.record() | {"support_rate_difference": difference}
             seconds[f"{c.name} through MAVLink"] = round(time.perf_counter() - t0, 2)
             log.info(
                 "%s: %d episodes through MAVLink in %.2f s", c.name, episodes, seconds[f"{c.name} through MAVLink"]

@@ -10,6 +10,7 @@ vehicle whose HEARTBEAT names another autopilot, so an episode flown is one of t
 from __future__ import annotations
 
 import tempfile
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -52,13 +53,33 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             mission.close()
 
 
+@dataclass(frozen=True)
+class WireRollout:
+    """The protocol's figures flown through MAVLink, per t averaged over episodes, in the form of
+    ``protocol.rollout``'s (``support_rate``, ``mean_resolution``, ``users_per_uav``), on the
+    ``autopilot`` flavour; ``events`` holds each episode's mission events. ``record()`` is what
+    results.json holds under a scheme's ``through_mavlink``."""
+
+    autopilot: str
+    support_rate: list[float]
+    mean_resolution: list[float]
+    users_per_uav: list[list[float]]
+    events: list[list[dict]]
+
+    def difference(self, env_support_rate) -> list[float]:
+        """Support through the wire less the env's, per t: what the wire costs."""
+        return (np.asarray(self.support_rate) - np.asarray(env_support_rate)).tolist()
+
+    def record(self) -> dict:
+        return asdict(self)
+
+
 def rollout_through_mavlink(
     cfg: MissionConfig, policy: Policy, episodes: int, seed: int = 0, on_episode=None, autopilot: str = "px4"
-) -> dict:
-    """Per-t figures averaged over episodes, in the form of ``acr_flight.evaluate.rollout``'s
-    support_rate / mean_resolution / users_per_uav, flown on the ``autopilot`` flavour (recorded
-    as ``autopilot``). A step an episode did not reach (every agent home on its reserve) counts
-    as zero support."""
+) -> WireRollout:
+    """The test protocol's episodes, each a mission on a fresh simulator of the ``autopilot``
+    flavour. A step an episode did not reach (every agent home on its reserve) counts as zero
+    support."""
     t_max, u = cfg.episode.num_steps, cfg.num_uavs
     support = np.zeros((episodes, t_max))
     resolution = np.full((episodes, t_max), np.nan)
@@ -73,10 +94,10 @@ def rollout_through_mavlink(
         events.append(r.events)
         if on_episode is not None:
             on_episode()
-    return {
-        "autopilot": autopilot,
-        "support_rate": support.mean(0).tolist(),
-        "mean_resolution": np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
-        "users_per_uav": users.mean(0).tolist(),
-        "events": events,
-    }
+    return WireRollout(
+        autopilot=autopilot,
+        support_rate=support.mean(0).tolist(),
+        mean_resolution=np.nan_to_num(np.nanmean(resolution, 0)).tolist(),
+        users_per_uav=users.mean(0).tolist(),
+        events=events,
+    )
