@@ -67,6 +67,7 @@ class Takeover:
     mode: str | None
     vehicle_time_s: float
     wall_time_s: float
+    failing: bool = False  # EMERGENCY / FLIGHT_TERMINATION: the vehicle itself failing, no pilot's act
 
     def record(self) -> dict:
         return asdict(self)
@@ -133,7 +134,8 @@ class Authority:
             if st.mode in self.newest:
                 self.allowed = set(self.newest)
             return None
-        self.takeover = Takeover(self.name, why, st.mode, round(st.clock.now_s, 2), time.time())
+        failing = st.system_status in _FAILING
+        self.takeover = Takeover(self.name, why, st.mode, round(st.clock.now_s, 2), time.time(), failing)
         log.warning("%s: handed over to the pilot in command: %s", self.name, why)
         for listener in self.on_takeover:
             listener(self.takeover)

@@ -171,13 +171,18 @@ class FailsafeWatch:
 
     def _taken_over(self, takeover: Takeover) -> None:
         self.takeovers.append(takeover)
-        self.events.add(
-            "taken_over",
-            f"the pilot in command has it ({takeover.why}, at {takeover.vehicle_time_s:.1f} s of its time): "
-            "the bridge sends it nothing more",
-            self.step,
-            takeover.uav,
-        )
+        when = f"at {takeover.vehicle_time_s:.1f} s of its time"
+        if takeover.failing:
+            text = f"vehicle failure ({takeover.why}, {when}): masked, the bridge sends it nothing more"
+            self.events.add("vehicle_failure", text, self.step, takeover.uav)
+        else:
+            text = f"the pilot in command has it ({takeover.why}, {when}): the bridge sends it nothing more"
+            self.events.add("taken_over", text, self.step, takeover.uav)
+
+    @property
+    def piloted(self) -> list[Takeover]:
+        """The handovers to a pilot in command (a failing vehicle is out too, but nobody has it)."""
+        return [k for k in self.takeovers if not k.failing]
 
     def observe(self, step: int) -> None:
         self.step = step

@@ -564,7 +564,7 @@ class Mission:
 
     def summary(self) -> dict:
         """summary.json's content: the result, the events, and how battery and camera were read."""
-        self.result.taken_over = [k.record() for k in self.failsafes.takeovers]
+        self.result.taken_over = [k.record() for k in self.failsafes.piloted]
         return {
             **self.result.summary(),
             "unaccounted": self.unaccounted,

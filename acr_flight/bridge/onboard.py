@@ -369,7 +369,7 @@ class OnboardAgent:
                 "events": self.events.records,
                 "leader_link": self.stats.summary(),
                 "tolerances": self.tol.record() if self.tol else None,
-                "taken_over": [k.record() for k in self.failsafes.takeovers],
+                "taken_over": [k.record() for k in self.failsafes.piloted],
             }
         )
         self.land()

@@ -241,8 +241,8 @@ class Deployment:
         self._finish(m, outcome.record())
         if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED) or self.args.dry_run:
             return outcome.exit_code
-        if m.failsafes.takeovers:
-            records = [k.record() for k in m.failsafes.takeovers]
+        if m.failsafes.piloted:
+            records = [k.record() for k in m.failsafes.piloted]
             self.say(f"the pilot in command has {piloted(records)}: the bridge left them alone")
         if m.unaccounted:
             self.say(f"unaccounted for (not seen landed): {', '.join(m.unaccounted)}")
