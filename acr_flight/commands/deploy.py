@@ -186,6 +186,7 @@ class Deployment:
         print(f"acr deploy: {text}", file=sys.stderr, flush=True)
 
     def run(self) -> int:
+        from acr_flight.bridge import lifecycle
         from acr_flight.bridge.mission import Mission
         from acr_flight.bridge.wire import LinkError
         from acr_flight.model import MdpParams
@@ -218,7 +219,7 @@ class Deployment:
         except LinkError as e:
             recorder.close()
             self.say(f"refused, nothing armed: {e}")
-            return 2  # lifecycle.EXIT_REFUSED: the links would not open
+            return lifecycle.EXIT_REFUSED  # the links would not open
         m.events.subscribe(lambda e: self.say(f"{e.uav}: {e.text}") if e.kind == "taken_over" else None)
         try:
             return self._run(m)

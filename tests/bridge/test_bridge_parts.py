@@ -545,13 +545,19 @@ def test_an_uncommanded_mode_hands_the_vehicle_to_the_pilot_and_nothing_flies_it
     assert streams and not any(p.withheld for p in streams)
 
 
-def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
-    """A heartbeat still on its way from before a command is no takeover; once the vehicle shows
-    the newest command's mode, the older ones no longer explain a mode change."""
+def _flown_in_guided(vehicle):
+    """An agent the bridge has put in GUIDED, armed: from here on a takeover is possible."""
     v, s = vehicle(flown=True)
     v.commander.set_mode("GUIDED")
     s.heartbeat(custom_mode=GUIDED, armed=True)
     pump(v, lambda: v.state.armed)
+    return v, s
+
+
+def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
+    """A heartbeat still on its way from before a command is no takeover; once the vehicle shows
+    the newest command's mode, the older ones no longer explain a mode change."""
+    v, s = _flown_in_guided(vehicle)
     v.flight.land()
     s.heartbeat(custom_mode=GUIDED, armed=True)  # sent before LAND arrived
     pump(v, lambda: v.state.heartbeats >= 3)
@@ -566,10 +572,7 @@ def test_the_newest_commands_mode_narrows_what_the_vehicle_may_show(vehicle):
 
 def test_a_vehicle_down_where_the_bridge_landed_it_is_released(vehicle):
     """PX4 shows LOITER once disarmed after LAND or RTL: on the ground that is nobody's takeover."""
-    v, s = vehicle(flown=True)
-    v.commander.set_mode("GUIDED")
-    s.heartbeat(custom_mode=GUIDED, armed=True)
-    pump(v, lambda: v.state.armed)
+    v, s = _flown_in_guided(vehicle)
     v.flight.rtl()
     s.heartbeat(custom_mode=RTL, armed=True)
     pump(v, lambda: v.state.mode == "RTL")
@@ -580,11 +583,9 @@ def test_a_vehicle_down_where_the_bridge_landed_it_is_released(vehicle):
 
 @pytest.mark.parametrize("how", ["disarm_in_the_air", "emergency"])
 def test_a_disarm_in_the_air_or_an_emergency_hands_the_vehicle_over(vehicle, how):
-    v, s = vehicle(flown=True)
-    v.commander.set_mode("GUIDED")
-    s.heartbeat(custom_mode=GUIDED, armed=True)
+    v, s = _flown_in_guided(vehicle)
     s.at(10.0, alt_m=25.0)
-    pump(v, lambda: v.state.armed and (v.state.rel_alt_m or 0) > 20)
+    pump(v, lambda: (v.state.rel_alt_m or 0) > 20)
     s.heartbeat(custom_mode=GUIDED, armed=True)
     pump(v, lambda: v.state.heartbeats >= 3)
     assert not v.taken_over
@@ -597,10 +598,7 @@ def test_a_disarm_in_the_air_or_an_emergency_hands_the_vehicle_over(vehicle, how
 
 
 def test_a_vehicle_the_bridge_landed_is_released(vehicle):
-    v, s = vehicle(flown=True)
-    v.commander.set_mode("GUIDED")
-    s.heartbeat(custom_mode=GUIDED, armed=True)
-    pump(v, lambda: v.state.armed)
+    v, s = _flown_in_guided(vehicle)
     v.authority.release()
     s.heartbeat(custom_mode=LOITER, armed=False)  # the ground crew's business now
     pump(v, lambda: v.state.mode == "LOITER")
