@@ -128,8 +128,11 @@ def check_flight(obs: Observer, since: float, out: Path, flown: list[int]) -> di
             if not near.any():
                 misses.append((sp["x_m"], sp["y_m"], round(float(d.min()), 1)))
         assert not misses, f"uav_{i} never reached setpoints {misses}"
+        # on its own pad: nearer it than half the spacing, so never on a neighbour's (PX4 SIH lands
+        # up to ~4 m off home with its simulated GPS)
         pad = PADS[i]
-        assert math.hypot(x[-1] - pad[0], y[-1] - pad[1]) < 4.0, f"uav_{i} ended at ({x[-1]:.1f}, {y[-1]:.1f})"
+        off_m = math.hypot(x[-1] - pad[0], y[-1] - pad[1])
+        assert off_m < PAD_SPACING_M / 2, f"uav_{i} ended at ({x[-1]:.1f}, {y[-1]:.1f}), {off_m:.1f} m off its pad"
         assert alt[-1] < 1.5 and not armed[-1], f"uav_{i} not landed and disarmed (alt {alt[-1]:.1f})"
         report[f"uav_{i}"] = {"max_alt_m": round(float(alt.max()), 1), "samples": len(s)}
     return report
