@@ -5,12 +5,22 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from typing import NoReturn
 
 from acr_flight.config import ConfigError
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments in one line, as every other bad input is reported (docs/interfaces.md): the
+    usage, many lines for some commands, is what ``--help`` is for. Subcommands' parsers are of
+    this class too (argparse makes them of their parent's)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="acr",
         description="Train, simulate, fly and replay cooperative CommNet multi-UAV surveillance (ACR).",
     )
@@ -71,6 +81,7 @@ EXTRAS = {
     "rerun_cli": "viz",
     "onnx": "export",
     "onnxruntime": "onboard",
+    "pyarrow": "viz",  # rerun-sdk's, imported by the recordings (replay/recording.py)
     "ray": "sweep",
     "tensorboardX": "sweep",
 }
@@ -96,8 +107,12 @@ def configure_logging(verbose: int, quiet: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``acr``: its exit status, returned (argparse's, for bad flags or ``--help``, too)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:
+        return int(e.code or 0)
     configure_logging(args.verbose, args.quiet)
     try:
         return int(args.func(args) or 0)

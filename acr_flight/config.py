@@ -325,6 +325,14 @@ def _format_error(source: str, err: ValidationError) -> str:
     return "\n".join(lines)
 
 
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML error in one line: what is wrong and where (PyYAML's own message spans several,
+    quoting the text)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else problem
+
+
 def load_config(path: str | Path | MissionConfig | None = None, **overrides: Any) -> MissionConfig:
     """Load a YAML mission config, apply keyword overrides, and validate.
 
@@ -344,7 +352,7 @@ def load_config(path: str | Path | MissionConfig | None = None, **overrides: Any
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as e:
-            raise ConfigError(f"{source}: not valid YAML: {e}") from None
+            raise ConfigError(f"{source}: not valid YAML: {yaml_problem(e)}") from None
         if data is None or data == {}:  # a file flown as the defaults by mistake would look like a mission
             raise ConfigError(f"{source}: the config is empty (leave the config out to fly the paper's)")
         if not isinstance(data, dict):

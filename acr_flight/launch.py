@@ -1,15 +1,21 @@
-"""The simulator as its own process on free loopback ports: the bridge meets it only on the wire."""
+"""The processes the commands start: the simulator on free loopback ports (the bridge meets it
+only on the wire), and the one owner every started process belongs to, which stops it on every
+way out."""
 
 from __future__ import annotations
 
 import logging
 import os
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
+from typing import TypeVar
 
 from acr_flight.config import ConfigError
 
@@ -26,22 +32,32 @@ def sim_mesh_url(base_port: int) -> str:
     return f"udpout:127.0.0.1:{base_port + MESH_PORT_OFFSET}"
 
 
+def sim_ports(base: int, count: int) -> list[int]:
+    """The ports an ``acr sim`` of ``count`` vehicles on base port P takes: P .. P+count-1 (where
+    they send), its own P+1000 .. P+1000+count-1 and its mesh hub's P+2000."""
+    return [*range(base, base + count), *range(base + 1000, base + 1000 + count), base + MESH_PORT_OFFSET]
+
+
+def check_base_port(base: int, count: int) -> None:
+    """``--base-port``: refused in one line when a port the simulator would take is past 65535."""
+    if max(sim_ports(base, count)) > 65535:
+        raise ConfigError(
+            f"--base-port {base}: the simulator takes ports up to {max(sim_ports(base, count))} "
+            f"(P+i, P+1000+i, P+{MESH_PORT_OFFSET}), past 65535"
+        )
+
+
 def free_base_port(count: int) -> int:
-    """A port P with P .. P+count-1, the simulator's own P+1000 .. P+1000+count-1 and its mesh
-    hub's P+2000 all free on 127.0.0.1 (checked by binding each)."""
+    """A base port P whose ``sim_ports`` are all free on 127.0.0.1 (checked by binding each)."""
     for _ in range(200):
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             base = s.getsockname()[1]
-        if base + MESH_PORT_OFFSET >= 65535 or base + 1000 + count >= 65535:
+        if max(sim_ports(base, count)) >= 65535:
             continue
         try:
             with ExitStack() as stack:
-                for port in [
-                    *range(base, base + count),
-                    *range(base + 1000, base + 1000 + count),
-                    base + MESH_PORT_OFFSET,
-                ]:
+                for port in sim_ports(base, count):
                     sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
                     sock.bind(("127.0.0.1", port))
             return base
@@ -124,11 +140,76 @@ def start_simulator(
     return proc
 
 
-def stop_process(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
-    """SIGTERM, then SIGKILL if it has not exited within ``grace_s``."""
-    proc.terminate()
-    try:
-        proc.wait(grace_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+def stop_process(proc: subprocess.Popen, grace_s: float = 5.0, first: int = signal.SIGTERM) -> None:
+    """``first`` (SIGTERM, or the signal a program exits cleanly on), then SIGTERM, each given
+    ``grace_s`` to end it, then SIGKILL."""
+    for sig in dict.fromkeys((first, signal.SIGTERM, signal.SIGKILL)):
+        if proc.poll() is not None:
+            return
+        proc.send_signal(sig)
+        try:
+            proc.wait(None if sig == signal.SIGKILL else grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _interrupt(*_) -> None:
+    raise KeyboardInterrupt
+
+
+def sigterm_interrupts():
+    """SIGTERM takes Ctrl-C's path (a KeyboardInterrupt): what was started is stopped, the vehicles
+    held and brought home. Returns the handler it replaced (None off the main thread, where
+    handlers cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _interrupt)
+
+
+P = TypeVar("P", bound=subprocess.Popen)
+
+
+class ProcessOwner:
+    """The processes one command starts, owned by one ``with`` block that stops them all, the last
+    started first, however it ends: a return, an exception, a check that fails after a start,
+    Ctrl-C, or SIGTERM, which takes Ctrl-C's path while the block is open. ``stop`` stops them
+    sooner, once they are done with."""
+
+    def __init__(self) -> None:
+        self._owned: list[tuple[subprocess.Popen, Callable[[subprocess.Popen], None]]] = []
+        self._previous_sigterm = None
+
+    def __enter__(self) -> ProcessOwner:
+        self._previous_sigterm = sigterm_interrupts()
+        return self
+
+    def own(self, proc: P, stop: Callable[[subprocess.Popen], None] = stop_process) -> P:
+        """``proc``, now stopped with ``stop`` when the block ends."""
+        self._owned.append((proc, stop))
+        return proc
+
+    def stop(self) -> None:
+        """Stop every process owned. A Ctrl-C meanwhile kills the one being stopped, the rest are
+        still stopped, and the Ctrl-C is raised after."""
+        interrupted = False
+        while self._owned:
+            proc, stop = self._owned.pop()
+            try:
+                stop(proc)
+            except KeyboardInterrupt:
+                proc.kill()
+                proc.wait()
+                interrupted = True
+        if interrupted:
+            raise KeyboardInterrupt
+
+    def __exit__(self, kind, *_) -> None:
+        try:
+            self.stop()
+        except KeyboardInterrupt:
+            if kind is None:
+                raise
+        finally:
+            if self._previous_sigterm is not None:
+                signal.signal(signal.SIGTERM, self._previous_sigterm)

@@ -3,22 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
 import time
 
+from acr_flight.commands.common import PORT, POSITIVE, SEED, number
 from acr_flight.config import PAPER_CONFIG, load_config
+from acr_flight.launch import sigterm_interrupts
 
 
-def _pair(text: str, n: int, what: str) -> tuple[float, ...]:
+def _pair(text: str, n: int) -> tuple[float, ...]:
     parts = text.split(":")
     try:
         if len(parts) != n:
             raise ValueError
         return tuple(float(x) for x in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{what}: expected {n} numbers separated by ':', got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {n} numbers separated by ':', got {text!r}") from None
 
 
 def register(subparsers) -> None:
@@ -32,36 +32,38 @@ def register(subparsers) -> None:
     )
     p.add_argument("--config", default=str(PAPER_CONFIG), help="mission config YAML (default: the paper's)")
     clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second (default 1)")
+    clock.add_argument("--speedup", type=POSITIVE, default=1.0, help="sim seconds per wall second (default 1)")
     clock.add_argument("--lockstep", action="store_true", help="time advances only on ACR_SIM_CONTROL")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--base-port", type=int, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
-    p.add_argument("--local-base-port", type=int, default=None, help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
+    p.add_argument("--base-port", type=PORT, default=14540, help="vehicle i sends to 127.0.0.1:(P+i)")
+    p.add_argument("--local-base-port", type=PORT, default=None, help="vehicle i binds 127.0.0.1:(L+i); default P+1000")
     p.add_argument(
         "--one-port",
         action="store_true",
         help="every vehicle sends to 127.0.0.1:P, as PX4 instances 10 and above do (a client tells them "
         "apart by system id: udpin:127.0.0.1:P#SYSID)",
     )
-    p.add_argument("--mesh-port", type=int, default=None, help="the mesh hub's UDP port; default P+2000")
+    p.add_argument("--mesh-port", type=PORT, default=None, help="the mesh hub's UDP port; default P+2000")
     p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
-    p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
-    p.add_argument("--packet-loss", type=float, default=None, help="percent of frames lost on every link")
+    p.add_argument("--seed", type=SEED, default=0, help="world seed (users, failures), as the env's")
+    p.add_argument("--duration", type=POSITIVE, default=None, help="stop after this many sim seconds")
+    p.add_argument(
+        "--packet-loss", type=number(float, low=0, high=100), default=None, help="percent of frames lost on every link"
+    )
     p.add_argument(
         "--mesh-loss",
-        type=float,
+        type=number(float, low=0, high=100),
         default=None,
         metavar="PCT",
         help="percent of datagrams the mesh hub loses (each copy to each member on its own)",
     )
-    p.add_argument("--latency-ms", type=float, default=None, help="added one-way latency, sim ms")
+    p.add_argument("--latency-ms", type=number(float, low=0), default=None, help="added one-way latency, sim ms")
     p.add_argument(
         "--link-cut",
         action="append",
         default=[],
         metavar="I:T",
-        type=lambda s: _pair(s, 2, "--link-cut"),
+        type=lambda s: _pair(s, 2),
         help="cut vehicle I's link at sim time T s",
     )
     p.add_argument(
@@ -69,7 +71,7 @@ def register(subparsers) -> None:
         action="append",
         default=[],
         metavar="I:T:WH",
-        type=lambda s: _pair(s, 3, "--battery-fault"),
+        type=lambda s: _pair(s, 3),
         help="vehicle I loses WH at sim time T s",
     )
     p.add_argument(
@@ -77,7 +79,7 @@ def register(subparsers) -> None:
         action="append",
         default=[],
         metavar="I:T",
-        type=lambda s: _pair(s, 2, "--gps-fix-loss"),
+        type=lambda s: _pair(s, 2),
         help="vehicle I's GPS loses its fix at sim time T s",
     )
     p.set_defaults(func=run)
@@ -98,11 +100,6 @@ def _overrides(args) -> dict:
     if args.gps_fix_loss:
         sim["gps_fix_losses"] = [{"vehicle": int(i), "at_s": t} for i, t in args.gps_fix_loss]
     return {"sim": sim} if sim else {}
-
-
-def _terminate(*_) -> None:
-    """SIGTERM (a parent process stopping the sim) exits as cleanly as Ctrl-C."""
-    raise KeyboardInterrupt
 
 
 def run(args) -> int:
@@ -141,8 +138,7 @@ def run(args) -> int:
     )
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
     print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+    sigterm_interrupts()  # a parent process stopping the sim: as clean an exit as Ctrl-C
     world.start()
     try:
         while args.duration is None or world.now_s < args.duration:

@@ -169,6 +169,13 @@ class Simulator:
         self.signing_key = signing_key
         cfg, sim = self.cfg, self.cfg.sim
         self.p = p = MdpParams.from_config(cfg)
+        n = p.num_agents + p.num_non_agents
+        ports = [self.mesh_port, *(self.local_base_port + i for i in range(n)), *map(self.remote_port, range(n))]
+        if not all(0 < q < 65536 for q in ports):
+            raise SimError(
+                f"ports {min(ports)}..{max(ports)} (vehicle i sends to P+i from L+i, the mesh hub on M) "
+                "do not all fit in 1..65535: give a lower --base-port"
+            )
         self.rng = np.random.default_rng(seed)
         self.noise_rng = np.random.default_rng([seed, 1])
         if cfg.protocol.fixed_layout:

@@ -10,11 +10,13 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
@@ -68,6 +70,121 @@ def acr(*args, timeout=120):
         text=True,
         timeout=timeout,
     )
+
+
+class AcrRun:
+    """``acr ARGS`` in a fresh interpreter and a session of its own, as a user runs it, with every
+    process it starts noted (psutil) while it runs: once it has exited, ``survivors`` are those
+    still running. A parent's children are only listed while it lives, so the noting is done in
+    ``wait`` / ``wait_until``; the session catches any started between two looks."""
+
+    def __init__(self, *args, env: dict | None = None):
+        self._out, self._err = tempfile.TemporaryFile(), tempfile.TemporaryFile()
+        self.started = time.monotonic()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "acr_flight.cli", *map(str, args)],
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=self._out,
+            stderr=self._err,
+            env={**os.environ, **(env or {})},
+            start_new_session=True,
+        )
+        self.seen: dict[int, psutil.Process] = {}
+
+    def note(self) -> None:
+        """Add the processes now under it (children, grandchildren, ...) to ``seen``."""
+        try:
+            for p in psutil.Process(self.proc.pid).children(recursive=True):
+                self.seen.setdefault(p.pid, p)
+        except psutil.NoSuchProcess:
+            pass
+
+    def wait_until(self, predicate, timeout_s: float, what: str) -> None:
+        """Note its processes until ``predicate(self)`` holds; fails if it exits first or time runs out."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate(self):
+            self.note()
+            if self.proc.poll() is not None:
+                raise AssertionError(f"exited ({self.proc.returncode}) before {what}: {self.stderr[-2000:]}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"waited {timeout_s:g} s for {what}: {self.stderr[-2000:]}")
+            time.sleep(0.05)
+
+    def wait(self, timeout_s: float) -> int:
+        """Its exit status, noting its processes until it exits; past ``timeout_s`` its session is
+        killed and the test fails."""
+        deadline = time.monotonic() + timeout_s
+        while self.proc.poll() is None:
+            self.note()
+            if time.monotonic() > deadline:
+                self.kill()
+                raise AssertionError(f"still running after {timeout_s:g} s: {self.stderr[-2000:]}")
+            time.sleep(0.05)
+        self.wall_s = time.monotonic() - self.started
+        return self.proc.returncode
+
+    def signal(self, sig: int) -> None:
+        """``sig`` to the command itself (not its session): what it started is its own to stop."""
+        self.proc.send_signal(sig)
+
+    @property
+    def stdout(self) -> str:
+        return _read(self._out)
+
+    @property
+    def stderr(self) -> str:
+        return _read(self._err)
+
+    def survivors(self, grace_s: float = 2.0) -> list[psutil.Process]:
+        """The processes it started that still run ``grace_s`` after its exit (zombies do not count:
+        they have exited), and any still in its session."""
+        deadline = time.monotonic() + grace_s
+        while True:
+            left = [p for p in self._candidates() if _running(p)]
+            if not left or time.monotonic() > deadline:
+                return left
+            time.sleep(0.1)
+
+    def _candidates(self) -> list[psutil.Process]:
+        found = dict(self.seen)
+        for p in psutil.process_iter():
+            try:
+                if p.pid != self.proc.pid and os.getsid(p.pid) == self.proc.pid:
+                    found.setdefault(p.pid, p)
+            except (ProcessLookupError, PermissionError):
+                continue
+        return list(found.values())
+
+    def kill(self) -> None:
+        """SIGKILL to it and everything it started, by process id (a failed test leaves nothing)."""
+        for p in [self.proc, *self._candidates()]:
+            try:
+                p.kill()
+            except (psutil.NoSuchProcess, ProcessLookupError):
+                pass
+        self.proc.wait()
+
+
+def _read(f) -> str:
+    f.seek(0)
+    return f.read().decode(errors="replace")
+
+
+def _running(p: psutil.Process) -> bool:
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def assert_left_nothing(run: AcrRun) -> None:
+    """Nothing ``run`` started outlives it (any that does is killed, then named)."""
+    left = run.survivors()
+    if left:
+        names = [f"{p.pid} {' '.join(p.cmdline()[:6])}" for p in left if _running(p)]
+        run.kill()
+        raise AssertionError(f"left running: {names}")
 
 
 def tlog_messages(path: Path) -> list:

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from acr_flight.commands.common import output_file
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 
@@ -41,15 +42,20 @@ def run(args: argparse.Namespace) -> int:
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
 
-    cfg = load_config(args.config)
-    if not 0 <= args.uav < cfg.fleet.num_agents:
-        raise ConfigError(f"--uav {args.uav} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")
     normalise_url(args.endpoint)
     normalise_url(args.mesh)
+    output_file(args.report, "--report")
+    if args.tlog:
+        output_file(args.tlog, "--tlog")
+    cfg = load_config(args.config)
+    for flag, index in (("--uav", args.uav), ("--leader", args.leader)):
+        if not 0 <= index < cfg.fleet.num_agents:
+            raise ConfigError(f"{flag} {index} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")
+    actor = load_actor(args.policy, cfg)
     try:
         agent = OnboardAgent(
             cfg,
-            load_actor(args.policy, cfg),
+            actor,
             args.uav,
             args.endpoint,
             mesh_url=args.mesh,

@@ -18,16 +18,15 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
-import threading
 from pathlib import Path
 
 import yaml
 
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.commands.common import piloted
-from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
+from acr_flight.commands.common import POSITIVE, SEED, check_mission_out, number, piloted, require
+from acr_flight.config import PAPER_CONFIG, ConfigError, load_config, yaml_problem
+from acr_flight.launch import sigterm_interrupts
 
 log = logging.getLogger(__name__)
 
@@ -77,22 +76,22 @@ def register(sub) -> None:
         "--sim-lockstep", action="store_true", help="the endpoints are `acr sim --lockstep`: the bridge drives sim time"
     )
     p.add_argument(
-        "--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, help="wall seconds to wait for every heartbeat"
+        "--connect-timeout", type=POSITIVE, default=CONNECT_TIMEOUT_S, help="wall seconds to wait for every heartbeat"
     )
     p.add_argument(
         "--ready-timeout",
-        type=float,
+        type=POSITIVE,
         default=READY_TIMEOUT_S,
         help="seconds of each vehicle's own time to wait for its GPS fix, EKF and home",
     )
     p.add_argument(
         "--lost-grace",
-        type=float,
+        type=number(float, low=0),
         default=LOST_GRACE_S,
         help="seconds of the landed agents' own time a lost agent is still sent RTL, once the rest are down, "
         "before it is reported unaccounted for",
     )
-    p.add_argument("--seed", type=int, default=0, help="leader draw")
+    p.add_argument("--seed", type=SEED, default=0, help="leader draw")
     p.set_defaults(func=run_command)
 
 
@@ -117,54 +116,53 @@ def vehicle_urls(endpoints: str | None, watch: str | None) -> tuple[list[str], l
     return agents, watched
 
 
-def load_briefing(path: str) -> list[tuple[float, float]]:
+def load_briefing(path: str, cfg) -> list[tuple[float, float]]:
+    """``--briefing``: every user of the config, each where the map has it (in map metres)."""
     try:
         data = yaml.safe_load(Path(path).read_text())  # YAML is a superset of JSON
     except OSError as e:
         raise ConfigError(f"{path}: cannot read the briefing ({e.strerror})") from None
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not YAML or JSON ({e.__class__.__name__})") from None
+        raise ConfigError(f"{path}: not YAML or JSON: {yaml_problem(e)}") from None
     users = data.get("users") if isinstance(data, dict) else None
     try:
-        return [(float(x), float(y)) for x, y in users]
+        briefing = [(float(x), float(y)) for x, y in users]
     except (TypeError, ValueError):
         raise ConfigError(f'{path}: expected {{"users": [[x_m, y_m], ...]}}') from None
-
-
-def _terminate(*_) -> None:
-    raise KeyboardInterrupt
-
-
-def install_sigterm() -> None:
-    """SIGTERM takes the Ctrl-C path: hold, then home, and stop what was started."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+    if len(briefing) != cfg.users.num_users:
+        raise ConfigError(f"{path}: the config has {cfg.users.num_users} users but the briefing lists {len(briefing)}")
+    w, h = cfg.map.width_m, cfg.map.height_m
+    outside = [i for i, (x, y) in enumerate(briefing) if not (0 <= x <= w and 0 <= y <= h)]
+    if outside:
+        x, y = briefing[outside[0]]
+        raise ConfigError(
+            f"{path}: {len(outside)} users outside the map (0..{w:g} x 0..{h:g} m), "
+            f"the first user {outside[0]} at ({x:g}, {y:g})"
+        )
+    return briefing
 
 
 def run_command(args: argparse.Namespace) -> int:
     from acr_flight.actor import load_actor
     from acr_flight.bridge.keys import load_signing_key
 
-    cfg = load_config(args.config)
-    key = load_signing_key(args.signing_key_file)
-    policy = load_actor(args.policy, cfg)
-    scheme = args.scheme or policy.scheme
-    if policy.scheme != scheme:
-        raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {scheme!r}")
     agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
         urls(args.mesh)
+    check_mission_out(args.out)
+    cfg = load_config(args.config)
     if len(agents) != cfg.fleet.num_agents:
         raise ConfigError(f"the config has {cfg.fleet.num_agents} agents but {len(agents)} endpoints were given")
     if len(watch) not in (0, cfg.fleet.num_non_agents):
         raise ConfigError(f"the config has {cfg.fleet.num_non_agents} non-agent UAVs but {len(watch)} --watch URLs")
-    if args.lost_grace < 0:
-        raise ConfigError(f"--lost-grace must be at least 0 s, got {args.lost_grace:g}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
-    briefing = load_briefing(args.briefing) if args.briefing else None
-    install_sigterm()
+    key = load_signing_key(args.signing_key_file)
+    briefing = load_briefing(args.briefing, cfg) if args.briefing else None
+    require("acr_flight.replay.recording")  # the viz extra, before anything flies
+    policy = load_actor(args.policy, cfg)
+    scheme = args.scheme or policy.scheme
+    if policy.scheme != scheme:
+        raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {scheme!r}")
+    sigterm_interrupts()
     return Deployment(cfg, policy, scheme, args, agents, watch, key, briefing).run()
 
 

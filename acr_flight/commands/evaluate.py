@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from acr_flight.commands.common import output_dir
-from acr_flight.config import PAPER_CONFIG
+from acr_flight.commands.common import SEED, number, output_dir
+from acr_flight.config import PAPER_CONFIG, ConfigError
 from acr_flight.resources import shipped_policies
 
 
@@ -29,9 +29,9 @@ def register(subparsers) -> None:
         help="an `acr sweep` folder: evaluate every finished run and aggregate across seeds (mean and 95 %% "
         "interval per scheme) instead of --policies",
     )
-    p.add_argument("--episodes", type=int, default=25)
+    p.add_argument("--episodes", type=number(int, low=1), default=25)
     p.add_argument("--out", required=True, help="output folder (made if missing)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=SEED, default=0)
     p.add_argument(
         "--training-runs",
         nargs="*",
@@ -55,28 +55,29 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    """Bad arguments raise EvaluationError (a ConfigError), which ``acr`` turns into one line and exit 2."""
-    from acr_flight.evaluation.evaluate import EvaluationError, evaluate
-
-    if args.autopilot is not None and not args.through_mavlink:
-        raise EvaluationError("--autopilot says which autopilot --through-mavlink flies: give --through-mavlink too")
+    """Bad arguments raise ConfigError, which ``acr`` turns into one line and exit 2: those of the
+    flags alone before torch loads."""
     t0 = time.monotonic()  # the command's own wall time is what it prints, loading and figures included
+    if args.autopilot is not None and not args.through_mavlink:
+        raise ConfigError("--autopilot says which autopilot --through-mavlink flies: give --through-mavlink too")
+    not_of_a_sweep = args.policies or args.training_runs or args.through_mavlink or args.config != str(PAPER_CONFIG)
+    if args.sweep is not None and not_of_a_sweep:
+        raise ConfigError(
+            "--sweep takes its runs, config and training curves from the sweep: "
+            "no --policies, --config, --training-runs or --through-mavlink"
+        )
+    out = output_dir(args.out)
     if args.sweep is not None:
         from acr_flight.evaluation.across_seeds import evaluate_sweep
 
-        if args.policies or args.training_runs or args.through_mavlink or args.config != str(PAPER_CONFIG):
-            raise EvaluationError(
-                "--sweep takes its runs, config and training curves from the sweep: "
-                "no --policies, --config, --training-runs or --through-mavlink"
-            )
-        out = output_dir(args.out)
         results, meta = evaluate_sweep(args.sweep, out, args.episodes, args.seed, progress=not args.no_progress)
         print(
             f"acr evaluate: {len(meta['runs'])} runs of {args.sweep} x {meta['episodes']} episodes in "
             f"{time.monotonic() - t0:.1f} s; wrote {out / 'report.md'}, results.json and figures"
         )
         return 0
-    out = output_dir(args.out)
+    from acr_flight.evaluation.evaluate import evaluate
+
     results, meta = evaluate(
         args.config,
         args.policies or shipped_policies(),

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from acr_flight.commands.common import check_output_dir
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -22,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from acr_flight.actor import SIDECAR
     from acr_flight.learn.export import export_onnx
 
+    check_output_dir(args.onnx, "--onnx")
     sidecar = export_onnx(args.policy, args.onnx)
     files = [str(Path(args.onnx) / n["file"]) for n in sidecar["nets"].values()] + [str(Path(args.onnx) / SIDECAR)]
     print(

@@ -4,37 +4,37 @@ SITL, a bench): every datagram a member sends goes to every other member (``brid
 from __future__ import annotations
 
 import argparse
-import signal
-import threading
 import time
 
+from acr_flight.commands.common import SEED, number
 from acr_flight.config import ConfigError
+from acr_flight.launch import sigterm_interrupts
 
 
 def register(sub) -> None:
     p = sub.add_parser("mesh", help="relay the agents' radio mesh (leader link, agent states, briefings) over UDP")
-    p.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (default: a free one, printed)")
-    p.add_argument("--loss-pct", type=float, default=0.0, help="drop this percentage of the copies, at random")
-    p.add_argument("--seed", type=int, default=0, help="seed of the loss draws")
+    p.add_argument(
+        "--port", type=number(int, low=0, high=65535), default=0, help="UDP port on 127.0.0.1 (default: a free one)"
+    )
+    p.add_argument(
+        "--loss-pct",
+        type=number(float, low=0, high=100),
+        default=0.0,
+        help="drop this percentage of the copies, at random",
+    )
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the loss draws")
     p.set_defaults(func=run)
-
-
-def _terminate(*_) -> None:
-    raise KeyboardInterrupt
 
 
 def run(args: argparse.Namespace) -> int:
     from acr_flight.bridge.mesh import MeshHub
 
-    if not 0 <= args.loss_pct <= 100:
-        raise ConfigError(f"--loss-pct {args.loss_pct}: a percentage, 0..100")
     try:
         hub = MeshHub(args.port, args.loss_pct, args.seed)
     except OSError as e:
         raise ConfigError(str(e)) from None
     print(f"acr mesh: relaying on 127.0.0.1:{hub.port}; members join with {hub.url}; Ctrl-C to stop", flush=True)
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
+    sigterm_interrupts()
     hub.start()
     try:
         while True:

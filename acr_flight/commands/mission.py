@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
-from acr_flight.commands.common import piloted
+from acr_flight.commands.common import PORT, POSITIVE, SEED, check_mission_out, piloted, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
-from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
+from acr_flight.launch import ProcessOwner, check_base_port, free_base_port, sim_mesh_url, start_simulator
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +39,7 @@ def register(sub) -> None:
         "--briefing",
         help='YAML or JSON {"users": [[x_m, y_m], ...]} in map metres (default: the ground station\'s)',
     )
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=SEED, default=0)
     run.add_argument(
         "--autopilot",
         choices=("px4", "ardupilot"),
@@ -47,44 +47,47 @@ def register(sub) -> None:
         help="with --endpoints an override, checked against each vehicle's HEARTBEAT (default: the autopilot "
         "its HEARTBEAT names); without, the flavour of the simulator this command starts (default px4)",
     )
-    run.add_argument("--base-port", type=int, default=None, help="simulator base port (default: a free one)")
+    run.add_argument("--base-port", type=PORT, default=None, help="simulator base port (default: a free one)")
     run.add_argument(
         "--distributed",
         action="store_true",
         help="one `acr agent` process per UAV, the leader link crossing between them over the radio mesh "
         "(the simulator then runs free at --speedup)",
     )
-    run.add_argument("--speedup", type=float, default=40.0, help="sim seconds per wall second with --distributed")
+    run.add_argument("--speedup", type=POSITIVE, default=40.0, help="sim seconds per wall second with --distributed")
     run.set_defaults(func=run_command)
 
 
 def run_command(args: argparse.Namespace) -> int:
+    """Everything that can be checked is, before anything starts; then one owner holds every
+    process the mission starts, and stops each on any way out (Ctrl-C and SIGTERM included)."""
     from acr_flight.actor import load_actor
-    from acr_flight.commands.deploy import install_sigterm, load_briefing, urls, vehicle_urls
+    from acr_flight.commands.deploy import load_briefing, urls, vehicle_urls
 
-    cfg = load_config(args.config)
-    policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
-    if policy.scheme != args.scheme:
-        raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     if args.distributed and args.endpoints:
         raise ConfigError("--distributed starts its own simulator; give no --endpoints")
     agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
         urls(args.mesh)
+    out = check_mission_out(args.out)
+    cfg = load_config(args.config)
     if args.endpoints and len(agents) != cfg.fleet.num_agents:
         raise ConfigError(f"the config has {cfg.fleet.num_agents} agents but {len(agents)} endpoints were given")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
+    if args.base_port is not None:
+        check_base_port(args.base_port, cfg.num_uavs)
+    briefing = load_briefing(args.briefing, cfg) if args.briefing else None
+    require("acr_flight.replay.recording", "acr_flight.replay.mission_png")  # the viz extra
+    policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
+    if policy.scheme != args.scheme:
+        raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
     out.mkdir(parents=True, exist_ok=True)
-    briefing = load_briefing(args.briefing) if args.briefing else None
-    install_sigterm()
-    if args.distributed:  # before any simulator starts: it starts its own, free-running
-        return _run_distributed(args, cfg, policy.scheme, out)
-    return _run_central(args, cfg, policy, out, agents, watch, briefing)
+    with ProcessOwner() as owner:
+        if args.distributed:  # it starts its own simulator, free-running
+            return _run_distributed(args, cfg, policy.scheme, out, owner)
+        return _run_central(args, cfg, policy, out, agents, watch, briefing, owner)
 
 
-def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
+def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing, owner) -> int:
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.mission import Mission
     from acr_flight.bridge.record import write_setpoints, write_summary
@@ -93,13 +96,13 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     t0 = time.monotonic()
-    recorder = _recorder(args, cfg, out)  # before the simulator: a recording that cannot open starts nothing
+    recorder = _recorder(args, cfg, out)
     sim = mission = None
     extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
     try:
         if not agents:
             base = args.base_port or free_base_port(m + k)
-            sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4")
+            sim = owner.own(start_simulator(args.config, base, args.seed, args.autopilot or "px4"))
             agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
             watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
@@ -119,6 +122,8 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
         except LinkError as e:
             print(f"acr mission: refused, nothing armed: {e}", file=sys.stderr)
             return lifecycle.EXIT_REFUSED
+        if sim is not None:
+            sim.wait_ready()  # the links listen: a simulator that cannot run says why at once
         mission.events.subscribe(_say_takeover)
         outcome = lifecycle.fly(mission, briefing=briefing, say=_say)
     finally:
@@ -126,8 +131,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
             write_setpoints(mission.fence.log, out)
             mission.close()  # the links first: their .tlogs complete
         recorder.close(read_mission_flight(out, cfg) if mission is not None else None)
-        if sim is not None:
-            stop_process(sim)
+        owner.stop()  # done with: not left running while the report is made
     extra |= outcome.record() | {"wall_time_s": round(time.monotonic() - t0, 2)}
     if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED):
         write_summary(mission.summary(), out, extra)
@@ -185,7 +189,7 @@ def _event_line(e: dict) -> str:
     return f"{where}: {e['text']}" if where else e["text"]
 
 
-def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
+def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
     """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV; score their reports."""
     import numpy as np
 
@@ -198,7 +202,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     t0 = time.monotonic()
     mesh_url = args.mesh or sim_mesh_url(base)
-    sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
+    owner.own(start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup))
     agents = []
     try:
         for i in range(m):
@@ -232,6 +236,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
                     text=True,
                 )
             )
+            owner.own(agents[-1])
         failed = []
         budget = 300 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup
         for i, proc in enumerate(agents):
@@ -242,10 +247,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
         print("acr mission: interrupted", file=sys.stderr)
         return 130
     finally:
-        for proc in agents:
-            if proc.poll() is None:
-                stop_process(proc)
-        stop_process(sim)
+        owner.stop()  # the agents, then the simulator
     recorder = _recorder(args, cfg, out)
     try:
         result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)

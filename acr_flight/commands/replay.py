@@ -13,13 +13,13 @@ with its users and names.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import tempfile
-import threading
 from pathlib import Path
 
+from acr_flight.commands.common import output_file
 from acr_flight.config import ConfigError, load_config
+from acr_flight.launch import ProcessOwner
 
 
 def register(sub) -> None:
@@ -42,17 +42,13 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _terminate(*_) -> None:
-    raise KeyboardInterrupt
-
-
 def run(args: argparse.Namespace) -> int:
     from acr_flight.replay import viewer
 
     files = [Path(f) for f in args.files]
     for f in files:
         if not f.is_file():
-            raise ConfigError(f"{f}: no such file")
+            raise ConfigError(f"{f}: {'a folder, not a recording or a log' if f.is_dir() else 'no such file'}")
     kinds = {f.suffix.lower() for f in files}
     if kinds == {".rrd"}:
         if len(files) > 1:
@@ -65,16 +61,18 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--port {args.port}: not a port (1-65534; the recording uses PORT+1)")
     if args.save and args.web:
         raise ConfigError("--save writes the recording; --web views one: give one of them")
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)
-    with tempfile.TemporaryDirectory(prefix="acr-replay-") as tmp:
+    if args.save:
+        if Path(args.save).suffix.lower() != ".rrd":
+            raise ConfigError(f"--save {args.save}: the recording must end in .rrd")
+        output_file(args.save, "--save")
+    with tempfile.TemporaryDirectory(prefix="acr-replay-") as tmp, ProcessOwner() as owner:
         path = files[0] if kinds == {".rrd"} else _from_tlogs(files, args, Path(tmp))
         if path is None:
             return 0
         try:
             if not args.web:
-                return viewer.open_native(path)
-            return _serve(viewer.WebViewer(path, bind=args.bind, port=args.port))
+                return viewer.open_native(path, owner)
+            return _serve(viewer.WebViewer(path, owner, bind=args.bind, port=args.port))
         except viewer.ViewerError as e:
             raise ConfigError(str(e)) from None
 
@@ -90,8 +88,6 @@ def _from_tlogs(files: list[Path], args, tmp: Path) -> Path | None:
     except TlogError as e:
         raise ConfigError(str(e)) from None
     out = Path(args.save) if args.save else tmp / "flight.rrd"
-    if args.save and out.suffix.lower() != ".rrd":
-        raise ConfigError(f"--save {out}: the recording must end in .rrd")
     write_flight_recording(out, flight, recording_id="flight-" + "-".join(f.stem for f in files)[:80])
     names = ", ".join(f"{v.name} ({v.source}, {len(v.t_s)} fixes)" for v in flight.vehicles)
     if args.save:
@@ -102,15 +98,15 @@ def _from_tlogs(files: list[Path], args, tmp: Path) -> Path | None:
 
 
 def _serve(web) -> int:
-    web.start()
-    print(f"serving {web.path.name}: open {web.url}", flush=True)
-    if web.bind not in ("127.0.0.1", "::1", "localhost"):
-        print(
-            f"  (listening on {web.bind}, ports {web.port} and {web.file_port}: anyone who reaches them sees it)",
-            flush=True,
-        )
-    print("Ctrl-C to stop", flush=True)
     try:
+        web.start()
+        print(f"serving {web.path.name}: open {web.url}", flush=True)
+        if web.bind not in ("127.0.0.1", "::1", "localhost"):
+            print(
+                f"  (listening on {web.bind}, ports {web.port} and {web.file_port}: anyone who reaches them sees it)",
+                flush=True,
+            )
+        print("Ctrl-C to stop", flush=True)
         code = web.wait()
         print(f"acr replay: the viewer exited ({code})", file=sys.stderr)
         return 1

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from acr_flight.config import PAPER_CONFIG, ConfigError
+from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 
 def register(subparsers) -> None:
@@ -60,10 +60,14 @@ def _seeds(text: str) -> tuple[int, ...]:
     try:
         if "-" in text.strip("-"):
             a, b = text.split("-", 1)
-            return tuple(range(int(a), int(b) + 1))
-        return tuple(int(s) for s in text.split(","))
+            seeds = tuple(range(int(a), int(b) + 1))
+        else:
+            seeds = tuple(int(s) for s in text.split(","))
     except ValueError:
         raise ConfigError(f"--seeds {text}: expected seeds like 0,1,2 or a range 0-4") from None
+    if not seeds or min(seeds) < 0:
+        raise ConfigError(f"--seeds {text}: expected seeds of at least 0, at least one (0,1,2 or a range 0-4)")
+    return seeds
 
 
 def _pair(text: str, flag: str) -> tuple[str, str]:
@@ -88,8 +92,7 @@ def run(args: argparse.Namespace) -> int:
             added = sweep.add_seeds(out, _seeds(args.seeds))
             print(f"acr sweep: {len(added)} runs added: {', '.join(added) or 'none (those seeds are there)'}")
     else:
-        if not Path(args.config).is_file():
-            raise ConfigError(f"{args.config}: no such mission config")
+        load_config(args.config)
         settings: dict = dict(_pair(s, "--set") for s in args.set)
         if args.iterations is not None:
             if args.iterations < 1:

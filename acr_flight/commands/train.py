@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from acr_flight.commands.common import output_dir
-from acr_flight.config import PAPER_CONFIG, ConfigError
+from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.learn.args import default_text, flag_fields
 
 
@@ -44,8 +44,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.scheme not in SCHEMES:
         raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
-    if not Path(args.config).is_file():
-        raise ConfigError(f"{args.config}: no such mission config")
+    load_config(args.config)
     flags = {f.name for f in flag_fields()}
     try:
         targs = TrainArgs(scheme=args.scheme, **{k: v for k, v in vars(args).items() if k in flags})

@@ -19,7 +19,7 @@ import yaml
 from acr_flight.bridge import lifecycle
 from acr_flight.bridge.mission import Mission
 from acr_flight.config import MissionConfig
-from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
+from acr_flight.launch import ProcessOwner, free_base_port, sim_mesh_url, start_simulator
 from acr_flight.learn.policy import Policy
 
 
@@ -43,12 +43,10 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
             tlog_dir=tlog_dir,
         )
         try:
-            sim = start_simulator(str(path), base, seed, autopilot)
-            sim.wait_ready()
-            try:
+            with ProcessOwner() as owner:
+                sim = owner.own(start_simulator(str(path), base, seed, autopilot))
+                sim.wait_ready()
                 return lifecycle.run(mission, land=False)
-            finally:
-                stop_process(sim)
         finally:
             mission.close()
 

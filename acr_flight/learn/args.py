@@ -43,7 +43,7 @@ class TrainArgs:
     scheme: str = "proposed"
     algorithm: str = _flag("paper", f"trainer: {' or '.join(ALGORITHMS)} (paper = Algorithm 1, mappo = learn.mappo)")
     iterations: int = _flag(None, "training iterations (env steps of num_envs worlds)", 1, paper=100_000, mappo=6_000)
-    seed: int = _flag(0, "seed of the worlds, the networks and the exploration")
+    seed: int = _flag(0, "seed of the worlds, the networks and the exploration", 0)
     num_envs: int = _flag(None, "worlds stepped at once by the VectorEnv", 1, paper=8, mappo=256)
     batch_size: int = _flag(64, "paper: env transitions per gradient update", 1)
     buffer_size: int = _flag(50_000, "paper: replay buffer size in env transitions (x M agents)", 1)

@@ -20,6 +20,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from acr_flight.config import ConfigError
 from acr_flight.model import MdpParams, World
 from acr_flight.replay import layout as L
 from acr_flight.replay.tlog import Flight
@@ -31,13 +32,20 @@ log = logging.getLogger(__name__)
 BATCHER = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=60), flush_num_bytes=4 << 20)
 
 
+class RecordingError(ConfigError):
+    """The recording cannot be written where it was asked to go (``--out``, ``--save``): one line, exit 2."""
+
+
 def _open(path: Path, recording_id: str, layout: L.Layout) -> rr.RecordingStream:
     """A stream saving to ``path`` with the layout's blueprint made active: the web viewer keeps
     a layout per application id, and a default-only blueprint would lose to one it kept."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("acr_flight", recording_id=recording_id, batcher_config=BATCHER)
     rec.set_log_time_enabled(False)  # written after the fact: the logging wall time means nothing
-    rec.save(str(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(path))
+    except (OSError, RuntimeError) as e:  # rerun reports the file it cannot create as a RuntimeError
+        raise RecordingError(f"{path}: cannot write the recording: {e}") from None
     rec.send_blueprint(layout.blueprint(), make_active=True, make_default=True)
     layout.log_static(rec)
     return rec

@@ -4,7 +4,8 @@ Both run the ``rerun`` binary shipped in the rerun-sdk wheel itself, not its ``r
 script: that is a Python wrapper around the binary, and stopping the wrapper left the binary
 running. The binary runs in its own session (a Ctrl-C reaches us, and we stop it in order),
 with SIGINT back to its default (a shell's background job starts with SIGINT ignored, and the
-ignore would survive exec) and, on Linux, told to stop should this process die first.
+ignore would survive exec) and, on Linux, told to stop should this process die first. The
+command's ``ProcessOwner`` owns it, and stops it on any way out.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ import urllib.parse
 import urllib.request
 from pathlib import Path
 from typing import IO
+
+from acr_flight.launch import ProcessOwner, stop_process
 
 
 class ViewerError(RuntimeError):
@@ -58,8 +61,8 @@ def _child_setup() -> None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
-def _start(args: list[str], env: dict | None = None) -> tuple[subprocess.Popen, IO[str]]:
-    """The binary with ``args``, its output kept aside (a pipe nobody reads could stall it)."""
+def _start(args: list[str], owner: ProcessOwner, env: dict | None = None) -> tuple[subprocess.Popen, IO[str]]:
+    """The binary with ``args``, ``owner``'s, its output kept aside (a pipe nobody reads could stall it)."""
     out = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen(
         [str(rerun_binary()), *args],
@@ -70,20 +73,12 @@ def _start(args: list[str], env: dict | None = None) -> tuple[subprocess.Popen, 
         start_new_session=True,
         preexec_fn=_child_setup,
     )
-    return proc, out
+    return owner.own(proc, stop=stop), out
 
 
-def stop(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+def stop(proc: subprocess.Popen) -> None:
     """SIGINT (rerun's own clean exit), then SIGTERM, then SIGKILL."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            return
-        proc.send_signal(sig)
-        try:
-            proc.wait(grace_s)
-            return
-        except subprocess.TimeoutExpired:
-            continue
+    stop_process(proc, first=signal.SIGINT)
 
 
 def _last_line(out) -> str:
@@ -92,22 +87,21 @@ def _last_line(out) -> str:
     return lines[-1] if lines else "no output"
 
 
-def open_native(path: str | Path) -> int:
-    """The native viewer on ``path`` until its window is closed; its own server on 127.0.0.1
-    (rerun's default would be every interface), a free port if 9876 is taken."""
+def open_native(path: str | Path, owner: ProcessOwner) -> int:
+    """The native viewer on ``path`` until its window is closed (or Ctrl-C: ``owner`` stops it);
+    its own server on 127.0.0.1 (rerun's default would be every interface), a free port if 9876
+    is taken."""
     if not display_available():
         raise ViewerError(
             "no display (DISPLAY and WAYLAND_DISPLAY unset) for the native viewer; "
             f"view it in a browser instead: acr replay {path} --web"
         )
-    proc, out = _start([str(path), "--bind", "127.0.0.1", "--port", "auto"])
-    try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        stop(proc)
-        out.close()
+    proc, out = _start([str(path), "--bind", "127.0.0.1", "--port", "auto"], owner)
+    with out:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            return 0
 
 
 def port_free(bind: str, port: int) -> bool:
@@ -155,9 +149,16 @@ class WebViewer:
     well, but it keeps a core ~45 % busy even with no browser connected (rerun 0.41, measured),
     which slowed the software-rendered viewer's start on a small machine."""
 
-    def __init__(self, path: str | Path, bind: str = "127.0.0.1", port: int = 9090, open_browser: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        owner: ProcessOwner,
+        bind: str = "127.0.0.1",
+        port: int = 9090,
+        open_browser: bool = False,
+    ):
         self.path, self.bind, self.port, self.file_port = Path(path).resolve(), bind, port, port + 1
-        self.open_browser = open_browser
+        self.owner, self.open_browser = owner, open_browser
         self.proc: subprocess.Popen | None = None
         self._out: IO[str] | None = None
         self._files: http.server.ThreadingHTTPServer | None = None
@@ -192,7 +193,7 @@ class WebViewer:
         if not self.open_browser:
             env["BROWSER"] = shutil.which("true") or "true"  # rerun opens $BROWSER otherwise
         args = [self.file_url, "--web-viewer", "--bind", self.bind, "--web-viewer-port", str(self.port)]
-        self.proc, self._out = _start(args, env)
+        self.proc, self._out = _start(args, self.owner, env)
         end = time.monotonic() + timeout_s
         while True:
             if self.proc.poll() is not None:

@@ -284,9 +284,9 @@ def test_leader_link_loss_levels_slow_the_commnet_not_the_mission(sim_fleet, tmp
 @pytest.mark.parametrize(
     "change, expected",
     [
-        ({"--lost-grace": "-1"}, "acr: --lost-grace must be at least 0 s, got -1"),
+        ({"--lost-grace": "-1"}, "acr deploy: error: argument --lost-grace: must be at least 0, got -1"),
         ({"--endpoints": "udpin:127.0.0.1:14540"}, "acr: the config has 4 agents but 1 endpoints were given"),
-        ({"--out": "{file}"}, "exists and is not a folder"),
+        ({"--out": "{file}"}, "a file is in the way"),
     ],
     ids=["negative_lost_grace", "too_few_endpoints", "out_is_a_file"],
 )
