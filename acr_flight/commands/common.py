@@ -24,3 +24,15 @@ def piloted(takeovers: list[dict]) -> str:
     """'uav_1 (mode RTL), uav_3 (mode LOITER)': the vehicles handed over to the pilot in command
     (summary.json's ``taken_over`` records), each in the mode it was in then."""
     return ", ".join(f"{k['uav']} (mode {k['mode']})" for k in takeovers)
+
+
+def plot_mission_png(summary: dict, extra: dict, cfg, out: Path) -> Path | None:
+    """``out/mission.png`` of a flown mission, from its summary and the vehicles' own .tlogs (the
+    same picture for ``acr mission run`` and ``acr deploy``); None when no step was flown."""
+    from acr_flight.replay.mission_png import plot_mission
+    from acr_flight.replay.tlog import read_mission_flight
+
+    if not summary["steps"]:
+        return None
+    flight = read_mission_flight(out, cfg)
+    return plot_mission({**summary, **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png", flight)

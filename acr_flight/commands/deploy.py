@@ -26,7 +26,7 @@ from pathlib import Path
 import yaml
 
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.commands.common import piloted
+from acr_flight.commands.common import piloted, plot_mission_png
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 log = logging.getLogger(__name__)
@@ -181,6 +181,7 @@ class Deployment:
             "dry_run": bool(args.dry_run),
             "signed": key is not None,
         }
+        self.flown = False  # a mission flown to its end: mission.png is drawn once its .tlogs are complete
 
     def say(self, text: str) -> None:
         print(f"acr deploy: {text}", file=sys.stderr, flush=True)
@@ -228,6 +229,8 @@ class Deployment:
 
             m.close()  # the links first: their .tlogs complete
             recorder.close(read_mission_flight(self.out, self.cfg))
+            if self.flown:
+                plot_mission_png(m.summary(), self.extra, self.cfg, self.out)
 
     def _run(self, m) -> int:
         from acr_flight.bridge import lifecycle
@@ -242,13 +245,15 @@ class Deployment:
         self._finish(m, outcome.record())
         if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED) or self.args.dry_run:
             return outcome.exit_code
+        self.flown = True
         if m.failsafes.piloted:
             records = [k.record() for k in m.failsafes.piloted]
             self.say(f"the pilot in command has {piloted(records)}: the bridge left them alone")
         if m.unaccounted:
             self.say(f"unaccounted for (not seen landed): {', '.join(m.unaccounted)}")
         else:
-            self.say(f"{m.result.steps} steps -> {self.out}/summary.json, {self.out}/mission.rrd")
+            files = ", ".join(f"{self.out}/{name}" for name in ("summary.json", "mission.rrd", "mission.png"))
+            self.say(f"{m.result.steps} steps -> {files}")
         return outcome.exit_code
 
     def _finish(self, m, extra: dict) -> None:

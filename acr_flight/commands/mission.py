@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
-from acr_flight.commands.common import piloted
+from acr_flight.commands.common import piloted, plot_mission_png
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 
@@ -150,13 +150,9 @@ def _recorder(args: argparse.Namespace, cfg, out: Path):
 
 def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
     from acr_flight.bridge.record import write_summary
-    from acr_flight.replay.mission_png import plot_mission
-    from acr_flight.replay.tlog import read_mission_flight
 
     write_summary(summary, out, extra)
-    if summary["steps"]:
-        flight = read_mission_flight(out, cfg)
-        plot_mission({**summary, **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png", flight)
+    plot_mission_png(summary, extra, cfg, out)
     print(
         f"mission: {extra['scheme']}, {summary['steps']} steps, {extra.get('wall_time_s', 0):.1f} s wall -> "
         f"{out}/summary.json, {out}/mission.rrd, {out}/mission.png"

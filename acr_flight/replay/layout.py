@@ -446,7 +446,7 @@ def log_steps(rec, layout: Layout, params, steps: list[StepRecord], sim_s: np.nd
             if n not in flown and (alive[j, i] or was_alive[j, i]):
                 _log_step_position(rec, n, xy[j, i], xy[j - 1, i] if j else None)
             if was_alive[j, i] and not alive[j, i] and i >= m and not _flight_failure(flight, n):
-                log_failure(rec, layout, n, xy[j - 1, i] if j else xy[j, i], None, f"non-agent lost at step {s.t}")
+                log_failure(rec, layout, n, xy[j - 1, i] if j else xy[j, i], None, f"non-agent failed at step {s.t}")
         if s.leader != leader_before:
             for i in range(m):
                 label = [short(names[i]) + (" (leader)" if i == s.leader else "")]

@@ -51,6 +51,7 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
             last = int(np.flatnonzero(alive[:, i])[-1]) if alive[:, i].any() else 0
             _failure(ax_map, xy[last, i], f"{name} lost")
     non_agents = [v for v in (flight.vehicles if flight is not None else []) if v.name.startswith("non_agent_")]
+    failed_named = _failed_in_events(summary.get("events", []))
     for v in non_agents:
         c = _rgb(m + int(v.name.rsplit("_", 1)[1]))
         ax_map.plot(v.xy_m[:, 0], v.xy_m[:, 1], "-", lw=0.8, color=c, zorder=4)
@@ -58,7 +59,8 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
         handles.append(Line2D([], [], ls="", color=c, marker="^", mec="k", ms=7, label=L.short(v.name)))
         if v.failure is not None:
             _failure(ax_map, v.position_at(v.failure[0])[0], f"{L.short(v.name)} failed")
-    failed_named = _failed_in_events(summary.get("events", []))
+        elif v.name in failed_named:  # the mission saw it fail where its own log does not tell
+            _failure(ax_map, v.xy_m[-1], f"{L.short(v.name)} failed")
     if failed_named or (len(alive) and not alive[-1].all()) or any(v.failure for v in non_agents):
         handles.append(Line2D([], [], ls="", marker="x", color=FAILED, mew=2.5, ms=9, label="failure"))
     ax_map.set(

@@ -33,6 +33,8 @@ mav = dialect.mavlink_module()
 #: A vehicle heard from for the last time this long (vehicle clock) before the logs end, while
 #: armed, failed or was lost.
 LOST_FOR_GOOD_S = 30.0
+#: Above home by more than this, a vehicle is in the air (well over a landed one's altitude noise).
+AIRBORNE_M = 2.0
 #: A gap between heartbeats this long is reported (only in logs that ran at real time: a
 #: lockstep simulator sends HEARTBEAT once per advance).
 HEARTBEAT_GAP_S = 3.0
@@ -547,7 +549,8 @@ def _modes(v: Vehicle, beats: Frames) -> None:
 
 
 def _failure(v: Vehicle, frames, end_s: float) -> None:
-    """A vehicle that declared an emergency or flight termination, or fell silent for good while armed."""
+    """A vehicle that declared an emergency or flight termination, or fell silent for good while armed
+    or in the air (a vehicle whose motors stop says disarmed in its last heartbeat as it falls)."""
     beats = frames["HEARTBEAT"].where(frames["HEARTBEAT"].src_system == v.sysid)
     bad = np.isin(beats["system_status"], [mav.MAV_STATE_EMERGENCY, mav.MAV_STATE_FLIGHT_TERMINATION])
     if bad.any():
@@ -557,8 +560,12 @@ def _failure(v: Vehicle, frames, end_s: float) -> None:
             f"system status {_enum('MAV_STATE', beats['system_status'][i])}",
         )
         return
-    if len(beats) and end_s - v.t_s[-1] > LOST_FOR_GOOD_S and beats["base_mode"][-1] & mav.MAV_MODE_FLAG_SAFETY_ARMED:
+    if not len(beats) or end_s - v.t_s[-1] <= LOST_FOR_GOOD_S:
+        return
+    if beats["base_mode"][-1] & mav.MAV_MODE_FLAG_SAFETY_ARMED:
         v.failure = (float(v.t_s[-1]), f"silent from {v.t_s[-1]:.0f} s on, armed (heartbeat lost)")
+    elif v.alt_m[-1] > AIRBORNE_M:
+        v.failure = (float(v.t_s[-1]), f"silent from {v.t_s[-1]:.0f} s on, {v.alt_m[-1]:.0f} m up (heartbeat lost)")
 
 
 def _briefed_users(all_frames) -> np.ndarray | None:

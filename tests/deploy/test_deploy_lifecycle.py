@@ -107,6 +107,7 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--dry-run")
     assert rc == 0, summary.get("error")
     assert summary["dry_run"] and summary["setpoints_sent"] == 0 and summary["steps"] == 0
+    assert not (tmp_path / "out" / "mission.png").exists()  # nothing flown, nothing drawn
     assert len(summary["would_send"]) == 2 * fleet.cfg.fleet.num_agents
     assert not [e for e in summary["events"] if e["kind"] in ("lost", "masked")], summary["events"]
     planned = [s for s in setpoints if s["via"] == "dry-run"]  # real moves alpha or beta from the centre
@@ -165,6 +166,7 @@ def test_every_vehicle_behind_one_port_flies_picked_by_its_system_id(sim_fleet, 
     m = fleet.cfg.fleet.num_agents
     assert summary["steps"] == 4 and summary["unaccounted"] == []
     assert not [e for e in summary["events"] if e["kind"] in ("lost", "non_agents")], summary["events"]
+    assert (tmp_path / "out" / "mission.png").stat().st_size > 10_000  # the files `acr mission run` writes
     assert {s["uav"] for s in setpoints} == set(range(m))
     for i, events in enumerate(fleet.vehicle_events()[:m]):
         assert any("armed" in e for e in events), (i, events)

@@ -10,8 +10,11 @@ from acr_flight.replay.mission_png import plot_mission
 from acr_flight.replay.tlog import read_mission_flight
 
 
-def _pixels(png, rgb, tol: int = 12) -> int:
+def _pixels(png, rgb, tol: int = 12, map_only: bool = False) -> int:
+    """Pixels of colour ``rgb``; ``map_only``: on the map, the left third (the legend is beside it)."""
     img = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
+    if map_only:
+        img = img[:, : img.shape[1] // 3]
     return int((np.abs(img - np.asarray(rgb, dtype=np.int16)) <= tol).all(-1).sum())
 
 
@@ -27,3 +30,19 @@ def test_mission_png_draws_non_agents_and_failures(short_flight, tmp_path):
     lost = dict(summary, agent_alive=[[True] * m, [True] * m, [True, False] + [True] * (m - 2)])
     failed = plot_mission(lost, cfg.map.width_m, cfg.map.height_m, tmp_path / "failed.png", flight)
     assert _pixels(failed, FAILED) > _pixels(plain, FAILED) + 40  # the cross, its label and the legend's
+
+
+def test_a_non_agent_the_mission_saw_fail_is_crossed_out_though_its_log_does_not_tell(short_flight, tmp_path):
+    """A vehicle whose motors stop says disarmed as it falls; its log alone may not call it failed,
+    the mission's ``non_agent_failed`` event does."""
+    from dataclasses import replace
+
+    out, cfg, result = short_flight
+    summary = result.summary() | {"scheme": "proposed"}
+    flight = read_mission_flight(out, cfg)
+    flight.vehicles = [replace(v, failure=None) for v in flight.vehicles]
+    plain = plot_mission(summary, cfg.map.width_m, cfg.map.height_m, tmp_path / "plain.png", flight)
+    event = {"kind": "non_agent_failed", "step": 2, "uav": "non_agent_0", "text": "failed (heartbeat lost)"}
+    seen = dict(summary, events=[*summary["events"], event])
+    failed = plot_mission(seen, cfg.map.width_m, cfg.map.height_m, tmp_path / "failed.png", flight)
+    assert _pixels(failed, FAILED, map_only=True) > _pixels(plain, FAILED, map_only=True) + 40  # cross and label

@@ -101,3 +101,20 @@ def test_a_mission_recording_holds_the_steps_and_the_flight(short_flight):
     link = [r["Scalars:scalars"][0] for r in rec["/plots/link/received"] if r.get("Scalars:scalars")]
     assert sum(link) > 0  # the leader link's embeddings, counted from the agents' mesh logs
     assert flight.users_xy is not None and len(flight.users_xy) == cfg.users.num_users  # the ground station's briefing
+
+
+def test_a_non_agent_that_malfunctioned_in_the_air_is_a_failure_in_its_own_log(tmp_path):
+    """Its motors stop and its last heartbeat says disarmed, as it falls: the log still tells the
+    failure (the map's red cross, the replay's), not only the mission's event."""
+    from conftest import fly_mission
+
+    from acr_flight.replay.tlog import LOST_FOR_GOOD_S
+
+    cfg, result = fly_mission(tmp_path / "run", steps=5, seed=1, fleet__non_agent_failure_prob=0.5)
+    flight = read_mission_flight(tmp_path / "run", cfg)
+    by = {v.name: v for v in flight.vehicles}
+    early = cfg.episode.num_steps - LOST_FOR_GOOD_S / cfg.episode.step_s - 1
+    failed = {e["uav"] for e in result.events if e["kind"] == "non_agent_failed" and e["step"] <= early}
+    assert failed, "no non-agent failed early enough in this world: pick another seed"
+    for name in failed:
+        assert by[name].failure is not None, name
