@@ -7,9 +7,9 @@ in and numpy out: the message h1 it sends, and its greedy action. The torch ``Po
 (``acr_flight.learn.policy``) is such an actor; so is ``OnnxActor``, which runs the networks that
 ``acr export --onnx`` writes on onnxruntime, for companion computers without torch.
 
-``load_actor`` picks by path: a ``.pt`` policy file loads the torch policy (torch imported only
-then), an export folder or a ``.onnx`` file in it loads ``OnnxActor``. Both refuse a policy made
-for another observation layout or fleet size than the mission config's.
+Both refuse a policy made for another observation layout or fleet size than the mission config's.
+Which of the two a ``--policy`` path holds is the commands' choice (``commands.common.load_actor``),
+so that this module, below the trainer, never imports it.
 """
 
 from __future__ import annotations
@@ -131,16 +131,3 @@ class OnnxActor:
 
     def act_agent(self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False) -> int:
         return int(self.forward(obs, mean_message, leader)[0][0].argmax())
-
-
-def load_actor(path: str | Path, config: str | Path | MissionConfig | None = None) -> Actor:
-    """``--policy``: an export folder or a ``.onnx`` file in one gives ``OnnxActor`` (no torch); anything
-    else is a torch policy file (``load_policy``). With a config, refuse one that does not fit it."""
-    path = Path(path)
-    if not (path.is_dir() or path.suffix == ".onnx"):
-        from acr_flight.learn.policy import load_policy
-
-        return load_policy(path, config)
-    if not path.exists():
-        raise PolicyMismatch(f"{path}: no such file")
-    return OnnxActor(path if path.is_dir() else path.parent, config)

@@ -29,10 +29,10 @@ from acr_flight import resources
 from acr_flight.config import load_config
 from acr_flight.evaluation.baselines import baseline_controllers
 from acr_flight.evaluation.evaluate import scheme_controllers
-from acr_flight.evaluation.intervals import mean_interval
-from acr_flight.evaluation.protocol import ActFnController, rollout
+from acr_flight.intervals import mean_interval
 from acr_flight.learn.policy import load_policy
 from acr_flight.learn.sweep import done_runs, load_manifest, run_config, split_settings
+from acr_flight.model.protocol import ActFnController, rollout
 
 #: The figures of one controller on the held-out worlds, as ``figures`` returns them.
 KEYS = ("support", "empty", "res_mean", "above_720p", "leader", "member", "unheard", "clustered_above_720p")

@@ -24,9 +24,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from acr_flight.config import load_config  # noqa: E402
-from acr_flight.evaluation.protocol import rollout  # noqa: E402
 from acr_flight.learn.curves import read_metrics, smooth  # noqa: E402
 from acr_flight.learn.policy import load_policy  # noqa: E402
+from acr_flight.model.protocol import rollout  # noqa: E402
 
 SELECTION_SEED, WORLDS = 30_000, 200
 BUDGET_S = 300.0

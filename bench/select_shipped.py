@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn.args import settings_read
 from acr_flight.learn.networks import SCHEMES
 from acr_flight.learn.policy import load_policy
 from acr_flight.learn.sweep import done_runs, load_manifest, run_config
+from acr_flight.model.protocol import rollout
 
 
 def finished_runs(sweeps: list[Path]) -> dict[str, tuple[Path, str, dict]]:

@@ -36,10 +36,10 @@ def register(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """The agent's own process (its log lines go to the CLI's stderr handler)."""
-    from acr_flight.actor import load_actor
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
+    from acr_flight.commands.common import load_actor
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:

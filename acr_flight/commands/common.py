@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from acr_flight.config import ConfigError
+from acr_flight import actor
+from acr_flight.config import ConfigError, MissionConfig
 
 
 def output_dir(path: str | Path) -> Path:
@@ -36,3 +37,16 @@ def plot_mission_png(summary: dict, extra: dict, cfg, out: Path) -> Path | None:
         return None
     flight = read_mission_flight(out, cfg)
     return plot_mission({**summary, **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png", flight)
+
+
+def load_actor(path: str | Path, config: str | Path | MissionConfig | None = None) -> actor.Actor:
+    """``--policy``: an export folder or a ``.onnx`` file in one gives ``OnnxActor`` (no torch); anything
+    else is a torch policy file (``load_policy``). With a config, refuse one that does not fit it."""
+    path = Path(path)
+    if not (path.is_dir() or path.suffix == ".onnx"):
+        from acr_flight.learn.policy import load_policy  # torch, imported only here
+
+        return load_policy(path, config)
+    if not path.exists():
+        raise actor.PolicyMismatch(f"{path}: no such file")
+    return actor.OnnxActor(path if path.is_dir() else path.parent, config)

@@ -59,7 +59,7 @@ def register(sub) -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from acr_flight.actor import load_actor
+    from acr_flight.commands.common import load_actor
     from acr_flight.commands.deploy import install_sigterm, load_briefing, urls, vehicle_urls
 
     cfg = load_config(args.config)

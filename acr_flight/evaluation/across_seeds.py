@@ -30,12 +30,12 @@ from acr_flight.evaluation.evaluate import (
     write_outputs,
 )
 from acr_flight.evaluation.figures import write_figures
-from acr_flight.evaluation.intervals import mean_interval
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.evaluation.report import render_sweep_report
+from acr_flight.intervals import mean_interval
 from acr_flight.learn.curves import plot_training, read_metrics
 from acr_flight.learn.policy import Policy, common_architecture, load_policy
 from acr_flight.learn.sweep import done_runs, load_manifest, run_config
+from acr_flight.model.protocol import rollout
 
 log = logging.getLogger(__name__)
 

@@ -20,9 +20,9 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.evaluation.planner import PlannerController
-from acr_flight.evaluation.protocol import ActFnController, Controller, hover_policy, random_policy
 from acr_flight.model.env import VectorEnv
 from acr_flight.model.geometry import others_index
+from acr_flight.model.protocol import ActFnController, Controller, hover_policy, random_policy
 
 #: Actions 0-7 move; 8 and 9 change the resolution only.
 MOVE_ACTIONS = 8

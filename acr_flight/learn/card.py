@@ -25,7 +25,7 @@ class HeldOutFigure:
 @dataclass(frozen=True)
 class TestProtocol:
     """The paper's test protocol (one fixed world, 25 episodes) for the selected actor: the
-    protocol's settings, then its figures (``evaluation.protocol.rollout``'s keys)."""
+    protocol's settings, then its figures (``model.protocol.rollout``'s keys)."""
 
     episodes: int
     seed: int

@@ -36,7 +36,7 @@ def smooth(y: list[float], k: int = 10) -> list[float]:
 
 def _band(ax, x, runs: list[dict[str, list[float]]], key: str, **style) -> None:
     """The smoothed curve of ``key``: one run as a line; several (seeds) as their mean and 95 % band."""
-    from acr_flight.evaluation.intervals import mean_interval
+    from acr_flight.intervals import mean_interval
 
     n = min(len(r.get(key, [])) for r in runs)
     mean, lo, hi = mean_interval([smooth(r.get(key, [])[:n]) for r in runs])

@@ -26,12 +26,12 @@ import torch
 
 from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig, load_config
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn import algorithm1, mappo
 from acr_flight.learn.args import TrainArgs, settings_of
 from acr_flight.learn.card import HeldOutFigure, PolicyCard, TestProtocol
 from acr_flight.learn.policy import Policy, save_policy
 from acr_flight.learn.trainer import Trainer, check_format
+from acr_flight.model.protocol import rollout
 
 log = logging.getLogger(__name__)
 

@@ -11,10 +11,10 @@ import numpy as np
 from torch import nn
 
 from acr_flight.config import MissionConfig
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.policy import Policy
 from acr_flight.model.env import VectorEnv
+from acr_flight.model.protocol import rollout
 
 VALIDATION_SEED_BASE = 10_000
 

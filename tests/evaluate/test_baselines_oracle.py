@@ -5,8 +5,8 @@ import pytest
 
 from acr_flight import model
 from acr_flight.evaluation import baselines as bl
-from acr_flight.evaluation.protocol import step_objective
 from acr_flight.model.env import VectorEnv
+from acr_flight.model.protocol import step_objective
 
 
 def realised_objective(env: VectorEnv, state, actions: np.ndarray) -> np.ndarray:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from acr_flight.evaluation.intervals import mean_interval
 from acr_flight.evaluation.report import _order
+from acr_flight.intervals import mean_interval
 
 
 def test_interval_is_students_t_over_seeds():

@@ -9,8 +9,8 @@ from acr_flight.config import load_config
 from acr_flight.evaluation import baselines as bl
 from acr_flight.evaluation.evaluate import scheme_controllers
 from acr_flight.evaluation.planner import OwnViewPlannerController, PlannerController, lattice
-from acr_flight.evaluation.protocol import rollout
 from acr_flight.model.env import VectorEnv
+from acr_flight.model.protocol import rollout
 from helpers import ROOT
 
 WORLDS, SEED = 6, 31

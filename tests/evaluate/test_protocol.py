@@ -4,9 +4,9 @@ import numpy as np
 
 from acr_flight.config import load_config
 from acr_flight.evaluation.evaluate import SchemeController
-from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
 from acr_flight.model.env import VectorEnv
+from acr_flight.model.protocol import ActFnController, rollout
 from helpers import ROOT
 
 FIGURES = ("support_rate", "support_rate_late", "leader_users", "member_users", "agents_empty")

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from acr_flight.evaluation.baselines import baseline_controllers
-from acr_flight.evaluation.protocol import ActFnController, rollout
 from acr_flight.learn.policy import load_policy
+from acr_flight.model.protocol import ActFnController, rollout
 from helpers import PAPER, ROOT
 
 WORLDS, SEED = 40, 70_000

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from acr_flight import model
-from acr_flight.actor import SCHEMES, SIDECAR, OnnxActor, PolicyMismatch, load_actor, net_for
+from acr_flight.actor import SCHEMES, SIDECAR, OnnxActor, PolicyMismatch, net_for
+from acr_flight.commands.common import load_actor
 from acr_flight.config import load_config
 from acr_flight.env import VectorEnv
 from acr_flight.learn.export import export_onnx

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from acr_flight.config import load_config
-from acr_flight.evaluation.protocol import hover_policy, random_policy, rollout
 from acr_flight.learn.policy import load_policy
 from acr_flight.learn.run import training_digest
+from acr_flight.model.protocol import hover_policy, random_policy, rollout
 from helpers import PAPER, ROOT
 
 CARD_KEYS = {
