@@ -1,6 +1,6 @@
 """A real pack's charge mapped onto the MDP's battery budget, and each step's measured energy.
 
-The MDP (design.md) gives every agent ``energy.battery_wh`` usable above ``energy.reserve_wh``
+The MDP (docs/model.md, energy) gives every agent ``energy.battery_wh`` usable above ``energy.reserve_wh``
 kept for the way home: a pack of ``battery_wh + reserve_wh``. A vehicle's pack has its own
 size, so the bridge maps its *fraction* onto that budget:
 

@@ -50,6 +50,3 @@ class Deadline:
 
     def expired(self) -> bool:
         return self.clock.now_s - self.start_s >= self.vehicle_s or time.monotonic() >= self.wall_end
-
-    def elapsed_s(self) -> float:
-        return self.clock.now_s - self.start_s

@@ -60,7 +60,7 @@ class UserMap:
 
     def __init__(self, sigma_m: float, accel_sigma: float = 0.01):
         """``accel_sigma``: the process noise of a user's motion; users are static by default
-        (design.md), so the tracks lean hard on a still model."""
+        (the paper; docs/model.md), so the tracks lean hard on a still model."""
         self.sigma_m = sigma_m
         self.accel_sigma = accel_sigma
         self.tracks: dict[int, PositionTrack] = {}

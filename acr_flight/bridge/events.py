@@ -1,5 +1,5 @@
 """Mission events as structured records: ``{"kind", "step", "uav", "text"}`` in summary.json
-(design.md allows records with a ``text`` field) and in the recording.
+(docs/interfaces.md: records with a ``text`` field) and in the recording.
 
 ``kind`` is a short fixed word ("lost", "failsafe", "vehicle_says", "leader", ...), so tests and
 tools select events by what happened, not by searching their wording; ``once`` keeps one record
@@ -53,6 +53,3 @@ class EventLog:
             self.recorder.log_event(step or 0, f"{uav + ': ' if uav else ''}{text}")
         for listener in self._listeners:
             listener(event)
-
-    def of_kind(self, kind: str) -> list[Event]:
-        return [e for e in self.events if e.kind == kind]

@@ -25,7 +25,7 @@ MAX_ALT_M = 120.0
 AIRBORNE_M = 5.0
 #: Default floor for any survey setpoint above home.
 MIN_ALT_M = 10.0
-#: Smallest vertical gap between two agents' survey altitudes (design.md section 2 gives 5 m).
+#: Smallest vertical gap between two agents' survey altitudes (docs/model.md: 5 m per agent index).
 MIN_VERTICAL_SEPARATION_M = 3.0
 #: A setpoint's altitude may differ this much from the UAV's own survey altitude.
 ALT_TOLERANCE_M = 0.5
@@ -61,9 +61,6 @@ class Geofence:
         return cls(
             cfg.map.width_m, cfg.map.height_m, [cfg.survey_altitude_of(i) for i in range(cfg.fleet.num_agents)], **kw
         )
-
-    def contains(self, x_m: float, y_m: float, alt_m: float) -> bool:
-        return 0.0 <= x_m <= self.width_m and 0.0 <= y_m <= self.height_m and self.min_alt_m <= alt_m <= self.max_alt_m
 
     def admit(self, uav: int, x_m: float, y_m: float, alt_m: float, via: str) -> tuple[float, float, float] | None:
         """The setpoint to send: clamped into the map, at the UAV's own survey altitude.

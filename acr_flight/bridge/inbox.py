@@ -39,7 +39,7 @@ class AcrInbox:
         return me is None or msg.target_system in (0, me)
 
     def _user(self, user_id: int, xy) -> None:
-        """Users are static (design.md): tracks are dated in the ground station's decision steps,
+        """Users are static (the paper; docs/model.md): tracks are dated in the ground station's decision steps,
         the one clock every agent shares."""
         if self.users is not None:
             self.users.observe(user_id, xy, max(self.briefing_step, 0) * self.step_s)

@@ -5,7 +5,7 @@ acts once) followed by one gradient update of critic and actor on a minibatch
 of ``batch_size`` stored env transitions (each with all M agents) and one soft
 target update. The paper's 100,000 iterations are 100,000 of these.
 
-Per design.md section 2: critic Q(s, .) has one output per action and regresses
+As docs/model.md reads Algorithm 1: critic Q(s, .) has one output per action and regresses
 y = r + gamma * sum_a pi_target(a|s') Q_target(s', a) (Algorithm 1 line 11 with
 the expectation over the discrete target actor); the actor ascends
 sum_a pi(a|s) Q(s, a) (lines 13-14) plus ``entropy_coef`` times the policy's

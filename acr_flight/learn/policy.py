@@ -7,6 +7,7 @@ The bridge calls, per UAV: ``policy.message(obs)`` to get what it sends, and
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -124,6 +125,11 @@ def save_policy(
     tmp.replace(path)
 
 
+#: What ``torch.load`` raises on a file that is not a checkpoint: text, an empty or cut-off file,
+#: another pickle, a folder.
+NOT_A_CHECKPOINT = (pickle.UnpicklingError, RuntimeError, EOFError, KeyError, OSError)
+
+
 def load_policy(path: str | Path, config=None) -> Policy:
     """Load a policy file; with a config, refuse one trained on another layout or fleet size."""
     path = Path(path)
@@ -131,7 +137,7 @@ def load_policy(path: str | Path, config=None) -> Policy:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise PolicyMismatch(f"{path}: no such policy file") from None
-    except Exception as e:
+    except NOT_A_CHECKPOINT as e:
         raise PolicyMismatch(f"{path}: not a policy file ({e.__class__.__name__})") from None
     if not isinstance(blob, dict) or blob.get("format") != POLICY_FORMAT:
         raise PolicyMismatch(f"{path}: not an {POLICY_FORMAT} policy file")
