@@ -26,11 +26,11 @@ def __getattr__(name: str) -> Any:
     """``Simulator`` and ``SimError`` load on first use: ``acr --help`` and every other command
     register ``acr sim`` through this package, and need not import the simulator and its dialect."""
     if name == "Simulator":
-        from acr_sim.simulator import Simulator
+        from .simulator import Simulator
 
         return Simulator
     if name == "SimError":
-        from acr_sim.mavlink_link import SimError
+        from .mavlink_link import SimError
 
         return SimError
     raise AttributeError(f"module 'acr_sim' has no attribute {name!r}")

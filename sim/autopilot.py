@@ -14,14 +14,19 @@ import logging
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from acr_flight.geo import map_to_geodetic
-from acr_sim.estimator import Estimator
-from acr_sim.flavour import Flavour, Mode, Nav, mav
-from acr_sim.physics import GROUND_M, Fleet
-from acr_sim.telemetry import emit, statustext
+
+from .estimator import Estimator
+from .flavour import Flavour, Mode, Nav, mav
+from .physics import GROUND_M, Fleet
+from .telemetry import emit, statustext
+
+if TYPE_CHECKING:
+    from .camera import Camera
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +84,7 @@ class Autopilot:
         self.estimator = estimator
         #: its clock (time_boot_ms) reads this at the world's start, as a separately booted autopilot's
         self.boot_offset_s = boot_offset_s
-        self.mode: Mode = flavour.by_name(flavour.boot_mode)
+        self.mode: Mode = flavour.mode(flavour.boot_mode)
         self.phase = ""  # sub-state of TAKEOFF / RTL / LAND / MISSION behaviours
         self.phase_until_s = 0.0
         self.takeoff_alt_m = 0.0
@@ -102,7 +107,7 @@ class Autopilot:
         self._was_airborne = False
         self.failsafes_fired: set[str] = set()  # "battery", "fence": each acts once, as on the real stacks
         self.world, self.link, self.streams, self.mission = world, link, streams, mission
-        self.camera = None  # the world adds its camera.Camera (which needs the vehicle), unless it has none
+        self.camera: Camera | None = None  # the world adds one (it needs the vehicle), unless it has none
 
     # ------------------------------------------------------------ clock and frames
 
@@ -202,7 +207,7 @@ class Autopilot:
         return min(self.commanded_speed_mps or self.param_si("cruise_mps"), self.param_si("setpoint_mps"))
 
     def _enter(self, name: str) -> None:
-        new = self.flavour.by_name(name)
+        new = self.flavour.mode(name)
         if new is not self.mode:
             self.events.append(f"mode {self.mode.name} -> {new.name}")
             log.debug("sysid %d: mode %s -> %s", self.sysid, self.mode.name, new.name)
@@ -302,7 +307,7 @@ class Autopilot:
         if self.failed:
             return mav.MAV_RESULT_DENIED
         if not self.armed:
-            if not f.takeoff_when_disarmed:
+            if not f.takeoff_when_disarmed or f.takeoff_mode is None:
                 return mav.MAV_RESULT_FAILED
             self._enter(f.takeoff_mode)  # PX4: ACCEPTED and in TAKEOFF, but nothing flies
             return mav.MAV_RESULT_ACCEPTED

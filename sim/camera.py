@@ -22,10 +22,10 @@ import math
 
 import numpy as np
 
-from acr_sim.commands import Cmd
-from acr_sim.flavour import mav
-from acr_sim.params import Params
-from acr_sim.telemetry import Streams
+from .commands import Cmd
+from .flavour import mav
+from .params import Params
+from .telemetry import Streams
 
 COMPID = mav.MAV_COMP_ID_CAMERA
 _CAM_FLAGS = (

@@ -106,8 +106,8 @@ def _terminate(*_) -> None:
 
 
 def run(args) -> int:
-    from acr_sim.mavlink_link import SimError, parse_signing_key
-    from acr_sim.simulator import Simulator
+    from .mavlink_link import SimError, parse_signing_key
+    from .simulator import Simulator
 
     try:
         key = parse_signing_key(args.signing_key) if args.signing_key else None
@@ -128,10 +128,10 @@ def run(args) -> int:
         print(f"acr sim: error: {e}", file=sys.stderr)
         return 2
     *vehicles, mesh = world.endpoints()
-    for e in vehicles:
+    for v in vehicles:
         print(
-            f"sysid {e['sysid']:3d} {e['role']:<9} {e['flavour']:<9} sends to 127.0.0.1:{e['port']} "
-            f"from 127.0.0.1:{e['local_port']}{'' if e['camera'] else ' (no camera)'}",
+            f"sysid {v['sysid']:3d} {v['role']:<9} {v['flavour']:<9} sends to 127.0.0.1:{v['port']} "
+            f"from 127.0.0.1:{v['local_port']}{'' if v['camera'] else ' (no camera)'}",
             flush=True,
         )
     print(

@@ -11,9 +11,10 @@ from __future__ import annotations
 import math
 
 from acr_flight.geo import geodetic_to_map
-from acr_sim.flavour import STREAM_BY_ID, Nav, mav
-from acr_sim.mission import ABSOLUTE_FRAMES, RELATIVE_FRAMES
-from acr_sim.telemetry import ENCODERS, emit, statustext
+
+from .flavour import STREAM_BY_ID, Nav, mav
+from .mission import ABSOLUTE_FRAMES, RELATIVE_FRAMES
+from .telemetry import ENCODERS, emit, statustext
 
 _FORCE_MAGIC = 21196  # param2 of COMPONENT_ARM_DISARM that forces arming/disarming
 

@@ -9,7 +9,7 @@ never comes back (a ``gps_fix_losses`` fault). Times count from the world's star
 
 from __future__ import annotations
 
-from acr_sim.flavour import Warmup, apm
+from .flavour import Warmup, apm
 
 #: EKF_STATUS_REPORT flags: what ArduPilot's EKF3 reports while it can fly GUIDED, and while it
 #: holds a constant position (attitude and vertical only), as measured.

@@ -141,6 +141,13 @@ class Flavour:
     def by_name(self, name: str) -> Mode | None:
         return next((m for m in self.modes if m.name == name.upper()), None)
 
+    def mode(self, name: str) -> Mode:
+        """One of this flavour's own modes, by the name its tables use (a typo is a bug here)."""
+        found = self.by_name(name)
+        if found is None:
+            raise KeyError(f"{self.name} has no mode {name!r}")
+        return found
+
     def by_custom(self, custom_mode: int) -> Mode | None:
         return next((m for m in self.modes if m.custom_mode == custom_mode), None)
 

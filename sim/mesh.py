@@ -17,7 +17,8 @@ import random
 from collections import Counter
 
 from acr_flight.dialect import mavlink_module
-from acr_sim.mavlink_link import bind_udp, encoder
+
+from .mavlink_link import bind_udp, encoder
 
 mav = mavlink_module()
 log = logging.getLogger(__name__)

@@ -13,7 +13,8 @@ import math
 from dataclasses import dataclass
 
 from acr_flight.geo import geodetic_to_map
-from acr_sim.flavour import Nav, mav
+
+from .flavour import Nav, mav
 
 RELATIVE_FRAMES = {
     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,

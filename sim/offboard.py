@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 
 from acr_flight.geo import geodetic_to_map
-from acr_sim.flavour import mav
-from acr_sim.mission import ABSOLUTE_FRAMES, RELATIVE_FRAMES
+
+from .flavour import mav
+from .mission import ABSOLUTE_FRAMES, RELATIVE_FRAMES
 
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111000

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import struct
 
-from acr_sim.flavour import Flavour, mav
+from .flavour import Flavour, mav
 
 _INT_TYPES = frozenset(
     {

@@ -27,16 +27,17 @@ import numpy as np
 
 from acr_flight.config import MissionConfig, load_config
 from acr_flight.model import MdpParams, draw_failures, sample_layout
-from acr_sim import camera, commands, offboard
-from acr_sim.autopilot import Autopilot
-from acr_sim.estimator import Estimator
-from acr_sim.flavour import FLAVOURS, Flavour, Warmup, mav
-from acr_sim.mavlink_link import Link, SimError, parse_signing_key
-from acr_sim.mesh import GroundStation, MeshHub
-from acr_sim.mission import Mission
-from acr_sim.params import Params, autopilot_defaults
-from acr_sim.physics import Fleet
-from acr_sim.telemetry import Streams, emit
+
+from . import camera, commands, offboard
+from .autopilot import Autopilot
+from .estimator import Estimator
+from .flavour import FLAVOURS, Flavour, Warmup, mav
+from .mavlink_link import Link, SimError, parse_signing_key
+from .mesh import GroundStation, MeshHub
+from .mission import Mission
+from .params import Params, autopilot_defaults
+from .physics import Fleet
+from .telemetry import Streams, emit
 
 log = logging.getLogger(__name__)
 
@@ -189,11 +190,11 @@ class Simulator:
         self._battery_faults = sorted((f.at_s, f.vehicle, f.drop_wh) for f in sim.battery_faults)
         self._gps_fix_losses = sorted((f.at_s, f.vehicle) for f in sim.gps_fix_losses)
         self.links: list[Link] = []
-        self.hub: MeshHub | None = None
         try:
-            self._build(seed)
+            self._build(seed)  # the mesh hub is the last socket it opens
         except SimError:
-            self.close()
+            for link in self.links:
+                link.close()
             raise
         self._next_brief_s = 0.0
         self._apply_due_faults(0.0)
@@ -217,7 +218,7 @@ class Simulator:
             capacity_wh=cfg.energy.battery_wh + cfg.energy.reserve_wh,
         )
         cuts = {c.vehicle: c.at_s for c in sim.link_cuts}
-        for c in list(cuts) + [f.vehicle for f in (*sim.battery_faults, *sim.gps_fix_losses)]:
+        for c in [*cuts, *(f.vehicle for f in sim.battery_faults), *(f.vehicle for f in sim.gps_fix_losses)]:
             if not 0 <= c < n:
                 raise SimError(f"fault names vehicle {c}, but the world has vehicles 0..{n - 1}")
         #: one launch pad per agent, sim.pad_spacing_m apart along the east, centred on the MDP's start
@@ -255,7 +256,9 @@ class Simulator:
                 v.camera = camera.Camera(v, streams_unasked=flavour.sim_messages_unasked)
             self.vehicles.append(v)
             fleet.pos[i, :2] = homes[i]
-        self.hub = MeshHub(self.mesh_port, random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0)
+        self.hub: MeshHub = MeshHub(
+            self.mesh_port, random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0
+        )
         self.ground = GroundStation(sim.ground_station_sysid, self.hub, self.signing_key)
         fleet.target[:] = fleet.pos
         na_res = np.flatnonzero(p.resolutions_p == p.non_agent_resolution_p)
@@ -264,7 +267,7 @@ class Simulator:
             fleet.pos[m + j, 2] = cfg.fleet.survey_altitude_m
             fleet.armed[m + j] = True
             fleet.res_idx[m + j] = na_res[0] if na_res.size else 0
-            v.mode = self.flavour.by_name(self.flavour.hold_mode)
+            v.mode = self.flavour.mode(self.flavour.hold_mode)
             v.hold_here()
 
     def remote_port(self, i: int) -> int:
@@ -331,8 +334,7 @@ class Simulator:
     def close(self) -> None:
         for link in self.links:
             link.close()
-        if self.hub is not None:
-            self.hub.close()
+        self.hub.close()
 
     def __enter__(self) -> Simulator:
         return self.start()

@@ -13,8 +13,9 @@ from __future__ import annotations
 import math
 
 from acr_flight import gnss
-from acr_sim.estimator import EKF_USABLE
-from acr_sim.flavour import Nav, apm, mav
+
+from .estimator import EKF_USABLE
+from .flavour import Nav, apm, mav
 
 #: PX4 counts a GCS as connected for this long (vehicle s) after its last HEARTBEAT.
 GCS_TIMEOUT_S = 3.0

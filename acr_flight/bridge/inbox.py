@@ -30,7 +30,7 @@ class AcrInbox:
         # scheme never reads the leader's broadcast mean)
         self.embeddings: deque = deque(maxlen=EMBEDDINGS_KEPT)
         self.peer_states: dict[int, Any] = {}  # agent index -> its latest ACR_AGENT_STATE
-        self.uav_briefing: dict[int, object] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
+        self.uav_briefing: dict[int, Any] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
         self.world_time_s = 0.0  # the lockstep simulator's ACR_SIM_TIME
         self.world_time_reports = 0
 

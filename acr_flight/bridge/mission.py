@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from acr_flight import model
+from acr_flight.actor import net_for
 from acr_flight.bridge import battery, leader_link, tolerance
 from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, plan_action
 from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
@@ -122,8 +123,7 @@ class Mission:
         self.leader_deadline_s = leader_deadline_s
         self.rng = np.random.default_rng(seed)
         self.stats = leader_link.LinkStats()
-        self.hub = None
-        self.fleet: Fleet | None = None
+        self.hub: MeshHub | None = None
         agents, watched = [], []
         check_endpoints(agent_urls + watch_urls)
         links = LinkPool()  # the entries of one URL (URL#SYSID) share its socket
@@ -235,7 +235,7 @@ class Mission:
         for i, v in enumerate(self.agents):
             mesh = MeshLink(
                 self.mesh_url,
-                v.state.sysid,
+                v.sysid,
                 self.users,
                 self.p.step_s,
                 self.signing_key,
@@ -316,7 +316,7 @@ class Mission:
             ARM_TIMEOUT_S + CLIMB_TIMEOUT_S,
             tick_s=1.0,
             quiet=True,
-            on_tick=lambda: [c.step() for c in climbs],
+            on_tick=lambda: _each(c.step for c in climbs),
         )
         errors = [
             c.error or f"{c.v.name}: take-off unfinished ({c.phase})"
@@ -406,7 +406,7 @@ class Mission:
             return np.array([pol.act_agent(obs[i]) for i in range(m)])
         t0 = time.monotonic()
         members = [i for i in range(m) if alive[i] and i != leader]
-        sysids = {i: self.agents[i].state.sysid for i in range(m)}
+        sysids = {i: self.agents[i].sysid for i in range(m)}
         for i in members:
             leader_link.member_send(pol, self.meshes[i], obs[i], t, i, sysids[leader], self.stats)
         actions = np.full(m, 8)
@@ -544,8 +544,13 @@ class Mission:
         snap = self.snapshot(0, Energy.zeros(1, p.num_agents))
         snap.holder = model.allocate_world(p, snap)
         obs = model.observe(p, snap)
-        leader = np.array([int(self.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0])
-        actions = self.policy.act(obs, snap.agent_alive, leader)[0]
+        leader = int(self.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0
+        if self.fixed_actions is not None:
+            actions = list(self.fixed_actions[0])
+        elif self.policy is not None:
+            actions = first_actions(self.policy, obs[0], leader)
+        else:
+            raise ValueError("a mission needs a policy or fixed actions")
         would = []
         for i, v in enumerate(self.agents):
             alt = self.cfg.survey_altitude_of(i)
@@ -554,7 +559,11 @@ class Mission:
             if actions[i] >= 8:
                 would.append(f"{v.name}: camera to {p.resolutions_p[new_res]}p (action {actions[i]})")
             else:
-                x, y, a = self.fence.admit(i, *target, alt, "dry-run")
+                admitted = self.fence.admit(i, float(target[0]), float(target[1]), alt, "dry-run")
+                if admitted is None:  # not a finite position: nothing would be sent
+                    would.append(f"{v.name}: no setpoint (action {actions[i]})")
+                    continue
+                x, y, a = admitted
                 would.append(f"{v.name}: setpoint ({x:.1f}, {y:.1f}) m at {a:.0f} m (action {actions[i]})")
         for line in would:
             self.events.add("dry_run", f"not sent: {line}")
@@ -580,7 +589,27 @@ class Mission:
         }
 
     def close(self) -> None:
-        if self.fleet is not None:
-            self.fleet.close()
+        self.fleet.close()
         if self.hub is not None:
             self.hub.stop()
+
+
+def first_actions(actor: Actor, obs: np.ndarray, leader: int) -> list[int]:
+    """Every agent's greedy action from its observation (M, D), as the actor protocol gives it with
+    every message delivered: a CommNet agent (the proposed scheme's leader, every comp1 agent) acts
+    on the mean of the others' messages (eq. 15). What a dry run shows, on any runtime."""
+    m = len(obs)
+    sends = np.stack([actor.message(obs[i], leader=i == leader) for i in range(m)])
+    mean_of_others = (sends.sum(0) - sends) / max(m - 1, 1)
+    return [
+        actor.act_agent(
+            obs[i], mean_of_others[i] if net_for(actor.scheme, i == leader) == "commnet" else None, i == leader
+        )
+        for i in range(m)
+    ]
+
+
+def _each(calls) -> None:
+    """Call each of ``calls`` (a fleet wait's tick over several jobs)."""
+    for call in calls:
+        call()

@@ -18,6 +18,8 @@ import logging
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from acr_flight.bridge.commander import Pending, result_name
 
 log = logging.getLogger(__name__)
@@ -38,7 +40,7 @@ class TakeOff:
         vehicle,
         alt_m: float,
         tolerance_m: float,
-        start_xy: Sequence[float] | None = None,
+        start_xy: Sequence[float] | np.ndarray | None = None,
         speed_mps: float = 0.0,
         arrive_m: float = AIRBORNE_M,
     ):

@@ -23,7 +23,7 @@ from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.inbox import AcrInbox
 from acr_flight.bridge.params import ParamRequest
 from acr_flight.bridge.telemetry import TelemetryDecoder, VehicleState
-from acr_flight.bridge.wire import LinkPool, Refusal, mav, split_sysid
+from acr_flight.bridge.wire import LinkError, LinkPool, Refusal, mav, split_sysid
 from acr_flight.config import MissionConfig
 
 log = logging.getLogger(__name__)
@@ -109,6 +109,13 @@ class Vehicle:
     @property
     def url(self) -> str:
         return self.link.given_url
+
+    @property
+    def sysid(self) -> int:
+        """Its autopilot's system id, known from the first HEARTBEAT (which ``connect`` waits for)."""
+        if self.state.sysid is None:
+            raise LinkError(f"{self.name}: nothing heard yet, so no system id")
+        return self.state.sysid
 
     @property
     def autopilot_name(self) -> str | None:

@@ -17,7 +17,6 @@ import hashlib
 import json
 import warnings
 from pathlib import Path
-from typing import cast
 
 import torch
 from torch import nn
@@ -51,8 +50,7 @@ def _export_net(net: PolicyNet, path: Path) -> dict:
 
     inputs = ["obs", "mean_message"] if net.communicates else ["obs"]
     outputs = ["logits", "message"]
-    obs_dim = cast(torch.nn.Linear, net.encoder[0]).in_features
-    example = (torch.zeros(1, obs_dim),) + ((torch.zeros(1, EMBED_DIM),) if net.communicates else ())
+    example = (torch.zeros(1, net.obs_dim),) + ((torch.zeros(1, EMBED_DIM),) if net.communicates else ())
     tmp = path.with_suffix(".onnx.tmp")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the TorchScript exporter's notice, see above
@@ -92,10 +90,7 @@ def export_onnx(policy_path: str | Path, out: str | Path) -> dict:
         "opset": OPSET,
         "exporter": f"torch {torch.__version__} torch.onnx.export(dynamo=False)",
         "policy": {"file": policy_path.name, "sha256": _sha256(policy_path)},
-        "nets": {
-            kind: _export_net(cast(PolicyNet, policy.nets[kind]), out / f"{kind}.onnx")
-            for kind in SCHEME_NETS[policy.scheme]
-        },
+        "nets": {kind: _export_net(policy.nets[kind], out / f"{kind}.onnx") for kind in SCHEME_NETS[policy.scheme]},
         "card": json.loads(card_path.read_text()) if card_path.is_file() else None,
     }
     tmp = out / (SIDECAR + ".tmp")

@@ -42,9 +42,9 @@ def policy_flops(net: PolicyNet, num_agents: int) -> int:
     ]
     try:
         with torch.no_grad():
-            obs = torch.zeros(1, net.encoder[0].in_features)
+            obs = torch.zeros(1, net.obs_dim)
             out = net.rounds(obs, lambda _k, h: torch.zeros_like(h))
-            embed = net.encoder[0].out_features
+            embed = net.hidden_units
             extra = net.comm_layers * ((num_agents - 1) * embed + embed) if net.communicates else 0
     finally:
         for hk in hooks:

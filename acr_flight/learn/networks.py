@@ -51,6 +51,11 @@ EMBED_DIM = HIDDEN
 class PolicyNet(nn.Module):
     """The DNN (``communicates=False``) or CommNet (``True``) network, in three pieces."""
 
+    communicates: bool
+    comm_layers: int
+    obs_dim: int
+    hidden_units: int  # per hidden layer, and the message's length
+
     def __init__(
         self,
         obs_dim: int,
@@ -70,6 +75,7 @@ class PolicyNet(nn.Module):
             raise ValueError("only a CommNet runs the layers of a DNN")
         self.communicates = communicates
         self.comm_layers = comm_layers
+        self.obs_dim, self.hidden_units = obs_dim, hidden
 
         def layer(name: str, make: Callable[[], _Layer]) -> _Layer:
             """The DNN's layer ``name`` when this network runs ``layers_of``'s, else a new one."""
@@ -153,8 +159,23 @@ def mean_of_others(messages: torch.Tensor, senders: torch.Tensor) -> torch.Tenso
     return total / count.clamp(min=1.0)
 
 
+class SchemeNets(nn.ModuleDict):
+    """A scheme's networks by kind ("dnn", "commnet"), typed as the ``PolicyNet``s they are (the
+    state dict is a plain ``ModuleDict``'s: policy files read the same)."""
+
+    def __getitem__(self, kind: str) -> PolicyNet:
+        net = super().__getitem__(kind)
+        assert isinstance(net, PolicyNet)
+        return net
+
+    @property
+    def first(self) -> PolicyNet:
+        """Any of them: they share their shape by construction (``build_nets``)."""
+        return self[next(iter(self))]
+
+
 def scheme_forward(
-    nets: nn.ModuleDict, scheme: str, obs: torch.Tensor, alive: torch.Tensor, leader: torch.Tensor
+    nets: SchemeNets, scheme: str, obs: torch.Tensor, alive: torch.Tensor, leader: torch.Tensor
 ) -> torch.Tensor:
     """Every agent's output (B, M, out) under a scheme, batched over B*M agents.
 
@@ -220,13 +241,13 @@ def build_nets(
     comm_layers: int = 1,
     dense_layers: int = DENSE_LAYERS,
     leader_shares_layers: bool = False,
-) -> nn.ModuleDict:
+) -> SchemeNets:
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN. With
     ``leader_shares_layers`` the proposed scheme's CommNet runs the DNN's layers (``layers_of``);
     the other schemes, with one network each, have no leader's network to share."""
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
-    nets = nn.ModuleDict()
+    nets = SchemeNets()
     for k in SCHEME_NETS[scheme]:
         layers_of = nets["dnn"] if k == "commnet" and "dnn" in nets and leader_shares_layers else None
         nets[k] = PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers, layers_of)

@@ -13,12 +13,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
 from acr_flight import model
 from acr_flight.actor import PolicyMismatch, check_fits, net_for
 from acr_flight.learn.args import DENSE_LAYERS
-from acr_flight.learn.networks import PolicyNet, build_nets, scheme_forward
+from acr_flight.learn.networks import PolicyNet, SchemeNets, build_nets, scheme_forward
 
 POLICY_FORMAT = "acr-policy/1"
 
@@ -29,7 +28,7 @@ class Policy:
     def __init__(
         self,
         scheme: str,
-        nets: nn.ModuleDict,
+        nets: SchemeNets,
         obs_dim: int,
         num_agents: int,
         meta: dict[str, Any] | None = None,
@@ -46,10 +45,10 @@ class Policy:
     def architecture(self) -> dict[str, int]:
         """The network's shape as Table III counts it: inputs D, hidden width, Linear layers, communication
         layers L. A scheme's nets share their shape by construction (``build_nets``), so the first tells it."""
-        net = next(iter(self.nets.values()))
+        net = self.nets.first
         return {
             "obs_dim": self.obs_dim,
-            "hidden": net.hidden_layer.in_features,
+            "hidden": net.hidden_units,
             "comm_layers": net.comm_layers,
             "dense_layers": net.dense_layers,
         }
@@ -104,7 +103,7 @@ def common_architecture(policies: list[Policy]) -> dict[str, int] | None:
 
 
 def save_policy(
-    path: str | Path, scheme: str, nets: nn.ModuleDict, params: model.MdpParams, meta: dict[str, Any] | None = None
+    path: str | Path, scheme: str, nets: SchemeNets, params: model.MdpParams, meta: dict[str, Any] | None = None
 ) -> None:
     """Write the actor's float32 state_dicts and its layout (kilobytes; no optimizer state)."""
     blob = {
@@ -114,9 +113,9 @@ def save_policy(
         "obs_dim": model.obs_dim(params),
         "num_agents": params.num_agents,
         "num_actions": model.NUM_ACTIONS,
-        "hidden": nets[next(iter(nets))].hidden_layer.in_features,
-        "comm_layers": nets[next(iter(nets))].comm_layers,
-        "dense_layers": nets[next(iter(nets))].dense_layers,
+        "hidden": nets.first.hidden_units,
+        "comm_layers": nets.first.comm_layers,
+        "dense_layers": nets.first.dense_layers,
         "state_dicts": {k: {n: t.detach().float().clone() for n, t in v.state_dict().items()} for k, v in nets.items()},
         "meta": dict(meta or {}),
     }

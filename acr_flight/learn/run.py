@@ -52,9 +52,7 @@ def training_digest(config: MissionConfig) -> str:
 
 def _same_params(a: model.MdpParams | None, b: model.MdpParams) -> bool:
     """Whether two configs give the same MDP (a bridge-only setting may differ)."""
-    return a is not None and all(
-        np.array_equal(getattr(a, f.name, None), getattr(b, f.name)) for f in dataclasses.fields(b)
-    )
+    return a is not None and all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(b))
 
 
 #: What a checkpoint written before a setting existed trained with: its own nets for the leader, and
@@ -221,7 +219,7 @@ def source_commit() -> str | None:
     return commit + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
-def finish(trainer: Trainer, config_path: str, out: Path) -> PolicyCard:
+def finish(trainer: Trainer, config_path: str | Path, out: Path) -> PolicyCard:
     """Write ``policy.pt`` and its card ``policy.json`` with the test-protocol and held-out figures."""
     a, cfg = trainer.args, trainer.config
     final = Policy(a.scheme, trainer.actor, trainer.env.obs_dim, trainer.env.num_agents)

@@ -8,10 +8,10 @@ keep the best: the mean support rate over t = 20..T.
 from __future__ import annotations
 
 import numpy as np
-from torch import nn
 
 from acr_flight.config import MissionConfig
 from acr_flight.learn.args import TrainArgs
+from acr_flight.learn.networks import SchemeNets
 from acr_flight.learn.policy import Policy
 from acr_flight.model.env import VectorEnv
 from acr_flight.model.protocol import rollout
@@ -27,7 +27,7 @@ class BestActor:
         self.obs_dim, self.num_agents = env.obs_dim, env.num_agents
         self.best: dict = {"score": -1.0, "iteration": 0, "actor": None}
 
-    def validate(self, actor: nn.ModuleDict, iteration: int) -> float:
+    def validate(self, actor: SchemeNets, iteration: int) -> float:
         policy = Policy(self.args.scheme, actor, self.obs_dim, self.num_agents)
         sr = rollout(
             policy.act,

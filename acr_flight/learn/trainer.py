@@ -18,7 +18,7 @@ import torch
 from acr_flight import model
 from acr_flight.config import ConfigError, MissionConfig
 from acr_flight.learn.args import TrainArgs
-from acr_flight.learn.networks import SCHEMES, build_nets, scheme_forward
+from acr_flight.learn.networks import SCHEMES, SchemeNets, build_nets, scheme_forward
 from acr_flight.learn.selection import BestActor
 from acr_flight.learn.worlds import TrainingWorlds
 from acr_flight.model.env import VectorEnv
@@ -56,7 +56,7 @@ class Trainer:
         """The worlds' env: its ``params``, ``obs_dim`` and ``num_agents`` size the networks and the card."""
         return self.worlds.env
 
-    def new_nets(self) -> torch.nn.ModuleDict:
+    def new_nets(self) -> SchemeNets:
         """A fresh network of the run's scheme and architecture (an actor, or Algorithm 1's Q)."""
         a = self.args
         return build_nets(

@@ -107,8 +107,8 @@ class MissionRecorder:
         rec = _open(self.path, self.mission_id, layout)
         try:
             if flight is not None:
-                step_end_s = flight.sim_time_at([s.wall_s for s in self.steps]) if self.steps else None
-                event_s = flight.sim_time_at([w for _, w, _ in self.events]) if self.events else []
+                step_end_s = flight.sim_time_at([s.wall_s for s in self.steps])
+                event_s = [float(s) for s in flight.sim_time_at([w for _, w, _ in self.events])]
             else:
                 step_end_s = np.array([s.t * p.step_s for s in self.steps], dtype=np.float64)
                 event_s = [t * p.step_s for t, _, _ in self.events]
@@ -116,7 +116,9 @@ class MissionRecorder:
             if flight is not None:
                 L.log_flight(rec, layout, flight, step_end_s, p.step_s)
             wall = flight is not None
-            events = [(s, t, w if wall else None, text) for s, (t, w, text) in zip(event_s, self.events)]
+            events: list[tuple[float, int | None, float | None, str]] = [
+                (s, t, w if wall else None, text) for s, (t, w, text) in zip(event_s, self.events)
+            ]
             L.log_events(rec, events)
         finally:
             _close(rec)

@@ -117,6 +117,24 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     assert all("armed" not in ev for ev in fleet.vehicle_events())
 
 
+@pytest.mark.parametrize("scheme", ["proposed", "comp1"])
+def test_a_dry_run_on_the_onnx_export_would_send_what_its_torch_policy_would(sim_fleet, tmp_path, scheme):
+    """The dry run asks the actor protocol only, so an onnxruntime actor (a companion computer's)
+    plans it too, and the same first moves as the torch policy it was exported from."""
+    pytest.importorskip("onnxruntime")
+    from acr_flight.learn.export import export_onnx
+
+    fleet = sim_fleet("px4", seed=2)
+    policy = write_policy(tmp_path / f"{scheme}.pt", scheme, fleet.cfg)
+    export_onnx(policy, tmp_path / "onnx")
+    plans = {}
+    for name, path in (("torch", policy), ("onnx", tmp_path / "onnx")):
+        rc, summary, _ = fleet.deploy(tmp_path / f"out-{name}", path, "--dry-run")
+        assert rc == 0, summary.get("error")
+        plans[name] = summary["would_send"]
+    assert plans["onnx"] == plans["torch"] and len(plans["torch"]) == 2 * fleet.cfg.fleet.num_agents
+
+
 @pytest.mark.parametrize("autopilot, backend", [("ardupilot", "ArduPilotGuided"), ("px4", "Px4Reposition")])
 def test_without_autopilot_each_vehicle_is_flown_as_its_heartbeat_says(sim_fleet, tmp_path, autopilot, backend):
     fleet = sim_fleet(autopilot, seed=2)
