@@ -10,8 +10,10 @@ leader-link traffic per decision step. ``layout.log_flight`` draws it.
 
 Reading is vectorised: one pass over the records in Python, then per message type one numpy
 decode with its CRC checked (pymavlink's message definitions, from the project's dialect, give
-the layouts). That is ~1 us per frame against ~250 us for pymavlink's own tlog reader, so a
-40-minute flight of seven vehicles at 10 Hz reads in about a second.
+the layouts). That is ~1 us per frame against ~20 us for pymavlink's own tlog reader
+(bench/tlog_read.py), so a 40-minute flight of seven vehicles (~700,000 frames) reads in under a
+second instead of ~15 s, at every mission's end and every replay. A test checks that both readers
+give the same frames, field by field.
 """
 
 from __future__ import annotations

@@ -118,3 +118,39 @@ def test_a_non_agent_that_malfunctioned_in_the_air_is_a_failure_in_its_own_log(t
     assert failed, "no non-agent failed early enough in this world: pick another seed"
     for name in failed:
         assert by[name].failure is not None, name
+
+
+def test_the_vectorised_reader_decodes_what_pymavlink_reads(short_flight):
+    """``read_frames`` is a numpy decoder of the frame layout, ~20 times faster than pymavlink's
+    own tlog reader (bench/tlog_read.py); on a flown mission's logs both give the same frames, field
+    by field, for every message a flight is read from."""
+    from acr_flight import dialect
+    from acr_flight.replay.tlog import MESSAGES, read_frames
+
+    out, _, _ = short_flight
+    for path in (out / "uav_0.tlog", out / "mesh_uav_1.tlog", out / "non_agent_0.tlog"):
+        ours = read_frames(path)
+        theirs: dict[str, list] = {name: [] for name in MESSAGES}
+        log = dialect.connect(str(path), robust_parsing=True)
+        try:
+            while (msg := log.recv_match()) is not None:
+                if msg.get_type() in theirs:
+                    theirs[msg.get_type()].append(msg)
+        finally:
+            log.close()
+        assert sum(map(len, theirs.values())) > 100, path
+        for name in MESSAGES:
+            frames, msgs = ours[name], theirs[name]
+            assert len(frames) == len(msgs), (path.name, name)
+            for field in msgs[0].get_fieldnames() if msgs else ():
+                mine = frames[field]
+                want = [getattr(m, field) for m in msgs]
+                if mine.dtype.kind == "S" or isinstance(want[0], (str, bytes)):  # char[] fields: text
+                    got = [bytes(x).split(b"\0")[0].decode(errors="replace") for x in mine]
+                    assert got == [w if isinstance(w, str) else w.decode(errors="replace") for w in want]
+                else:
+                    assert np.array_equal(mine.reshape(len(msgs), -1), np.array(want).reshape(len(msgs), -1),
+                                          equal_nan=mine.dtype.kind == "f"), (path.name, name, field)  # fmt: skip
+            assert [m.get_srcSystem() for m in msgs] == frames.src_system.tolist(), (path.name, name)
+            stamps = [m._timestamp for m in msgs]
+            assert np.allclose(frames.wall_s, stamps, atol=1e-5), (path.name, name)
