@@ -44,7 +44,18 @@ def register(subparsers) -> None:
         "apart by system id: udpin:127.0.0.1:P#SYSID)",
     )
     p.add_argument("--mesh-port", type=int, default=None, help="the mesh hub's UDP port; default P+2000")
-    p.add_argument("--signing-key", default=None, help="MAVLink 2 signing key, 64 hex characters")
+    key = p.add_mutually_exclusive_group()
+    key.add_argument(
+        "--signing-key-file",
+        default=None,
+        help="file holding the 64-hex MAVLink 2 signing key (default: $ACR_SIGNING_KEY if set; else unsigned)",
+    )
+    key.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="HEX",
+        help="the key itself, 64 hex characters (shows in ps and shell history: prefer the file or the variable)",
+    )
     p.add_argument("--seed", type=int, default=0, help="world seed (users, failures), as the env's")
     p.add_argument("--duration", type=float, default=None, help="stop after this many sim seconds")
     p.add_argument("--packet-loss", type=float, default=None, help="percent of frames lost on every link")
@@ -106,11 +117,17 @@ def _terminate(*_) -> None:
 
 
 def run(args) -> int:
-    from .mavlink_link import SimError, parse_signing_key
+    from acr_flight.mavlink.signing import load_signing_key, parse_key
+
+    from .mavlink_link import SimError
     from .simulator import Simulator
 
     try:
-        key = parse_signing_key(args.signing_key) if args.signing_key else None
+        key = (
+            parse_key(args.signing_key, "--signing-key")
+            if args.signing_key
+            else load_signing_key(args.signing_key_file)
+        )
         cfg = load_config(args.config, **_overrides(args))
         world = Simulator(
             cfg,
@@ -122,7 +139,7 @@ def run(args) -> int:
             lockstep=args.lockstep,
             speedup=args.speedup,
             seed=args.seed,
-            signing_key=key,
+            signing_key=key.secret if key is not None else None,
         )
     except SimError as e:
         print(f"acr sim: error: {e}", file=sys.stderr)

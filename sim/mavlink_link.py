@@ -1,10 +1,9 @@
-"""One vehicle's UDP link: MAVLink 2 framing and signing through pymavlink, loss, latency, a cut.
+"""One vehicle's UDP link: MAVLink 2 framing and signing (``acr_flight.mavlink``), loss, latency, a cut.
 
 Every component on the vehicle (the autopilot, its camera) sends through the link with its own
-encoder (``encoder(compid)``: its own sequence numbers and signing timestamps). Each datagram is
-parsed by a fresh pymavlink parser, so a truncated or garbled frame can never swallow the next
-one; with a signing key the parsers share one ``MAVLinkSigning`` state, and pymavlink itself
-drops unsigned frames, wrong signatures and replays (counted here as ``rejected_unsigned`` and
+encoder (``encoder(compid)``: its own sequence numbers and signing timestamps). Datagrams are
+parsed as the bridge parses them (``frames.parse_datagram``); with a signing key pymavlink drops
+unsigned frames, wrong signatures and replays (counted here as ``rejected_unsigned`` and
 ``rejected_signature``).
 """
 
@@ -14,17 +13,14 @@ import heapq
 import logging
 import random
 import socket
-import time
 from collections import Counter
 from collections.abc import Iterator
 
-from acr_flight.dialect import mavlink_module
+from acr_flight.mavlink import frames, hub, signing
 
-mav = mavlink_module()
+mav = frames.mav
 log = logging.getLogger(__name__)
 
-#: MAVLink signing timestamps count 10 us units since 2015-01-01 00:00 UTC.
-_SIGNING_EPOCH_S = 1420070400
 _MAX_PEERS = 8
 #: Frames queued in one tick travel together in datagrams up to this size, as PX4 does.
 _DATAGRAM_BYTES = 1400
@@ -34,44 +30,16 @@ class SimError(RuntimeError):
     """A simulator set-up problem with a message fit for one line on the console."""
 
 
-def parse_signing_key(hex_key: str) -> bytes:
-    """A 32-byte secret key from 64 hex characters."""
-    try:
-        key = bytes.fromhex(hex_key)
-    except ValueError:
-        raise SimError("signing key must be 64 hex characters (32 bytes)") from None
-    if len(key) != 32:
-        raise SimError(f"signing key must be 32 bytes (64 hex characters), got {len(key)} bytes")
-    return key
-
-
-def signing_timestamp_now() -> int:
-    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
-
-
 def bind_udp(port: int) -> socket.socket:
-    """A non-blocking UDP socket on 127.0.0.1:port, or a SimError that names the port."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    """A non-blocking UDP socket on 127.0.0.1:port with room for a fleet's bursts, or a SimError
+    that names the port."""
     try:
-        sock.bind(("127.0.0.1", port))
+        sock = hub.bind_udp("127.0.0.1", port)
     except OSError as e:
-        sock.close()
-        raise SimError(f"cannot bind UDP 127.0.0.1:{port}: {e.strerror} (port in use?)") from None
-    sock.setblocking(False)
+        raise SimError(f"{e} (port in use?)") from None
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
     return sock
-
-
-def encoder(sysid: int, compid: int, signing_key: bytes | None, link_id: int = 0):
-    """A pymavlink encoder for one component, signing with ``signing_key`` if given."""
-    enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-    if signing_key is not None:
-        enc.signing.secret_key = signing_key
-        enc.signing.sign_outgoing = True
-        enc.signing.link_id = link_id
-        enc.signing.timestamp = signing_timestamp_now()
-    return enc
 
 
 class Link:
@@ -95,9 +63,7 @@ class Link:
         self.key = signing_key
         self.mav = self.encoder(1)  # the autopilot's
         self._rx_signing = mav.MAVLinkSigning()
-        if signing_key is not None:
-            self._rx_signing.secret_key = signing_key
-            self._rx_signing.timestamp = signing_timestamp_now()
+        signing.verify_incoming(self._rx_signing, signing_key)
         self.rng = fault_rng
         self.loss = packet_loss_pct / 100.0
         self.latency_s = latency_s
@@ -113,7 +79,7 @@ class Link:
         self.asked_sim_time = False  # a client here sent ACR_SIM_CONTROL
 
     def encoder(self, compid: int):
-        return encoder(self.sysid, compid, self.key)
+        return frames.encoder(self.sysid, compid, self.key)
 
     # ------------------------------------------------------------ faults
 
@@ -180,14 +146,7 @@ class Link:
 
     def receive(self) -> Iterator[object]:
         """Read every waiting datagram and yield the accepted messages."""
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats["rx_errors"] += 1
-                return
+        for data, addr in hub.waiting_datagrams(self.sock, self.stats):
             if self._lost():
                 self.stats["rx_dropped"] += 1
                 continue
@@ -199,22 +158,10 @@ class Link:
             yield from self.decode(data)
 
     def decode(self, data: bytes) -> Iterator[object]:
-        """Parse one datagram with a fresh parser; never raises."""
-        rx = mav.MAVLink(None)
-        rx.robust_parsing = True
-        rx.signing = self._rx_signing
-        try:
-            msgs = rx.parse_buffer(data) or []
-        except Exception:
-            self.stats["rx_bad"] += 1
-            return
-        for m in msgs:
-            if m.get_type() != "BAD_DATA":
-                self.stats["rx_frames"] += 1
-                yield m
-            elif m.reason == "Invalid signature":
-                d = m.data
-                signed = len(d) > 2 and d[0] == mav.PROTOCOL_MARKER_V2 and d[2] & mav.MAVLINK_IFLAG_SIGNED
-                self.stats["rejected_signature" if signed else "rejected_unsigned"] += 1
-            else:
-                self.stats["rx_bad"] += 1
+        """Parse one datagram; never raises."""
+        parsed = frames.parse_datagram(data, self._rx_signing)
+        self.stats["rx_frames"] += len(parsed.messages)
+        self.stats["rx_bad"] += parsed.rejected["malformed"]
+        self.stats["rejected_signature"] += parsed.rejected["signature"]
+        self.stats["rejected_unsigned"] += parsed.rejected["unsigned"]
+        yield from parsed.messages

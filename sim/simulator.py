@@ -4,7 +4,7 @@ Each vehicle is an autopilot (``autopilot.Autopilot``, PX4 or ArduCopter flavour
 fleet's physics (``physics.Fleet``), with its own UDP link, its own clock (time_boot_ms starts at
 a boot offset of its own, so clocks cannot be compared across vehicles) and, unless
 ``sim.camera`` is off, a camera component. The vehicles relay nothing between their links: the
-leader link and the ground station's briefings travel on the mesh hub (``mesh.MeshHub``).
+leader link and the ground station's briefings travel on the mesh (``acr_flight.mavlink.hub``).
 
 One thread services every socket and ticks the physics at a fixed dt, either against the wall
 clock times ``speedup`` or, in lockstep, only when asked (``advance`` or an ACR_SIM_CONTROL
@@ -26,14 +26,16 @@ from pathlib import Path
 import numpy as np
 
 from acr_flight.config import MissionConfig, load_config
+from acr_flight.mavlink.hub import MeshRelay
+from acr_flight.mavlink.signing import parse_key
 from acr_flight.model import MdpParams, draw_failures, sample_layout
 
 from . import camera, commands, offboard
 from .autopilot import Autopilot
 from .estimator import Estimator
 from .flavour import FLAVOURS, Flavour, Warmup, mav
-from .mavlink_link import Link, SimError, parse_signing_key
-from .mesh import GroundStation, MeshHub
+from .mavlink_link import Link, SimError, bind_udp
+from .mesh import GroundStation
 from .mission import Mission
 from .params import Params, autopilot_defaults
 from .physics import Fleet
@@ -159,7 +161,7 @@ class Simulator:
         if speedup <= 0:
             raise SimError("speedup must be positive")
         if isinstance(signing_key, str):
-            signing_key = parse_signing_key(signing_key)
+            signing_key = parse_key(signing_key, "signing key").secret
         self.flavour = FLAVOURS[autopilot]
         self.warmup = resolve_warmup(self.flavour, self.cfg.sim)
         self.base_port = base_port
@@ -256,8 +258,8 @@ class Simulator:
                 v.camera = camera.Camera(v, streams_unasked=flavour.sim_messages_unasked)
             self.vehicles.append(v)
             fleet.pos[i, :2] = homes[i]
-        self.hub: MeshHub = MeshHub(
-            self.mesh_port, random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0
+        self.hub = MeshRelay(
+            bind_udp(self.mesh_port), random.Random(f"{seed}-mesh"), sim.mesh_loss_pct, sim.latency_ms / 1000.0
         )
         self.ground = GroundStation(sim.ground_station_sysid, self.hub, self.signing_key)
         fleet.target[:] = fleet.pos
@@ -490,7 +492,7 @@ class Simulator:
             link.flush()
 
     def _flush_delayed(self) -> None:
-        self.hub.flush_delayed()
+        self.hub.flush(self.hub.now_s)
         for v in self.vehicles:
             for data in v.link.flush_delayed():
                 for msg in v.link.decode(data):

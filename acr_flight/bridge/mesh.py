@@ -2,10 +2,8 @@
 link's embeddings, the agents' states and the briefings travel here, never through an autopilot
 (ArduPilot drops unknown message ids between its ports, PX4 forwards nothing: docs/autopilots.md 2.7, 3.10).
 
-``MeshHub`` is a plain UDP relay standing in for the radios where no simulator runs one (real
-SITL, ``acr mesh``): every datagram from one member goes to every other member, a member being
-any address that has sent the hub something; ``loss_pct`` drops copies at random, each on its
-own. ``MeshLink`` is one member: a MAVLink link to the hub with its own inbox.
+``MeshHub`` runs the mesh's relay (``acr_flight.mavlink.hub``) where no simulator runs one (real
+SITL, ``acr mesh``). ``MeshLink`` is one member: a MAVLink link to the hub with its own inbox.
 """
 
 from __future__ import annotations
@@ -13,36 +11,30 @@ from __future__ import annotations
 import logging
 import random
 import selectors
-import socket
 import threading
-import time
 from collections import Counter
 from pathlib import Path
 
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.inbox import AcrInbox
 from acr_flight.bridge.wire import MavlinkConnection, mav
+from acr_flight.mavlink import hub
+from acr_flight.mavlink.hub import MeshRelay
 
 log = logging.getLogger(__name__)
 
-#: A member that has said nothing for this long (wall) stops getting copies.
-MEMBER_TIMEOUT_S = 30.0
-
 
 class MeshHub:
+    """The mesh's relay (``mavlink.hub.MeshRelay``) on a socket of its own, run by a thread: where
+    no simulator runs one (real SITL, ``acr mesh``)."""
+
     def __init__(self, port: int = 0, loss_pct: float = 0.0, seed: int = 0, host: str = "127.0.0.1"):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind((host, port))
+            sock = hub.bind_udp(host, port)
         except OSError as e:
-            self.sock.close()
-            raise OSError(f"mesh hub: cannot bind UDP {host}:{port} ({e.strerror})") from None
-        self.sock.setblocking(False)
-        self.host, self.port = host, self.sock.getsockname()[1]
-        self.loss = loss_pct / 100.0
-        self.rng = random.Random(seed)
-        self.members: dict[tuple[str, int], float] = {}  # address -> wall time last heard
-        self.stats: Counter[str] = Counter()
+            raise OSError(f"mesh hub: {e}") from None
+        self.relay = MeshRelay(sock, random.Random(seed), loss_pct)
+        self.host, self.port = host, self.relay.port
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -51,6 +43,14 @@ class MeshHub:
         """What a member connects with."""
         return f"udpout:{self.host}:{self.port}"
 
+    @property
+    def members(self) -> dict[tuple[str, int], float]:
+        return self.relay.members
+
+    @property
+    def stats(self) -> Counter[str]:
+        return self.relay.stats
+
     def start(self) -> MeshHub:
         self._thread = threading.Thread(target=self._run, name="acr-mesh-hub", daemon=True)
         self._thread.start()
@@ -58,49 +58,20 @@ class MeshHub:
 
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
-        sel.register(self.sock, selectors.EVENT_READ)
+        sel.register(self.relay.sock, selectors.EVENT_READ)
         try:
             while not self._stop.is_set():
                 if sel.select(0.05):
-                    self.relay_waiting()
+                    self.relay.receive()
         finally:
             sel.close()
-
-    def relay_waiting(self) -> None:
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats["rx_errors"] += 1
-                return
-            now = time.monotonic()
-            if addr not in self.members:
-                log.info("mesh hub: member %s:%d joined", *addr)
-            self.members[addr] = now
-            self.stats["received"] += 1
-            for member, heard in list(self.members.items()):
-                if member == addr:
-                    continue
-                if now - heard > MEMBER_TIMEOUT_S:
-                    del self.members[member]
-                    continue
-                if self.loss and self.rng.random() < self.loss:
-                    self.stats["dropped"] += 1
-                    continue
-                try:
-                    self.sock.sendto(data, member)
-                    self.stats["relayed"] += 1
-                except OSError:
-                    self.stats["tx_errors"] += 1
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2)
             self._thread = None
-        self.sock.close()
+        self.relay.close()
 
     def __enter__(self) -> MeshHub:
         return self.start()

@@ -26,6 +26,7 @@ from pymavlink import mavutil
 from acr_flight import dialect
 from acr_flight.bridge.tlog import Tlog
 from acr_flight.config import ConfigError
+from acr_flight.mavlink import frames, signing
 
 log = logging.getLogger(__name__)
 mav = dialect.mavlink_module()
@@ -203,9 +204,8 @@ class MavlinkConnection(Endpoint):
         self.mav = self.conn.mav
         self.datagrams = isinstance(self.conn, mavutil.mavudp)
         self.listens = self.datagrams and self.conn.udp_server  # udpin: it answers whoever spoke
-        if signing_key is not None:
-            # link_id apart per link: each (system, component, link) stream's timestamps must rise.
-            self.conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None, link_id=link_id)
+        # link_id apart per link: each (system, component, link) stream's timestamps must rise.
+        signing.sign_outgoing(self.mav.signing, signing_key, link_id)
         self._start(tlog, heartbeat_type)
         self.addresses: dict[int, tuple[str, int]] = {}
         self.rejected_signature = 0  # frames dropped for a missing, wrong or replayed signature
@@ -237,18 +237,12 @@ class MavlinkConnection(Endpoint):
         if self.listens:  # pymavlink's own record of its peers, where its write() sends
             self.conn.clients.add(address)
             self.conn.clients_last_alive[address] = time.time()
-        rx = mav.MAVLink(None)
-        rx.robust_parsing = True  # garbage and bad signatures come back as BAD_DATA, not exceptions
-        rx.signing = self.mav.signing  # shared: its per-stream timestamps catch replays across datagrams
-        try:
-            msgs = rx.parse_buffer(data) or []
-        except Exception:  # pymavlink raises more than MAVError on some garbage (struct, index errors)
-            self.rejected_malformed += 1
-            return []
-        for msg in msgs:
-            if msg.get_type() != "BAD_DATA":
-                self.addresses[msg.get_srcSystem()] = address
-        return msgs
+        parsed = frames.parse_datagram(data, self.mav.signing)  # one signing state: replays across datagrams
+        self.rejected_signature += parsed.rejected["signature"] + parsed.rejected["unsigned"]
+        self.rejected_malformed += parsed.rejected["malformed"]
+        for msg in parsed.messages:
+            self.addresses[msg.get_srcSystem()] = address
+        return parsed.messages
 
     def _read_stream(self) -> list | None:
         try:
@@ -306,10 +300,7 @@ class SystemLink(Endpoint):
         self.shared, self.sysid, self.given_url, self.url = shared, sysid, given_url, shared.link.url
         self.datagrams = shared.link.datagrams
         self.mav = mav.MAVLink(_ToSystem(shared.link, sysid), srcSystem=BRIDGE_SYSID, srcComponent=BRIDGE_COMPID)
-        if signing_key is not None:
-            self.mav.signing.secret_key, self.mav.signing.sign_outgoing = signing_key, True
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = shared.link.mav.signing.timestamp
+        signing.sign_outgoing(self.mav.signing, signing_key, link_id, shared.link.mav.signing.timestamp)
         self._start(tlog, mav.MAV_TYPE_GCS)
         self.queue: list = []
         self.unclaimed_systems = shared.unclaimed

@@ -142,8 +142,8 @@ def install_sigterm() -> None:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from acr_flight.bridge.keys import load_signing_key
     from acr_flight.commands.common import load_actor
+    from acr_flight.mavlink.signing import load_signing_key
 
     cfg = load_config(args.config)
     key = load_signing_key(args.signing_key_file)

@@ -11,13 +11,12 @@ import socket
 import numpy as np
 import pytest
 
-from acr_flight.bridge.keys import SigningKey, load_signing_key
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.commands.mission import free_base_port
 from acr_flight.config import load_config
 from acr_flight.dialect import mavlink_module
+from acr_flight.mavlink.signing import SigningKey, load_signing_key, timestamp_now
 from acr_sim.fuzz import KINDS
-from acr_sim.mavlink_link import signing_timestamp_now
 from helpers import KEY, ROOT, write_policy
 
 mav = mavlink_module()
@@ -27,7 +26,7 @@ def _sender(key: bytes | None, sysid: int = 1, link_id: int = 0):
     enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
     if key is not None:
         enc.signing.secret_key, enc.signing.sign_outgoing = key, True
-        enc.signing.link_id, enc.signing.timestamp = link_id, signing_timestamp_now()
+        enc.signing.link_id, enc.signing.timestamp = link_id, timestamp_now()
     return enc
 
 

@@ -12,7 +12,7 @@ import pytest
 
 from acr_flight.bridge.mesh import MeshHub, MeshLink
 from acr_flight.dialect import mavlink_module
-from acr_sim.mavlink_link import signing_timestamp_now
+from acr_flight.mavlink.signing import timestamp_now
 from helpers import KEY, QUICK_WARMUP
 
 mav = mavlink_module()
@@ -22,7 +22,7 @@ def _encoder(key: bytes | None, sysid: int = 1):
     enc = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
     if key is not None:
         enc.signing.secret_key, enc.signing.sign_outgoing = key, True
-        enc.signing.link_id, enc.signing.timestamp = 0, signing_timestamp_now()
+        enc.signing.link_id, enc.signing.timestamp = 0, timestamp_now()
     return enc
 
 

@@ -16,7 +16,7 @@ from helpers import ROOT
 LAYERS: list[set[str]] = [
     {"resources", "geo", "gnss", "dialect", "intervals"},
     {"config"},
-    {"model", "launch"},
+    {"model", "launch", "mavlink"},
     {"env", "actor"},
     {"learn", "bridge", "sim", "replay"},
     {"evaluation"},

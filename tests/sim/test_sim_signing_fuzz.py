@@ -8,7 +8,7 @@ import socket
 import time
 
 from acr_flight.dialect import mavlink_module
-from acr_sim.mavlink_link import signing_timestamp_now
+from acr_flight.mavlink.signing import timestamp_now
 from helpers import QUICK_WARMUP
 
 mav = mavlink_module()
@@ -19,7 +19,7 @@ def _signed(conn, key: bytes) -> None:
     conn.mav.signing.secret_key = key
     conn.mav.signing.sign_outgoing = True
     conn.mav.signing.link_id = 3
-    conn.mav.signing.timestamp = signing_timestamp_now()
+    conn.mav.signing.timestamp = timestamp_now()
 
 
 def test_signed_vehicle_accepts_only_fresh_frames_with_its_key(make_world):

@@ -48,7 +48,7 @@ def _members(world, n: int = 2) -> list[socket.socket]:
         )
         socks.append(sock)
     deadline = time.monotonic() + 5
-    while world.mesh_stats().get("rx_datagrams", 0) < n and time.monotonic() < deadline:
+    while world.mesh_stats().get("received", 0) < n and time.monotonic() < deadline:
         time.sleep(0.01)
     for sock in socks:
         _recv_all(sock, 0.05)  # the others' heartbeats
@@ -410,3 +410,38 @@ def test_cli_one_port_sends_every_vehicle_to_one_port_told_apart_by_system_id(ba
 
 def _readable(sock, timeout_s: float = 0.1) -> bool:
     return bool(select.select([sock], [], [], timeout_s)[0])
+
+
+@pytest.mark.parametrize("source", ["file", "env"])
+def test_acr_sim_signs_with_a_key_from_a_file_or_the_environment(base_port_for, tmp_path, source):
+    """The key never needs the command line (where ``ps`` shows it): ``--signing-key-file`` or
+    ``$ACR_SIGNING_KEY``; every frame the vehicles send is then signed. A bad key is one line, exit 2."""
+    import os
+
+    from acr_flight.mavlink.signing import KEY_ENV
+
+    base = base_port_for(load_config().num_uavs)
+    cmd = [sys.executable, "-m", "acr_flight.cli", "sim", "--base-port", str(base), "--speedup", "5"]
+    env = {k: v for k, v in os.environ.items() if k != KEY_ENV}
+    key_file = tmp_path / "key"
+    if source == "file":
+        key_file.write_text("zz" * 32)
+        args, bad_env = [*cmd, "--signing-key-file", str(key_file)], env
+    else:
+        args, bad_env = cmd, {**env, KEY_ENV: "zz" * 32}
+    bad = subprocess.run(args, capture_output=True, text=True, timeout=60, env=bad_env)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert (str(key_file) if source == "file" else f"${KEY_ENV}") in bad.stderr and "zz" not in bad.stderr
+    good_env = {**env, KEY_ENV: "ab" * 32} if source == "env" else env
+    key_file.write_text("ab" * 32)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", base))
+    sock.settimeout(20)
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=good_env)
+    try:
+        data, _ = sock.recvfrom(65535)
+        assert data[0] == 0xFD and data[2] & 0x01, "an unsigned frame"  # MAVLink 2, MAVLINK_IFLAG_SIGNED
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        sock.close()

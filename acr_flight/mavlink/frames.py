@@ -1,0 +1,56 @@
+"""MAVLink 2 frames in and out: one encoder per component, and one robust parse per datagram.
+
+A datagram is parsed by a fresh pymavlink parser, so that a truncated or garbled frame can never
+swallow the next one; the parsers of one link share its signing state, whose per-stream
+timestamps catch replays across datagrams.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+
+from acr_flight.dialect import mavlink_module
+from acr_flight.mavlink.signing import sign_outgoing
+
+mav = mavlink_module()
+
+
+def encoder(sysid: int, compid: int, secret: bytes | None = None, link_id: int = 0, file=None):
+    """A pymavlink encoder for one component (its own sequence numbers), signing with ``secret``
+    if given; ``file``: where ``send`` writes (None: frames are packed and sent by the caller)."""
+    enc = mav.MAVLink(file, srcSystem=sysid, srcComponent=compid)
+    sign_outgoing(enc.signing, secret, link_id)
+    return enc
+
+
+@dataclass
+class Parsed:
+    """What one datagram held: its messages, and what was dropped and why."""
+
+    messages: list = field(default_factory=list)
+    rejected: Counter[str] = field(default_factory=Counter)  # "signature", "unsigned", "malformed"
+
+
+def parse_datagram(data: bytes, signing) -> Parsed:
+    """The messages of one datagram; never raises. ``signing``: the link's shared
+    ``MAVLinkSigning`` (a secret key set: unsigned frames, bad signatures and replays are dropped)."""
+    rx = mav.MAVLink(None)
+    rx.robust_parsing = True  # garbage and bad signatures come back as BAD_DATA, not exceptions
+    rx.signing = signing
+    out = Parsed()
+    try:
+        msgs = rx.parse_buffer(data) or []
+    except Exception:  # pymavlink raises more than MAVError on some garbage (struct, index errors)
+        out.rejected["malformed"] += 1
+        return out
+    for m in msgs:
+        if m.get_type() != "BAD_DATA":
+            out.messages.append(m)
+        elif m.reason == "Invalid signature":
+            d = m.data
+            signed = len(d) > 2 and d[0] == mav.PROTOCOL_MARKER_V2 and d[2] & mav.MAVLINK_IFLAG_SIGNED
+            out.rejected["signature" if signed else "unsigned"] += 1
+        else:
+            out.rejected["malformed"] += 1
+    return out
