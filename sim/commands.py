@@ -147,7 +147,7 @@ HANDLERS = {
     mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda v, c: v.rtl(),
     mav.MAV_CMD_DO_SET_MODE: _set_mode,
     mav.MAV_CMD_DO_REPOSITION: _reposition,
-    mav.MAV_CMD_DO_CHANGE_SPEED: lambda v, c: v.set_speed(c.p[1]),
+    mav.MAV_CMD_DO_CHANGE_SPEED: lambda v, c: v.guidance.set_speed(c.p[1]),
     mav.MAV_CMD_REQUEST_MESSAGE: lambda v, c: _request_message(v, _int(c.p[0])),
     mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda v, c: _request_message(v, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
     mav.MAV_CMD_SET_MESSAGE_INTERVAL: lambda v, c: _message_interval(v, c, True),

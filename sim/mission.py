@@ -174,18 +174,18 @@ class Mission:
     def _begin(self, v, it: Item) -> None:
         c = it.command
         if c in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_LOITER_UNLIM):
-            v._go(*item_target(v, it), v.leg_speed())
+            v.guidance.go(*item_target(v, it), v.guidance.leg_speed())
         elif c == mav.MAV_CMD_NAV_TAKEOFF:
             x, y, _ = (float(a) for a in v.pos)
-            v._go(x, y, item_target(v, it)[2], v.param_si("cruise_mps"))
+            v.guidance.go(x, y, item_target(v, it)[2], v.param_si("cruise_mps"))
         elif c == mav.MAV_CMD_NAV_LAND:
             x, y, _ = item_target(v, it)
-            v._start_descent(x, y)
+            v.homing.start_descent(x, y)
         elif c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.state = mav.MISSION_STATE_COMPLETE
             v.set_mode("RTL")
         elif c == mav.MAV_CMD_DO_CHANGE_SPEED:
-            v.set_speed(it.param2)
+            v.guidance.set_speed(it.param2)
         elif c == mav.MAV_CMD_SET_CAMERA_ZOOM and v.camera is not None:
             v.camera.zoom(int(it.param1), it.param2)
 
@@ -214,7 +214,7 @@ class Mission:
             self.current = len(self.items) - 1
             self.state = mav.MISSION_STATE_COMPLETE
             if v.armed and v.mode.nav is Nav.MISSION and v.flavour.takeoff_mode is not None:
-                v._enter(v.flavour.hold_mode)
+                v.enter(v.flavour.hold_mode)
             if v.armed and v.phase != "descend":
-                v.hold_here()
+                v.guidance.hold_here()
         v.link.send(self.current_message(v))

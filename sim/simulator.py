@@ -270,7 +270,7 @@ class Simulator:
             fleet.armed[m + j] = True
             fleet.res_idx[m + j] = na_res[0] if na_res.size else 0
             v.mode = self.flavour.mode(self.flavour.hold_mode)
-            v.hold_here()
+            v.guidance.hold_here()
 
     def remote_port(self, i: int) -> int:
         """Where vehicle i sends."""

@@ -118,7 +118,7 @@ def test_with_the_failsafes_as_shipped_a_mission_length_flight_trips_none(make_w
     assert abs(w.snapshot(0)["alt_m"] - 20.0) < 1.0
     _go_east(w, g, 100.0)
     g.step(60)
-    assert w.snapshot(0)["mode"] == "LOITER" and not w.vehicles[0].failsafes_fired
+    assert w.snapshot(0)["mode"] == "LOITER" and not w.vehicles[0].failsafes.fired
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
