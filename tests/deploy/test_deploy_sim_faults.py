@@ -93,14 +93,14 @@ def test_commanded_speed_sticks_across_later_setpoints(sim_fleet, autopilot):
     # commanded before the first (flavour.speed_resets_on_first_setpoint): the bridge sends its
     # speed after each setpoint, so the test does too
     w.call(v.reposition, x + 100.0, y, z, None, True)
-    assert w.call(v.set_speed, 2.0) == mav.MAV_RESULT_ACCEPTED
+    assert w.call(v.guidance.set_speed, 2.0) == mav.MAV_RESULT_ACCEPTED
     w.call(v.reposition, x + 200.0, y, z, None, True)  # no speed of its own: the commanded one holds
     w.advance(20.0)
     assert w.snapshot(0)["speed_mps"] == pytest.approx(2.0, abs=0.05)
-    w.call(v.set_speed, -1.0)  # -1: no change
+    w.call(v.guidance.set_speed, -1.0)  # -1: no change
     w.call(v.reposition, x + 400.0, y, z, None, True)
     w.advance(5.0)
     assert w.snapshot(0)["speed_mps"] == pytest.approx(2.0, abs=0.05)
-    w.call(v.set_speed, -2.0)  # -2: back to the default
+    w.call(v.guidance.set_speed, -2.0)  # -2: back to the default
     w.advance(10.0)
     assert w.snapshot(0)["speed_mps"] == pytest.approx(v.param_si("cruise_mps"), abs=0.05)
