@@ -24,7 +24,16 @@ from pathlib import Path
 import yaml
 
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.commands.common import POSITIVE, SEED, check_mission_out, number, piloted, require
+from acr_flight.commands.common import (
+    MISSION_WRITERS,
+    POSITIVE,
+    SEED,
+    check_mission_out,
+    number,
+    piloted,
+    plot_mission_png,
+    require,
+)
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config, yaml_problem
 from acr_flight.launch import sigterm_interrupts
 
@@ -143,8 +152,8 @@ def load_briefing(path: str, cfg) -> list[tuple[float, float]]:
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from acr_flight.actor import load_actor
-    from acr_flight.bridge.keys import load_signing_key
+    from acr_flight.commands.common import load_actor
+    from acr_flight.mavlink.signing import load_signing_key
 
     agents, watch = vehicle_urls(args.endpoints, args.watch)
     if args.mesh:
@@ -157,7 +166,7 @@ def run_command(args: argparse.Namespace) -> int:
         raise ConfigError(f"the config has {cfg.fleet.num_non_agents} non-agent UAVs but {len(watch)} --watch URLs")
     key = load_signing_key(args.signing_key_file)
     briefing = load_briefing(args.briefing, cfg) if args.briefing else None
-    require("acr_flight.replay.recording")  # the viz extra, before anything flies
+    require(*MISSION_WRITERS)  # before anything flies
     policy = load_actor(args.policy, cfg)
     scheme = args.scheme or policy.scheme
     if policy.scheme != scheme:
@@ -179,6 +188,7 @@ class Deployment:
             "dry_run": bool(args.dry_run),
             "signed": key is not None,
         }
+        self.flown = False  # a mission flown to its end: mission.png is drawn once its .tlogs are complete
 
     def say(self, text: str) -> None:
         print(f"acr deploy: {text}", file=sys.stderr, flush=True)
@@ -226,6 +236,8 @@ class Deployment:
 
             m.close()  # the links first: their .tlogs complete
             recorder.close(read_mission_flight(self.out, self.cfg))
+            if self.flown:
+                plot_mission_png(m.summary(), self.extra, self.cfg, self.out)
 
     def _run(self, m) -> int:
         from acr_flight.bridge import lifecycle
@@ -240,13 +252,15 @@ class Deployment:
         self._finish(m, outcome.record())
         if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED) or self.args.dry_run:
             return outcome.exit_code
+        self.flown = True
         if m.failsafes.piloted:
             records = [k.record() for k in m.failsafes.piloted]
             self.say(f"the pilot in command has {piloted(records)}: the bridge left them alone")
         if m.unaccounted:
             self.say(f"unaccounted for (not seen landed): {', '.join(m.unaccounted)}")
         else:
-            self.say(f"{m.result.steps} steps -> {self.out}/summary.json, {self.out}/mission.rrd")
+            files = ", ".join(f"{self.out}/{name}" for name in ("summary.json", "mission.rrd", "mission.png"))
+            self.say(f"{m.result.steps} steps -> {files}")
         return outcome.exit_code
 
     def _finish(self, m, extra: dict) -> None:

@@ -10,7 +10,16 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
-from acr_flight.commands.common import PORT, POSITIVE, SEED, check_mission_out, piloted, require
+from acr_flight.commands.common import (
+    MISSION_WRITERS,
+    PORT,
+    POSITIVE,
+    SEED,
+    check_mission_out,
+    piloted,
+    plot_mission_png,
+    require,
+)
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.launch import ProcessOwner, check_base_port, free_base_port, sim_mesh_url, start_simulator
 
@@ -61,7 +70,7 @@ def register(sub) -> None:
 def run_command(args: argparse.Namespace) -> int:
     """Everything that can be checked is, before anything starts; then one owner holds every
     process the mission starts, and stops each on any way out (Ctrl-C and SIGTERM included)."""
-    from acr_flight.actor import load_actor
+    from acr_flight.commands.common import load_actor
     from acr_flight.commands.deploy import load_briefing, urls, vehicle_urls
 
     if args.distributed and args.endpoints:
@@ -76,7 +85,7 @@ def run_command(args: argparse.Namespace) -> int:
     if args.base_port is not None:
         check_base_port(args.base_port, cfg.num_uavs)
     briefing = load_briefing(args.briefing, cfg) if args.briefing else None
-    require("acr_flight.replay.recording", "acr_flight.replay.mission_png")  # the viz extra
+    require(*MISSION_WRITERS)
     policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
         raise ConfigError(f"{args.policy}: the policy is for scheme {policy.scheme!r}, not {args.scheme!r}")
@@ -154,13 +163,9 @@ def _recorder(args: argparse.Namespace, cfg, out: Path):
 
 def _report(summary: dict, out: Path, extra: dict, cfg) -> None:
     from acr_flight.bridge.record import write_summary
-    from acr_flight.replay.mission_png import plot_mission
-    from acr_flight.replay.tlog import read_mission_flight
 
     write_summary(summary, out, extra)
-    if summary["steps"]:
-        flight = read_mission_flight(out, cfg)
-        plot_mission({**summary, **extra}, cfg.map.width_m, cfg.map.height_m, out / "mission.png", flight)
+    plot_mission_png(summary, extra, cfg, out)
     print(
         f"mission: {extra['scheme']}, {summary['steps']} steps, {extra.get('wall_time_s', 0):.1f} s wall -> "
         f"{out}/summary.json, {out}/mission.rrd, {out}/mission.png"
