@@ -14,6 +14,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from acr_flight.bridge.authority import Takeover
 from acr_flight.bridge.wire import mav
 from acr_flight.config import MissionConfig
@@ -153,6 +155,15 @@ def outside_problems(agents, fence: Geofence, margins_m: dict[str, float] | None
                 "mission area: take off from inside it"
             )
     return out
+
+
+def non_agent_failures(events, world, known: set[int], wall_s: float | None = None) -> None:
+    """Each non-agent UAV the mission knew (watched or briefed: ``known``) and that is out at the
+    end of step ``world.t`` (B = 1): ``non_agent_failed``, once per vehicle."""
+    for k in np.flatnonzero(~world.non_agent_alive[0]):
+        if int(k) in known:
+            text = "failed (heartbeat lost)"
+            events.add("non_agent_failed", text, int(world.t[0]), f"non_agent_{k}", once=True, wall_s=wall_s)
 
 
 class FailsafeWatch:

@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 
 from acr_flight.bridge.vehicle import Vehicle
-from acr_flight.bridge.wire import LinkError
+from acr_flight.bridge.wire import LinkError, Refusal
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +101,31 @@ class Fleet:
             log.info("%s %s", v.name, "silent" if lost else "heard again")
             self.on_change(v, lost)
         return n
+
+    def connect(self, timeout_s: float) -> None:
+        """Every vehicle's first HEARTBEAT within ``timeout_s`` of wall time, then the others behind
+        its URL (``hear_every_autopilot``); ``Refusal`` (nothing armed) naming those unheard, or a
+        URL where several systems answer."""
+        end = time.monotonic() + timeout_s
+        while True:
+            self.pump()
+            missing = [v for v in self.vehicles if v.state.sysid is None]
+            if not missing:
+                break
+            if time.monotonic() > end:
+                raise Refusal(f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(v.unheard() for v in missing))
+            time.sleep(0.01)
+        self.hear_every_autopilot()
+        for v in self.vehicles:
+            v.refuse_shared_link()
+
+    def request_streams(self) -> None:
+        """Every vehicle's streams at the bridge's rates, by REQUEST_DATA_STREAM where refused."""
+        self.settle([p for v in self.vehicles for p in v.request_streams()])
+        for v in self.vehicles:
+            refused = v.fall_back_to_data_streams()
+            if refused:
+                log.info("%s: intervals refused for %s: asked by REQUEST_DATA_STREAM", v.name, ", ".join(refused))
 
     def hear_every_autopilot(self, wall_s: float = HEAR_ALL_WALL_S) -> None:
         """Pump until each vehicle behind a URL without ``#SYSID`` has sent a second HEARTBEAT, or

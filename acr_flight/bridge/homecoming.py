@@ -76,6 +76,16 @@ class _Agent:
         self.pending, self.sent_wall, self.sent_clock_s = pending, time.monotonic(), self.v.state.clock.now_s
 
 
+def say_down(events, missing: list[str], piloted: list[str], step: int | None, wall_s: float | None = None) -> None:
+    """How the homecoming ended, as events: each agent not seen landed (``missing``), or that every
+    agent the bridge still commands landed (``piloted``: those the pilot in command has)."""
+    for name in missing:
+        events.add("unaccounted", "not seen landed: unaccounted for", step, name, wall_s=wall_s)
+    if not missing:
+        text = f"every agent it still commands landed; the pilot in command has {', '.join(piloted)}"
+        events.add("landed", text if piloted else "all agents landed", step, wall_s=wall_s)
+
+
 class Homecoming:
     def __init__(
         self,
@@ -98,12 +108,8 @@ class Homecoming:
         """Bring them down; returns the vehicles unaccounted for (never heard disarmed on the ground)."""
         self.fleet.wait(self._done, "the fleet to land", HOME_TIMEOUT_S, quiet=True, tick_s=2.0, on_tick=self._tick)
         missing = [a.v for a in self.agents if a.phase not in ("down", "pilot")]
-        for v in missing:
-            self.events.add("unaccounted", "not seen landed: unaccounted for", self.step, v.name)
         piloted = [a.v.name for a in self.agents if a.phase == "pilot"]
-        if not missing:
-            text = f"every agent it still commands landed; the pilot in command has {', '.join(piloted)}"
-            self.events.add("landed", text if piloted else "all agents landed", self.step)
+        say_down(self.events, [v.name for v in missing], piloted, self.step)
         return missing
 
     def _done(self) -> bool:

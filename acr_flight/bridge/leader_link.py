@@ -140,8 +140,18 @@ def hand_over(leader: int | None, alive: np.ndarray, events, step: int) -> int |
     if leader is None or alive[leader] or not alive.any():
         return leader
     new = next_leader(alive)
-    events.add("leader", f"leader uav_{leader} out, uav_{new} takes over as leader", step)
+    say_handover(events, leader, new, step)
     return new
+
+
+def say_leader(events, leader: int, wall_s: float | None = None) -> None:
+    """The mission's first leader, as an event at step 0 (``wall_s``: when, if not now)."""
+    events.add("leader", f"leader is uav_{leader}", 0, wall_s=wall_s)
+
+
+def say_handover(events, old: int, new: int, step: int, wall_s: float | None = None) -> None:
+    """A leader out and the one after it, as an event at the step the new one first leads."""
+    events.add("leader", f"leader uav_{old} out, uav_{new} takes over as leader", step, wall_s=wall_s)
 
 
 def member_send(policy, mesh, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:

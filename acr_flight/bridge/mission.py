@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from acr_flight import model
-from acr_flight.bridge import battery, leader_link, tolerance
+from acr_flight.bridge import leader_link, tolerance
 from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, plan_action
 from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
@@ -36,6 +36,7 @@ from acr_flight.bridge.failsafe import (
     FailsafeWatch,
     Geofence,
     config_problems,
+    non_agent_failures,
     outside_problems,
     vehicle_problems,
 )
@@ -47,11 +48,12 @@ from acr_flight.bridge.preflight import (
     accuracy_problems,
     agent_problems,
     apply_settings,
+    say_camera,
     users_problems,
 )
-from acr_flight.bridge.record import MissionResult, energy_delta_wh
-from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
-from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle
+from acr_flight.bridge.record import MissionResult, energy_delta_wh, links_record
+from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff, say_airborne
+from acr_flight.bridge.vehicle import CAPACITY_PARAM, Vehicle, watched_vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError, LinkPool, Refusal, check_endpoints
 from acr_flight.config import MissionConfig
@@ -145,17 +147,10 @@ class Mission:
                     )
                 )
             for k, url in enumerate(watch_urls):
+                link_id = len(agent_urls) + k
                 watched.append(
-                    Vehicle(
-                        f"non_agent_{k}",
-                        url,
-                        cfg,
-                        users=None,
-                        signing_key=signing_key,
-                        link_id=len(agent_urls) + k,
-                        tlog=tlog_dir / f"non_agent_{k}.tlog" if tlog_dir else None,
-                        lockstep=lockstep,
-                        links=links,
+                    watched_vehicle(
+                        cfg, k, url, tlog_dir, signing_key=signing_key, link_id=link_id, lockstep=lockstep, links=links
                     )
                 )
             if mesh_url is None:
@@ -202,7 +197,7 @@ class Mission:
     def prepare(
         self, connect_timeout_s: float = CONNECT_TIMEOUT_S, briefing: list | None = None, dry_run: bool = False
     ) -> None:
-        """Heartbeats, streams, readiness and preflight; raises ``Refused`` with nothing armed."""
+        """Heartbeats, streams, readiness and preflight; raises ``Refusal`` with nothing armed."""
         self.connect(connect_timeout_s)
         self.wait_ready()
         if briefing is not None:
@@ -213,25 +208,10 @@ class Mission:
 
     def connect(self, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         """Every vehicle's first HEARTBEAT (wall clock), its streams, the mesh, cameras and packs."""
-        end = time.monotonic() + timeout_s
-        while True:
-            self.pump()
-            missing = [v for v in self.links if v.state.sysid is None]
-            if not missing:
-                break
-            if time.monotonic() > end:
-                raise Refused(f"no heartbeat within {timeout_s:.0f} s from: " + ", ".join(v.unheard() for v in missing))
-            time.sleep(0.01)
-        self.fleet.hear_every_autopilot()
-        for v in self.links:
-            v.refuse_shared_link()
+        self.fleet.connect(timeout_s)
         for v in self.agents:
             v.choose_flight()
-        self.fleet.settle([p for v in self.links for p in v.request_streams()])
-        for v in self.links:
-            refused = v.fall_back_to_data_streams()
-            if refused:
-                log.info("%s: intervals refused for %s: asked by REQUEST_DATA_STREAM", v.name, ", ".join(refused))
+        self.fleet.request_streams()
         for i, v in enumerate(self.agents):
             mesh = MeshLink(
                 self.mesh_url,
@@ -286,7 +266,7 @@ class Mission:
         problems = [p for v in self.links for p in v.link_problems()]  # heard since connecting
         for v in self.agents:
             problems += agent_problems(v, self.require_camera)
-            self.events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)
+            say_camera(self.events, v)
         self.tolerances, accuracy = accuracy_problems(self.agents, self.cfg)
         self.result.tolerances = {name: t.record() for name, t in self.tolerances.items()}
         margins = {name: t.fence_margin_m for name, t in self.tolerances.items()}
@@ -326,7 +306,7 @@ class Mission:
         if errors:
             raise LinkError("take-off failed: " + "; ".join(errors))
         self.waypoint_xy = np.tile(start, (self.p.num_agents, 1))
-        self.events.add("airborne", "all agents at survey altitude, over the start point")
+        say_airborne(self.events)
 
     def tolerances_of(self, i: int) -> tolerance.Tolerances:
         """Agent i's tolerances, as preflight took them from its reports."""
@@ -458,7 +438,7 @@ class Mission:
         holder = model.allocate_world(p, snap)
         energy = snap.energy
         if leader is not None:
-            self.events.add("leader", f"leader is uav_{leader}", 0)
+            leader_link.say_leader(self.events, leader)
         for t in range(1, p.num_steps + 1):
             t_start = time.perf_counter()
             self.failsafes.step = t
@@ -497,7 +477,7 @@ class Mission:
             after.holder = holder = out.holder
             measured = [energy_delta_wh(v.consumed_wh(), c0) for v, c0 in zip(self.agents, consumed_before)]
             res.record(after, out, actions, leader, self.recorder, measured)
-            self._non_agent_events(after)
+            non_agent_failures(self.events, after, self._non_agents_known)
         res.energy_wh = np.sum(res.energy_model_wh, axis=0).round(4).tolist() if res.energy_model_wh else [0.0] * m
         res.leader_link = self.stats.summary()
         return res
@@ -515,13 +495,6 @@ class Mission:
         self.failsafes.observe(t)
         for uav, text in self.fence.take_breaches():
             self.events.add("geofence", text, t, f"uav_{uav}")
-
-    def _non_agent_events(self, world: World) -> None:
-        for k in np.flatnonzero(~world.non_agent_alive[0]):
-            if int(k) in self._non_agents_known:
-                self.events.add(
-                    "non_agent_failed", "failed (heartbeat lost)", int(world.t[0]), f"non_agent_{k}", once=True
-                )
 
     # ------------------------------------------------------------ coming home
 
@@ -565,19 +538,8 @@ class Mission:
     def summary(self) -> dict:
         """summary.json's content: the result, the events, and how battery and camera were read."""
         self.result.taken_over = [k.record() for k in self.failsafes.piloted]
-        return {
-            **self.result.summary(),
-            "unaccounted": self.unaccounted,
-            "battery": {
-                "mapping": battery.MAPPING,
-                "source": {v.name: v.gauge.source(v.state.battery) for v in self.agents},
-                "capacity_mah": {v.name: v.gauge.capacity_mah for v in self.agents},
-            },
-            "camera": {v.name: v.camera.describe() for v in self.agents},
-            "autopilots": {v.name: v.autopilot_name or v.state.autopilot for v in self.links},
-            "tlogs": sorted(str(v.link.tlog.path) for v in self.links if v.link.tlog is not None),
-            "rejected_signature": sum(v.link.rejected_signature for v in self.links),
-        }
+        self.result.unaccounted = self.unaccounted
+        return self.result.summary(links_record(self.agents, self.links))
 
     def close(self) -> None:
         if self.fleet is not None:

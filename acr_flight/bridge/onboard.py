@@ -15,6 +15,11 @@ that vehicle nothing more and says so on the mesh (ACR_AGENT_TAKEN_OVER): the ot
 out, elect a new leader if it led, and do not wait for it in their landing columns. At the end
 each flies over its home at its own altitude and lands once every agent below it in its landing
 column has said it landed (or went silent).
+
+The agent's record is its report (JSON lines): a row per step as it opened, and a closing record
+(its events with their wall times, the setpoints it sent, how it came home, its vehicle's part of
+summary.json). ``merge_reports`` makes of the reports the record the central loop keeps, every
+fleet-wide event said once, by the same code as the central loop's.
 """
 
 from __future__ import annotations
@@ -22,30 +27,35 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from acr_flight import model
-from acr_flight.bridge import leader_link, tolerance
+from acr_flight.bridge import leader_link, lifecycle, tolerance
 from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
-from acr_flight.bridge.events import EventLog
+from acr_flight.bridge.events import Event, EventLog
 from acr_flight.bridge.failsafe import (
     FailsafeWatch,
     Geofence,
+    Setpoint,
     config_problems,
+    non_agent_failures,
     outside_problems,
     vehicle_problems,
 )
 from acr_flight.bridge.fleet import Fleet
-from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M
+from acr_flight.bridge.homecoming import OVER_HOME_M, PAD_SEPARATION_M, say_down
 from acr_flight.bridge.mesh import MeshLink
-from acr_flight.bridge.preflight import accuracy_problems, agent_problems, apply_settings, users_problems
-from acr_flight.bridge.record import MissionResult, energy_delta_wh
-from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff
+from acr_flight.bridge.preflight import accuracy_problems, agent_problems, apply_settings, say_camera, users_problems
+from acr_flight.bridge.record import MissionResult, energy_delta_wh, links_record, merge_links_records
+from acr_flight.bridge.takeoff import ARM_TIMEOUT_S, CLIMB_TIMEOUT_S, TakeOff, say_airborne
 from acr_flight.bridge.vehicle import Vehicle
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, READY_TIMEOUT_S
 from acr_flight.bridge.wire import LinkError, mav
@@ -77,8 +87,10 @@ class OnboardAgent:
         report: Path,
         signing_key: bytes | None = None,
         tlog: Path | None = None,
+        mesh_tlog: Path | None = None,
         deadline_s: float = EXCHANGE_DEADLINE_S,
     ):
+        """``tlog``, ``mesh_tlog``: where the vehicle's and the mesh link's frames go (None: not written)."""
         self.cfg, self.policy, self.index = cfg, policy, index
         self.p = model.MdpParams.from_config(cfg)
         self.scheme = policy.scheme
@@ -96,7 +108,7 @@ class OnboardAgent:
             tlog=tlog,
         )
         self.fleet = Fleet([self.vehicle], [], lockstep=False)
-        self.mesh_url, self.signing_key = mesh_url, signing_key
+        self.mesh_url, self.signing_key, self.mesh_tlog = mesh_url, signing_key, mesh_tlog
         self.mesh: MeshLink | None = None
         self.report = Path(report)
         self.deadline_s = deadline_s
@@ -111,6 +123,9 @@ class OnboardAgent:
         self.landed = False
         self.result = MissionResult()  # only ``steps``: the agent's record is its report (``merge_reports``)
         self.unaccounted: list[str] = []
+        self.reporting = False  # the report is this mission's (``prepare`` began it)
+        self.airborne_wall_s: float | None = None  # when it reached the start point (Unix seconds)
+        self.came_home = False
 
     # ------------------------------------------------------------ plumbing
 
@@ -127,6 +142,14 @@ class OnboardAgent:
     def _write(self, record: dict) -> None:
         with self.report.open("a") as f:
             f.write(json.dumps(record) + "\n")
+
+    def _uav_briefings(self) -> dict:
+        """The ground station's latest ACR_UAV_BRIEFING of each non-agent UAV, heard on either link."""
+        return {**self.vehicle.inbox.uav_briefing, **self.mesh.inbox.uav_briefing}
+
+    def _in_mission(self) -> bool:
+        """Neither gone home on its reserve nor handed to the pilot in command."""
+        return not self.returning and not self.vehicle.taken_over
 
     def _own_xy(self) -> np.ndarray:
         return on_waypoints(self.vehicle.position_xy(), self.waypoint, self.tol.arrival_m if self.tol else 0.0)
@@ -168,16 +191,14 @@ class OnboardAgent:
         the ground station on the mesh, or from ``briefing``."""
         self.report.parent.mkdir(parents=True, exist_ok=True)
         self.report.write_text("")
+        self.reporting = True
         v = self.vehicle
-        self.fleet.wait(lambda: v.state.sysid is not None, "a heartbeat", connect_timeout_s, quiet=True)
-        if v.state.sysid is None:
-            raise LinkError(f"{v.name}: no heartbeat from {v.url}")
-        self.fleet.hear_every_autopilot()
-        v.refuse_shared_link()
+        self.fleet.connect(connect_timeout_s)
         v.choose_flight()
-        self.fleet.settle(v.request_streams())
-        v.fall_back_to_data_streams()
-        self.mesh = MeshLink(self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key)
+        self.fleet.request_streams()
+        self.mesh = MeshLink(
+            self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key, tlog=self.mesh_tlog
+        )
         self.fleet.add_mesh(self.mesh)
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
@@ -186,6 +207,7 @@ class OnboardAgent:
         tols, accuracy = accuracy_problems([v], self.cfg)
         self.tol = tols.get(v.name)
         margins = {v.name: self.tol.fence_margin_m} if self.tol else None
+        say_camera(self.events, v)
         problems = agent_problems(v) + accuracy + vehicle_problems([v]) + outside_problems([v], self.fence, margins)
         problems += config_problems(self.cfg, self.fence)
         if briefing is not None:
@@ -206,6 +228,7 @@ class OnboardAgent:
         if climb.phase not in ("done", "taken_over"):
             raise LinkError(climb.error or f"{self.vehicle.name}: take-off unfinished ({climb.phase})")
         self.waypoint = np.array(start)
+        self.airborne_wall_s = time.time()
 
     def form_up(self) -> int:
         """Agree with the other agents on the first step; returns it.
@@ -250,13 +273,13 @@ class OnboardAgent:
                 alive[i] = bool(s.flags & mav.ACR_AGENT_OPERATING)
                 battery[i] = s.battery_wh
         i, v = self.index, self.vehicle
-        xy[i], res[i], alive[i] = self._own_xy(), v.camera.resolution_index, not self.returning and not v.taken_over
+        xy[i], res[i], alive[i] = self._own_xy(), v.camera.resolution_index, self._in_mission()
         battery[i] = v.battery_wh()
         energy = Energy.zeros(1, m)
         energy.flight_wh[0, i], energy.camera_wh[0, i] = self.e_b, self.e_c
         na_xy = np.zeros((k, 2))
         na_alive = np.zeros(k, dtype=bool)
-        for j, b in {**v.inbox.uav_briefing, **self.mesh.inbox.uav_briefing}.items():
+        for j, b in self._uav_briefings().items():
             if 0 <= j < k:
                 na_xy[j] = (b.x_m, b.y_m)
                 na_alive[j] = bool(b.alive)
@@ -294,11 +317,17 @@ class OnboardAgent:
         )
 
     def step(self, t: int) -> None:
+        """Decision step ``t``, or (``t`` past the last) the look at where the last one ended: as
+        the central loop's, nothing is decided then and no event is put at a step the mission has not."""
         p, v = self.p, self.vehicle
-        self.failsafes.observe(t)
-        if not self.returning and not v.taken_over and v.battery_wh() <= 0:
-            self.returning = True
-            home_on_reserve(v, self.events, t, self.fleet)
+        opened_s = time.time()  # the ground station's step has come: the last one ended
+        ended_alive = self._in_mission()  # as the last step ended, before this one's failsafes
+        decides = t <= p.num_steps
+        if decides:
+            self.failsafes.observe(t)
+            if self._in_mission() and v.battery_wh() <= 0:
+                self.returning = True
+                home_on_reserve(v, self.events, t, self.fleet)
         self._broadcast_state(t)
         m = p.num_agents
         self.fleet.wait(
@@ -309,26 +338,30 @@ class OnboardAgent:
         )
         snap = self._fleet_picture(t)
         alive = snap.agent_alive[0]
-        self.leader = leader_link.hand_over(self.leader, alive, self.events, t)
+        if decides:
+            self.leader = leader_link.hand_over(self.leader, alive, self.events, t)
         me = self.index
         record = {
             "t": t,
             "uav": me,
+            "wall_s": opened_s,
             "x_m": float(snap.agent_xy[0, me, 0]),
             "y_m": float(snap.agent_xy[0, me, 1]),
             "res_idx": int(snap.res_idx[0, me]),
             "battery_wh": float(v.battery_wh()),
             "consumed_wh": v.consumed_wh(),
             "alive": bool(alive[me]),
+            "ended_alive": ended_alive,
             "e_b_wh": self.e_b,
             "e_c_wh": self.e_c,
             "leader": self.leader,
             "peers_heard": [int(i) for i in np.flatnonzero(alive)],
             "non_agent_xy": snap.non_agent_xy[0].tolist(),
             "non_agent_alive": snap.non_agent_alive[0].tolist(),
+            "non_agent_known": sorted(j for j in self._uav_briefings() if 0 <= j < p.num_non_agents),
             "user_xy": snap.user_xy[0].tolist(),
         }
-        if not alive[me] or t > p.num_steps:
+        if not alive[me] or not decides:
             self._write({**record, "action": None})
             return
         obs = model.observe(p, snap)
@@ -360,18 +393,9 @@ class OnboardAgent:
         return self.result
 
     def come_home(self) -> list[str]:
-        """The closing report record, then home and down (``land``); returns this agent's name if it
-        was not seen landed (a vehicle the pilot in command has is not unaccounted for)."""
-        self._write(
-            {
-                "t": "end",
-                "uav": self.index,
-                "events": self.events.records,
-                "leader_link": self.stats.summary(),
-                "tolerances": self.tol.record() if self.tol else None,
-                "taken_over": [k.record() for k in self.failsafes.piloted],
-            }
-        )
+        """Home and down (``land``); returns this agent's name if it was not seen landed (a vehicle
+        the pilot in command has is not unaccounted for)."""
+        self.came_home = True
         self.land()
         v = self.vehicle
         self.unaccounted = [] if self.landed or v.taken_over or not v.state.armed else [v.name]
@@ -425,36 +449,85 @@ class OnboardAgent:
             self.pump()
 
     def close(self) -> None:
+        """The report's closing record, on every way out of a mission begun (refused, flown,
+        interrupted, failed), then the links."""
+        if self.reporting:
+            self._write(
+                {
+                    "t": "end",
+                    "uav": self.index,
+                    "wall_s": time.time(),
+                    "events": [{**e.record(), "wall_s": e.wall_s} for e in self.events.events],
+                    "leader_link": self.stats.summary(),
+                    "tolerances": self.tol.record() if self.tol else None,
+                    "taken_over": [k.record() for k in self.failsafes.piloted],
+                    "setpoints": [s.__dict__ for s in self.fence.log],
+                    "links": links_record([self.vehicle], [self.vehicle]),
+                    "airborne_wall_s": self.airborne_wall_s,
+                    "came_home": self.came_home,
+                    "unaccounted": self.unaccounted,
+                }
+            )
+            self.reporting = False
         self.fleet.close()
 
 
-def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -> MissionResult:
+@dataclass
+class MergedMission:
+    """A distributed mission as the central loop records it: ``result`` (steps, events, the
+    agents' records), ``links`` (``record.links_record`` of every process's vehicles) and the
+    setpoints every agent sent, in the order sent."""
+
+    result: MissionResult
+    links: dict
+    setpoints: list[Setpoint]
+
+    def summary(self) -> dict:
+        """summary.json's content, with the central run's keys."""
+        return self.result.summary(self.links)
+
+
+def merge_reports(
+    cfg: MissionConfig,
+    report_paths: list[Path],
+    recorder=None,
+    *,
+    leader: int | None = None,
+    links: list[dict] | None = None,
+) -> MergedMission:
     """Score a distributed mission from its agents' reports, with the env's own ``score_step``.
 
     Each agent wrote, per step t, its state as the step opened and the action it took; the state
-    at t + 1 is where step t ended. Returns a ``MissionResult`` like the central loop's.
+    at t + 1 is where step t ended (``ended_alive``: still in the mission then, before step t + 1's
+    failsafes, as the central loop scores it). ``leader``: the mission's first (None for comp2). ``links``:
+    ``record.links_record`` of vehicles other processes heard (the ground side's non-agents).
+
+    Each agent said what happened to its own vehicle; what concerns the fleet is said here once,
+    by the central loop's own code, from the merged steps: the first leader and each handover
+    (the leader most acting agents followed), non-agent failures, airborne and landed. An event
+    every agent logged alike (an emergency) is kept once. Every event goes to ``recorder`` at
+    the wall time it happened.
     """
     p, m = model.MdpParams.from_config(cfg), cfg.fleet.num_agents
     rows: dict[int, dict[int, dict]] = {}
-    result = MissionResult()
-    link_totals: dict[str, int] = {}
+    ends: dict[int, dict] = {}
     for path in report_paths:
         for line in Path(path).read_text().splitlines():
             r = json.loads(line)
-            if r["t"] == "end":  # what every agent saw alike (a leader's handover) is said once
-                result.events.extend(e for e in r["events"] if e not in result.events)
-                if r.get("tolerances"):
-                    result.tolerances[f"uav_{r['uav']}"] = r["tolerances"]
-                result.taken_over.extend(r.get("taken_over", []))
-                for key, n in r["leader_link"].items():
-                    if isinstance(n, int):
-                        link_totals[key] = link_totals.get(key, 0) + n
+            if r["t"] == "end":
+                ends[r["uav"]] = r
             else:
                 rows.setdefault(r["t"], {})[r["uav"]] = r
+    result = MissionResult()
+    fleet_events = EventLog()  # said here, each at the wall time it happened
     steps = sorted(t for t in rows if t + 1 in rows)
+    if leader is not None and rows:
+        leader_link.say_leader(fleet_events, leader, min(r["wall_s"] for r in rows[min(rows)].values()))
+    known: set[int] = set()  # the non-agents briefed so far
     for t in steps:
         before, after = rows[t], rows[t + 1]
         any_after = next(iter(after.values()))
+        ended_s = min(r["wall_s"] for r in after.values())
 
         def column(rs, key, default):
             return np.array([[rs[i][key] if i in rs else default for i in range(m)]])
@@ -464,27 +537,105 @@ def merge_reports(cfg: MissionConfig, report_paths: list[Path], recorder=None) -
             agent_xy=np.array([[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]]),
             res_idx=column(after, "res_idx", 0),
             battery_wh=column(after, "battery_wh", 0.0),
-            agent_alive=column(after, "alive", False).astype(bool),
+            agent_alive=column(after, "ended_alive", False).astype(bool),
             energy=Energy(column(after, "e_b_wh", 0.0), column(after, "e_c_wh", 0.0)),
             non_agent_xy=np.array([any_after["non_agent_xy"]]).reshape(1, -1, 2),
             non_agent_alive=np.array([any_after["non_agent_alive"]], dtype=bool).reshape(1, -1),
             user_xy=np.array([any_after["user_xy"]]),
             holder=np.zeros((1, p.num_users), np.int64),
         )
-        operating = column(before, "alive", False).astype(bool) & np.array(
-            [[i in before and before[i]["action"] is not None for i in range(m)]]
-        )
+        acted = [i for i in range(m) if i in before and before[i]["action"] is not None]
+        operating = column(before, "alive", False).astype(bool) & np.isin(np.arange(m), acted)[None]
         out = model.score_step(p, world, operating)
         world.holder = out.holder
-        actions = [before[i]["action"] if i in before and before[i]["action"] is not None else 8 for i in range(m)]
-        leader = next((r["leader"] for r in before.values() if r["action"] is not None), None)
+        actions = [before[i]["action"] if i in acted else 8 for i in range(m)]
+        followed = _most_followed([before[i]["leader"] for i in acted])
+        if leader is not None and followed is not None and followed != leader:
+            leader_link.say_handover(fleet_events, leader, followed, t, min(before[i]["wall_s"] for i in acted))
+        leader = followed if followed is not None else leader
         measured = [
             energy_delta_wh(after[i].get("consumed_wh"), before[i].get("consumed_wh"))
             if i in after and i in before
             else None
             for i in range(m)
         ]
-        result.record(world, out, actions, leader, recorder, measured)
+        result.record(world, out, actions, leader, recorder, measured, ended_s)
+        known.update(j for r in after.values() for j in r["non_agent_known"])
+        non_agent_failures(fleet_events, world, known, ended_s)
     result.energy_wh = np.sum(result.energy_model_wh, axis=0).round(4).tolist() if steps else [0.0] * m
+    _closing(result, ends, rows, fleet_events, m)
+    events = EventLog(recorder, result.events)
+    for e in sorted(_agents_events(ends) + fleet_events.events, key=lambda e: e.wall_s):
+        events.add(e.kind, e.text, e.step, e.uav, wall_s=e.wall_s)
+    setpoints = sorted((Setpoint(**s) for r in ends.values() for s in r["setpoints"]), key=lambda s: s.wall_s)
+    merged_links = merge_links_records([ends[i]["links"] for i in sorted(ends)] + (links or []))
+    return MergedMission(result, merged_links, setpoints)
+
+
+def _most_followed(leaders: list[int | None]) -> int | None:
+    """The leader most agents followed at a step (the lowest index of a tie); None: none followed."""
+    counts = Counter(x for x in leaders if x is not None)
+    return min(counts, key=lambda x: (-counts[x], x)) if counts else None
+
+
+def _closing(result: MissionResult, ends: dict[int, dict], rows: dict, fleet_events: EventLog, m: int) -> None:
+    """From the agents' closing records: the tolerances, handovers, leader-link totals and who is
+    unaccounted for (an agent that flew steps and wrote no closing record too), and the fleet's
+    airborne and landed events as the central loop says them."""
+    link_totals: dict[str, int] = {}
+    for i in sorted(ends):
+        r = ends[i]
+        if r["tolerances"]:
+            result.tolerances[f"uav_{i}"] = r["tolerances"]
+        result.taken_over.extend(r["taken_over"])
+        for key, n in r["leader_link"].items():
+            if isinstance(n, int):
+                link_totals[key] = link_totals.get(key, 0) + n
     result.leader_link = link_totals
-    return result
+    flew = {i for step in rows.values() for i in step}
+    result.unaccounted = [
+        f"uav_{i}" for i in range(m) if (f"uav_{i}" in ends[i]["unaccounted"] if i in ends else i in flew)
+    ]
+    airborne = [r["airborne_wall_s"] for r in ends.values()]
+    if len(ends) == m and None not in airborne:
+        say_airborne(fleet_events, max(airborne))
+    home = [r for r in ends.values() if r["came_home"]]
+    if home:
+        piloted = [k["uav"] for k in result.taken_over]
+        say_down(fleet_events, result.unaccounted, piloted, result.steps, max(r["wall_s"] for r in home))
+
+
+def _agents_events(ends: dict[int, dict]) -> list[Event]:
+    """What each agent said of its own vehicle, and once what several said alike of the fleet (an
+    emergency); their leader events are left to the merge, which says the leader the fleet followed."""
+    said = sorted(
+        (Event(e["kind"], e["step"], e["uav"], e["text"], e["wall_s"]) for r in ends.values() for e in r["events"]),
+        key=lambda e: e.wall_s,
+    )
+    out, fleet_wide = [], set()
+    for e in said:
+        if e.kind == "leader" or (e.uav is None and (e.kind, e.text) in fleet_wide):
+            continue
+        if e.uav is None:
+            fleet_wide.add((e.kind, e.text))
+        out.append(e)
+    return out
+
+
+def distributed_outcome(
+    codes: dict[str, int | None], why: dict[str, str], interrupted: bool, unaccounted: list[str]
+) -> lifecycle.Outcome:
+    """How a mission of one process per agent ended, as ``lifecycle.fly`` says it of one process:
+    ``codes`` each agent's exit status (by name), ``why`` a failed agent's last word. Ctrl-C on the
+    ground side is an interruption; every agent refused, a refusal (nothing armed anywhere); any
+    agent failed or refused, a failure (the others flew without it); then unaccounted, or flown."""
+    error = "; ".join(f"{name}: {text}" for name, text in why.items()) or None
+    if interrupted:
+        return lifecycle.Outcome(lifecycle.EXIT_INTERRUPTED, interrupted=True)
+    if codes and all(c == lifecycle.EXIT_REFUSED for c in codes.values()):
+        return lifecycle.Outcome(lifecycle.EXIT_REFUSED, error=error, refused=True)
+    if any(c not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED) for c in codes.values()):
+        return lifecycle.Outcome(lifecycle.EXIT_FAILED, error=error)
+    if unaccounted:
+        return lifecycle.Outcome(lifecycle.EXIT_UNACCOUNTED, error=f"unaccounted for: {', '.join(unaccounted)}")
+    return lifecycle.Outcome(lifecycle.EXIT_FLOWN)

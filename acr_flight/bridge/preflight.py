@@ -51,6 +51,11 @@ def agent_problems(v: Vehicle, require_camera: bool = False) -> list[str]:
     return problems
 
 
+def say_camera(events, v: Vehicle) -> None:
+    """What answered as the agent's camera (or that none did), as a preflight event."""
+    events.add("camera", f"camera: {v.camera.describe()}", uav=v.name)
+
+
 def apply_settings(fleet: Fleet, agents: list[Vehicle], cfg: MissionConfig) -> list[str]:
     """Set each agent's backend parameters (its own return altitude, the speed); returns the
     required ones that would not take."""

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from acr_flight import model
+from acr_flight.bridge import battery
 from acr_flight.model import World
 
 if TYPE_CHECKING:
@@ -37,6 +38,7 @@ class MissionResult:
     agent_alive: list[list[bool]] = field(default_factory=list)
     user_xy: list[list[float]] = field(default_factory=list)  # the users' last known positions
     leader: list[int | None] = field(default_factory=list)
+    unaccounted: list[str] = field(default_factory=list)  # the agents not seen landed
     events: list[dict] = field(default_factory=list)  # records {kind, step, uav, text}
     taken_over: list[dict] = field(default_factory=list)  # authority.Takeover records: the pilot in command's
     decision_overhead_s: list[float] = field(default_factory=list)
@@ -51,8 +53,10 @@ class MissionResult:
         leader: int | None,
         recorder: MissionRecorder | None = None,
         measured_wh: list[float | None] | None = None,
+        wall_s: float | None = None,
     ) -> None:
-        """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``)."""
+        """Append decision step ``world.t`` as it ended (``world``, B = 1, holding ``out.holder``),
+        at ``wall_s`` (Unix seconds; None: now)."""
         m, alive = len(actions), world.agent_alive[0]
         self.steps = int(world.t[0])
         self.support_rate.append(float(out.support_rate[0]))
@@ -70,11 +74,43 @@ class MissionResult:
         self.user_xy = world.user_xy[0].round(2).tolist()
         self.leader.append(leader)
         if recorder is not None:
-            recorder.log_step(self.steps, world, float(out.support_rate[0]), leader, actions)
+            recorder.log_step(self.steps, world, float(out.support_rate[0]), leader, actions, wall_s)
 
-    def summary(self) -> dict:
-        """summary.json's mission figures, under its schema version (docs/interfaces.md)."""
-        return {"schema_version": SUMMARY_SCHEMA_VERSION, **{k: getattr(self, k) for k in self.__dataclass_fields__}}
+    def summary(self, links: dict | None = None) -> dict:
+        """summary.json's mission figures, under its schema version (docs/interfaces.md), with
+        ``links`` (``links_record``: what the vehicles behind the links said of themselves)."""
+        fields = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return {"schema_version": SUMMARY_SCHEMA_VERSION, **fields, **(links or {})}
+
+
+def links_record(agents, links) -> dict:
+    """summary.json's account of the vehicles (``vehicle.Vehicle``): how each agent's battery and
+    camera were read, each vehicle's autopilot (``links``: agents and watched), the .tlogs and the
+    frames dropped for their signature. ``merge_links_records`` joins those of several processes."""
+    return {
+        "battery": {
+            "mapping": battery.MAPPING,
+            "source": {v.name: v.gauge.source(v.state.battery) for v in agents},
+            "capacity_mah": {v.name: v.gauge.capacity_mah for v in agents},
+        },
+        "camera": {v.name: v.camera.describe() for v in agents},
+        "autopilots": {v.name: v.autopilot_name or v.state.autopilot for v in links},
+        "tlogs": sorted(str(v.link.tlog.path) for v in links if v.link.tlog is not None),
+        "rejected_signature": sum(v.link.rejected_signature for v in links),
+    }
+
+
+def merge_links_records(records: list[dict]) -> dict:
+    """One ``links_record`` of the vehicles of every record (each process's own), in their order."""
+    out = links_record([], [])
+    for r in records:
+        out["battery"]["source"] |= r["battery"]["source"]
+        out["battery"]["capacity_mah"] |= r["battery"]["capacity_mah"]
+        out["camera"] |= r["camera"]
+        out["autopilots"] |= r["autopilots"]
+        out["tlogs"] = sorted(out["tlogs"] + r["tlogs"])
+        out["rejected_signature"] += r["rejected_signature"]
+    return out
 
 
 def energy_delta_wh(now: float | None, before: float | None) -> float | None:

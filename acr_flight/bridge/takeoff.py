@@ -32,6 +32,11 @@ MAX_REARMS = 6
 AIRBORNE_M = 2.0
 
 
+def say_airborne(events, wall_s: float | None = None) -> None:
+    """Every agent climbed and reached the start point: the mission's ``airborne`` event."""
+    events.add("airborne", "all agents at survey altitude, over the start point", wall_s=wall_s)
+
+
 class TakeOff:
     def __init__(
         self,

@@ -257,3 +257,11 @@ class Vehicle:
 
     def close(self) -> None:
         self.link.close()
+
+
+def watched_vehicle(cfg: MissionConfig, k: int, url: str, tlog_dir: Path | None, **link: Any) -> Vehicle:
+    """Non-agent UAV ``k``, heard read-only and never commanded (the central loop's ``--watch``, a
+    distributed mission's ground side), its link's frames in ``tlog_dir/non_agent_K.tlog``
+    (None: not written); ``link``: ``Vehicle``'s link arguments."""
+    tlog = tlog_dir / f"non_agent_{k}.tlog" if tlog_dir else None
+    return Vehicle(f"non_agent_{k}", url, cfg, users=None, tlog=tlog, **link)

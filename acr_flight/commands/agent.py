@@ -31,15 +31,18 @@ def register(sub) -> None:
     p.add_argument("--leader", type=int, default=0, help="the mission's leader agent (drawn by the mission)")
     p.add_argument("--report", required=True, help="where this agent writes its per-step JSON lines")
     p.add_argument("--tlog", help="write the vehicle link's MAVLink telemetry log here")
+    p.add_argument("--mesh-tlog", help="write the mesh link's MAVLink telemetry log here (the leader link, briefings)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """The agent's own process (its log lines go to the CLI's stderr handler)."""
+    """The agent's own process (its log lines go to the CLI's stderr handler); SIGTERM takes the
+    Ctrl-C path, as ``acr deploy``'s: hold, then home."""
     from acr_flight.actor import load_actor
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
+    from acr_flight.commands.deploy import install_sigterm
 
     cfg = load_config(args.config)
     if not 0 <= args.uav < cfg.fleet.num_agents:
@@ -57,10 +60,12 @@ def run(args: argparse.Namespace) -> int:
             leader=args.leader,
             report=Path(args.report),
             tlog=Path(args.tlog) if args.tlog else None,
+            mesh_tlog=Path(args.mesh_tlog) if args.mesh_tlog else None,
         )
     except LinkError as e:
         print(f"acr agent: {e}", file=sys.stderr)
         return 2
+    install_sigterm()
     try:
         return lifecycle.fly(agent, say=lambda text: print(f"acr agent: {text}", file=sys.stderr, flush=True)).exit_code
     finally:

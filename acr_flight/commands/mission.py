@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import subprocess
 import sys
 import time
@@ -87,7 +88,7 @@ def run_command(args: argparse.Namespace) -> int:
 def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing) -> int:
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.mission import Mission
-    from acr_flight.bridge.record import write_setpoints, write_summary
+    from acr_flight.bridge.record import write_setpoints
     from acr_flight.bridge.wire import LinkError
     from acr_flight.replay.tlog import read_mission_flight
 
@@ -128,11 +129,20 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
         recorder.close(read_mission_flight(out, cfg) if mission is not None else None)
         if sim is not None:
             stop_process(sim)
-    extra |= outcome.record() | {"wall_time_s": round(time.monotonic() - t0, 2)}
+    return _finish(mission.summary(), out, extra, outcome, cfg, t0)
+
+
+def _finish(summary: dict, out: Path, extra: dict, outcome, cfg, t0: float) -> int:
+    """summary.json with how the mission ended (``lifecycle.Outcome``), and for a mission flown
+    mission.png and the table: what every ``acr mission run`` writes last; returns the exit code."""
+    from acr_flight.bridge import lifecycle
+    from acr_flight.bridge.record import write_summary
+
+    extra = extra | outcome.record() | {"wall_time_s": round(time.monotonic() - t0, 2)}
     if outcome.exit_code not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED):
-        write_summary(mission.summary(), out, extra)
+        write_summary(summary, out, extra)
         return outcome.exit_code
-    _report(mission.summary(), out, extra, cfg)
+    _report(summary, out, extra, cfg)
     return outcome.exit_code
 
 
@@ -186,73 +196,119 @@ def _event_line(e: dict) -> str:
 
 
 def _run_distributed(args, cfg, scheme: str, out: Path) -> int:
-    """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV; score their reports."""
+    """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV, and
+    hear the non-agent UAVs read-only as the central run's ``--watch`` does (their .tlogs give
+    mission.rrd their tracks); then write the central run's files from the agents' reports
+    (``merge_reports``). Ctrl-C or SIGTERM: every agent holds, then comes home (a second one stops
+    watching), and the files are written as the central run writes them, exit 130."""
     import numpy as np
 
-    from acr_flight.bridge.onboard import merge_reports
+    from acr_flight.bridge import lifecycle
+    from acr_flight.bridge.fleet import Fleet
+    from acr_flight.bridge.onboard import distributed_outcome, merge_reports
+    from acr_flight.bridge.record import links_record, write_setpoints
+    from acr_flight.bridge.vehicle import watched_vehicle
+    from acr_flight.bridge.waits import CONNECT_TIMEOUT_S
+    from acr_flight.bridge.wire import Refusal
+    from acr_flight.replay.tlog import read_mission_flight
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base = args.base_port or free_base_port(m + k)
-    leader = int(np.random.default_rng(args.seed).integers(m))
-    policy = args.policy or str(resources.shipped_policy(scheme))
+    leader = None if scheme == "comp2" else int(np.random.default_rng(args.seed).integers(m))
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
+    for report in reports:  # an earlier mission's report in this folder is not this one's
+        report.unlink(missing_ok=True)
     t0 = time.monotonic()
-    mesh_url = args.mesh or sim_mesh_url(base)
-    sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
-    agents = []
+    recorder = _recorder(args, cfg, out)  # before the simulator: a recording that cannot open starts nothing
+    watched = [watched_vehicle(cfg, j, f"udpin:127.0.0.1:{base + m + j}", out, link_id=m + j) for j in range(k)]
+    watch = Fleet([], watched, lockstep=False)
+    budget_s = 300 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup
+    sim = None
+    agents: list[subprocess.Popen] = []
+    late: list[int] = []
+    interrupted, refused = False, ""
     try:
-        for i in range(m):
-            agents.append(
-                subprocess.Popen(
-                    [
-                        sys.executable,
-                        "-m",
-                        "acr_flight.cli",
-                        "agent",
-                        "--uav",
-                        str(i),
-                        "--endpoint",
-                        f"udpin:127.0.0.1:{base + i}",
-                        "--mesh",
-                        mesh_url,
-                        *(["--autopilot", args.autopilot] if args.autopilot else []),
-                        "--policy",
-                        policy,
-                        "--config",
-                        args.config,
-                        "--leader",
-                        str(leader),
-                        "--report",
-                        str(reports[i]),
-                        "--tlog",
-                        str(out / f"uav_{i}.tlog"),
-                    ],
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.PIPE,
-                    text=True,
-                )
-            )
-        failed = []
-        budget = 300 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup
-        for i, proc in enumerate(agents):
-            _, err = proc.communicate(timeout=budget)
-            if proc.returncode != 0:
-                failed.append(f"uav_{i}: {err.strip().splitlines()[-1] if err.strip() else proc.returncode}")
-    except KeyboardInterrupt:
-        print("acr mission: interrupted", file=sys.stderr)
-        return 130
+        try:
+            sim = start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
+            sim.wait_ready()
+            watch.connect(CONNECT_TIMEOUT_S)
+            watch.request_streams()
+            for i in range(m):
+                agents.append(_start_agent(args, i, base, scheme, leader, out))
+            late = _await_agents(agents, watch, budget_s)
+        except Refusal as e:
+            refused = str(e)
+            _say(f"refused, nothing armed: {e}")
+        except KeyboardInterrupt:
+            interrupted = True
+            _say("interrupted by the operator: every agent holds, then comes home")
+            for proc in agents:
+                proc.terminate()  # SIGTERM: the agent's Ctrl-C path
+            try:
+                _await_agents(agents, watch, budget_s)
+            except KeyboardInterrupt:
+                _say("stopped watching the return home")
     finally:
         for proc in agents:
             if proc.poll() is None:
                 stop_process(proc)
-        stop_process(sim)
-    recorder = _recorder(args, cfg, out)
+        watch.close()
+        if sim is not None:
+            stop_process(sim)
     try:
-        result = merge_reports(cfg, [r for r in reports if r.exists()], recorder)
+        merged = merge_reports(
+            cfg, [r for r in reports if r.exists()], recorder, leader=leader, links=[links_record([], watched)]
+        )
+        write_setpoints(merged.setpoints, out)
     finally:
-        recorder.close()
-    result.events.insert(0, {"kind": "leader", "step": 0, "uav": None, "text": f"leader is uav_{leader}"})
-    result.events.extend({"kind": "agent_failed", "step": None, "uav": None, "text": f} for f in failed)
-    extra = {"scheme": args.scheme, "seed": args.seed, "wall_time_s": time.monotonic() - t0, "distributed": True}
-    _report(result.summary(), out, extra, cfg)
-    return 1 if failed else 0
+        recorder.close(read_mission_flight(out, cfg))
+    codes = {f"uav_{i}": proc.returncode for i, proc in enumerate(agents)}
+    why = {}  # each failed agent's last word (after Ctrl-C every agent was stopped: none failed)
+    for i, proc in enumerate(agents if not interrupted else []):
+        if i in late:
+            why[f"uav_{i}"] = f"still flying after {budget_s:.0f} s: stopped"
+        elif proc.returncode not in (lifecycle.EXIT_FLOWN, lifecycle.EXIT_UNACCOUNTED):
+            why[f"uav_{i}"] = _last_line(out / f"agent_{i}.log") or f"exit status {proc.returncode}"
+    for name, text in why.items():
+        _say(f"{name}: {text}")
+    if refused:
+        outcome = lifecycle.Outcome(lifecycle.EXIT_REFUSED, error=refused, refused=True)
+    else:
+        outcome = distributed_outcome(codes, why, interrupted, merged.result.unaccounted)
+    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "distributed": True}
+    return _finish(merged.summary(), out, extra, outcome, cfg, t0)
+
+
+def _start_agent(args, i: int, base: int, scheme: str, leader: int | None, out: Path) -> subprocess.Popen:
+    """``acr agent`` for UAV ``i``, its links' .tlogs named as the central run's, its log lines in
+    ``agent_I.log``. It ignores SIGINT: the operator's Ctrl-C at a terminal reaches it through this
+    process only, once (SIGTERM, its Ctrl-C path), while it stays in this process's group."""
+    cmd = [sys.executable, "-m", "acr_flight.cli", "agent", "--uav", str(i), "--config", args.config]
+    cmd += ["--endpoint", f"udpin:127.0.0.1:{base + i}", "--mesh", args.mesh or sim_mesh_url(base)]
+    cmd += ["--policy", args.policy or str(resources.shipped_policy(scheme)), "--leader", str(leader or 0)]
+    cmd += ["--report", str(out / f"agent_{i}.jsonl"), "--tlog", str(out / f"uav_{i}.tlog")]
+    cmd += ["--mesh-tlog", str(out / f"mesh_uav_{i}.tlog")]
+    cmd += ["--autopilot", args.autopilot] if args.autopilot else []
+    with (out / f"agent_{i}.log").open("w") as log_file:
+        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log_file, preexec_fn=_ignore_sigint)
+
+
+def _ignore_sigint() -> None:
+    """Run in an agent's process before it starts: the operator's Ctrl-C is this process's to pass on."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _await_agents(agents: list[subprocess.Popen], watch, budget_s: float) -> list[int]:
+    """Hear the watched links until every agent has exited, for at most ``budget_s`` of wall time;
+    returns the indices of the agents still running then."""
+    end = time.monotonic() + budget_s
+    while any(proc.poll() is None for proc in agents) and time.monotonic() < end:
+        watch.pump()
+        time.sleep(0.05)
+    return [i for i, proc in enumerate(agents) if proc.poll() is None]
+
+
+def _last_line(path: Path) -> str:
+    """The last line a process wrote to its log (empty if none)."""
+    lines = path.read_text(errors="replace").strip().splitlines() if path.exists() else []
+    return lines[-1] if lines else ""

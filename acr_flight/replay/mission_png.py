@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import matplotlib
@@ -14,6 +15,10 @@ from matplotlib.lines import Line2D  # noqa: E402
 from acr_flight.replay import layout as L  # noqa: E402
 
 FAILED = tuple((L.FAILED / 255.0).tolist())
+#: The events of an agent that left the mission without failing, and what the map says of it.
+LEFT_WITHOUT_FAILING = {"battery": "home on its reserve", "taken_over": "with the pilot in command"}
+#: An event's text that says a vehicle failed ("failsafe" is a warning, not a failure).
+FAILURE_WORDS = re.compile(r"\bfail(ed|ure)\b")
 
 
 def _rgb(i: int) -> tuple[float, float, float]:
@@ -23,7 +28,8 @@ def _rgb(i: int) -> tuple[float, float, float]:
 
 def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Path, flight=None) -> Path:
     """The agents' trails over the users (in the colour of the UAV that held them at the end),
-    the non-agent UAVs, every failure where it happened (a red X), and support rate and
+    the non-agent UAVs, every failure where it happened (a red X; an agent that went home on its
+    reserve or to the pilot in command is labelled so, in its colour), and support rate and
     batteries over t; a legend names each. ``flight`` (``tlog.read_mission_flight``): the
     vehicles' own tracks at telemetry rate, the non-agents' among them; without it the agents'
     positions per decision step are drawn."""
@@ -39,6 +45,8 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
         handles.append(Line2D([], [], ls="", marker="s", color="0.7", mec="0.4", label="user (holder's tint)"))
     tracks = {v.name: v for v in flight.vehicles} if flight is not None else {}
     alive = np.asarray(summary.get("agent_alive") or np.ones(xy.shape[:2], dtype=bool), dtype=bool)
+    left = _left_without_failing(summary.get("events", []))
+    agents_lost = False
     for i in range(m):
         name, c = f"uav_{i}", _rgb(i)
         track = tracks.get(name)
@@ -49,7 +57,12 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
         handles.append(Line2D([], [], color=c, marker="*", mec="k", ms=9, label=name))
         if len(alive) and not alive[-1, i]:
             last = int(np.flatnonzero(alive[:, i])[-1]) if alive[:, i].any() else 0
-            _failure(ax_map, xy[last, i], f"{name} lost")
+            if name in left:
+                label = f"{name} {left[name]}"
+                ax_map.annotate(label, xy[last, i], xytext=(6, -12), textcoords="offset points", fontsize=7, color=c)
+            else:
+                _failure(ax_map, xy[last, i], f"{name} lost")
+                agents_lost = True
     non_agents = [v for v in (flight.vehicles if flight is not None else []) if v.name.startswith("non_agent_")]
     for v in non_agents:
         c = _rgb(m + int(v.name.rsplit("_", 1)[1]))
@@ -59,7 +72,7 @@ def plot_mission(summary: dict, width_m: float, height_m: float, path: str | Pat
         if v.failure is not None:
             _failure(ax_map, v.position_at(v.failure[0])[0], f"{L.short(v.name)} failed")
     failed_named = _failed_in_events(summary.get("events", []))
-    if failed_named or (len(alive) and not alive[-1].all()) or any(v.failure for v in non_agents):
+    if failed_named or agents_lost or any(v.failure for v in non_agents):
         handles.append(Line2D([], [], ls="", marker="x", color=FAILED, mew=2.5, ms=9, label="failure"))
     ax_map.set(
         xlim=(0, width_m),
@@ -103,6 +116,15 @@ def _failed_in_events(events) -> list[str]:
         text = e.get("text", "") if isinstance(e, dict) else str(e)
         uav = e.get("uav") if isinstance(e, dict) else None
         for word in ([uav] if uav else []) + text.replace(":", " ").split():
-            if word and L.VEHICLE.fullmatch(word) and "fail" in text and word not in names:
+            if word and L.VEHICLE.fullmatch(word) and FAILURE_WORDS.search(text) and word not in names:
                 names.append(word)
     return names
+
+
+def _left_without_failing(events) -> dict[str, str]:
+    """Agent name -> what the map says of an agent that left the mission without failing (records)."""
+    return {
+        e["uav"]: LEFT_WITHOUT_FAILING[e["kind"]]
+        for e in events
+        if isinstance(e, dict) and e.get("kind") in LEFT_WITHOUT_FAILING and e.get("uav")
+    }

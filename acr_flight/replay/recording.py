@@ -60,13 +60,20 @@ class MissionRecorder:
         self._open = True
 
     def log_step(
-        self, t: int, world: World, support_rate: float, leader: int | None = None, actions: Iterable[int] | None = None
+        self,
+        t: int,
+        world: World,
+        support_rate: float,
+        leader: int | None = None,
+        actions: Iterable[int] | None = None,
+        wall_s: float | None = None,
     ) -> None:
-        """Keep decision step ``t`` of a world of one (B = 1), as it ended."""
+        """Keep decision step ``t`` of a world of one (B = 1), as it ended (at ``wall_s``, Unix
+        seconds; None: now)."""
         self.steps.append(
             L.StepRecord(
                 t=int(t),
-                wall_s=time.time(),
+                wall_s=time.time() if wall_s is None else wall_s,
                 agent_xy=np.array(world.agent_xy[0], dtype=np.float64),
                 res_idx=np.array(world.res_idx[0]),
                 battery_wh=np.array(world.battery_wh[0], dtype=np.float64),
@@ -81,9 +88,9 @@ class MissionRecorder:
             )
         )
 
-    def log_event(self, t: float, text: str) -> None:
-        """An event of the bridge after ``t`` decision steps."""
-        self.events.append((int(t), time.time(), text))
+    def log_event(self, t: float, text: str, wall_s: float | None = None) -> None:
+        """An event of the bridge after ``t`` decision steps (at ``wall_s``; None: now)."""
+        self.events.append((int(t), time.time() if wall_s is None else wall_s, text))
 
     def close(self, flight: Flight | None = None) -> None:
         """Write the recording: the decision steps and events, and ``flight`` (the mission's own

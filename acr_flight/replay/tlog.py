@@ -439,8 +439,7 @@ def _vehicle(name, path, sysid, frames, clock, origin, whole_file: bool) -> Vehi
     order = np.argsort(fixes.wall_s, kind="stable")
     fixes = fixes.where(order)
     t_s = np.maximum.accumulate(fixes["time_boot_ms"].astype(np.float64) / 1e3) + clock.shift_s
-    autopilot_comp = int(np.bincount(fixes.src_component).argmax())
-    beats = own["HEARTBEAT"].where(own["HEARTBEAT"].src_component == autopilot_comp)
+    beats = _autopilot_beats(own)
     battery = own["BATTERY_STATUS"].where(own["BATTERY_STATUS"]["battery_remaining"] >= 0)
     pct_key = "battery_remaining"
     if not len(battery):
@@ -546,9 +545,16 @@ def _modes(v: Vehicle, beats: Frames) -> None:
                             f"no heartbeat for {bt[g + 1] - bt[g]:.1f} s"))  # fmt: skip
 
 
+def _autopilot_beats(own: dict[str, Frames]) -> Frames:
+    """One system's autopilot's HEARTBEATs (``own``: that system's frames): those of the component
+    that sends its positions, not its camera's, which beats disarmed."""
+    comp = int(np.bincount(own["GLOBAL_POSITION_INT"].src_component).argmax())
+    return own["HEARTBEAT"].where(own["HEARTBEAT"].src_component == comp)
+
+
 def _failure(v: Vehicle, frames, end_s: float) -> None:
     """A vehicle that declared an emergency or flight termination, or fell silent for good while armed."""
-    beats = frames["HEARTBEAT"].where(frames["HEARTBEAT"].src_system == v.sysid)
+    beats = _autopilot_beats({n: fr.where(fr.src_system == v.sysid) for n, fr in frames.items()})
     bad = np.isin(beats["system_status"], [mav.MAV_STATE_EMERGENCY, mav.MAV_STATE_FLIGHT_TERMINATION])
     if bad.any():
         i = int(np.flatnonzero(bad)[0])

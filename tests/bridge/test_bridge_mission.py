@@ -205,7 +205,8 @@ def test_agent_refuses_a_vehicle_whose_heartbeat_contradicts_its_autopilot_in_on
         f"acr agent: refused, nothing armed: uav_0 ({url}): --autopilot px4 given, but its HEARTBEAT says "
         "MAV_AUTOPILOT_ARDUPILOTMEGA (ardupilot)"
     )
-    assert not (tmp_path / "a.jsonl").read_text()  # not one step reported
+    rows = [json.loads(line) for line in (tmp_path / "a.jsonl").read_text().splitlines()]
+    assert [r["t"] for r in rows] == ["end"] and rows[0]["airborne_wall_s"] is None  # not one step, never airborne
     sent = [m.get_type() for m in tlog_messages(tmp_path / "uav_0.tlog") if m.get_srcSystem() == 245]
     assert "COMMAND_LONG" not in sent, sent  # nothing asked of the vehicle, least of all to arm
 

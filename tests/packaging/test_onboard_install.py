@@ -89,4 +89,4 @@ def test_onboard_install_flies_a_mission_without_torch(tmp_path):
         rows = [json.loads(line) for line in report.read_text().splitlines()]
         assert [r["t"] for r in rows] == [1, 2, 3, 4, 5, "end"]
         assert all(isinstance(r["action"], int) for r in rows[:4] if r["alive"])
-    assert merge_reports(cfg, reports).steps == 4
+    assert merge_reports(cfg, reports).result.steps == 4

@@ -27,3 +27,22 @@ def test_mission_png_draws_non_agents_and_failures(short_flight, tmp_path):
     lost = dict(summary, agent_alive=[[True] * m, [True] * m, [True, False] + [True] * (m - 2)])
     failed = plot_mission(lost, cfg.map.width_m, cfg.map.height_m, tmp_path / "failed.png", flight)
     assert _pixels(failed, FAILED) > _pixels(plain, FAILED) + 40  # the cross, its label and the legend's
+
+
+def test_mission_png_draws_no_failure_for_an_agent_home_on_its_reserve(short_flight, tmp_path):
+    """uav_1 out of the mission at the end, its battery at the reserve (and its autopilot's failsafe
+    warning): labelled in its colour, no red cross, no failure in the legend."""
+    out, cfg, result = short_flight
+    m = cfg.fleet.num_agents
+    summary = result.summary() | {"scheme": "proposed"}
+    flight = read_mission_flight(out, cfg)
+    plain = plot_mission(summary, cfg.map.width_m, cfg.map.height_m, tmp_path / "plain.png", flight)
+    home = [
+        {"kind": "failsafe_warning", "step": 3, "uav": "uav_1", "text": "the autopilot reports a failsafe (CRITICAL)"},
+        {"kind": "battery", "step": 3, "uav": "uav_1", "text": "battery at reserve: RTL, masked"},
+    ]
+    alive = [[True] * m, [True] * m, [True, False] + [True] * (m - 2)]
+    went_home = dict(summary, agent_alive=alive, events=summary["events"] + home)
+    png = plot_mission(went_home, cfg.map.width_m, cfg.map.height_m, tmp_path / "home.png", flight)
+    assert _pixels(png, FAILED) <= _pixels(plain, FAILED) + 5
+    assert _pixels(png, PALETTE[1]) > _pixels(plain, PALETTE[1])  # its label, in its colour
