@@ -38,10 +38,10 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     """The agent's own process (its log lines go to the CLI's stderr handler); SIGTERM takes the
     Ctrl-C path, as ``acr deploy``'s: hold, then home."""
-    from acr_flight.actor import load_actor
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
+    from acr_flight.commands.common import load_actor
     from acr_flight.commands.deploy import install_sigterm
 
     cfg = load_config(args.config)
