@@ -59,6 +59,19 @@ def command_action(
     return target, new_res, flown, pending
 
 
+def say_settled(v: Vehicle, pending: Pending | None, events, step: int) -> bool:
+    """Once the fleet has settled ``pending`` (an agent's action on the wire): a camera that refused
+    the resolution, or a command that went unanswered or was refused, as an event (one withheld from
+    a vehicle the pilot in command has is neither); True where the camera refused."""
+    refusal = v.camera.settle()
+    if refusal is not None:
+        events.add("camera", f"camera refused: {refusal}: resolution unchanged", step, v.name)
+        return True
+    if pending is not None and not pending.accepted and pending.withheld is None:
+        events.add("command", f"command dropped ({pending.outcome()})", step, v.name)
+    return False
+
+
 def home_on_reserve(v: Vehicle, events, step: int, fleet) -> None:
     """An agent whose usable energy is spent (the env's drop-out) flies home on its reserve (RTL, at
     its own return altitude) and leaves the CommNet; the caller marks it returning."""

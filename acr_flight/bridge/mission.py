@@ -28,7 +28,14 @@ import numpy as np
 from acr_flight import model
 from acr_flight.actor import net_for
 from acr_flight.bridge import leader_link, tolerance
-from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, plan_action
+from acr_flight.bridge.actions import (
+    command_action,
+    home_on_reserve,
+    move_speed_mps,
+    on_waypoints,
+    plan_action,
+    say_settled,
+)
 from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
@@ -422,11 +429,7 @@ class Mission:
                 pendings.append((v, pending))
         self.fleet.settle([pending for _, pending in pendings])
         for v, pending in pendings:
-            refusal = v.camera.settle()
-            if refusal is not None:
-                self.events.add("camera", f"camera refused: {refusal}: resolution unchanged", t, v.name)
-            elif pending is not None and not pending.accepted and pending.withheld is None:
-                self.events.add("command", f"command dropped ({pending.outcome()})", t, v.name)
+            say_settled(v, pending, self.events, t)
         return targets
 
     def fly(self) -> MissionResult:

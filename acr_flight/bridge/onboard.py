@@ -37,7 +37,7 @@ import numpy as np
 
 from acr_flight import model
 from acr_flight.bridge import leader_link, lifecycle, tolerance
-from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints
+from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, say_settled
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import Event, EventLog
@@ -109,7 +109,7 @@ class OnboardAgent:
         )
         self.fleet = Fleet([self.vehicle], [], lockstep=False)
         self.mesh_url, self.signing_key, self.mesh_tlog = mesh_url, signing_key, mesh_tlog
-        self.mesh: MeshLink | None = None
+        self._mesh: MeshLink | None = None  # joined at preflight, once the vehicle's system id is known
         self.report = Path(report)
         self.deadline_s = deadline_s
         self.reassembler = leader_link.Reassembler()
@@ -134,7 +134,14 @@ class OnboardAgent:
 
     @property
     def briefing_step(self) -> int:
-        return max(self.vehicle.inbox.briefing_step, self.mesh.inbox.briefing_step if self.mesh else -1)
+        return max(self.vehicle.inbox.briefing_step, self._mesh.inbox.briefing_step if self._mesh else -1)
+
+    @property
+    def mesh(self) -> MeshLink:
+        """This agent's radio on the mesh (``prepare`` joins it)."""
+        if self._mesh is None:
+            raise LinkError(f"{self.vehicle.name}: not on the radio mesh yet")
+        return self._mesh
 
     def _deadline(self) -> Deadline:
         return Deadline(self.vehicle.state.clock, self.deadline_s, 10 * self.deadline_s + 2.0)
@@ -196,10 +203,8 @@ class OnboardAgent:
         self.fleet.connect(connect_timeout_s)
         v.choose_flight()
         self.fleet.request_streams()
-        self.mesh = MeshLink(
-            self.mesh_url, v.state.sysid, self.users, self.p.step_s, self.signing_key, tlog=self.mesh_tlog
-        )
-        self.fleet.add_mesh(self.mesh)
+        self._mesh = MeshLink(self.mesh_url, v.sysid, self.users, self.p.step_s, self.signing_key, tlog=self.mesh_tlog)
+        self.fleet.add_mesh(self._mesh)
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
@@ -222,6 +227,8 @@ class OnboardAgent:
     def take_off(self) -> None:
         self.failsafes.step = 0  # a handover from here on is put at step 0: before the first decision
         start, speed, tol = self.p.start_xy, move_speed_mps(self.cfg), self.tol
+        if tol is None:
+            raise LinkError(f"{self.vehicle.name}: no tolerances: take-off before preflight")
         alt = self.cfg.survey_altitude_of(self.index)
         climb = TakeOff(self.vehicle, alt, tol.altitude_m, start, speed, tol.arrival_m)
         self.fleet.wait(lambda: climb.done, "take-off", ARM_TIMEOUT_S + CLIMB_TIMEOUT_S, quiet=True, on_tick=climb.step)
@@ -254,6 +261,7 @@ class OnboardAgent:
         if not self.fleet.wait(formed, "the other agents", 4 * self.p.step_s + 120.0, quiet=True, tick_s=0.05):
             heard = sorted(i for i, s in self.mesh.inbox.peer_states.items() if s.step == 0)
             raise LinkError(f"uav_{self.index}: only heard agents {heard} while forming up")
+        assert start is not None  # formed() holds only once start is set
         return start
 
     # ------------------------------------------------------------ one decision step
@@ -369,11 +377,8 @@ class OnboardAgent:
         self.waypoint, new_res, flown, pending = command_action(
             p, self.cfg, v, me, snap.agent_xy[0, me], int(snap.res_idx[0, me]), action
         )
-        if self.fleet.settle([pending]):
-            self.events.add("command", f"command dropped ({pending.outcome()})", t, v.name)
-        refusal = v.camera.settle()
-        if refusal is not None:
-            self.events.add("camera", f"camera refused: {refusal}: resolution unchanged", t, v.name)
+        self.fleet.settle([pending])
+        if say_settled(v, pending, self.events, t):
             new_res = v.camera.resolution_index
         eb, ec = model.step_energy_wh(p, np.array([flown]), np.array([new_res]), np.array([True]))
         self.e_b, self.e_c = float(eb[0]), float(ec[0])
@@ -413,6 +418,7 @@ class OnboardAgent:
         if v.taken_over:
             self._broadcast_state(self.p.num_steps + 2)
             return
+        assert v.state.home is not None  # preflight waits for it (``ready_problems``)
         home = v.state.home.xy
         speed = move_speed_mps(self.cfg)
         try:
