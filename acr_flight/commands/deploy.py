@@ -135,6 +135,8 @@ def load_briefing(path: str, cfg) -> list[tuple[float, float]]:
         raise ConfigError(f"{path}: not YAML or JSON: {yaml_problem(e)}") from None
     users = data.get("users") if isinstance(data, dict) else None
     try:
+        if not isinstance(users, list):
+            raise TypeError
         briefing = [(float(x), float(y)) for x, y in users]
     except (TypeError, ValueError):
         raise ConfigError(f'{path}: expected {{"users": [[x_m, y_m], ...]}}') from None
