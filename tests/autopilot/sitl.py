@@ -579,6 +579,17 @@ def px4_stock_api_ports(i: int) -> tuple[int, int]:
     return 14580 + i, PX4_SHARED_API_PORT if i > 9 else 14540 + i
 
 
+def link_px4_bin(px4_root: Path, bindir: Path) -> None:
+    """``bindir``: px4 plus its px4-<module> client links, as real symlinks (whatever bin/ holds)."""
+    bindir.mkdir()
+    src = px4_root / "bin"
+    (bindir / "px4").symlink_to(src / "px4")
+    for entry in src.iterdir():
+        if entry.name.startswith("px4-"):
+            target = entry if entry.name.endswith(".sh") else Path("px4")
+            (bindir / entry.name).symlink_to(target)
+
+
 class Px4Fleet(SitlFleet):
     """PX4 SITL with the SIH quadrotor (airframe 10040). ``params``: one dict per vehicle, passed as
     PX4_PARAM_<name> (SI units, e.g. RTL_RETURN_ALT in m). ``rc_lines``: extra lines for the
@@ -612,14 +623,7 @@ class Px4Fleet(SitlFleet):
         self._make_bindir()
 
     def _make_bindir(self) -> None:
-        """px4 plus its px4-<module> client links, as real symlinks (whatever bin/ holds)."""
-        self.bindir.mkdir()
-        src = self.px4_root / "bin"
-        (self.bindir / "px4").symlink_to(src / "px4")
-        for entry in src.iterdir():
-            if entry.name.startswith("px4-"):
-                target = entry if entry.name.endswith(".sh") else Path("px4")
-                (self.bindir / entry.name).symlink_to(target)
+        link_px4_bin(self.px4_root, self.bindir)
 
     def _allocate(self, k: int) -> Vehicle:
         if self.stock_api_link:
