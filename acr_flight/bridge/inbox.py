@@ -30,7 +30,7 @@ class AcrInbox:
         # scheme never reads the leader's broadcast mean)
         self.embeddings: deque = deque(maxlen=EMBEDDINGS_KEPT)
         self.peer_states: dict[int, Any] = {}  # agent index -> its latest ACR_AGENT_STATE
-        self.uav_briefing: dict[int, object] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
+        self.uav_briefing: dict[int, Any] = {}  # non-agent index -> its latest ACR_UAV_BRIEFING
         self.world_time_s = 0.0  # the lockstep simulator's ACR_SIM_TIME
         self.world_time_reports = 0
 
@@ -39,7 +39,7 @@ class AcrInbox:
         return me is None or msg.target_system in (0, me)
 
     def _user(self, user_id: int, xy) -> None:
-        """Users are static (design.md): tracks are dated in the ground station's decision steps,
+        """Users are static (the paper; docs/model.md): tracks are dated in the ground station's decision steps,
         the one clock every agent shares."""
         if self.users is not None:
             self.users.observe(user_id, xy, max(self.briefing_step, 0) * self.step_s)

@@ -107,6 +107,7 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     rc, summary, setpoints = fleet.deploy(tmp_path / "out", policy, "--dry-run")
     assert rc == 0, summary.get("error")
     assert summary["dry_run"] and summary["setpoints_sent"] == 0 and summary["steps"] == 0
+    assert not (tmp_path / "out" / "mission.png").exists()  # nothing flown, nothing drawn
     assert len(summary["would_send"]) == 2 * fleet.cfg.fleet.num_agents
     assert not [e for e in summary["events"] if e["kind"] in ("lost", "masked")], summary["events"]
     planned = [s for s in setpoints if s["via"] == "dry-run"]  # real moves alpha or beta from the centre
@@ -114,6 +115,24 @@ def test_dry_run_never_arms_or_moves_a_vehicle(sim_fleet, tmp_path, autopilot):
     assert {s["via"] for s in setpoints} <= {"dry-run"}
     assert _armed_or_moved(fleet) == []
     assert all("armed" not in ev for ev in fleet.vehicle_events())
+
+
+@pytest.mark.parametrize("scheme", ["proposed", "comp1"])
+def test_a_dry_run_on_the_onnx_export_would_send_what_its_torch_policy_would(sim_fleet, tmp_path, scheme):
+    """The dry run asks the actor protocol only, so an onnxruntime actor (a companion computer's)
+    plans it too, and the same first moves as the torch policy it was exported from."""
+    pytest.importorskip("onnxruntime")
+    from acr_flight.learn.export import export_onnx
+
+    fleet = sim_fleet("px4", seed=2)
+    policy = write_policy(tmp_path / f"{scheme}.pt", scheme, fleet.cfg)
+    export_onnx(policy, tmp_path / "onnx")
+    plans = {}
+    for name, path in (("torch", policy), ("onnx", tmp_path / "onnx")):
+        rc, summary, _ = fleet.deploy(tmp_path / f"out-{name}", path, "--dry-run")
+        assert rc == 0, summary.get("error")
+        plans[name] = summary["would_send"]
+    assert plans["onnx"] == plans["torch"] and len(plans["torch"]) == 2 * fleet.cfg.fleet.num_agents
 
 
 @pytest.mark.parametrize("autopilot, backend", [("ardupilot", "ArduPilotGuided"), ("px4", "Px4Reposition")])
@@ -165,6 +184,7 @@ def test_every_vehicle_behind_one_port_flies_picked_by_its_system_id(sim_fleet, 
     m = fleet.cfg.fleet.num_agents
     assert summary["steps"] == 4 and summary["unaccounted"] == []
     assert not [e for e in summary["events"] if e["kind"] in ("lost", "non_agents")], summary["events"]
+    assert (tmp_path / "out" / "mission.png").stat().st_size > 10_000  # the files `acr mission run` writes
     assert {s["uav"] for s in setpoints} == set(range(m))
     for i, events in enumerate(fleet.vehicle_events()[:m]):
         assert any("armed" in e for e in events), (i, events)
