@@ -15,7 +15,8 @@ from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
 from acr_flight import cli
-from acr_flight.actor import SCHEMES, load_actor
+from acr_flight.actor import SCHEMES
+from acr_flight.commands.common import load_actor
 from acr_flight.config import load_config
 from acr_flight.resources import paper_config, shipped_policy
 from helpers import ROOT
