@@ -1,4 +1,5 @@
-"""A companion computer's install: the core and the ``onboard`` extra in a fresh virtual environment,
+"""A core install, then a companion computer's: in a fresh virtual environment the project alone,
+where every command that needs an extra says which in one line, then with the ``onboard`` extra,
 without torch, flying the ONNX export of the shipped proposed policy against ``acr sim``."""
 
 import json
@@ -34,29 +35,26 @@ def test_onboard_install_flies_a_mission_without_torch(tmp_path):
     venv = tmp_path / "onboard"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py, acr = venv / "bin" / "python", venv / "bin" / "acr"
-    install = subprocess.run(
-        [py, "-m", "pip", "install", "-q", f"{src}[onboard]"], capture_output=True, text=True, timeout=1200
-    )
-    assert install.returncode == 0, install.stderr
-    for package in ("torch", "gymnasium", "rerun", "onnx"):
-        probe = f"import importlib.util, sys; sys.exit(importlib.util.find_spec({package!r}) is not None)"
-        assert subprocess.run([py, "-c", probe]).returncode == 0, f"{package} was installed"
-
     cfg = load_config(episode__num_steps=4)
     config = tmp_path / "mission.yaml"
     config.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
-    listed = subprocess.run([acr, "--help"], capture_output=True, text=True, timeout=120)
-    assert listed.returncode == 0 and "train" in listed.stdout and "agent" in listed.stdout
-    refused = subprocess.run(
-        [acr, "train", "--scheme", "comp2", "--config", config, "--out", tmp_path / "t"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert refused.returncode == 2 and "pip install 'acr-flight[train]'" in refused.stderr
-    assert refused.stderr.strip().count("\n") == 0
-
     export_onnx(shipped_policy("proposed"), tmp_path / "onnx")
+    for extras in ("", "[onboard]"):
+        install = subprocess.run(
+            [py, "-m", "pip", "install", "-q", f"{src}{extras}"], capture_output=True, text=True, timeout=1200
+        )
+        assert install.returncode == 0, install.stderr
+        for package in ("torch", "gymnasium", "rerun", "onnx", *(() if extras else ("onnxruntime",))):
+            probe = f"import importlib.util, sys; sys.exit(importlib.util.find_spec({package!r}) is not None)"
+            assert subprocess.run([py, "-c", probe]).returncode == 0, f"{package} was installed"
+        listed = subprocess.run([acr, "--help"], capture_output=True, text=True, timeout=120)
+        assert listed.returncode == 0 and "train" in listed.stdout and "agent" in listed.stdout
+        for args, extra in _needs_an_extra(tmp_path, config, onboard=bool(extras)):
+            refused = subprocess.run([acr, *map(str, args)], capture_output=True, text=True, timeout=120)
+            said = refused.stderr.strip()
+            assert refused.returncode == 2 and f"pip install 'acr-flight[{extra}]'" in said, (args, said)
+            assert "\n" not in said and "Traceback" not in said, (args, said)
+
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base, leader = free_base_port(m + k), int(np.random.default_rng(0).integers(m))
     reports = [tmp_path / f"agent_{i}.jsonl" for i in range(m)]
@@ -90,3 +88,26 @@ def test_onboard_install_flies_a_mission_without_torch(tmp_path):
         assert [r["t"] for r in rows] == [1, 2, 3, 4, 5, "end"]
         assert all(isinstance(r["action"], int) for r in rows[:4] if r["alive"])
     assert merge_reports(cfg, reports).result.steps == 4
+
+
+def _needs_an_extra(tmp_path, config, onboard: bool) -> list[tuple[list, str]]:
+    """Every command run without the extra it needs, and that extra: what an install without it
+    must answer in one line (the commands that need none, ``acr sim`` and ``acr mesh``, are flown above)."""
+    out, policy = tmp_path / "refused", shipped_policy("proposed")
+    urls = ",".join(f"udpin:127.0.0.1:{port}" for port in range(9, 13))
+    cases = [
+        (["train", "--scheme", "comp2", "--config", config, "--out", out / "t"], "train"),
+        (["evaluate", "--config", config, "--episodes", "1", "--out", out / "e"], "train"),
+        (["flops"], "train"),
+        (["sweep", "--out", out / "s"], "sweep"),
+        (["export", policy, "--onnx", out / "x"], "export"),
+        (["replay", tmp_path / "none.rrd", "--save", out / "r.rrd"], "viz"),
+        (["mission", "run", config, "--out", out / "m"], "viz"),
+        (["deploy", "--config", config, "--endpoints", urls, "--policy", policy, "--out", out / "d"], "viz"),
+    ]
+    if not onboard:
+        agent = ["agent", "--uav", "0", "--endpoint", "udpin:127.0.0.1:9", "--mesh", "udpout:127.0.0.1:10"]
+        cases.append(
+            ([*agent, "--policy", tmp_path / "onnx", "--config", config, "--report", out / "a.jsonl"], "onboard")
+        )
+    return cases
