@@ -6,8 +6,8 @@ import argparse
 import sys
 import time
 
-from acr_flight.commands.common import PORT, POSITIVE, SEED, number
 from acr_flight.config import PAPER_CONFIG, load_config
+from acr_flight.flags import PORT, POSITIVE, SEED, number
 from acr_flight.launch import sigterm_interrupts
 
 
@@ -57,7 +57,7 @@ def register(subparsers) -> None:
         help="the key itself, 64 hex characters (shows in ps and shell history: prefer the file or the variable)",
     )
     p.add_argument("--seed", type=SEED, default=0, help="world seed (users, failures), as the env's")
-    p.add_argument("--duration", type=POSITIVE, default=None, help="stop after this many sim seconds")
+    p.add_argument("--duration", type=number(float, low=0), default=None, help="stop after this many sim seconds")
     p.add_argument(
         "--packet-loss", type=number(float, low=0, high=100), default=None, help="percent of frames lost on every link"
     )

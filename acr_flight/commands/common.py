@@ -1,12 +1,9 @@
 """What several subcommands share: the checks of their input, made before anything starts, each
-a one-line error (ConfigError, or argparse's for a flag's ``type=``), exit 2."""
+a one-line error (ConfigError), exit 2; the flags' own types are in ``acr_flight.flags``."""
 
 from __future__ import annotations
 
-import argparse
-import math
 import os
-from collections.abc import Callable
 from importlib import import_module
 from pathlib import Path
 
@@ -17,37 +14,6 @@ from acr_flight.config import ConfigError, MissionConfig
 #: modules that write the recording and the figure (the ``viz`` extra).
 MISSION_FILES = ("summary.json", "mission.rrd", "mission.png", "setpoints.json")
 MISSION_WRITERS = ("acr_flight.replay.recording", "acr_flight.replay.mission_png")
-
-
-def number(kind: type = float, low: float | None = None, high: float | None = None, above: float | None = None):
-    """An argparse ``type=``: a finite ``kind`` (int or float) at least ``low``, at most ``high``
-    and over ``above``; anything else is argparse's one-line error naming the flag."""
-
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not {'an integer' if kind is int else 'a number'}: {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
-        if above is not None and not value > above:
-            raise argparse.ArgumentTypeError(f"must be over {above:g}, got {text}")
-        if low is not None and value < low:
-            raise argparse.ArgumentTypeError(f"must be at least {low:g}, got {text}")
-        if high is not None and value > high:
-            raise argparse.ArgumentTypeError(f"must be at most {high:g}, got {text}")
-        return value
-
-    parse.__name__ = kind.__name__  # argparse names the type in its own messages
-    return parse
-
-
-#: A seed of numpy's generators: a non-negative integer.
-SEED: Callable[[str], int] = number(int, low=0)
-#: A UDP or TCP port.
-PORT: Callable[[str], int] = number(int, low=1, high=65535)
-#: A speedup, a timeout: a number over zero.
-POSITIVE: Callable[[str], float] = number(float, above=0)
 
 
 def output_dir(path: str | Path, flag: str = "--out") -> Path:

@@ -24,17 +24,9 @@ from pathlib import Path
 import yaml
 
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
-from acr_flight.commands.common import (
-    MISSION_WRITERS,
-    POSITIVE,
-    SEED,
-    check_mission_out,
-    number,
-    piloted,
-    plot_mission_png,
-    require,
-)
+from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config, yaml_problem
+from acr_flight.flags import POSITIVE, SEED, number
 from acr_flight.launch import sigterm_interrupts
 
 log = logging.getLogger(__name__)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import time
 
-from acr_flight.commands.common import SEED, number, output_dir
+from acr_flight.commands.common import output_dir
 from acr_flight.config import PAPER_CONFIG, ConfigError
+from acr_flight.flags import SEED, number
 from acr_flight.resources import shipped_policies
 
 

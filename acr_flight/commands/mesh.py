@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from acr_flight.commands.common import SEED, number
 from acr_flight.config import ConfigError
+from acr_flight.flags import SEED, number
 from acr_flight.launch import sigterm_interrupts
 
 

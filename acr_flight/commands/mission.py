@@ -10,17 +10,9 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
-from acr_flight.commands.common import (
-    MISSION_WRITERS,
-    PORT,
-    POSITIVE,
-    SEED,
-    check_mission_out,
-    piloted,
-    plot_mission_png,
-    require,
-)
+from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
+from acr_flight.flags import PORT, POSITIVE, SEED
 from acr_flight.launch import ProcessOwner, check_base_port, free_base_port, sim_mesh_url, start_simulator
 
 log = logging.getLogger(__name__)

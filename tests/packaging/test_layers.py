@@ -14,7 +14,7 @@ from helpers import ROOT
 #: Lowest first. A part imports parts of lower layers only; the parts of one layer are
 #: independent of each other (the trainer, the bridge, the simulator and the replay).
 LAYERS: list[set[str]] = [
-    {"resources", "geo", "gnss", "dialect", "intervals"},
+    {"resources", "geo", "gnss", "dialect", "intervals", "flags"},
     {"config"},
     {"model", "launch", "mavlink"},
     {"env", "actor"},
