@@ -1,6 +1,6 @@
 # A first flight on real SITL vehicles (README, "Fly real autopilots"): the paper's fleet and its
 # 25 users, which the shipped policies were trained for, on a 600 m map with moves and coverage to
-# match, three 20 s decision steps at 20-35 m, a few minutes in all. Every other value is
+# match, three 20 s decision steps at 20-35 m, a minute or two in all. Every other value is
 # paper.yaml's (the defaults of acr_flight.config).
 map:
   width_m: 600.0

@@ -51,7 +51,7 @@ DOCS = (
 )
 #: What the docs read from a checkout, linked into the folder the blocks run in.
 CHECKOUT_INPUTS = ("mission_configs", "policies")
-CODE = {"sh": "shell", "python": "python"}
+CODE = ("sh", "python")
 STACKS = {"ACR_ARDUPILOT_SITL": "ardupilot", "ACR_PX4_SITL": "px4"}
 QUICK, SLOW, REAL = 0, 1, 2  # how long a block takes: a block waits only for earlier ones no slower
 TIMEOUT_S = {QUICK: 240, SLOW: 1500, REAL: 1500}
