@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from acr_flight.commands.common import output_file
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 
 
@@ -31,25 +32,33 @@ def register(sub) -> None:
     p.add_argument("--leader", type=int, default=0, help="the mission's leader agent (drawn by the mission)")
     p.add_argument("--report", required=True, help="where this agent writes its per-step JSON lines")
     p.add_argument("--tlog", help="write the vehicle link's MAVLink telemetry log here")
+    p.add_argument("--mesh-tlog", help="write the mesh link's MAVLink telemetry log here (the leader link, briefings)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """The agent's own process (its log lines go to the CLI's stderr handler)."""
+    """The agent's own process (its log lines go to the CLI's stderr handler); SIGTERM takes the
+    Ctrl-C path, as ``acr deploy``'s: hold, then home."""
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.onboard import OnboardAgent
     from acr_flight.bridge.wire import LinkError, normalise_url
     from acr_flight.commands.common import load_actor
+    from acr_flight.launch import sigterm_interrupts
 
-    cfg = load_config(args.config)
-    if not 0 <= args.uav < cfg.fleet.num_agents:
-        raise ConfigError(f"--uav {args.uav} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")
     normalise_url(args.endpoint)
     normalise_url(args.mesh)
+    output_file(args.report, "--report")
+    if args.tlog:
+        output_file(args.tlog, "--tlog")
+    cfg = load_config(args.config)
+    for flag, index in (("--uav", args.uav), ("--leader", args.leader)):
+        if not 0 <= index < cfg.fleet.num_agents:
+            raise ConfigError(f"{flag} {index} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")
+    actor = load_actor(args.policy, cfg)
     try:
         agent = OnboardAgent(
             cfg,
-            load_actor(args.policy, cfg),
+            actor,
             args.uav,
             args.endpoint,
             mesh_url=args.mesh,
@@ -57,10 +66,12 @@ def run(args: argparse.Namespace) -> int:
             leader=args.leader,
             report=Path(args.report),
             tlog=Path(args.tlog) if args.tlog else None,
+            mesh_tlog=Path(args.mesh_tlog) if args.mesh_tlog else None,
         )
     except LinkError as e:
         print(f"acr agent: {e}", file=sys.stderr)
         return 2
+    sigterm_interrupts()
     try:
         return lifecycle.fly(agent, say=lambda text: print(f"acr agent: {text}", file=sys.stderr, flush=True)).exit_code
     finally:

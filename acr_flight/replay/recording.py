@@ -20,6 +20,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from acr_flight.config import ConfigError
 from acr_flight.model import MdpParams, World
 from acr_flight.replay import layout as L
 from acr_flight.replay.tlog import Flight
@@ -31,13 +32,20 @@ log = logging.getLogger(__name__)
 BATCHER = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=60), flush_num_bytes=4 << 20)
 
 
+class RecordingError(ConfigError):
+    """The recording cannot be written where it was asked to go (``--out``, ``--save``): one line, exit 2."""
+
+
 def _open(path: Path, recording_id: str, layout: L.Layout) -> rr.RecordingStream:
     """A stream saving to ``path`` with the layout's blueprint made active: the web viewer keeps
     a layout per application id, and a default-only blueprint would lose to one it kept."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream("acr_flight", recording_id=recording_id, batcher_config=BATCHER)
     rec.set_log_time_enabled(False)  # written after the fact: the logging wall time means nothing
-    rec.save(str(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(path))
+    except (OSError, RuntimeError) as e:  # rerun reports the file it cannot create as a RuntimeError
+        raise RecordingError(f"{path}: cannot write the recording: {e}") from None
     rec.send_blueprint(layout.blueprint(), make_active=True, make_default=True)
     layout.log_static(rec)
     return rec
@@ -60,13 +68,20 @@ class MissionRecorder:
         self._open = True
 
     def log_step(
-        self, t: int, world: World, support_rate: float, leader: int | None = None, actions: Iterable[int] | None = None
+        self,
+        t: int,
+        world: World,
+        support_rate: float,
+        leader: int | None = None,
+        actions: Iterable[int] | None = None,
+        wall_s: float | None = None,
     ) -> None:
-        """Keep decision step ``t`` of a world of one (B = 1), as it ended."""
+        """Keep decision step ``t`` of a world of one (B = 1), as it ended (at ``wall_s``, Unix
+        seconds; None: now)."""
         self.steps.append(
             L.StepRecord(
                 t=int(t),
-                wall_s=time.time(),
+                wall_s=time.time() if wall_s is None else wall_s,
                 agent_xy=np.array(world.agent_xy[0], dtype=np.float64),
                 res_idx=np.array(world.res_idx[0]),
                 battery_wh=np.array(world.battery_wh[0], dtype=np.float64),
@@ -81,9 +96,9 @@ class MissionRecorder:
             )
         )
 
-    def log_event(self, t: float, text: str) -> None:
-        """An event of the bridge after ``t`` decision steps."""
-        self.events.append((int(t), time.time(), text))
+    def log_event(self, t: float, text: str, wall_s: float | None = None) -> None:
+        """An event of the bridge after ``t`` decision steps (at ``wall_s``; None: now)."""
+        self.events.append((int(t), time.time() if wall_s is None else wall_s, text))
 
     def close(self, flight: Flight | None = None) -> None:
         """Write the recording: the decision steps and events, and ``flight`` (the mission's own
