@@ -1,13 +1,13 @@
 """What the docs list that the code also says: the extras table of docs/interfaces.md is
-pyproject.toml's ``[project.optional-dependencies]``, and the extras ``acr`` names when an import
-fails (``acr_flight/cli.py``) are in it, for the commands it names them for. The README's first
+pyproject.toml's ``[project.optional-dependencies]``, and the extra ``acr`` names when an import
+fails (``acr_flight/cli.py``) brings that module, and is the docs' for the commands it names it for. The README's first
 flight config is one the shipped policies fly."""
 
 from __future__ import annotations
 
 import argparse
 import re
-from importlib.metadata import packages_distributions
+from importlib.metadata import PackageNotFoundError, packages_distributions, requires
 
 import pytest
 import tomllib
@@ -62,6 +62,22 @@ def packages_of(extra: str) -> set[str]:
     return packages.union(*(packages_of(e) for e in included))
 
 
+def brought_by(extra: str) -> set[str]:
+    """What installing ``extra`` brings here: its packages and, as installed, what they require."""
+    seen, todo = set(), list(packages_of(extra))
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        try:
+            reqs = [Requirement(r) for r in requires(name) or []]
+        except PackageNotFoundError:
+            continue
+        todo += [canonicalize_name(r.name) for r in reqs if r.marker is None or r.marker.evaluate({"extra": ""})]
+    return seen
+
+
 def test_the_docs_list_every_extra_with_what_pyproject_installs_for_it():
     assert sorted(DOC) == sorted(PYPROJECT)
     for extra, (packages, included, _) in DOC.items():
@@ -72,7 +88,7 @@ def test_the_docs_list_every_extra_with_what_pyproject_installs_for_it():
 def test_the_extra_acr_names_for_a_missing_module_installs_it(module, extra):
     dists = {canonicalize_name(d) for d in packages_distributions().get(module, [])}
     assert dists, f"{module} is not installed here: no distribution to check"
-    assert dists & packages_of(extra), f"[{extra}] installs none of {dists}, which provide {module}"
+    assert dists & brought_by(extra), f"[{extra}] brings none of {dists}, which provide {module}"
 
 
 @pytest.mark.parametrize("command,extra", sorted(cli.COMMAND_EXTRAS.items()))
