@@ -249,3 +249,12 @@ def short_flight(tmp_path_factory):
     out = tmp_path_factory.mktemp("flight") / "run"
     cfg, result = fly_mission(out, steps=3, seed=0)
     return out, cfg, result
+
+
+@pytest.fixture
+def malfunctioning_flight(tmp_path):
+    """Five steps in a world where each non-agent UAV malfunctions with probability 0.5 per step:
+    (folder, config, result)."""
+    out = tmp_path / "run"
+    cfg, result = fly_mission(out, steps=5, seed=1, fleet__non_agent_failure_prob=0.5)
+    return out, cfg, result

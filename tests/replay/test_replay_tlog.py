@@ -103,15 +103,13 @@ def test_a_mission_recording_holds_the_steps_and_the_flight(short_flight):
     assert flight.users_xy is not None and len(flight.users_xy) == cfg.users.num_users  # the ground station's briefing
 
 
-def test_a_non_agent_that_malfunctioned_in_the_air_is_a_failure_in_its_own_log(tmp_path):
+def test_a_non_agent_that_malfunctioned_in_the_air_is_a_failure_in_its_own_log(malfunctioning_flight):
     """Its motors stop and its last heartbeat says disarmed, as it falls: the log still tells the
     failure (the map's red cross, the replay's), not only the mission's event."""
-    from conftest import fly_mission
-
     from acr_flight.replay.tlog import LOST_FOR_GOOD_S
 
-    cfg, result = fly_mission(tmp_path / "run", steps=5, seed=1, fleet__non_agent_failure_prob=0.5)
-    flight = read_mission_flight(tmp_path / "run", cfg)
+    out, cfg, result = malfunctioning_flight
+    flight = read_mission_flight(out, cfg)
     by = {v.name: v for v in flight.vehicles}
     early = cfg.episode.num_steps - LOST_FOR_GOOD_S / cfg.episode.step_s - 1
     failed = {e["uav"] for e in result.events if e["kind"] == "non_agent_failed" and e["step"] <= early}
