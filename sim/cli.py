@@ -154,10 +154,10 @@ def run(args) -> int:
         flush=True,
     )
     clock = "lockstep" if args.lockstep else f"speedup {args.speedup:g}x"
-    print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
     sigterm_interrupts()  # a parent process stopping the sim: as clean an exit as Ctrl-C
-    world.start()
     try:
+        world.start()  # before the line that says it runs: a Ctrl-C after that line is a clean stop
+        print(f"acr sim: {clock}, signing {'on' if key else 'off'}; Ctrl-C to stop", flush=True)
         while args.duration is None or world.now_s < args.duration:
             time.sleep(0.05)
     except KeyboardInterrupt:
