@@ -1,7 +1,7 @@
 """What the docs list that the code also says: the extras table of docs/interfaces.md is
-pyproject.toml's ``[project.optional-dependencies]``, and the extra ``acr`` names when an import
-fails (``acr_flight/cli.py``) brings that module, and is the docs' for the commands it names it for. The README's first
-flight config is one the shipped policies fly."""
+pyproject.toml's ``[project.optional-dependencies]``; the extra ``acr`` names when an import fails
+(``acr_flight/cli.py``) brings that module, and the table names it for the commands ``acr`` does.
+The README's first flight config is one the shipped policies fly."""
 
 from __future__ import annotations
 
