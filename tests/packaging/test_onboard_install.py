@@ -4,13 +4,16 @@ without torch, flying the ONNX export of the shipped proposed policy against ``a
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 import yaml
 
+from acr_flight import dialect
 from acr_flight.bridge.onboard import merge_reports
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, stop_process
@@ -94,6 +97,9 @@ def _needs_an_extra(tmp_path, config, onboard: bool) -> list[tuple[list, str]]:
     """Every command run without the extra it needs, and that extra: what an install without it
     must answer in one line (the commands that need none, ``acr sim`` and ``acr mesh``, are flown above)."""
     out, policy = tmp_path / "refused", shipped_policy("proposed")
+    tlog = tmp_path / "uav_0.tlog"  # a one-frame telemetry log: replaying it needs the recording's extra
+    enc = dialect.mavlink_module().MAVLink(None, srcSystem=1, srcComponent=1)
+    tlog.write_bytes(struct.pack(">Q", int(time.time() * 1e6)) + enc.heartbeat_encode(2, 12, 0, 0, 4).pack(enc))
     urls = ",".join(f"udpin:127.0.0.1:{port}" for port in range(9, 13))
     cases = [
         (["train", "--scheme", "comp2", "--config", config, "--out", out / "t"], "train"),
@@ -101,7 +107,7 @@ def _needs_an_extra(tmp_path, config, onboard: bool) -> list[tuple[list, str]]:
         (["flops"], "train"),
         (["sweep", "--out", out / "s"], "sweep"),
         (["export", policy, "--onnx", out / "x"], "export"),
-        (["replay", tmp_path / "none.rrd", "--save", out / "r.rrd"], "viz"),
+        (["replay", tlog, "--save", out / "r.rrd"], "viz"),
         (["mission", "run", config, "--out", out / "m"], "viz"),
         (["deploy", "--config", config, "--endpoints", urls, "--policy", policy, "--out", out / "d"], "viz"),
     ]
