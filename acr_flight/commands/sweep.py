@@ -78,7 +78,9 @@ def _pair(text: str, flag: str) -> tuple[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from acr_flight.commands.common import output_dir
+    from acr_flight.commands.common import output_dir, require
+
+    require("ray", "tensorboardX", "torch")  # before a sweep folder is made: a missing extra writes nothing
     from acr_flight.learn import sweep
 
     if (args.out is None) == (args.resume is None):
