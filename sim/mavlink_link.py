@@ -161,7 +161,8 @@ class Link:
         """Parse one datagram; never raises."""
         parsed = frames.parse_datagram(data, self._rx_signing)
         self.stats["rx_frames"] += len(parsed.messages)
-        self.stats["rx_bad"] += parsed.rejected["malformed"]
-        self.stats["rejected_signature"] += parsed.rejected["signature"]
-        self.stats["rejected_unsigned"] += parsed.rejected["unsigned"]
+        if parsed.rejected:  # rare: keep the common datagram's path to one count
+            self.stats["rx_bad"] += parsed.rejected["malformed"]
+            self.stats["rejected_signature"] += parsed.rejected["signature"]
+            self.stats["rejected_unsigned"] += parsed.rejected["unsigned"]
         yield from parsed.messages

@@ -126,12 +126,13 @@ def load_briefing(path: str, cfg) -> list[tuple[float, float]]:
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not YAML or JSON: {yaml_problem(e)}") from None
     users = data.get("users") if isinstance(data, dict) else None
+    shape = f'{path}: expected {{"users": [[x_m, y_m], ...]}}'
+    if not isinstance(users, list):
+        raise ConfigError(shape)
     try:
-        if not isinstance(users, list):
-            raise TypeError
         briefing = [(float(x), float(y)) for x, y in users]
     except (TypeError, ValueError):
-        raise ConfigError(f'{path}: expected {{"users": [[x_m, y_m], ...]}}') from None
+        raise ConfigError(shape) from None
     if len(briefing) != cfg.users.num_users:
         raise ConfigError(f"{path}: the config has {cfg.users.num_users} users but the briefing lists {len(briefing)}")
     w, h = cfg.map.width_m, cfg.map.height_m

@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
-import sys
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -19,7 +16,7 @@ from acr_flight import model
 from acr_flight.bridge.onboard import merge_reports
 from acr_flight.config import load_config
 from acr_flight.replay.recording import MissionRecorder, read_recording
-from helpers import ROOT, interrupt_session
+from helpers import AcrRun, acr, assert_left_nothing
 
 #: Only the distributed run writes these: each agent's report and log.
 AGENT_FILES = ("agent_*.jsonl", "agent_*.log")
@@ -162,9 +159,8 @@ def _config(tmp_path: Path, **overrides) -> Path:
 
 
 def _mission_run(config: Path, out: Path, *extra: str) -> list[str]:
-    """``acr mission run`` of the shipped proposed policy on seed 3."""
-    cmd = [sys.executable, "-m", "acr_flight.cli", "mission", "run", str(config), "--scheme", "proposed"]
-    return [*cmd, "--out", str(out), "--seed", "3", *extra]
+    """``acr mission run``'s arguments for the shipped proposed policy on seed 3."""
+    return ["mission", "run", str(config), "--scheme", "proposed", "--out", str(out), "--seed", "3", *extra]
 
 
 def _files(out: Path) -> set[str]:
@@ -189,7 +185,7 @@ def test_the_distributed_run_writes_what_the_central_run_writes(tmp_path):
         distributed: _mission_run(config, distributed, "--distributed", "--speedup", "10"),
     }
     for out, cmd in runs.items():
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400, cwd=ROOT)
+        proc = acr(*cmd, timeout=400)
         assert proc.returncode == 0, f"{out.name}: {proc.stderr[-3000:]}"
     assert _files(central) == _files(distributed)
     assert {f"agent_{i}.jsonl" for i in range(4)} <= {p.name for p in distributed.iterdir()}
@@ -223,25 +219,15 @@ def test_ctrl_c_mid_distributed_run_brings_every_agent_home_and_writes_the_summa
     mission.png, as the central run on Ctrl-C; every agent process wrote its closing record."""
     config = _config(tmp_path, episode__num_steps=30)
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        _mission_run(config, out, "--distributed", "--speedup", "10"),
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    run = AcrRun(*_mission_run(config, out, "--distributed", "--speedup", "10"))
     try:
-        deadline = time.monotonic() + 240
-        while not any('"t": 1,' in p.read_text() for p in out.glob("agent_*.jsonl")):
-            assert proc.poll() is None and time.monotonic() < deadline, "no agent reached its first step"
-            time.sleep(0.5)
-        proc.send_signal(signal.SIGINT)
-        rc = proc.wait(240)
+        stepped = lambda _: any('"t": 1,' in p.read_text() for p in out.glob("agent_*.jsonl"))  # noqa: E731
+        run.wait_until(stepped, 240, "an agent's first step")
+        run.signal(signal.SIGINT)
+        assert run.wait(240) == 130, run.stderr[-3000:]
+        assert_left_nothing(run)
     finally:
-        status = interrupt_session(proc, 60)  # the parent and its whole process group, if still there
-    err = proc.stderr.read() if proc.stderr else ""
-    assert rc == status == 130, err[-3000:]
+        run.kill()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and summary["distributed"] is True and summary["steps"] < 30
     emergencies = [e for e in summary["events"] if e["kind"] == "emergency"]

@@ -111,10 +111,11 @@ def test_every_part_of_the_code_has_a_layer():
     assert parts - set().union(*LAYERS) == set()
 
 
-def test_imports_point_down_the_layers_only():
+def _against_the_layers(graph: dict[str, set[str]]) -> list[str]:
+    """Each import of ``graph`` that points up the layers, or sideways within one."""
     rank = {part: level for level, parts in enumerate(LAYERS) for part in parts}
     wrong = []
-    for module, targets in _imports(_modules()).items():
+    for module, targets in graph.items():
         a = _part(module) if "." in module else "sim"
         for target in targets:
             b = _part(target) if "." in target else "sim"
@@ -124,7 +125,12 @@ def test_imports_point_down_the_layers_only():
                 wrong.append(f"{module} -> {target} (upward)")
             elif rank[b] == rank[a]:
                 wrong.append(f"{module} -> {target} (sideways, both in layer {rank[a]})")
-    assert not wrong, "\n".join(sorted(wrong))
+    return sorted(wrong)
+
+
+def test_imports_point_down_the_layers_only():
+    wrong = _against_the_layers(_imports(_modules()))
+    assert not wrong, "\n".join(wrong)
 
 
 def test_no_module_imports_itself_back():
@@ -134,5 +140,11 @@ def test_no_module_imports_itself_back():
 def test_the_rule_sees_a_cycle_and_an_upward_import():
     """The checks themselves, on a made-up graph: they can fail."""
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    made_up = {"acr_flight.model.world": {"acr_flight.learn.policy", "acr_flight.config"},
+               "acr_flight.bridge.mission": {"acr_sim.simulator", "acr_flight.model"}}  # fmt: skip
+    assert _against_the_layers(made_up) == [
+        "acr_flight.bridge.mission -> acr_sim.simulator (sideways, both in layer 4)",
+        "acr_flight.model.world -> acr_flight.learn.policy (upward)",
+    ]
     graph = _imports(_modules())
     assert "acr_flight.model" in graph["acr_flight.actor"]  # the walk finds real imports
