@@ -82,6 +82,7 @@ class Autopilot:
         self.silent = False  # a malfunctioning non-agent says nothing at all
         self.offboard_failsafe = False  # PX4 left OFFBOARD for a lost stream (and returns when it is back)
         self.armed_on_ground_s: float | None = None  # since when it sits armed on the ground
+        self.disarmed_at_s: float | None = None  # when it last disarmed (world time)
         self.last_fixed_pos: tuple[float, float, float] | None = None
         self.text_id = 0
         self.now_s = 0.0
@@ -255,6 +256,7 @@ class Autopilot:
             self.fleet.pos[self.index, 2] = 0.0  # touchdown
         self.phase = ""
         self.armed_on_ground_s = None
+        self.disarmed_at_s = self.now_s
         self.events.append(why)
         self.say(why)
         return mav.MAV_RESULT_ACCEPTED

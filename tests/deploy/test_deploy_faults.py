@@ -99,24 +99,12 @@ def test_px4_free_running_sim_with_battery_fault_and_gps_noise(sim_fleet, tmp_pa
     assert_no_battery_emptied_in_air(fleet)
 
 
-def _when_all_down(world, agents: int, but: int) -> dict:
-    """The simulator's time at which each of the first ``agents`` vehicles but ``but`` is disarmed
-    after flying: {"at_s": ...} once seen, filled in by a thread that watches until the world stops."""
-    seen: dict = {}
-    m = agents
-
-    def watch():
-        flown = False
-        while world.running and "at_s" not in seen:
-            armed, now_s = world.call(lambda: ([v.armed for v in world.vehicles[:m]], world.now_s))
-            rest = [a for i, a in enumerate(armed) if i != but]
-            flown = flown or all(rest)
-            if flown and not any(rest):
-                seen["at_s"] = now_s
-            threading.Event().wait(0.002)
-
-    threading.Thread(target=watch, daemon=True).start()
-    return seen
+def _when_all_down(world, agents: int, but: int) -> float | None:
+    """The world's time at which the last of the first ``agents`` vehicles but ``but`` disarmed
+    (None if one never did); read from the vehicles' own record, so a busy machine cannot make
+    it late."""
+    times = world.call(lambda: [v.disarmed_at_s for i, v in enumerate(world.vehicles[:agents]) if i != but])
+    return None if None in times else max(times)
 
 
 def test_a_lost_agent_is_called_home_for_the_lost_grace_then_given_up(sim_fleet, tmp_path):
@@ -125,9 +113,9 @@ def test_a_lost_agent_is_called_home_for_the_lost_grace_then_given_up(sim_fleet,
     unaccounted for: the mission ends S after the last landing, to within the telemetry's delay."""
     grace_s = 45.0
     fleet = sim_fleet("ardupilot", seed=3, **{"fleet__non_agent_failure_prob": 0.0, **SCENARIOS["agent_link_cut"][0]})
-    down = _when_all_down(fleet.world, fleet.cfg.fleet.num_agents, but=CUT)
     policy = write_policy(tmp_path / "proposed.pt", "proposed", fleet.cfg)
     rc, summary, _ = fleet.deploy(tmp_path / "out", policy, "--seed", str(SEED), "--lost-grace", str(grace_s))
     assert rc == 3 and summary["unaccounted"] == [f"uav_{CUT}"], summary.get("error")
-    assert "at_s" in down, "the simulator never saw the other agents disarmed"
-    assert grace_s <= fleet.world.now_s - down["at_s"] <= grace_s + 10.0, (down, fleet.world.now_s)
+    down_s = _when_all_down(fleet.world, fleet.cfg.fleet.num_agents, but=CUT)
+    assert down_s is not None, "the simulator never saw the other agents disarmed"
+    assert grace_s <= fleet.world.now_s - down_s <= grace_s + 10.0, (down_s, fleet.world.now_s)
