@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -27,9 +28,42 @@ from acr_flight.config import ConfigError, load_config
 if TYPE_CHECKING:
     from acr_flight.config import MissionConfig
 
-SCHEMES = ("proposed", "comp1", "comp2")
-#: The networks each scheme runs (one set of parameters per network, shared by the agents that run it).
-SCHEME_NETS = {"proposed": ("dnn", "commnet"), "comp1": ("commnet",), "comp2": ("dnn",)}
+
+class Scheme(str, Enum):
+    """Section IV's three schemes. Members equal and print as their names, the strings that
+    policy files, summaries and ``--scheme`` carry."""
+
+    PROPOSED = "proposed"  #: the leader runs the CommNet on its members' messages, the members the DNN
+    COMP1 = "comp1"  #: every agent runs the CommNet; the leader relays the means
+    COMP2 = "comp2"  #: every agent runs the DNN: no messages and no leader
+
+    def __str__(self) -> str:
+        return self.value
+
+    @classmethod
+    def parse(cls, name: str) -> Scheme:
+        """``name`` as a scheme, or a one-line ConfigError naming the three."""
+        try:
+            return cls(name)
+        except ValueError:
+            raise ConfigError(f"unknown scheme {name!r}; choose one of {', '.join(cls)}") from None
+
+    @property
+    def nets(self) -> tuple[str, ...]:
+        """The networks it runs (one set of parameters per network, shared by the agents that run it)."""
+        return {Scheme.PROPOSED: ("dnn", "commnet"), Scheme.COMP1: ("commnet",), Scheme.COMP2: ("dnn",)}[self]
+
+    @property
+    def has_leader(self) -> bool:
+        """Whether one agent leads: it gathers the messages (proposed, comp1); comp2 sends none."""
+        return self is not Scheme.COMP2
+
+    def net_for(self, leader: bool) -> str:
+        """The network an agent runs: the CommNet for every comp1 agent and the proposed scheme's leader."""
+        return "commnet" if self is Scheme.COMP1 or (self is Scheme.PROPOSED and leader) else "dnn"
+
+
+SCHEMES = tuple(Scheme)
 
 #: The sidecar ``acr export --onnx`` writes beside ``commnet.onnx`` / ``dnn.onnx``.
 ONNX_FORMAT = "acr-onnx/1"
@@ -43,7 +77,7 @@ class PolicyMismatch(ConfigError):
 class Actor(Protocol):
     """One agent's policy as the onboard agent and the leader link call it."""
 
-    scheme: str
+    scheme: Scheme
 
     def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
         """The embedding h1 (E floats) this agent sends, from its observation (D,)."""
@@ -52,11 +86,6 @@ class Actor(Protocol):
     def act_agent(self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False) -> int:
         """The greedy action from the observation (D,) and the mean message received (E,), None for none."""
         ...
-
-
-def net_for(scheme: str, leader: bool) -> str:
-    """The network an agent runs: the CommNet for every comp1 agent and the proposed scheme's leader."""
-    return "commnet" if scheme == "comp1" or (scheme == "proposed" and leader) else "dnn"
 
 
 def check_fits(path: str | Path, made_for: dict, config: str | Path | MissionConfig) -> None:
@@ -98,14 +127,14 @@ class OnnxActor:
         if config is not None:
             check_fits(folder, sidecar, config)
         self.sidecar = sidecar
-        self.scheme = sidecar["scheme"]
+        self.scheme = Scheme(sidecar["scheme"])
         self.obs_dim, self.embed_dim, self.num_agents = sidecar["obs_dim"], sidecar["embed_dim"], sidecar["num_agents"]
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         self.sessions = {}
-        for kind in SCHEME_NETS[self.scheme]:
+        for kind in self.scheme.nets:
             entry = sidecar["nets"][kind]
             path = folder / entry["file"]
             if not path.is_file() or _sha256(path) != entry["sha256"]:
@@ -116,7 +145,7 @@ class OnnxActor:
         self, obs: np.ndarray, mean_message: np.ndarray | None = None, leader: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """Logits (B, 10) and messages (B, E) of a batch of observations (B, D) for the agent's network."""
-        kind = net_for(self.scheme, leader)
+        kind = self.scheme.net_for(leader)
         obs = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
         feed = {"obs": obs}
         if kind == "commnet":

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from acr_flight.actor import Scheme
 from acr_flight.dialect import EMBEDDING_CHUNK_FLOATS, mavlink_module
 
 mav = mavlink_module()
@@ -186,7 +187,7 @@ def leader_act(
         stats.partial_mean_steps.append(step)
     mean = np.mean(list(got.values()), axis=0) if got else None
     action = policy.act_agent(obs, mean, leader=True)
-    if policy.scheme == "proposed":
+    if policy.scheme is Scheme.PROPOSED:
         if mean is not None:
             send_vector(mesh, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
         return action
@@ -218,7 +219,7 @@ def member_act(
 ) -> int:
     """A member's action: proposed members run the DNN on their own observation; a comp1 member
     waits for the leader's mean until the deadline, else falls back to a zero message."""
-    if policy.scheme == "proposed":
+    if policy.scheme is Scheme.PROPOSED:
         return policy.act_agent(obs)
     got = collect(mesh, reassembler, {leader}, step, MEAN_FROM_LEADER, deadline, pump)
     if leader not in got:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from acr_flight.actor import Scheme
 from acr_flight.bridge.actions import move_speed_mps
 from acr_flight.bridge.events import EventLog
 from acr_flight.bridge.fleet import Fleet
@@ -41,7 +42,7 @@ class Flown(Protocol):
     decision is made and how the leader's message travels."""
 
     p: MdpParams
-    scheme: str
+    scheme: Scheme
     cfg: MissionConfig
     events: EventLog
     result: MissionResult

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from acr_flight import model
-from acr_flight.actor import net_for
+from acr_flight.actor import Scheme
 from acr_flight.bridge import leader_link, tolerance
 from acr_flight.bridge.actions import (
     command_action,
@@ -119,7 +119,7 @@ class Mission:
             raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
         if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
             raise ValueError(f"unknown autopilot {autopilot!r}: px4 or ardupilot")
-        self.scheme = scheme or (policy.scheme if policy else "comp2")
+        self.scheme = Scheme(scheme or (policy.scheme if policy else Scheme.COMP2))
         self.autopilot, self.lockstep, self.signing_key = autopilot, lockstep, signing_key
         self.recorder = recorder
         self.result = MissionResult()
@@ -336,17 +336,17 @@ class Mission:
         xy = np.stack([v.position_xy() for v in self.agents])
         alive = ~self.masked & ~self.returning & np.array([self._flies(v) for v in self.agents])
         non_xy, non_alive = self._non_agents()
-        return World(
-            t=np.array([t]),
+        return World.of(
+            t=[t],
             agent_xy=on_waypoints(xy, self.waypoint_xy, self.arrival_m())[None],
-            res_idx=np.array([[v.camera.resolution_index for v in self.agents]]),
-            battery_wh=np.array([[v.battery_wh() for v in self.agents]]),
+            res_idx=[[v.camera.resolution_index for v in self.agents]],
+            battery_wh=[[v.battery_wh() for v in self.agents]],
             agent_alive=alive[None],
             energy=energy,
             non_agent_xy=non_xy[None],
             non_agent_alive=non_alive[None],
             user_xy=self.users.positions(p.num_users)[None],
-            holder=np.full((1, p.num_users), -1) if holder is None else holder,
+            holder=holder,
         )
 
     @staticmethod
@@ -389,7 +389,7 @@ class Mission:
         pol = self.policy
         if pol is None:
             raise ValueError("a mission needs a policy or fixed actions")
-        if self.scheme == "comp2" or leader is None:
+        if not self.scheme.has_leader or leader is None:
             return np.array([pol.act_agent(obs[i]) for i in range(m)])
         t0 = time.monotonic()
         members = [i for i in range(m) if alive[i] and i != leader]
@@ -435,7 +435,7 @@ class Mission:
     def fly(self) -> MissionResult:
         p, res = self.p, self.result
         m = p.num_agents
-        leader = None if self.scheme == "comp2" else int(self.rng.integers(m))
+        leader = int(self.rng.integers(m)) if self.scheme.has_leader else None
         snap = self.snapshot(0, Energy.zeros(1, m))
         self.waypoint_xy = snap.agent_xy[0].copy()
         holder = model.allocate_world(p, snap)
@@ -520,7 +520,7 @@ class Mission:
         snap = self.snapshot(0, Energy.zeros(1, p.num_agents))
         snap.holder = model.allocate_world(p, snap)
         obs = model.observe(p, snap)
-        leader = int(self.rng.integers(p.num_agents)) if self.scheme != "comp2" else 0
+        leader = int(self.rng.integers(p.num_agents)) if self.scheme.has_leader else 0
         if self.fixed_actions is not None:
             actions = list(self.fixed_actions[0])
         elif self.policy is not None:
@@ -568,7 +568,7 @@ def first_actions(actor: Actor, obs: np.ndarray, leader: int) -> list[int]:
     mean_of_others = (sends.sum(0) - sends) / max(m - 1, 1)
     return [
         actor.act_agent(
-            obs[i], mean_of_others[i] if net_for(actor.scheme, i == leader) == "commnet" else None, i == leader
+            obs[i], mean_of_others[i] if actor.scheme.net_for(i == leader) == "commnet" else None, i == leader
         )
         for i in range(m)
     ]

@@ -94,7 +94,7 @@ class OnboardAgent:
         self.cfg, self.policy, self.index = cfg, policy, index
         self.p = model.MdpParams.from_config(cfg)
         self.scheme = policy.scheme
-        self.leader = None if self.scheme == "comp2" else leader
+        self.leader = leader if self.scheme.has_leader else None
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
         self.fence = Geofence.from_config(cfg)
         self.vehicle = Vehicle(
@@ -291,8 +291,8 @@ class OnboardAgent:
             if 0 <= j < k:
                 na_xy[j] = (b.x_m, b.y_m)
                 na_alive[j] = bool(b.alive)
-        world = World(
-            t=np.array([t - 1]),
+        world = World.of(
+            t=[t - 1],
             agent_xy=xy[None],
             res_idx=res[None],
             battery_wh=battery[None],
@@ -301,7 +301,6 @@ class OnboardAgent:
             non_agent_xy=na_xy[None],
             non_agent_alive=na_alive[None],
             user_xy=self.users.positions(p.num_users)[None],
-            holder=np.zeros((1, p.num_users), np.int64),
         )
         world.holder = model.allocate_world(p, world)
         return world
@@ -538,17 +537,16 @@ def merge_reports(
         def column(rs, key, default):
             return np.array([[rs[i][key] if i in rs else default for i in range(m)]])
 
-        world = World(
-            t=np.array([t]),
-            agent_xy=np.array([[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]]),
+        world = World.of(
+            t=[t],
+            agent_xy=[[[after[i]["x_m"], after[i]["y_m"]] if i in after else [0.0, 0.0] for i in range(m)]],
             res_idx=column(after, "res_idx", 0),
             battery_wh=column(after, "battery_wh", 0.0),
-            agent_alive=column(after, "ended_alive", False).astype(bool),
+            agent_alive=column(after, "ended_alive", False),
             energy=Energy(column(after, "e_b_wh", 0.0), column(after, "e_c_wh", 0.0)),
-            non_agent_xy=np.array([any_after["non_agent_xy"]]).reshape(1, -1, 2),
-            non_agent_alive=np.array([any_after["non_agent_alive"]], dtype=bool).reshape(1, -1),
-            user_xy=np.array([any_after["user_xy"]]),
-            holder=np.zeros((1, p.num_users), np.int64),
+            non_agent_xy=[any_after["non_agent_xy"]],
+            non_agent_alive=[any_after["non_agent_alive"]],
+            user_xy=[any_after["user_xy"]],
         )
         acted = [i for i in range(m) if i in before and before[i]["action"] is not None]
         operating = column(before, "alive", False).astype(bool) & np.isin(np.arange(m), acted)[None]

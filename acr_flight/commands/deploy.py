@@ -23,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from acr_flight.actor import SCHEMES
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
 from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config, yaml_problem
@@ -54,9 +55,7 @@ def register(sub) -> None:
         "(default: each is flown as the autopilot its HEARTBEAT names)",
     )
     p.add_argument("--policy", required=True, help="policy file")
-    p.add_argument(
-        "--scheme", choices=("proposed", "comp1", "comp2"), default=None, help="scheme (default: the policy's)"
-    )
+    p.add_argument("--scheme", choices=SCHEMES, default=None, help="scheme (default: the policy's)")
     p.add_argument("--watch", help="comma-separated URLs of the non-agent UAVs (read-only)")
     p.add_argument(
         "--briefing",

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from acr_flight import resources
+from acr_flight.actor import SCHEMES, Scheme
 from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.flags import PORT, POSITIVE, SEED
@@ -25,7 +26,7 @@ def register(sub) -> None:
     msub.required = True
     run = msub.add_parser("run", help="fly one mission; starts the simulator unless --endpoints are given")
     run.add_argument("config", nargs="?", default=str(PAPER_CONFIG), help="mission config (YAML)")
-    run.add_argument("--scheme", choices=("proposed", "comp1", "comp2"), default="proposed")
+    run.add_argument("--scheme", choices=SCHEMES, default=Scheme.PROPOSED)
     run.add_argument(
         "--policy", help="policy file, or an `acr export --onnx` folder for onnxruntime (default: policies/<scheme>.pt)"
     )
@@ -215,7 +216,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
 
     m, k = cfg.fleet.num_agents, cfg.fleet.num_non_agents
     base = args.base_port or free_base_port(m + k)
-    leader = None if scheme == "comp2" else int(np.random.default_rng(args.seed).integers(m))
+    leader = int(np.random.default_rng(args.seed).integers(m)) if Scheme(scheme).has_leader else None
     reports = [out / f"agent_{i}.jsonl" for i in range(m)]
     for report in reports:  # an earlier mission's report in this folder is not this one's
         report.unlink(missing_ok=True)

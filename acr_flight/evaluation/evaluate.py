@@ -18,11 +18,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from acr_flight.actor import SCHEMES
 from acr_flight.config import ConfigError, MissionConfig, load_config
 from acr_flight.evaluation.baselines import baseline_controllers
 from acr_flight.evaluation.figures import SNAPSHOT_TIMES, write_figures
 from acr_flight.evaluation.report import render_report
-from acr_flight.learn.networks import SCHEMES
 from acr_flight.learn.policy import Policy, common_architecture, load_policy
 from acr_flight.model.protocol import ActFnController, Controller, rollout
 

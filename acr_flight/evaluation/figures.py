@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from acr_flight.actor import SCHEMES, Scheme  # noqa: E402
 from acr_flight.config import ConfigError, MissionConfig  # noqa: E402
 from acr_flight.evaluation.baselines import BASELINES  # noqa: E402
 from acr_flight.model import MdpParams  # noqa: E402
@@ -115,9 +116,9 @@ def _plot_leader_members(results, path):
     fig, axes = plt.subplots(1, len(names), figsize=(3.8 * len(names), 3.2), sharey=True, squeeze=False)
     for ax, name in zip(axes[0], names):
         t = np.arange(1, len(results[name]["leader_users"]) + 1)
-        _band(ax, t, results[name], "leader_users", label="leader (CommNet)" if name == "proposed" else "leader")
+        _band(ax, t, results[name], "leader_users", label="leader (CommNet)" if name == Scheme.PROPOSED else "leader")
         _band(ax, t, results[name], "member_users", ls="--", label="member (mean)")
-        ax.set(title=name if name == "proposed" else f"{name} (no leader role)", xlabel="t")
+        ax.set(title=name if name == Scheme.PROPOSED else f"{name} (no leader role)", xlabel="t")
         ax.legend(fontsize=7)
     axes[0, 0].set_ylabel("users held by the agent")
     fig.tight_layout()
@@ -147,7 +148,10 @@ def _plot_behaviour(results, cfg, path):
                 ax.scatter(*xy, marker="^" if up else "x", c="tab:orange" if up else "red", s=25)
                 if up:
                     ax.add_patch(plt.Circle(xy, na_r, fill=False, ec="tab:orange", ls=":", lw=0.6))
-            commnet = [name == "comp1" or (name == "proposed" and a == traj["leader"]) for a in range(len(f["alive"]))]
+            commnet = [
+                name in SCHEMES and Scheme(name).net_for(a == traj["leader"]) == "commnet"
+                for a in range(len(f["alive"]))
+            ]
             for xy, r, up, cn in zip(f["agent_xy"], f["radius_m"], f["alive"], commnet):
                 colour = "purple" if cn else "tab:blue"
                 ax.scatter(*xy, marker="*" if up else "x", c=colour if up else "red", s=40)

@@ -49,7 +49,7 @@ from scipy.sparse import csr_matrix
 from acr_flight import model
 from acr_flight.model.env import VectorEnv
 from acr_flight.model.geometry import uav_major_sq_dist, user_coordinates
-from acr_flight.model.world import Energy, World
+from acr_flight.model.world import World
 
 log = logging.getLogger(__name__)
 
@@ -310,17 +310,14 @@ def own_view(p: model.MdpParams, s: model.World, w: int, i: int, move_extra_wh: 
     camera costs each step, so another agent's battery is taken as agent ``i``'s own, less the
     cruise cost (eq. 4) of the moves it lies further from the start (``depth`` moves at most on
     the lattice, beyond or off it by distance over alpha), within [0, capacity]."""
-    view = World(
+    view = World.of(
         t=s.t[w : w + 1].copy(),
         agent_xy=s.agent_xy[w : w + 1].copy(),
-        res_idx=np.zeros((1, p.num_agents), np.int64),
         battery_wh=np.zeros((1, p.num_agents)),
         agent_alive=s.agent_alive[w : w + 1].copy(),
-        energy=Energy.zeros(1, p.num_agents),
         non_agent_xy=s.non_agent_xy[w : w + 1].copy(),
         non_agent_alive=s.non_agent_alive[w : w + 1].copy(),
         user_xy=s.user_xy[w : w + 1].copy(),
-        holder=np.full((1, p.num_users), -1, np.int64),
     )
     offset = s.agent_xy[w] - p.start_xy  # how far each agent lies from the common start
     moves = lattice(p, depth).moves_to(offset).astype(float)

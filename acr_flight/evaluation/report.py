@@ -13,8 +13,8 @@ from typing import Any
 import jinja2
 import numpy as np
 
+from acr_flight.actor import SCHEMES
 from acr_flight.config import MissionConfig
-from acr_flight.learn.networks import SCHEMES
 
 #: Section IV-C: users surveilled on average over the test (Fig. 5 a-c), and the range the
 #: total reward converges to in training (Fig. 4 a).

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from acr_flight import model
-from acr_flight.actor import ONNX_FORMAT, SCHEME_NETS, SIDECAR
+from acr_flight.actor import ONNX_FORMAT, SIDECAR
 from acr_flight.learn.networks import EMBED_DIM, PolicyNet
 from acr_flight.learn.policy import load_policy
 
@@ -90,7 +90,7 @@ def export_onnx(policy_path: str | Path, out: str | Path) -> dict:
         "opset": OPSET,
         "exporter": f"torch {torch.__version__} torch.onnx.export(dynamo=False)",
         "policy": {"file": policy_path.name, "sha256": _sha256(policy_path)},
-        "nets": {kind: _export_net(policy.nets[kind], out / f"{kind}.onnx") for kind in SCHEME_NETS[policy.scheme]},
+        "nets": {kind: _export_net(policy.nets[kind], out / f"{kind}.onnx") for kind in policy.scheme.nets},
         "card": json.loads(card_path.read_text()) if card_path.is_file() else None,
     }
     tmp = out / (SIDECAR + ".tmp")

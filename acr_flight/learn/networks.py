@@ -35,7 +35,7 @@ from typing import TypeVar
 import torch
 from torch import nn
 
-from acr_flight.actor import SCHEME_NETS, SCHEMES
+from acr_flight.actor import Scheme
 from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.model import NUM_ACTIONS
 
@@ -182,12 +182,12 @@ def scheme_forward(
     ``alive`` (B, M) bool is the two-sided mask: dead agents send nothing and
     receive a zero message. ``leader`` (B,) int is used by ``proposed`` only.
     """
-    if scheme == "comp2":
+    if scheme == Scheme.COMP2:
         return nets["dnn"](obs)
     recv = alive.unsqueeze(-1).to(obs.dtype)
     if nets["commnet"].comm_layers > 1:
         return _scheme_rounds(nets, scheme, obs, alive, leader, recv)
-    if scheme == "comp1":
+    if scheme == Scheme.COMP1:
         net = nets["commnet"]
         h = net.encode(obs)
         return net.head(net.communicate(h, mean_of_others(h, alive) * recv))
@@ -211,7 +211,7 @@ def scheme_forward(
 def _scheme_rounds(nets, scheme, obs, alive, leader, recv) -> torch.Tensor:
     """``scheme_forward`` for CommNets with L > 1: the communicated mean at every layer l is
     over the other live agents' h_l, the members' DNN h_l for the proposed scheme's leader."""
-    if scheme == "comp1":
+    if scheme == Scheme.COMP1:
         return nets["commnet"].rounds(obs, lambda k, h: mean_of_others(h, alive) * recv)
     dnn, commnet = nets["dnn"], nets["commnet"]
     b, m = alive.shape
@@ -245,10 +245,8 @@ def build_nets(
     """The network types a scheme runs: proposed both, comp1 CommNet, comp2 DNN. With
     ``leader_shares_layers`` the proposed scheme's CommNet runs the DNN's layers (``layers_of``);
     the other schemes, with one network each, have no leader's network to share."""
-    if scheme not in SCHEMES:
-        raise ValueError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     nets = SchemeNets()
-    for k in SCHEME_NETS[scheme]:
+    for k in Scheme.parse(scheme).nets:
         layers_of = nets["dnn"] if k == "commnet" and "dnn" in nets and leader_shares_layers else None
         nets[k] = PolicyNet(obs_dim, out_dim, k == "commnet", hidden, comm_layers, dense_layers, layers_of)
     return nets

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from acr_flight import model
-from acr_flight.actor import PolicyMismatch, check_fits, net_for
+from acr_flight.actor import PolicyMismatch, Scheme, check_fits
 from acr_flight.learn.args import DENSE_LAYERS
 from acr_flight.learn.networks import PolicyNet, SchemeNets, build_nets, scheme_forward
 
@@ -34,7 +34,7 @@ class Policy:
         meta: dict[str, Any] | None = None,
         obs_layout_version: int = model.OBS_LAYOUT_VERSION,
     ):
-        self.scheme = scheme
+        self.scheme = Scheme(scheme)
         self.nets = nets.eval()
         self.obs_dim = obs_dim
         self.num_agents = num_agents
@@ -73,7 +73,7 @@ class Policy:
     # ---------------------------------------------------------- one agent, for the bridge
 
     def _net_for(self, leader: bool) -> PolicyNet:
-        return self.nets[net_for(self.scheme, leader)]
+        return self.nets[self.scheme.net_for(leader)]
 
     @torch.no_grad()
     def message(self, obs: np.ndarray, leader: bool = False) -> np.ndarray:
@@ -108,7 +108,7 @@ def save_policy(
     """Write the actor's float32 state_dicts and its layout (kilobytes; no optimizer state)."""
     blob = {
         "format": POLICY_FORMAT,
-        "scheme": scheme,
+        "scheme": str(scheme),  # a plain string: torch's weights-only load takes no enums
         "obs_layout_version": model.OBS_LAYOUT_VERSION,
         "obs_dim": model.obs_dim(params),
         "num_agents": params.num_agents,

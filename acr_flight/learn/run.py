@@ -31,7 +31,7 @@ from acr_flight.learn.args import TrainArgs, settings_of
 from acr_flight.learn.card import HeldOutFigure, PolicyCard, TestProtocol
 from acr_flight.learn.policy import Policy, save_policy
 from acr_flight.learn.trainer import Trainer, check_format
-from acr_flight.model.protocol import rollout
+from acr_flight.model.protocol import late_mean, rollout
 
 log = logging.getLogger(__name__)
 
@@ -258,10 +258,10 @@ def finish(trainer: Trainer, config_path: str | Path, out: Path) -> PolicyCard:
         heldout_validation_support_rate_mean_t20_40=HeldOutFigure(
             worlds=a.validation_episodes,
             seed=heldout_seed,
-            value=round(float(np.mean(heldout["support_rate"][19:])), 4),
+            value=round(late_mean(heldout["support_rate"]), 4),
         ),
         trained_at_commit=source_commit(),
-        final_actor_test_support_rate_mean_t20_40=round(float(np.mean(final_sr[19:])), 4),
+        final_actor_test_support_rate_mean_t20_40=round(late_mean(final_sr), 4),
         target_update=f"soft, tau={a.tau} every iteration" if a.algorithm == "paper" else None,
         exploration=trainer.EXPLORATION,
         test_protocol=TestProtocol(
@@ -270,7 +270,7 @@ def finish(trainer: Trainer, config_path: str | Path, out: Path) -> PolicyCard:
             fixed_layout=True,
             layout_seed=cfg.protocol.layout_seed,
             figures=figures,
-            support_rate_mean_t20_40=float(np.mean(sr[19:])),
+            support_rate_mean_t20_40=late_mean(sr),
         ),
     )
     save_policy(out / "policy.pt", a.scheme, shipped, trainer.env.params, meta={"card": "policy.json"})

@@ -7,14 +7,12 @@ keep the best: the mean support rate over t = 20..T.
 
 from __future__ import annotations
 
-import numpy as np
-
 from acr_flight.config import MissionConfig
 from acr_flight.learn.args import TrainArgs
 from acr_flight.learn.networks import SchemeNets
 from acr_flight.learn.policy import Policy
 from acr_flight.model.env import VectorEnv
-from acr_flight.model.protocol import rollout
+from acr_flight.model.protocol import late_mean, rollout
 
 VALIDATION_SEED_BASE = 10_000
 
@@ -36,7 +34,7 @@ class BestActor:
             seed=VALIDATION_SEED_BASE + self.args.seed,
             fixed_layout=False,
         )
-        score = float(np.mean(sr["support_rate"][19:]))
+        score = late_mean(sr["support_rate"])
         actor.train()
         if score > self.best["score"]:
             copy = {k: v.detach().clone() for k, v in actor.state_dict().items()}

@@ -102,14 +102,13 @@ def _parse(kind: type, value: Any) -> Any:
 def plan(spec: SweepSpec) -> dict[str, dict[str, Any]]:
     """The runs, by id (``<scheme>_s<seed>``, prefixed by the algorithm when there are several and
     suffixed by the grid point); each names its ``variant``, the runs that differ only by seed."""
-    from acr_flight.actor import SCHEMES
+    from acr_flight.actor import Scheme
 
     for name in spec.algorithms:
         if name not in ALGORITHMS:
             raise ConfigError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
     for scheme in spec.schemes:
-        if scheme not in SCHEMES:
-            raise ConfigError(f"unknown scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
+        Scheme.parse(scheme)
     if not spec.schemes or not spec.seeds:
         raise ConfigError("a sweep needs at least one scheme and one seed")
     if len(set(spec.seeds)) != len(spec.seeds):

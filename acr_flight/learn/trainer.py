@@ -16,9 +16,10 @@ import numpy as np
 import torch
 
 from acr_flight import model
+from acr_flight.actor import Scheme
 from acr_flight.config import ConfigError, MissionConfig
 from acr_flight.learn.args import TrainArgs
-from acr_flight.learn.networks import SCHEMES, SchemeNets, build_nets, scheme_forward
+from acr_flight.learn.networks import SchemeNets, build_nets, scheme_forward
 from acr_flight.learn.selection import BestActor
 from acr_flight.learn.worlds import TrainingWorlds
 from acr_flight.model.env import VectorEnv
@@ -38,8 +39,7 @@ class Trainer:
     TRAINED_BY: str
 
     def __init__(self, args: TrainArgs, config: MissionConfig):
-        if args.scheme not in SCHEMES:
-            raise ConfigError(f"unknown scheme {args.scheme!r}; choose one of {', '.join(SCHEMES)}")
+        Scheme.parse(args.scheme)
         self.args, self.config = args, config
         torch.manual_seed(args.seed)
         self.rng = np.random.default_rng(args.seed)

@@ -77,17 +77,14 @@ class VectorEnv:
             users = np.repeat(self._fixed_layout[0], b, 0)
             non_agents = np.repeat(self._fixed_layout[1], b, 0)
         centre = p.start_xy
-        state = World(
-            t=np.zeros(b, dtype=np.int64),
+        state = World.of(
+            t=np.zeros(b),
             agent_xy=np.broadcast_to(centre, (b, m, 2)).copy(),
-            res_idx=np.zeros((b, m), dtype=np.int64),
             battery_wh=np.full((b, m), p.battery_wh),
-            agent_alive=np.ones((b, m), dtype=bool),
-            energy=Energy.zeros(b, m),
+            agent_alive=np.ones((b, m)),
             non_agent_xy=non_agents,
-            non_agent_alive=np.ones((b, k), dtype=bool),
+            non_agent_alive=np.ones((b, k)),
             user_xy=users,
-            holder=np.full((b, p.num_users), -1, dtype=np.int64),
         )
         geometry = model.user_geometry(p, state.agent_xy, state.non_agent_xy, state.user_xy)
         state.holder = model.allocate_fleet(p, state.res_idx, state.agent_alive, state.non_agent_alive, geometry)

@@ -32,6 +32,16 @@ ActFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 LATE_FROM_T = 20
 
 
+def late_window(per_step):
+    """The rows t = LATE_FROM_T..T of a series over the steps t = 1..T (t = T alone if T is shorter)."""
+    return per_step[min(LATE_FROM_T, len(per_step)) - 1 :]
+
+
+def late_mean(per_step) -> float:
+    """The mean of a per-step series over the late window (``late_window``)."""
+    return float(np.mean(late_window(per_step)))
+
+
 #: Action 8 is 'res-': at the lowest resolution (the start, 720p) it changes nothing, so a
 #: UAV repeating it hovers where it is, at 720p, for the whole episode.
 HOVER_ACTION = 8
@@ -167,7 +177,7 @@ def rollout(
         "overlap_ok": mean["overlap_ok"].tolist(),
         "total_reward": total_reward.tolist(),
         "objective_sum": np.sum(cols["objective"], axis=0).tolist(),
-        "support_rate_late": np.mean(cols["support_rate"][min(LATE_FROM_T, p.num_steps) - 1 :], axis=0).tolist(),
+        "support_rate_late": np.mean(late_window(cols["support_rate"]), axis=0).tolist(),
         "agents_empty": (s.battery_wh <= 0).mean(1).tolist(),
         "held_above_lowest": (held_high / np.maximum(held_all, 1)).tolist(),
         "trajectory": {

@@ -39,6 +39,40 @@ class World:
     user_xy: np.ndarray  # (B, N, 2)
     holder: np.ndarray  # (B, N) UAV index holding each user, or -1
 
+    @classmethod
+    def of(
+        cls,
+        t,
+        agent_xy,
+        battery_wh,
+        agent_alive,
+        non_agent_xy,
+        non_agent_alive,
+        user_xy,
+        res_idx=None,
+        energy: Energy | None = None,
+        holder=None,
+    ) -> World:
+        """The one way to build worlds, from arrays that lead with B (the env's fresh worlds, the
+        bridge's from telemetry, an onboard agent's from what it hears, the planner's views). It
+        fixes the dtypes and fills what is not given as at the start: lowest resolution, no energy
+        spent yet, no user held."""
+        agent_alive = np.asarray(agent_alive, dtype=bool)
+        b, m = agent_alive.shape
+        user_xy = np.asarray(user_xy, dtype=float)
+        return cls(
+            t=np.asarray(t, dtype=np.int64).reshape(b),
+            agent_xy=np.asarray(agent_xy, dtype=float).reshape(b, m, 2),
+            res_idx=np.zeros((b, m), np.int64) if res_idx is None else np.asarray(res_idx, dtype=np.int64),
+            battery_wh=np.asarray(battery_wh, dtype=float),
+            agent_alive=agent_alive,
+            energy=Energy.zeros(b, m) if energy is None else energy,
+            non_agent_xy=np.asarray(non_agent_xy, dtype=float).reshape(b, -1, 2),
+            non_agent_alive=np.asarray(non_agent_alive, dtype=bool).reshape(b, -1),
+            user_xy=user_xy,
+            holder=np.full(user_xy.shape[:2], -1, np.int64) if holder is None else np.asarray(holder, np.int64),
+        )
+
     @property
     def batch(self) -> int:
         return self.agent_alive.shape[0]

@@ -158,7 +158,10 @@ class Scenario:
         c.pump(0.05)
         if self.stack == "px4":  # PX4 is ready within seconds: try to arm at once
             n = len(c.texts)
-            if self._ack("arm_at_boot", "COMPONENT_ARM_DISARM", 1) == 0:
+            r["arm_at_boot_sent_vehicle_s"] = c.vehicle_s
+            result = self._ack("arm_at_boot", "COMPONENT_ARM_DISARM", 1)
+            r["arm_at_boot_acked_vehicle_s"] = c.vehicle_s
+            if result == 0:
                 self._ack("disarm_at_boot", "COMPONENT_ARM_DISARM", 0)
             c.pump(0.5)
             r["arm_at_boot_texts"] = self._texts_since(n)

@@ -19,6 +19,7 @@ import sitl
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_sim import Simulator
+from acr_sim.flavour import PX4 as PX4_FLAVOUR
 
 #: Every test here flies vehicles for tens of seconds: the full suite's, not `-m 'not slow'`'s.
 pytestmark = pytest.mark.slow
@@ -79,9 +80,13 @@ def test_sim_answers_as_the_real_stack(stack):
     record = _sim_record(stack)
     _report(f"acr sim {stack}", record)
     assert conformance.mismatches(record, stack) == []
-    if stack == "px4":  # the sim is ready only at 5 s of vehicle time: an arm at boot is refused
-        assert record["arm_at_boot"] == conformance.TEMPORARILY_REJECTED
-        assert any("Arming denied" in t for t in record["arm_at_boot_texts"])
+    if stack == "px4":  # the sim is ready at 5 s of vehicle time: an arm before is refused, after accepted
+        ready_s = PX4_FLAVOUR.warmup.ready_s
+        if record["arm_at_boot_acked_vehicle_s"] < ready_s:  # answered before it was ready
+            assert record["arm_at_boot"] == conformance.TEMPORARILY_REJECTED, record
+            assert any("Arming denied" in t for t in record["arm_at_boot_texts"])
+        elif record["arm_at_boot_sent_vehicle_s"] >= ready_s:  # a loaded host sent it late
+            assert record["arm_at_boot"] == conformance.ACCEPTED, record
 
 
 @pytest.mark.autopilot

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from acr_flight.learn.networks import SCHEMES
+from acr_flight.actor import SCHEMES
 from helpers import ROOT
 
 #: What the build reads: the project's files, without build outputs or local environments.

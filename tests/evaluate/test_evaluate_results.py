@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from acr_flight import model
+from acr_flight.actor import SCHEMES
 from acr_flight.config import load_config
 from acr_flight.evaluation.baselines import BASELINES
 from acr_flight.evaluation.evaluate import evaluate
-from acr_flight.learn.networks import SCHEMES, build_nets
+from acr_flight.learn.networks import build_nets
 from acr_flight.learn.policy import save_policy
 
 ROOT = Path(__file__).resolve().parents[2]

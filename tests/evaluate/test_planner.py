@@ -10,7 +10,7 @@ from acr_flight.evaluation import baselines as bl
 from acr_flight.evaluation.evaluate import scheme_controllers
 from acr_flight.evaluation.planner import OwnViewPlannerController, PlannerController, lattice
 from acr_flight.model.env import VectorEnv
-from acr_flight.model.protocol import rollout
+from acr_flight.model.protocol import late_mean, rollout
 from helpers import ROOT
 
 WORLDS, SEED = 6, 31
@@ -18,7 +18,7 @@ WORLDS, SEED = 6, 31
 
 def late_support(result) -> float:
     """Mean support over t = 20..T, the figure issue 14 states its targets in."""
-    return float(np.mean(result["support_rate"][19:]))
+    return late_mean(result["support_rate"])
 
 
 def test_planner_out_supports_every_other_controller():

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from acr_flight import model
-from acr_flight.actor import SCHEMES, SIDECAR, OnnxActor, PolicyMismatch, net_for
+from acr_flight.actor import SCHEMES, SIDECAR, OnnxActor, PolicyMismatch
 from acr_flight.commands.common import load_actor
 from acr_flight.config import load_config
 from acr_flight.env import VectorEnv
@@ -87,7 +87,7 @@ def test_onnxruntime_acts_as_torch_on_random_worlds(exported, env_observations, 
         leader = kind == "commnet"
         x = torch.from_numpy(obs.reshape(-1, *obs.shape[2:]))  # (T*B, M, D)
         with torch.no_grad():
-            sender = policy.nets[net_for(scheme, leader=False)] if scheme == "proposed" else net
+            sender = policy.nets[policy.scheme.net_for(leader=False)] if scheme == "proposed" else net
             mean = mean_of_others(sender.encode(x), torch.from_numpy(alive.reshape(-1, alive.shape[-1])))
             rows, mean = x.reshape(-1, x.shape[-1]), mean.reshape(-1, mean.shape[-1]) if net.communicates else None
             h = net.encode(rows)

@@ -8,7 +8,7 @@ import pytest
 from acr_flight.config import load_config
 from acr_flight.learn.policy import load_policy
 from acr_flight.learn.run import training_digest
-from acr_flight.model.protocol import hover_policy, random_policy, rollout
+from acr_flight.model.protocol import hover_policy, late_mean, random_policy, rollout
 from helpers import PAPER, ROOT
 
 CARD_KEYS = {
@@ -62,5 +62,5 @@ def test_shipped_proposed_meets_the_quality_target():
     ours = np.array(rollout(policy.act, PAPER, episodes=25, seed=0)["support_rate"])
     rand = np.array(rollout(random_policy(0), PAPER, episodes=25, seed=0)["support_rate"])
     hover = np.array(rollout(hover_policy, PAPER, episodes=25, seed=0)["support_rate"])
-    assert ours[19:].mean() >= 0.6
+    assert late_mean(ours) >= 0.6
     assert np.all(ours[9:] >= rand[9:] + 0.05) and np.all(ours[9:] >= hover[9:] + 0.05)
