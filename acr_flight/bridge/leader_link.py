@@ -105,27 +105,6 @@ def _pct(xs: list[float], q: float) -> float | None:
     return float(np.percentile(xs, q)) if xs else None
 
 
-def collect(
-    mesh, reassembler: Reassembler, wanted: set[int], step: int, kind: int, deadline, pump: Callable[[], None]
-) -> dict[int, np.ndarray]:
-    """Pump until the chunks heard on ``mesh`` make whole vectors from every sender in ``wanted``
-    for ``step`` and ``kind``, or ``deadline`` (a ``clock.Deadline``) expires; sender -> vector."""
-    got: dict[int, np.ndarray] = {}
-    while True:
-        pump()
-        for msg in mesh.inbox.embeddings:
-            done = reassembler.feed(msg)
-            if done is not None:
-                (s, k, sender), vec = done
-                if s == step and k == kind and sender in wanted:
-                    got[sender] = vec
-        mesh.inbox.embeddings.clear()
-        reassembler.drop_before(step)
-        if set(got) >= wanted or deadline.expired():
-            return got
-        time.sleep(0.0002)
-
-
 # ---------------------------------------------------------------- one decision step of the scheme
 
 
@@ -155,73 +134,74 @@ def say_handover(events, old: int, new: int, step: int, wall_s: float | None = N
     events.add("leader", f"leader uav_{old} out, uav_{new} takes over as leader", step, wall_s=wall_s)
 
 
-def member_send(policy, mesh, obs: np.ndarray, step: int, me: int, leader_sysid: int, stats: LinkStats) -> None:
-    """A member's part before the leader decides: send its embedding h1 to the leader."""
-    stats.sent += send_vector(
-        mesh, policy.message(obs), step=step, sender=me, kind=TO_LEADER, target_system=leader_sysid
-    )
+class LinkEnd:
+    """One agent's end of the leader link: its link on the radio mesh, the chunks it has heard,
+    how to pump the links while it waits, and the counts it adds to (``stats``, which the
+    central loop's agents share)."""
 
+    def __init__(self, mesh, pump: Callable[[], None], stats: LinkStats):
+        self.mesh, self.pump, self.stats = mesh, pump, stats
+        self.reassembler = Reassembler()
 
-def leader_act(
-    policy,
-    mesh,
-    reassembler: Reassembler,
-    obs: np.ndarray,
-    step: int,
-    me: int,
-    members: list[int],
-    member_sysids: dict[int, int],
-    deadline,
-    pump,
-    stats: LinkStats,
-) -> int:
-    """The leader's part: average the members' embeddings that arrived by the deadline (eq. 15),
-    act on them with the CommNet, and send the mean back - to everyone (proposed), or to each
-    member the mean of the others, the leader's own message included (comp1)."""
-    got = collect(mesh, reassembler, set(members), step, TO_LEADER, deadline, pump)
-    stats.received += len(got)
-    stats.missing_at_deadline += len(set(members) - set(got))
-    if not got:
-        stats.empty_mean_steps.append(step)
-    elif len(got) < len(members):
-        stats.partial_mean_steps.append(step)
-    mean = np.mean(list(got.values()), axis=0) if got else None
-    action = policy.act_agent(obs, mean, leader=True)
-    if policy.scheme is Scheme.PROPOSED:
-        if mean is not None:
-            send_vector(mesh, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
+    def collect(self, wanted: set[int], step: int, kind: int, deadline) -> dict[int, np.ndarray]:
+        """Pump until the chunks heard make whole vectors from every sender in ``wanted`` for
+        ``step`` and ``kind``, or ``deadline`` (a ``clock.Deadline``) expires; sender -> vector."""
+        got: dict[int, np.ndarray] = {}
+        inbox = self.mesh.inbox
+        while True:
+            self.pump()
+            for msg in inbox.embeddings:
+                done = self.reassembler.feed(msg)
+                if done is not None:
+                    (s, k, sender), vec = done
+                    if s == step and k == kind and sender in wanted:
+                        got[sender] = vec
+            inbox.embeddings.clear()
+            self.reassembler.drop_before(step)
+            if set(got) >= wanted or deadline.expired():
+                return got
+            time.sleep(0.0002)
+
+    def send_to_leader(self, policy, obs: np.ndarray, step: int, me: int, leader_sysid: int) -> None:
+        """A member's part before the leader decides: send its embedding h1 to the leader."""
+        self.stats.sent += send_vector(
+            self.mesh, policy.message(obs), step=step, sender=me, kind=TO_LEADER, target_system=leader_sysid
+        )
+
+    def lead(self, policy, obs: np.ndarray, step: int, me: int, member_sysids: dict[int, int], deadline) -> int:
+        """The leader's part: average the embeddings of the members (index -> system id) that
+        arrived by the deadline (eq. 15), act on them with the CommNet, and send the mean back - to
+        everyone (proposed), or to each member the mean of the others, the leader's own message
+        included (comp1)."""
+        stats, members = self.stats, set(member_sysids)
+        got = self.collect(members, step, TO_LEADER, deadline)
+        stats.received += len(got)
+        stats.missing_at_deadline += len(members - set(got))
+        if not got:
+            stats.empty_mean_steps.append(step)
+        elif len(got) < len(members):
+            stats.partial_mean_steps.append(step)
+        mean = np.mean(list(got.values()), axis=0) if got else None
+        action = policy.act_agent(obs, mean, leader=True)
+        if policy.scheme is Scheme.PROPOSED:
+            if mean is not None:
+                send_vector(self.mesh, mean, step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=0)
+            return action
+        vectors = {**got, me: policy.message(obs, leader=True)}
+        for i, sysid in member_sysids.items():
+            others = [v for s, v in vectors.items() if s != i]
+            if others:
+                send_vector(
+                    self.mesh, np.mean(others, axis=0), step=step, sender=me, kind=MEAN_FROM_LEADER, target_system=sysid
+                )
         return action
-    vectors = {**got, me: policy.message(obs, leader=True)}
-    for i in members:
-        others = [v for s, v in vectors.items() if s != i]
-        if others:
-            send_vector(
-                mesh,
-                np.mean(others, axis=0),
-                step=step,
-                sender=me,
-                kind=MEAN_FROM_LEADER,
-                target_system=member_sysids[i],
-            )
-    return action
 
-
-def member_act(
-    policy,
-    mesh,
-    reassembler: Reassembler,
-    obs: np.ndarray,
-    step: int,
-    leader: int,
-    deadline,
-    pump,
-    stats: LinkStats,
-) -> int:
-    """A member's action: proposed members run the DNN on their own observation; a comp1 member
-    waits for the leader's mean until the deadline, else falls back to a zero message."""
-    if policy.scheme is Scheme.PROPOSED:
-        return policy.act_agent(obs)
-    got = collect(mesh, reassembler, {leader}, step, MEAN_FROM_LEADER, deadline, pump)
-    if leader not in got:
-        stats.fallbacks += 1
-    return policy.act_agent(obs, got.get(leader))
+    def follow(self, policy, obs: np.ndarray, step: int, leader: int, deadline) -> int:
+        """A member's action: proposed members run the DNN on their own observation; a comp1 member
+        waits for the leader's mean until the deadline, else falls back to a zero message."""
+        if policy.scheme is Scheme.PROPOSED:
+            return policy.act_agent(obs)
+        got = self.collect({leader}, step, MEAN_FROM_LEADER, deadline)
+        if leader not in got:
+            self.stats.fallbacks += 1
+        return policy.act_agent(obs, got.get(leader))

@@ -171,8 +171,8 @@ class Mission:
         self.agents, self.watched = agents, watched
         self.fleet = Fleet(agents, watched, lockstep, on_change=self._liveness_changed)
         self.meshes: list[MeshLink] = []  # one per agent, made once its system id is known
+        self.link_ends: list[leader_link.LinkEnd] = []  # the leader link's end on each
         self.failsafes = FailsafeWatch(agents, self.events)
-        self.reassemblers = [leader_link.Reassembler() for _ in agents]
         self.masked = np.zeros(self.p.num_agents, dtype=bool)  # lost or fixless: out of the CommNet
         self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
         self.waypoint_xy: np.ndarray | None = None  # (M, 2) where each agent was sent
@@ -230,6 +230,7 @@ class Mission:
                 tlog=self.tlog_dir / f"mesh_{v.name}.tlog" if self.tlog_dir else None,
             )
             self.meshes.append(mesh)
+            self.link_ends.append(leader_link.LinkEnd(mesh, self.pump, self.stats))
             self.fleet.add_mesh(mesh)
         self.fleet.settle([v.camera.discover() for v in self.agents])
         capacity = [v.param(CAPACITY_PARAM[v.state.autopilot], tries=OPTIONAL_PARAM_TRIES) for v in self.agents]
@@ -394,26 +395,15 @@ class Mission:
         t0 = time.monotonic()
         members = [i for i in range(m) if alive[i] and i != leader]
         sysids = {i: self.agents[i].sysid for i in range(m)}
+        ends = self.link_ends
         for i in members:
-            leader_link.member_send(pol, self.meshes[i], obs[i], t, i, sysids[leader], self.stats)
+            ends[i].send_to_leader(pol, obs[i], t, i, sysids[leader])
         actions = np.full(m, 8)
-        actions[leader] = leader_link.leader_act(
-            pol,
-            self.meshes[leader],
-            self.reassemblers[leader],
-            obs[leader],
-            t,
-            leader,
-            members,
-            sysids,
-            self._deadline(leader),
-            self.pump,
-            self.stats,
+        actions[leader] = ends[leader].lead(
+            pol, obs[leader], t, leader, {i: sysids[i] for i in members}, self._deadline(leader)
         )
         for i in members:
-            actions[i] = leader_link.member_act(
-                pol, self.meshes[i], self.reassemblers[i], obs[i], t, leader, self._deadline(i), self.pump, self.stats
-            )
+            actions[i] = ends[i].follow(pol, obs[i], t, leader, self._deadline(i))
         self.stats.round_trip_s.append(time.monotonic() - t0)
         return actions
 

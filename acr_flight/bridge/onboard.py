@@ -112,8 +112,8 @@ class OnboardAgent:
         self._mesh: MeshLink | None = None  # joined at preflight, once the vehicle's system id is known
         self.report = Path(report)
         self.deadline_s = deadline_s
-        self.reassembler = leader_link.Reassembler()
         self.stats = leader_link.LinkStats()
+        self.link_end: leader_link.LinkEnd | None = None  # with the mesh
         self.events = EventLog()
         self.failsafes = FailsafeWatch([self.vehicle], self.events)
         self.waypoint: np.ndarray | None = None
@@ -205,6 +205,7 @@ class OnboardAgent:
         self.fleet.request_streams()
         self._mesh = MeshLink(self.mesh_url, v.sysid, self.users, self.p.step_s, self.signing_key, tlog=self.mesh_tlog)
         self.fleet.add_mesh(self._mesh)
+        self.link_end = leader_link.LinkEnd(self._mesh, self.pump, self.stats)
         self.fleet.settle([v.camera.discover()])
         if not self.fleet.wait(lambda: not v.ready_problems(), "readiness", READY_TIMEOUT_S, quiet=True):
             raise LinkError(f"{v.name}: preflight failed: {'; '.join(v.ready_problems())}")
@@ -310,18 +311,15 @@ class OnboardAgent:
         pol, me, lead = self.policy, self.index, self.leader
         if lead is None:
             return pol.act_agent(obs)
-        peers = self.mesh.inbox.peer_states
+        end = self.link_end
+        if end is None:
+            raise LinkError(f"{self.vehicle.name}: not on the radio mesh yet")
+        peers = end.mesh.inbox.peer_states
         if me != lead:
-            leader_sysid = peers[lead].get_srcSystem() if lead in peers else 0
-            leader_link.member_send(pol, self.mesh, obs, t, me, leader_sysid, self.stats)
-            return leader_link.member_act(
-                pol, self.mesh, self.reassembler, obs, t, lead, self._deadline(), self.pump, self.stats
-            )
-        members = [int(i) for i in np.flatnonzero(alive) if i != lead]
-        sysids = {i: peers[i].get_srcSystem() if i in peers else 0 for i in members}
-        return leader_link.leader_act(
-            pol, self.mesh, self.reassembler, obs, t, me, members, sysids, self._deadline(), self.pump, self.stats
-        )
+            end.send_to_leader(pol, obs, t, me, peers[lead].get_srcSystem() if lead in peers else 0)
+            return end.follow(pol, obs, t, lead, self._deadline())
+        members = {int(i): peers[i].get_srcSystem() if i in peers else 0 for i in np.flatnonzero(alive) if i != lead}
+        return end.lead(pol, obs, t, me, members, self._deadline())
 
     def step(self, t: int) -> None:
         """Decision step ``t``, or (``t`` past the last) the look at where the last one ended: as
