@@ -38,3 +38,14 @@ SEED: Callable[[str], int] = number(int, low=0)
 PORT: Callable[[str], int] = number(int, low=1, high=65535)
 #: A speedup, a timeout: a number over zero.
 POSITIVE: Callable[[str], float] = number(float, above=0)
+
+
+def add_signing_key_file(parser, also: str = "") -> None:
+    """``--signing-key-file``, the same on every command that talks MAVLink: the key is read from
+    a file or ``$ACR_SIGNING_KEY``, never given on the command line, where ``ps`` would show it."""
+    parser.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help=f"file holding the 64-hex MAVLink 2 signing key (default: $ACR_SIGNING_KEY if set; else unsigned){also}",
+    )

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge import lifecycle
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.mission import Endpoints, Mission
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.policy import load_policy
@@ -48,16 +48,13 @@ def fly(num_agents: int, num_steps: int, scheme: str = "proposed", num_non_agent
         t0 = time.monotonic()
         rng = np.random.default_rng(0)
         fixed = None if policy else rng.integers(0, 10, (num_steps, m)).tolist()
-        mission = Mission(
-            cfg,
-            policy,
+        endpoints = Endpoints(
             [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
             [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)],
+            sim_mesh_url(base),
             lockstep=True,
-            scheme=None if policy else "comp2",
-            fixed_actions=fixed,
-            mesh_url=sim_mesh_url(base),
         )
+        mission = Mission(cfg, policy, endpoints, scheme=None if policy else "comp2", fixed_actions=fixed)
         try:
             result = lifecycle.run(mission, land=False)
         finally:

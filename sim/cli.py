@@ -7,7 +7,7 @@ import sys
 import time
 
 from acr_flight.config import PAPER_CONFIG, load_config
-from acr_flight.flags import PORT, POSITIVE, SEED, number
+from acr_flight.flags import PORT, POSITIVE, SEED, add_signing_key_file, number
 from acr_flight.launch import sigterm_interrupts
 
 
@@ -45,11 +45,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--mesh-port", type=PORT, default=None, help="the mesh hub's UDP port; default P+2000")
     key = p.add_mutually_exclusive_group()
-    key.add_argument(
-        "--signing-key-file",
-        default=None,
-        help="file holding the 64-hex MAVLink 2 signing key (default: $ACR_SIGNING_KEY if set; else unsigned)",
-    )
+    add_signing_key_file(key)
     key.add_argument(
         "--signing-key",
         default=None,

@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -83,6 +85,30 @@ class Refused(Refusal):
     """Preflight said no: nothing was armed."""
 
 
+@dataclass(frozen=True)
+class Endpoints:
+    """Where a mission's vehicles and radio mesh are, and how the bridge talks to them."""
+
+    agent_urls: Sequence[str]  #: one per agent, commanded (URL or URL#SYSID)
+    watch_urls: Sequence[str] = ()  #: the non-agent UAVs, read only
+    mesh_url: str | None = None  #: the radio mesh's hub (a simulator's, ``acr mesh``'s); None: one here
+    lockstep: bool = False  #: a simulator that waits for the bridge
+    autopilot: str | None = None  #: the operator's override, checked against each HEARTBEAT
+    signing_key: bytes | None = None  #: MAVLink 2 signing on every link
+    tlog_dir: Path | None = None  #: where each link's .tlog goes (None: not written)
+
+
+@dataclass(frozen=True)
+class FlightRules:
+    """What a mission is held to, beyond the config: the rules the operator sets for one flight."""
+
+    fence: Geofence | None = None  #: None: the config's map and altitudes
+    require_camera: bool = False  #: refuse a vehicle whose camera does not answer
+    ready_timeout_s: float = READY_TIMEOUT_S  #: vehicle time to wait for readiness
+    lost_grace_s: float = LOST_GRACE_S  #: how long lost agents are called home once the rest are down
+    leader_deadline_s: float = LEADER_DEADLINE_S
+
+
 class Mission:
     """M agent vehicles (commanded) and K watched non-agent vehicles (read-only)."""
 
@@ -90,76 +116,57 @@ class Mission:
         self,
         cfg: MissionConfig,
         policy: Actor | None,
-        agent_urls: list[str],
-        watch_urls: list[str],
+        endpoints: Endpoints,
+        rules: FlightRules = FlightRules(),
         *,
-        lockstep: bool,
-        autopilot: str | None = None,
         seed: int = 0,
         scheme: str | None = None,
         recorder: MissionRecorder | None = None,
         fixed_actions: list[list[int]] | None = None,
-        leader_deadline_s: float = LEADER_DEADLINE_S,
-        signing_key: bytes | None = None,
-        fence: Geofence | None = None,
-        mesh_url: str | None = None,
-        tlog_dir: Path | None = None,
-        require_camera: bool = False,
-        ready_timeout_s: float = READY_TIMEOUT_S,
-        lost_grace_s: float = LOST_GRACE_S,
     ):
-        """``mesh_url``: the radio mesh's hub (a simulator's, ``acr mesh``'s); None starts one in
-        this process. ``autopilot``: the operator's override, checked against every agent's HEARTBEAT
-        (None: each agent is flown as its HEARTBEAT's autopilot). ``tlog_dir``: where each vehicle
-        link's .tlog goes (None: not written). ``lost_grace_s``: how long lost agents are called home
-        once the rest are down (homecoming)."""
-        self.cfg, self.policy = cfg, policy
+        """``scheme``: the policy's unless given; ``fixed_actions``: flown instead of a policy's (T, M)."""
+        e = endpoints
+        self.cfg, self.policy, self.endpoints, self.rules = cfg, policy, e, rules
         self.p = model.MdpParams.from_config(cfg)
-        if len(agent_urls) != self.p.num_agents:
-            raise ValueError(f"the config has {self.p.num_agents} agents but {len(agent_urls)} endpoints were given")
-        if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
-            raise ValueError(f"unknown autopilot {autopilot!r}: px4 or ardupilot")
+        if len(e.agent_urls) != self.p.num_agents:
+            raise ValueError(f"the config has {self.p.num_agents} agents but {len(e.agent_urls)} endpoints were given")
+        if e.autopilot is not None and e.autopilot not in AUTOPILOT_BY_NAME:
+            raise ValueError(f"unknown autopilot {e.autopilot!r}: px4 or ardupilot")
         self.scheme = Scheme(scheme or (policy.scheme if policy else Scheme.COMP2))
-        self.autopilot, self.lockstep, self.signing_key = autopilot, lockstep, signing_key
+        self.lockstep = e.lockstep
         self.recorder = recorder
         self.result = MissionResult()
         self.events = EventLog(recorder, self.result.events)
         self.users = UserMap(cfg.sim.detection_noise_sigma_m)
-        self.fence = fence or Geofence.from_config(cfg)
-        self.require_camera, self.ready_timeout_s = require_camera, ready_timeout_s
-        self.lost_grace_s = lost_grace_s
+        self.fence = rules.fence or Geofence.from_config(cfg)
         self.fixed_actions = fixed_actions
-        self.leader_deadline_s = leader_deadline_s
         self.rng = np.random.default_rng(seed)
         self.stats = leader_link.LinkStats()
         self.hub: MeshHub | None = None
         agents, watched = [], []
-        check_endpoints(agent_urls + watch_urls)
+        check_endpoints([*e.agent_urls, *e.watch_urls])
         links = LinkPool()  # the entries of one URL (URL#SYSID) share its socket
+        link: dict[str, Any] = {"signing_key": e.signing_key, "lockstep": e.lockstep, "links": links}
         try:
-            for i, url in enumerate(agent_urls):
+            for i, url in enumerate(e.agent_urls):
+                tlog = e.tlog_dir / f"uav_{i}.tlog" if e.tlog_dir else None
+                flight = {"fence": self.fence, "uav": i}
                 agents.append(
                     Vehicle(
                         f"uav_{i}",
                         url,
                         cfg,
                         users=self.users,
-                        flight={"fence": self.fence, "uav": i},
-                        autopilot=autopilot,
-                        signing_key=signing_key,
+                        flight=flight,
+                        autopilot=e.autopilot,
                         link_id=i,
-                        tlog=tlog_dir / f"uav_{i}.tlog" if tlog_dir else None,
-                        lockstep=lockstep,
-                        links=links,
+                        tlog=tlog,
+                        **link,
                     )
                 )
-            for k, url in enumerate(watch_urls):
-                link_id = len(agent_urls) + k
-                watched.append(
-                    watched_vehicle(
-                        cfg, k, url, tlog_dir, signing_key=signing_key, link_id=link_id, lockstep=lockstep, links=links
-                    )
-                )
+            for k, url in enumerate(e.watch_urls):
+                watched.append(watched_vehicle(cfg, k, url, e.tlog_dir, link_id=len(e.agent_urls) + k, **link))
+            mesh_url = e.mesh_url
             if mesh_url is None:
                 self.hub = MeshHub(seed=seed).start()
                 mesh_url = self.hub.url
@@ -167,9 +174,9 @@ class Mission:
             for v in agents + watched:
                 v.close()
             raise
-        self.mesh_url, self.tlog_dir = mesh_url, tlog_dir
+        self.mesh_url = mesh_url
         self.agents, self.watched = agents, watched
-        self.fleet = Fleet(agents, watched, lockstep, on_change=self._liveness_changed)
+        self.fleet = Fleet(agents, watched, e.lockstep, on_change=self._liveness_changed)
         self.meshes: list[MeshLink] = []  # one per agent, made once its system id is known
         self.link_ends: list[leader_link.LinkEnd] = []  # the leader link's end on each
         self.failsafes = FailsafeWatch(agents, self.events)
@@ -225,9 +232,9 @@ class Mission:
                 v.sysid,
                 self.users,
                 self.p.step_s,
-                self.signing_key,
+                self.endpoints.signing_key,
                 link_id=64 + i,
-                tlog=self.tlog_dir / f"mesh_{v.name}.tlog" if self.tlog_dir else None,
+                tlog=self.endpoints.tlog_dir / f"mesh_{v.name}.tlog" if self.endpoints.tlog_dir else None,
             )
             self.meshes.append(mesh)
             self.link_ends.append(leader_link.LinkEnd(mesh, self.pump, self.stats))
@@ -255,14 +262,14 @@ class Mission:
                 w.position_xy() is not None for w in self.watched
             )
 
-        if self.fleet.wait(ready, "readiness", self.ready_timeout_s, self.links, tick_s=0.5, quiet=True):
+        if self.fleet.wait(ready, "readiness", self.rules.ready_timeout_s, self.links, tick_s=0.5, quiet=True):
             return
         problems = []
         for v in self.agents:
             if v.ready_problems():
                 texts = v.state.last_texts(2)
                 problems.append(
-                    f"{v.name}: {'; '.join(v.ready_problems())} after {self.ready_timeout_s:.0f} s of its time"
+                    f"{v.name}: {'; '.join(v.ready_problems())} after {self.rules.ready_timeout_s:.0f} s of its time"
                     + (f" (it says: {' | '.join(texts)})" if texts else "")
                 )
         problems += [f"{w.name}: no position (GPS fix) to watch" for w in self.watched if w.position_xy() is None]
@@ -273,7 +280,7 @@ class Mission:
         (unless a dry run) set each agent's return altitude and speed."""
         problems = [p for v in self.links for p in v.link_problems()]  # heard since connecting
         for v in self.agents:
-            problems += agent_problems(v, self.require_camera)
+            problems += agent_problems(v, self.rules.require_camera)
             say_camera(self.events, v)
         self.tolerances, accuracy = accuracy_problems(self.agents, self.cfg)
         self.result.tolerances = {name: t.record() for name, t in self.tolerances.items()}
@@ -379,8 +386,9 @@ class Mission:
         return xy, alive
 
     def _deadline(self, i: int) -> Deadline:
-        wall = self.leader_deadline_s if self.lockstep else 10 * self.leader_deadline_s + 1.0
-        return Deadline(self.agents[i].state.clock, self.leader_deadline_s, wall)
+        deadline_s = self.rules.leader_deadline_s
+        wall_s = deadline_s if self.lockstep else 10 * deadline_s + 1.0
+        return Deadline(self.agents[i].state.clock, deadline_s, wall_s)
 
     def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:
         """Every agent's action; the leader link's chunks really cross the radio mesh."""
@@ -497,7 +505,7 @@ class Mission:
         speed = move_speed_mps(self.cfg)
         alt_tol = max((t.altitude_m for t in self.tolerances.values()), default=tolerance.ALTITUDE_FLOOR_M)
         home = Homecoming(self.fleet, self.agents, self.events, self.cfg, speed, alt_tol,
-                          self.result.steps, self.lost_grace_s)  # fmt: skip
+                          self.result.steps, self.rules.lost_grace_s)  # fmt: skip
         self.unaccounted = [v.name for v in home.run()]
         return self.unaccounted
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from acr_flight.commands.common import output_file
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
+from acr_flight.flags import add_signing_key_file
 
 
 def register(sub) -> None:
@@ -33,6 +34,7 @@ def register(sub) -> None:
     p.add_argument("--report", required=True, help="where this agent writes its per-step JSON lines")
     p.add_argument("--tlog", help="write the vehicle link's MAVLink telemetry log here")
     p.add_argument("--mesh-tlog", help="write the mesh link's MAVLink telemetry log here (the leader link, briefings)")
+    add_signing_key_file(p, "; the vehicle's link and the mesh's")
     p.set_defaults(func=run)
 
 
@@ -44,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from acr_flight.bridge.wire import LinkError, normalise_url
     from acr_flight.commands.common import load_actor
     from acr_flight.launch import sigterm_interrupts
+    from acr_flight.mavlink.signing import load_signing_key
 
     normalise_url(args.endpoint)
     normalise_url(args.mesh)
@@ -54,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     for flag, index in (("--uav", args.uav), ("--leader", args.leader)):
         if not 0 <= index < cfg.fleet.num_agents:
             raise ConfigError(f"{flag} {index} is not an agent of this config (0..{cfg.fleet.num_agents - 1})")
+    key = load_signing_key(args.signing_key_file)
     actor = load_actor(args.policy, cfg)
     try:
         agent = OnboardAgent(
@@ -67,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
             report=Path(args.report),
             tlog=Path(args.tlog) if args.tlog else None,
             mesh_tlog=Path(args.mesh_tlog) if args.mesh_tlog else None,
+            signing_key=key.secret if key is not None else None,
         )
     except LinkError as e:
         print(f"acr agent: {e}", file=sys.stderr)

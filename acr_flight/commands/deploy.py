@@ -27,7 +27,7 @@ from acr_flight.actor import SCHEMES
 from acr_flight.bridge.waits import CONNECT_TIMEOUT_S, LOST_GRACE_S, READY_TIMEOUT_S
 from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config, yaml_problem
-from acr_flight.flags import POSITIVE, SEED, number
+from acr_flight.flags import POSITIVE, SEED, add_signing_key_file, number
 from acr_flight.launch import sigterm_interrupts
 
 log = logging.getLogger(__name__)
@@ -69,9 +69,7 @@ def register(sub) -> None:
         help="connect, preflight, run the policy once, log the commands it would send; send none",
     )
     p.add_argument("--require-camera", action="store_true", help="refuse to fly an agent without a MAVLink camera")
-    p.add_argument(
-        "--signing-key-file", help="file holding the 64-hex MAVLink 2 signing key (default: $ACR_SIGNING_KEY if set)"
-    )
+    add_signing_key_file(p)
     p.add_argument(
         "--sim-lockstep", action="store_true", help="the endpoints are `acr sim --lockstep`: the bridge drives sim time"
     )
@@ -189,7 +187,7 @@ class Deployment:
 
     def run(self) -> int:
         from acr_flight.bridge import lifecycle
-        from acr_flight.bridge.mission import Mission
+        from acr_flight.bridge.mission import Endpoints, FlightRules, Mission
         from acr_flight.bridge.wire import LinkError
         from acr_flight.model import MdpParams
         from acr_flight.replay.recording import MissionRecorder
@@ -201,23 +199,20 @@ class Deployment:
             mission_id=f"deploy-{self.scheme}-{self.args.seed}",
         )
         try:
-            m = Mission(
-                self.cfg,
-                self.policy,
+            a = self.args
+            endpoints = Endpoints(
                 self.agents,
                 self.watch,
-                lockstep=self.args.sim_lockstep,
-                autopilot=self.args.autopilot,
-                seed=self.args.seed,
-                scheme=self.scheme,
-                recorder=recorder,
+                a.mesh,
+                a.sim_lockstep,
+                a.autopilot,
                 signing_key=self.key.secret if self.key is not None else None,
-                mesh_url=self.args.mesh,
                 tlog_dir=self.out,
-                require_camera=self.args.require_camera,
-                ready_timeout_s=self.args.ready_timeout,
-                lost_grace_s=self.args.lost_grace,
             )
+            rules = FlightRules(
+                require_camera=a.require_camera, ready_timeout_s=a.ready_timeout, lost_grace_s=a.lost_grace
+            )
+            m = Mission(self.cfg, self.policy, endpoints, rules, seed=a.seed, scheme=self.scheme, recorder=recorder)
         except LinkError as e:
             recorder.close()
             self.say(f"refused, nothing armed: {e}")

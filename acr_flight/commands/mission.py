@@ -14,7 +14,7 @@ from acr_flight import resources
 from acr_flight.actor import SCHEMES, Scheme
 from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
-from acr_flight.flags import PORT, POSITIVE, SEED
+from acr_flight.flags import PORT, POSITIVE, SEED, add_signing_key_file
 from acr_flight.launch import ProcessOwner, check_base_port, free_base_port, sim_mesh_url, start_simulator
 
 log = logging.getLogger(__name__)
@@ -58,6 +58,7 @@ def register(sub) -> None:
         "(the simulator then runs free at --speedup)",
     )
     run.add_argument("--speedup", type=POSITIVE, default=40.0, help="sim seconds per wall second with --distributed")
+    add_signing_key_file(run, "; the simulator and agents this command starts sign with it too")
     run.set_defaults(func=run_command)
 
 
@@ -66,6 +67,7 @@ def run_command(args: argparse.Namespace) -> int:
     process the mission starts, and stops each on any way out (Ctrl-C and SIGTERM included)."""
     from acr_flight.commands.common import load_actor
     from acr_flight.commands.deploy import load_briefing, urls, vehicle_urls
+    from acr_flight.mavlink.signing import load_signing_key
 
     if args.distributed and args.endpoints:
         raise ConfigError("--distributed starts its own simulator; give no --endpoints")
@@ -79,6 +81,7 @@ def run_command(args: argparse.Namespace) -> int:
     if args.base_port is not None:
         check_base_port(args.base_port, cfg.num_uavs)
     briefing = load_briefing(args.briefing, cfg) if args.briefing else None
+    key = load_signing_key(args.signing_key_file)
     require(*MISSION_WRITERS)
     policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
@@ -86,13 +89,19 @@ def run_command(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with ProcessOwner() as owner:
         if args.distributed:  # it starts its own simulator, free-running
-            return _run_distributed(args, cfg, policy.scheme, out, owner)
-        return _run_central(args, cfg, policy, out, agents, watch, briefing, owner)
+            return _run_distributed(args, cfg, policy.scheme, out, owner, key)
+        return _run_central(args, cfg, policy, out, agents, watch, briefing, owner, key)
 
 
-def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing, owner) -> int:
+def _key_args(args) -> tuple[str, ...]:
+    """What the processes this command starts are told of the signing key: its file, if one was
+    given (else they read the same $ACR_SIGNING_KEY); never the key itself."""
+    return ("--signing-key-file", str(Path(args.signing_key_file).resolve())) if args.signing_key_file else ()
+
+
+def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing, owner, key) -> int:
     from acr_flight.bridge import lifecycle
-    from acr_flight.bridge.mission import Mission
+    from acr_flight.bridge.mission import Endpoints, Mission
     from acr_flight.bridge.record import write_setpoints
     from acr_flight.bridge.wire import LinkError
     from acr_flight.replay.tlog import read_mission_flight
@@ -101,27 +110,18 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
     t0 = time.monotonic()
     recorder = _recorder(args, cfg, out)
     sim = mission = None
-    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot}
+    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "signed": key is not None}
     try:
         if not agents:
             base = args.base_port or free_base_port(m + k)
-            sim = owner.own(start_simulator(args.config, base, args.seed, args.autopilot or "px4"))
+            sim = owner.own(start_simulator(args.config, base, args.seed, args.autopilot or "px4", _key_args(args)))
             agents = [f"udpin:127.0.0.1:{base + i}" for i in range(m)]
             watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
         try:
-            mission = Mission(
-                cfg,
-                policy,
-                agents,
-                watch,
-                lockstep=sim is not None,
-                autopilot=args.autopilot,
-                seed=args.seed,
-                recorder=recorder,
-                mesh_url=mesh_url,
-                tlog_dir=out,
-            )
+            secret = key.secret if key is not None else None
+            links = Endpoints(agents, watch, mesh_url, sim is not None, args.autopilot, secret, tlog_dir=out)
+            mission = Mission(cfg, policy, links, seed=args.seed, recorder=recorder)
         except LinkError as e:
             print(f"acr mission: refused, nothing armed: {e}", file=sys.stderr)
             return lifecycle.EXIT_REFUSED
@@ -197,7 +197,7 @@ def _event_line(e: dict) -> str:
     return f"{where}: {e['text']}" if where else e["text"]
 
 
-def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
+def _run_distributed(args, cfg, scheme: str, out: Path, owner, key) -> int:
     """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV, and
     hear the non-agent UAVs read-only as the central run's ``--watch`` does (their .tlogs give
     mission.rrd their tracks); then write the central run's files from the agents' reports
@@ -222,7 +222,11 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
         report.unlink(missing_ok=True)
     t0 = time.monotonic()
     recorder = _recorder(args, cfg, out)  # before the simulator: a recording that cannot open starts nothing
-    watched = [watched_vehicle(cfg, j, f"udpin:127.0.0.1:{base + m + j}", out, link_id=m + j) for j in range(k)]
+    secret = key.secret if key is not None else None
+    watched = [
+        watched_vehicle(cfg, j, f"udpin:127.0.0.1:{base + m + j}", out, link_id=m + j, signing_key=secret)
+        for j in range(k)
+    ]
     watch = Fleet([], watched, lockstep=False)
     budget_s = 300 + 4 * cfg.episode.num_steps * cfg.episode.step_s / args.speedup
     sim = None
@@ -232,7 +236,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
     try:
         try:
             sim = owner.own(
-                start_simulator(args.config, base, args.seed, args.autopilot or "px4", speedup=args.speedup)
+                start_simulator(args.config, base, args.seed, args.autopilot or "px4", _key_args(args), args.speedup)
             )
             sim.wait_ready()
             watch.connect(CONNECT_TIMEOUT_S)
@@ -275,7 +279,8 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner) -> int:
         outcome = lifecycle.Outcome(lifecycle.EXIT_REFUSED, error=refused, refused=True)
     else:
         outcome = distributed_outcome(codes, why, interrupted, merged.result.unaccounted)
-    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "distributed": True}
+    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "signed": key is not None}
+    extra["distributed"] = True
     return _finish(merged.summary(), out, extra, outcome, cfg, t0)
 
 
@@ -289,6 +294,7 @@ def _start_agent(args, i: int, base: int, scheme: str, leader: int | None, out: 
     cmd += ["--report", str(out / f"agent_{i}.jsonl"), "--tlog", str(out / f"uav_{i}.tlog")]
     cmd += ["--mesh-tlog", str(out / f"mesh_uav_{i}.tlog")]
     cmd += ["--autopilot", args.autopilot] if args.autopilot else []
+    cmd += _key_args(args)
     with (out / f"agent_{i}.log").open("w") as log_file:
         return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log_file, preexec_fn=_ignore_sigint)
 

@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from acr_flight.bridge import lifecycle
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.mission import Endpoints, Mission
 from acr_flight.config import MissionConfig
 from acr_flight.launch import ProcessOwner, free_base_port, sim_mesh_url, start_simulator
 from acr_flight.learn.policy import Policy
@@ -31,17 +31,15 @@ def fly_episode(cfg: MissionConfig, policy: Policy, seed: int, autopilot: str = 
         path = Path(tmp) / "mission.yaml"
         path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
         base = free_base_port(m + k)
-        mission = Mission(  # listening before the simulator runs (see SimulatorProcess.wait_ready)
-            cfg,
-            policy,
+        endpoints = Endpoints(
             [f"udpin:127.0.0.1:{base + i}" for i in range(m)],
             [f"udpin:127.0.0.1:{base + m + j}" for j in range(k)],
+            sim_mesh_url(base),  # the simulator's ground station briefs the users there
             lockstep=True,
             autopilot=autopilot,
-            seed=seed,
-            mesh_url=sim_mesh_url(base),  # the simulator's ground station briefs the users there
             tlog_dir=tlog_dir,
         )
+        mission = Mission(cfg, policy, endpoints, seed=seed)  # listening before the simulator runs
         try:
             with ProcessOwner() as owner:
                 sim = owner.own(start_simulator(str(path), base, seed, autopilot))

@@ -13,7 +13,7 @@ import yaml
 
 from acr_flight import dialect, model
 from acr_flight.bridge import lifecycle
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.mission import Endpoints, Mission
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
 from acr_flight.learn.export import export_onnx
@@ -149,7 +149,7 @@ def test_leader_lost_mid_mission_is_replaced_within_a_step(sim_world, tmp_path):
     from acr_flight.learn.policy import load_policy
 
     policy = load_policy(_policy(tmp_path, "proposed", cfg), cfg)
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=seed, mesh_url=mesh)
+    mission = Mission(cfg, policy, Endpoints(agents, watch, mesh, lockstep=True), seed=seed)
     try:
         result = lifecycle.run(mission, land=False)
     finally:

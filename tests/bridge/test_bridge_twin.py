@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from acr_flight.bridge import lifecycle
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.mission import Endpoints, Mission
 from acr_flight.learn.policy import load_policy
 from acr_flight.model.env import VectorEnv
 from acr_flight.resources import shipped_policy
@@ -26,18 +26,8 @@ def test_mission_through_mavlink_matches_env(sim_world, autopilot):
     )
     rng = np.random.default_rng(3)
     actions = rng.integers(0, 10, (STEPS, cfg.fleet.num_agents)).tolist()
-    mission = Mission(
-        cfg,
-        None,
-        agents,
-        watch,
-        lockstep=True,
-        autopilot=autopilot,
-        seed=0,
-        scheme="comp2",
-        fixed_actions=actions,
-        mesh_url=mesh,
-    )
+    endpoints = Endpoints(agents, watch, mesh, lockstep=True, autopilot=autopilot)
+    mission = Mission(cfg, None, endpoints, seed=0, scheme="comp2", fixed_actions=actions)
     try:
         result = lifecycle.run(mission, land=False)
     finally:
@@ -58,7 +48,7 @@ def test_proposed_policy_flies_with_leader_link(sim_world, tmp_path):
     policy = load_policy(shipped_policy("proposed"), cfg) if (shipped_policy("proposed")).exists() else None
     if policy is None:
         pytest.skip("policies/proposed.pt is not trained yet")
-    mission = Mission(cfg, policy, agents, watch, lockstep=True, seed=5, mesh_url=mesh)
+    mission = Mission(cfg, policy, Endpoints(agents, watch, mesh, lockstep=True), seed=5)
     try:
         result = lifecycle.run(mission, land=False)
     finally:

@@ -174,19 +174,42 @@ def _non_agent_tracks(rrd: Path, k: int) -> dict[str, int]:
     return {f"non_agent_{j}": len(rec.get(f"/world/scene/uav/non_agent_{j}", [])) for j in range(k)}
 
 
+def _vehicle_frames_signed(tlog: Path) -> bool:
+    """Whether every HEARTBEAT the autopilot (not the bridge) sent in a .tlog is signed, and there were some."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog), dialect="common")
+    flags = []
+    while (msg := conn.recv_match(type="HEARTBEAT")) is not None:
+        if msg.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:  # a ground station's is INVALID
+            flags.append(msg.get_msgbuf()[2] & mavutil.mavlink.MAVLINK_IFLAG_SIGNED)
+    conn.close()
+    return bool(flags) and all(flags)
+
+
 @pytest.mark.slow
 def test_the_distributed_run_writes_what_the_central_run_writes(tmp_path):
+    """Both signed with a key file: the simulator and every agent they start sign with it, and the
+    key shows in no file, no log and no command line of theirs."""
     steps = 3
     config = _config(tmp_path, episode__num_steps=steps)
     k = load_config(config).fleet.num_non_agents
+    key = bytes(range(32))
+    key_file = tmp_path / "mission.key"
+    key_file.write_text(key.hex())
     central, distributed = tmp_path / "central", tmp_path / "distributed"
+    signed = ("--signing-key-file", str(key_file))
     runs = {
-        central: _mission_run(config, central),
-        distributed: _mission_run(config, distributed, "--distributed", "--speedup", "10"),
+        central: _mission_run(config, central, *signed),
+        distributed: _mission_run(config, distributed, "--distributed", "--speedup", "10", *signed),
     }
     for out, cmd in runs.items():
         proc = acr(*cmd, timeout=400)
         assert proc.returncode == 0, f"{out.name}: {proc.stderr[-3000:]}"
+        assert _vehicle_frames_signed(out / "uav_0.tlog"), out.name
+        for f in [*out.iterdir(), "stdout", "stderr"]:
+            data = f.read_bytes() if isinstance(f, Path) else getattr(proc, f).encode()
+            assert key not in data and key.hex().encode() not in data, f
     assert _files(central) == _files(distributed)
     assert {f"agent_{i}.jsonl" for i in range(4)} <= {p.name for p in distributed.iterdir()}
     assert {"summary.json", "mission.rrd", "mission.png", "setpoints.json", "non_agent_0.tlog"} <= _files(central)

@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from acr_flight import geo
-from acr_flight.bridge.mission import Mission
+from acr_flight.bridge.mission import Endpoints, Mission
 from acr_flight.config import load_config
 from acr_flight.dialect import connect, mavlink_module
 from acr_flight.launch import free_base_port, sim_mesh_url, start_simulator, stop_process
@@ -112,17 +112,8 @@ def fly_mission(out: Path, steps: int, seed: int = 3, **overrides):
     urls = [f"udpin:127.0.0.1:{base + i}" for i in range(m + k)]
     mission = None
     try:
-        mission = Mission(
-            cfg,
-            load_policy(shipped_policy("proposed"), cfg),
-            urls[:m],
-            urls[m:],
-            lockstep=True,
-            seed=seed,
-            recorder=recorder,
-            mesh_url=sim_mesh_url(base),
-            tlog_dir=out,
-        )
+        endpoints = Endpoints(urls[:m], urls[m:], sim_mesh_url(base), lockstep=True, tlog_dir=out)
+        mission = Mission(cfg, load_policy(shipped_policy("proposed"), cfg), endpoints, seed=seed, recorder=recorder)
         mission.prepare(connect_timeout_s=120.0)  # a simulator just started takes a while on a loaded host
         mission.take_off()
         mission.fly()
