@@ -93,7 +93,7 @@ class Link:
 
     def send(self, msg, enc=None) -> None:
         """Pack ``msg`` with ``enc`` (a component's encoder; default the autopilot's) and send it."""
-        self.send_bytes(msg.pack(enc or self.mav))
+        self.send_bytes(frames.pack(msg, enc or self.mav))
 
     def send_bytes(self, data: bytes) -> None:
         if self._lost():

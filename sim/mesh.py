@@ -4,7 +4,7 @@ briefings go to every member."""
 
 from __future__ import annotations
 
-from acr_flight.mavlink.frames import encoder, mav
+from acr_flight.mavlink.frames import encoder, mav, pack
 from acr_flight.mavlink.hub import MeshRelay
 
 GROUND_STATION_COMPID = mav.MAV_COMP_ID_MISSIONPLANNER
@@ -26,11 +26,11 @@ class GroundStation:
             return
         enc, n, k = self.enc, len(users_xy), len(non_agents)
         frames = [
-            enc.acr_user_briefing_encode(step_k, float(x), float(y), uid, n).pack(enc)
+            pack(enc.acr_user_briefing_encode(step_k, float(x), float(y), uid, n), enc)
             for uid, (x, y) in enumerate(users_xy)
         ]
         frames += [
-            enc.acr_uav_briefing_encode(step_k, float(x), float(y), j, int(alive), k).pack(enc)
+            pack(enc.acr_uav_briefing_encode(step_k, float(x), float(y), j, int(alive), k), enc)
             for j, (x, y, alive) in enumerate(non_agents)
         ]
         for data in frames:

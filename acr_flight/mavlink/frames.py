@@ -24,6 +24,15 @@ def encoder(sysid: int, compid: int, secret: bytes | None = None, link_id: int =
     return enc
 
 
+def pack(msg, enc) -> bytes:
+    """``msg`` as one frame from ``enc``'s component, advancing its sequence number as
+    ``MAVLink.send`` does: every MAVLink sender numbers its frames, and clients count the gaps
+    as lost frames."""
+    data = msg.pack(enc)
+    enc.seq = (enc.seq + 1) % 256
+    return data
+
+
 @dataclass
 class Parsed:
     """What one datagram held: its messages, and what was dropped and why."""

@@ -179,6 +179,8 @@ class Scenario:
         self._rtl()
         r["modes"] = [mode_name(self.stack, m) for m in c.modes]
         r["texts"] = [t for _, _, t in c.texts]
+        # the autopilot's frames that do not follow the one before by sequence number, per frame heard
+        r["frame_gaps"] = c.autopilot_seq_gaps / max(c.autopilot_frames, 1)
         r["wall_s"] = time.monotonic() - t0
         return r
 
@@ -373,6 +375,9 @@ def _superset_of(needed: set[str]):
 
 
 _COMMON = {
+    # every sender numbers its frames one by one: PX4 per link, across the components it speaks for
+    # (2.5 % of its autopilot's frames skip a number, measured), ArduPilot and the sim per component
+    "frame_gaps": _within(0.0, 0.05),
     "armed_before_ready": False,
     "arm": ACCEPTED,
     "auto_disarm_after_s": _within(9.5, 13.0),  # 10 s (DISARM_DELAY, COM_DISARM_PRFLT), +1 s on PX4

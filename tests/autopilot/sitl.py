@@ -724,6 +724,8 @@ class Client:
         self.acks: dict[tuple[int, int], int] = {}  # (component, command) -> result
         self.modes: list[int] = []  # the autopilot's custom_mode, each change in turn
         self.heartbeats = 0
+        #: frames from the autopilot (component 1), and how many did not follow the last one's sequence number
+        self.autopilot_frames = self.autopilot_seq_gaps = self._last_seq = 0
         #: (lat, lon) of each GLOBAL_POSITION_INT heard before any HOME_POSITION
         self.positions_before_home: set[tuple[int, int]] = set()
         self.vehicle_s = 0.0
@@ -794,6 +796,10 @@ class Client:
             self.acks[(comp, msg.command)] = msg.result
         if comp != 1:
             return
+        if self.autopilot_frames and msg.get_seq() != (self._last_seq + 1) % 256:
+            self.autopilot_seq_gaps += 1
+        self.autopilot_frames += 1
+        self._last_seq = msg.get_seq()
         self.seen.add(kind)
         self.last[kind] = msg
         if kind == "GLOBAL_POSITION_INT" and "HOME_POSITION" not in self.last:

@@ -38,12 +38,13 @@ def _sim_record(stack: str) -> dict:
         cfg = load_config(fleet__num_agents=1, fleet__num_non_agents=0, map__origin__alt_m=HOME_AMSL_M)
         base = free_base_port(1)
         t0 = time.monotonic()
-        with Simulator(cfg, autopilot=stack, base_port=base, speedup=SIM_SPEEDUP):
+        with Simulator(cfg, autopilot=stack, base_port=base, speedup=SIM_SPEEDUP) as world:
             client = sitl.Client(f"udpin:127.0.0.1:{base}", 1, describe=lambda: f"acr sim ({stack})")
             try:
                 record = conformance.fly(client, stack, HOME_AMSL_M)
             finally:
                 client.close()
+            record["boot_offset_s"] = world.vehicles[0].boot_offset_s  # its clock's lead on the world's
         record["total_wall_s"] = time.monotonic() - t0
         _records["sim", stack] = record
     return _records["sim", stack]
@@ -81,7 +82,7 @@ def test_sim_answers_as_the_real_stack(stack):
     _report(f"acr sim {stack}", record)
     assert conformance.mismatches(record, stack) == []
     if stack == "px4":  # the sim is ready at 5 s of vehicle time: an arm before is refused, after accepted
-        ready_s = PX4_FLAVOUR.warmup.ready_s
+        ready_s = record["boot_offset_s"] + PX4_FLAVOUR.warmup.ready_s  # on the vehicle's clock
         if record["arm_at_boot_acked_vehicle_s"] < ready_s:  # answered before it was ready
             assert record["arm_at_boot"] == conformance.TEMPORARILY_REJECTED, record
             assert any("Arming denied" in t for t in record["arm_at_boot_texts"])

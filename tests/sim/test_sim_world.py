@@ -445,3 +445,17 @@ def test_acr_sim_signs_with_a_key_from_a_file_or_the_environment(base_port_for, 
         proc.terminate()
         proc.wait(timeout=30)
         sock.close()
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_each_component_numbers_its_frames_one_by_one(make_world, autopilot):
+    """As the real stacks do: clients (pymavlink, MAVProxy, QGroundControl) count each gap in a
+    sender's sequence numbers as frames lost, so a sender that never advanced them would look lossy."""
+    w = make_world(autopilot)
+    heard = make_world.gcs(w).step(5.0)
+    seqs: dict[tuple[int, int], list[int]] = {}
+    for m in heard:
+        seqs.setdefault((m.get_srcSystem(), m.get_srcComponent()), []).append(m.get_seq())
+    assert len(seqs[(1, 1)]) >= 10, seqs.keys()
+    for sender, numbers in seqs.items():
+        assert all(b == (a + 1) % 256 for a, b in zip(numbers, numbers[1:])), (sender, numbers[:20])
