@@ -18,7 +18,7 @@ from acr_flight.dialect import mavlink_module
 mav = mavlink_module()
 
 KINDS = ("random_bytes", "mutated", "truncated_or_spliced", "random_fields")
-_INT_RANGES = {
+INT_RANGES = {
     "int8_t": (-(2**7), 2**7 - 1),
     "uint8_t": (0, 2**8 - 1),
     "int16_t": (-(2**15), 2**15 - 1),
@@ -42,7 +42,7 @@ def _value(rng: random.Random, name: str, ftype: str, target_sysid: int):
         return rng.choice(_SPECIAL_FLOATS) if rng.random() < 0.3 else rng.uniform(-1e4, 1e4)
     if ftype == "char":
         return bytes(rng.getrandbits(8) for _ in range(rng.randrange(0, 8)))
-    lo, hi = _INT_RANGES[ftype]
+    lo, hi = INT_RANGES[ftype]
     return rng.choice((lo, hi, 0, 1)) if rng.random() < 0.3 else rng.randint(lo, hi)
 
 

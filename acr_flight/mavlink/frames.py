@@ -7,6 +7,7 @@ timestamps catch replays across datagrams.
 
 from __future__ import annotations
 
+import struct
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -24,11 +25,32 @@ def encoder(sysid: int, compid: int, secret: bytes | None = None, link_id: int =
     return enc
 
 
+_HEADER = struct.Struct("<BBBBBBBHB")  # MAVLink 2: magic, length, flags, seq, system, component, id
+_CRC = struct.Struct("<H")
+_plain: dict[type, bool] = {}
+
+
 def pack(msg, enc) -> bytes:
     """``msg`` as one frame from ``enc``'s component, advancing its sequence number as
     ``MAVLink.send`` does: every MAVLink sender numbers its frames, and clients count the gaps
-    as lost frames."""
-    data = msg.pack(enc)
+    as lost frames.
+
+    An unsigned frame of a message made of numbers only (no arrays, no text: the telemetry a
+    vehicle streams) is packed here, byte for byte as pymavlink would, at a fraction of its cost:
+    the simulator packs tens of thousands a second. Anything else is pymavlink's."""
+    cls = type(msg)
+    plain = _plain.get(cls)
+    if plain is None:
+        plain = _plain[cls] = not any(msg.array_lengths) and b"s" not in bytes(msg.native_format)
+    if plain and not enc.signing.sign_outgoing:
+        payload = msg.unpacker.pack(*[getattr(msg, name) for name in msg.ordered_fieldnames])
+        payload = payload.rstrip(b"\0") or b"\0"  # MAVLink 2 drops trailing zeros, keeping one byte
+        mid, seq = msg.get_msgId(), enc.seq  # not msg.id: some messages have a field of that name
+        header = _HEADER.pack(0xFD, len(payload), 0, 0, seq, enc.srcSystem, enc.srcComponent, mid & 0xFFFF, mid >> 16)
+        crc = mav.x25crc(header[1:] + payload + bytes((msg.crc_extra,))).crc
+        data = header + payload + _CRC.pack(crc)
+    else:
+        data = msg.pack(enc)
     enc.seq = (enc.seq + 1) % 256
     return data
 
