@@ -24,6 +24,7 @@ own keeps its own height, and the cruise speed where the vehicle takes it as a p
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from acr_flight import geo
 from acr_flight.bridge.commander import Pending
@@ -31,6 +32,15 @@ from acr_flight.bridge.failsafe import Geofence
 from acr_flight.bridge.wire import mav
 
 _POSITION_ONLY = 0b110111111000
+
+
+@dataclass(frozen=True)
+class Orders:
+    """What an agent's vehicle is flown under: its agent index (its survey altitude, its name in
+    events) and the geofence every setpoint passes first. A watched vehicle has none."""
+
+    uav: int
+    fence: Geofence
 
 
 class FlightBackend:
@@ -43,8 +53,8 @@ class FlightBackend:
     arm_mode: str
     modes_after: dict[int, frozenset[str]]
 
-    def __init__(self, vehicle, fence: Geofence, uav: int):
-        self.v, self.fence, self.uav = vehicle, fence, uav
+    def __init__(self, vehicle, orders: Orders):
+        self.v, self.fence, self.uav = vehicle, orders.fence, orders.uav
 
     # ------------------------------------------------------------ what differs per autopilot
 

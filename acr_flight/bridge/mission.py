@@ -38,7 +38,7 @@ from acr_flight.bridge.actions import (
     plan_action,
     say_settled,
 )
-from acr_flight.bridge.backends import AUTOPILOT_BY_NAME
+from acr_flight.bridge.backends import AUTOPILOT_BY_NAME, Orders
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import EventLog
@@ -150,14 +150,13 @@ class Mission:
         try:
             for i, url in enumerate(e.agent_urls):
                 tlog = e.tlog_dir / f"uav_{i}.tlog" if e.tlog_dir else None
-                flight = {"fence": self.fence, "uav": i}
                 agents.append(
                     Vehicle(
                         f"uav_{i}",
                         url,
                         cfg,
                         users=self.users,
-                        flight=flight,
+                        orders=Orders(i, self.fence),
                         autopilot=e.autopilot,
                         link_id=i,
                         tlog=tlog,

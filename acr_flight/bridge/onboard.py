@@ -38,6 +38,7 @@ import numpy as np
 from acr_flight import model
 from acr_flight.bridge import leader_link, lifecycle, tolerance
 from acr_flight.bridge.actions import command_action, home_on_reserve, move_speed_mps, on_waypoints, say_settled
+from acr_flight.bridge.backends import Orders
 from acr_flight.bridge.clock import Deadline
 from acr_flight.bridge.estimation import UserMap
 from acr_flight.bridge.events import Event, EventLog
@@ -102,7 +103,7 @@ class OnboardAgent:
             url,
             cfg,
             users=self.users,
-            flight={"fence": self.fence, "uav": index},
+            orders=Orders(index, self.fence),
             autopilot=autopilot,
             signing_key=signing_key,
             tlog=tlog,

@@ -15,7 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from acr_flight.bridge.authority import Authority
-from acr_flight.bridge.backends import AUTOPILOT_BY_NAME, AUTOPILOT_NAMES, BACKENDS, FlightBackend, describe_autopilot
+from acr_flight.bridge.backends import (
+    AUTOPILOT_BY_NAME,
+    AUTOPILOT_NAMES,
+    BACKENDS,
+    FlightBackend,
+    Orders,
+    describe_autopilot,
+)
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.camera import Camera
 from acr_flight.bridge.commander import MAX_TRIES, Commander, Pending
@@ -59,8 +66,8 @@ CAPACITY_PARAM = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "BATT_CAPACITY", mav.MAV_AUTO
 
 
 class Vehicle:
-    """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``flight``: the flight
-    backend's keyword arguments (``fence``, ``uav``) for an agent, None for a watched vehicle.
+    """``name``: how events and errors call it (``uav_0``, ``non_agent_2``). ``orders``: what an
+    agent's vehicle is flown under, None for a watched vehicle (never commanded).
     ``autopilot``: the operator's ``--autopilot``, an override checked against the HEARTBEAT (None:
     fly what the HEARTBEAT says). ``links``: the mission's ``LinkPool``, where entries of one URL
     (``URL#SYSID``) share a socket (None: a pool of its own)."""
@@ -72,7 +79,7 @@ class Vehicle:
         cfg: MissionConfig,
         *,
         users: UserMap | None,
-        flight: dict | None = None,
+        orders: Orders | None = None,
         autopilot: str | None = None,
         signing_key: bytes | None = None,
         link_id: int = 0,
@@ -103,7 +110,7 @@ class Vehicle:
         self.stream_requests: dict[int, Pending] = {}  # message id -> its SET_MESSAGE_INTERVAL
         if autopilot is not None and autopilot not in AUTOPILOT_BY_NAME:
             raise ValueError(f"unknown autopilot {autopilot!r}: {' or '.join(AUTOPILOT_BY_NAME)}")
-        self.expected_autopilot, self._flight_args = autopilot, flight
+        self.expected_autopilot, self.orders = autopilot, orders
         self.flight: Any = None  # a FlightBackend once ``choose_flight`` has heard the autopilot
 
     @property
@@ -158,10 +165,10 @@ class Vehicle:
         if backend is None:
             flown = " and ".join(describe_autopilot(a) for a in BACKENDS)
             raise Refusal(f"{where}: its HEARTBEAT says {describe_autopilot(heard)}; the bridge flies {flown} only")
-        if self._flight_args is None:
+        if self.orders is None:
             raise ValueError(f"{self.name} is watched, not flown")
         if not isinstance(self.flight, backend):
-            self.flight = backend(self, **self._flight_args)
+            self.flight = backend(self, self.orders)
         return self.flight
 
     # ------------------------------------------------------------ the link
