@@ -16,7 +16,7 @@ import pytest
 
 from acr_flight.bridge import leader_link, tolerance
 from acr_flight.bridge.actions import on_waypoints
-from acr_flight.bridge.backends import BACKENDS, ArduPilotGuided, Px4Reposition
+from acr_flight.bridge.backends import BACKENDS, ArduPilotGuided, Orders, Px4Reposition
 from acr_flight.bridge.battery import BatteryGauge, consumed_wh
 from acr_flight.bridge.clock import Deadline, VehicleClock
 from acr_flight.bridge.events import EventLog
@@ -93,7 +93,7 @@ def vehicle():
         bridge flies (its backend chosen once heard), not a watched vehicle; ``kw`` go to ``Vehicle``."""
         port = free_base_port(1)
         if flown:
-            kw["flight"] = {"fence": Geofence.from_config(CFG), "uav": 0}
+            kw["orders"] = Orders(0, Geofence.from_config(CFG))
         v = Vehicle(name, f"udpin:127.0.0.1:{port}", CFG, users=None, **kw)
         s = Scripted(port, sysid, heartbeat)
         made.append((v, s))
@@ -273,7 +273,7 @@ def test_a_url_without_sysid_where_several_autopilots_answer_is_refused_naming_t
 
 
 def _agent_args() -> dict:
-    return {"flight": {"fence": Geofence.from_config(CFG), "uav": 0}}
+    return {"orders": Orders(0, Geofence.from_config(CFG))}
 
 
 @pytest.mark.parametrize("autopilot, backend", [(mav.MAV_AUTOPILOT_PX4, Px4Reposition),
