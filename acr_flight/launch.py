@@ -158,6 +158,16 @@ def _interrupt(*_) -> None:
     raise KeyboardInterrupt
 
 
+#: The signals that stop a command: held back while a process it starts is taken into its owner.
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+
+
+def unblock_stop_signals() -> None:
+    """In a child before it runs (``preexec_fn``): the stop signals that ``ProcessOwner.start``
+    held back while starting it (a child inherits the mask) reach it again."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
 def sigterm_interrupts():
     """SIGTERM takes Ctrl-C's path (a KeyboardInterrupt): what was started is stopped, the vehicles
     held and brought home. Returns the handler it replaced (None off the main thread, where
@@ -188,6 +198,16 @@ class ProcessOwner:
         """``proc``, now stopped with ``stop`` when the block ends."""
         self._owned.append((proc, stop))
         return proc
+
+    def start(self, spawn: Callable[[], P], stop: Callable[[subprocess.Popen], None] = stop_process) -> P:
+        """``spawn()``'s process, owned from the moment it exists: a Ctrl-C or SIGTERM that comes
+        while it starts waits until it is owned, so none can leave it running unowned. ``spawn``
+        starts it with ``preexec_fn`` calling ``unblock_stop_signals``."""
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            return self.own(spawn(), stop)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
     def stop(self) -> None:
         """Stop every process owned. A Ctrl-C meanwhile kills the one being stopped, the rest are

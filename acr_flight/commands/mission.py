@@ -15,7 +15,14 @@ from acr_flight.actor import SCHEMES, Scheme
 from acr_flight.commands.common import MISSION_WRITERS, check_mission_out, piloted, plot_mission_png, require
 from acr_flight.config import PAPER_CONFIG, ConfigError, load_config
 from acr_flight.flags import PORT, POSITIVE, SEED, add_signing_key_file
-from acr_flight.launch import ProcessOwner, check_base_port, free_base_port, sim_mesh_url, start_simulator
+from acr_flight.launch import (
+    ProcessOwner,
+    check_base_port,
+    free_base_port,
+    sim_mesh_url,
+    start_simulator,
+    unblock_stop_signals,
+)
 
 log = logging.getLogger(__name__)
 
@@ -242,7 +249,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner, key) -> int:
             watch.connect(CONNECT_TIMEOUT_S)
             watch.request_streams()
             for i in range(m):
-                agents.append(owner.own(_start_agent(args, i, base, scheme, leader, out)))
+                agents.append(owner.start(lambda i=i: _start_agent(args, i, base, scheme, leader, out)))
             late = _await_agents(agents, watch, budget_s)
         except Refusal as e:
             refused = str(e)
@@ -300,8 +307,10 @@ def _start_agent(args, i: int, base: int, scheme: str, leader: int | None, out: 
 
 
 def _ignore_sigint() -> None:
-    """Run in an agent's process before it starts: the operator's Ctrl-C is this process's to pass on."""
+    """Run in an agent's process before it starts: the operator's Ctrl-C is this process's to pass
+    on; SIGTERM, held back while the agent was being started, reaches it again."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    unblock_stop_signals()
 
 
 def _await_agents(agents: list[subprocess.Popen], watch, budget_s: float) -> list[int]:
