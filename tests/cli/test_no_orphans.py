@@ -19,7 +19,6 @@ import sys
 import pytest
 import yaml
 
-from acr_flight import launch
 from acr_flight.config import load_config
 from acr_flight.launch import free_base_port
 from acr_flight.resources import shipped_policy
@@ -215,25 +214,40 @@ def test_a_web_replay_stopped_stops_its_viewer(tmp_path, sig):
     assert code == 0 and "stopped" in run.stdout, run.stderr
 
 
+_RACE = """
+import os, signal, subprocess, sys
+from acr_flight import launch
+
+started = []
+
+def spawn():
+    started.append(subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"],
+                                    preexec_fn=launch.unblock_stop_signals))
+    print(started[0].pid, flush=True)
+    os.kill(os.getpid(), signal.SIGTERM)  # Ctrl-C's path while the owner's block is open
+    return started[0]
+
+try:
+    with launch.ProcessOwner() as owner:
+        owner.start(spawn)
+except KeyboardInterrupt:
+    print("interrupted", started[0].returncode, flush=True)
+"""
+
+
 def test_a_stop_signal_that_comes_while_a_process_starts_waits_until_it_is_owned():
-    """The distributed mission's race, made certain: SIGTERM arrives after the agent's process
-    exists but before its owner holds it. It is held back until then, so the owner stops the
-    process (by SIGTERM, which the child gets again: not SIGKILL) and then the command is interrupted."""
-    started: list[subprocess.Popen] = []
-
-    def spawn() -> subprocess.Popen:
-        cmd = [sys.executable, "-c", "import time; time.sleep(120)"]
-        started.append(subprocess.Popen(cmd, preexec_fn=launch.unblock_stop_signals))
-        os.kill(os.getpid(), signal.SIGTERM)  # Ctrl-C's path while the owner's block is open
-        return started[0]
-
+    """The distributed mission's race, made certain, in a command's own process (its main thread,
+    where the signal handlers live): SIGTERM arrives after a process exists but before its owner
+    holds it. It is held back until then, so the owner stops the process (by SIGTERM, which the
+    child gets again: not SIGKILL), and then the command is interrupted."""
+    proc = subprocess.run([sys.executable, "-c", _RACE], capture_output=True, text=True, timeout=120)
+    lines = proc.stdout.split()
+    child = int(lines[0])
     try:
-        with pytest.raises(KeyboardInterrupt), launch.ProcessOwner() as owner:
-            owner.start(spawn)
-    finally:
-        for proc in started:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-                pytest.fail("the process started as the signal came outlived its owner")
-    assert started[0].returncode == -signal.SIGTERM
+        os.kill(child, 0)
+    except ProcessLookupError:
+        pass
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the process started as the signal came outlived its owner")
+    assert lines[1:] == ["interrupted", str(-signal.SIGTERM)], (proc.stdout, proc.stderr)
