@@ -133,7 +133,6 @@ class Mission:
         if e.autopilot is not None and e.autopilot not in AUTOPILOT_BY_NAME:
             raise ValueError(f"unknown autopilot {e.autopilot!r}: px4 or ardupilot")
         self.scheme = Scheme(scheme or (policy.scheme if policy else Scheme.COMP2))
-        self.lockstep = e.lockstep
         self.recorder = recorder
         self.result = MissionResult()
         self.events = EventLog(recorder, self.result.events)
@@ -176,8 +175,7 @@ class Mission:
         self.mesh_url = mesh_url
         self.agents, self.watched = agents, watched
         self.fleet = Fleet(agents, watched, e.lockstep, on_change=self._liveness_changed)
-        self.meshes: list[MeshLink] = []  # one per agent, made once its system id is known
-        self.link_ends: list[leader_link.LinkEnd] = []  # the leader link's end on each
+        self.link_ends: list[leader_link.LinkEnd] = []  # each agent's on the mesh, made once its system id is known
         self.failsafes = FailsafeWatch(agents, self.events)
         self.masked = np.zeros(self.p.num_agents, dtype=bool)  # lost or fixless: out of the CommNet
         self.returning = np.zeros(self.p.num_agents, dtype=bool)  # sent home on its battery reserve
@@ -235,7 +233,6 @@ class Mission:
                 link_id=64 + i,
                 tlog=self.endpoints.tlog_dir / f"mesh_{v.name}.tlog" if self.endpoints.tlog_dir else None,
             )
-            self.meshes.append(mesh)
             self.link_ends.append(leader_link.LinkEnd(mesh, self.pump, self.stats))
             self.fleet.add_mesh(mesh)
         self.fleet.settle([v.camera.discover() for v in self.agents])
@@ -374,7 +371,7 @@ class Mission:
             self._non_agents_known.update(range(k))
             return xy, alive
         briefed = {}
-        for m in self.meshes + self.agents:
+        for m in [e.mesh for e in self.link_ends] + self.agents:
             briefed.update(m.inbox.uav_briefing)
         for j in range(k):
             if j in briefed:
@@ -386,7 +383,7 @@ class Mission:
 
     def _deadline(self, i: int) -> Deadline:
         deadline_s = self.rules.leader_deadline_s
-        wall_s = deadline_s if self.lockstep else 10 * deadline_s + 1.0
+        wall_s = deadline_s if self.endpoints.lockstep else 10 * deadline_s + 1.0
         return Deadline(self.agents[i].state.clock, deadline_s, wall_s)
 
     def choose_actions(self, t: int, obs: np.ndarray, alive: np.ndarray, leader: int | None) -> np.ndarray:

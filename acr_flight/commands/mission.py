@@ -89,6 +89,7 @@ def run_command(args: argparse.Namespace) -> int:
         check_base_port(args.base_port, cfg.num_uavs)
     briefing = load_briefing(args.briefing, cfg) if args.briefing else None
     key = load_signing_key(args.signing_key_file)
+    secret = key.secret if key is not None else None
     require(*MISSION_WRITERS)
     policy = load_actor(args.policy or resources.shipped_policy(args.scheme), cfg)
     if policy.scheme != args.scheme:
@@ -96,8 +97,8 @@ def run_command(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with ProcessOwner() as owner:
         if args.distributed:  # it starts its own simulator, free-running
-            return _run_distributed(args, cfg, policy.scheme, out, owner, key)
-        return _run_central(args, cfg, policy, out, agents, watch, briefing, owner, key)
+            return _run_distributed(args, cfg, policy.scheme, out, owner, secret)
+        return _run_central(args, cfg, policy, out, agents, watch, briefing, owner, secret)
 
 
 def _key_args(args) -> tuple[str, ...]:
@@ -106,7 +107,12 @@ def _key_args(args) -> tuple[str, ...]:
     return ("--signing-key-file", str(Path(args.signing_key_file).resolve())) if args.signing_key_file else ()
 
 
-def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing, owner, key) -> int:
+def _extra(args, secret: bytes | None) -> dict:
+    """What summary.json says of how the mission was asked for, central or distributed."""
+    return {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "signed": secret is not None}
+
+
+def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[str], briefing, owner, secret) -> int:
     from acr_flight.bridge import lifecycle
     from acr_flight.bridge.mission import Endpoints, Mission
     from acr_flight.bridge.record import write_setpoints
@@ -117,7 +123,7 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
     t0 = time.monotonic()
     recorder = _recorder(args, cfg, out)
     sim = mission = None
-    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "signed": key is not None}
+    extra = _extra(args, secret)
     try:
         if not agents:
             base = args.base_port or free_base_port(m + k)
@@ -126,7 +132,6 @@ def _run_central(args, cfg, policy, out: Path, agents: list[str], watch: list[st
             watch = [f"udpin:127.0.0.1:{base + m + i}" for i in range(k)]
         mesh_url = args.mesh or (sim_mesh_url(base) if sim is not None else None)
         try:
-            secret = key.secret if key is not None else None
             links = Endpoints(agents, watch, mesh_url, sim is not None, args.autopilot, secret, tlog_dir=out)
             mission = Mission(cfg, policy, links, seed=args.seed, recorder=recorder)
         except LinkError as e:
@@ -204,7 +209,7 @@ def _event_line(e: dict) -> str:
     return f"{where}: {e['text']}" if where else e["text"]
 
 
-def _run_distributed(args, cfg, scheme: str, out: Path, owner, key) -> int:
+def _run_distributed(args, cfg, scheme: str, out: Path, owner, secret) -> int:
     """Start the simulator free-running (with its mesh hub) and one ``acr agent`` per UAV, and
     hear the non-agent UAVs read-only as the central run's ``--watch`` does (their .tlogs give
     mission.rrd their tracks); then write the central run's files from the agents' reports
@@ -229,7 +234,6 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner, key) -> int:
         report.unlink(missing_ok=True)
     t0 = time.monotonic()
     recorder = _recorder(args, cfg, out)  # before the simulator: a recording that cannot open starts nothing
-    secret = key.secret if key is not None else None
     watched = [
         watched_vehicle(cfg, j, f"udpin:127.0.0.1:{base + m + j}", out, link_id=m + j, signing_key=secret)
         for j in range(k)
@@ -286,8 +290,7 @@ def _run_distributed(args, cfg, scheme: str, out: Path, owner, key) -> int:
         outcome = lifecycle.Outcome(lifecycle.EXIT_REFUSED, error=refused, refused=True)
     else:
         outcome = distributed_outcome(codes, why, interrupted, merged.result.unaccounted)
-    extra = {"scheme": args.scheme, "seed": args.seed, "autopilot": args.autopilot, "signed": key is not None}
-    extra["distributed"] = True
+    extra = _extra(args, secret) | {"distributed": True}
     return _finish(merged.summary(), out, extra, outcome, cfg, t0)
 
 

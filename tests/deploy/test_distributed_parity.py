@@ -16,7 +16,7 @@ from acr_flight import model
 from acr_flight.bridge.onboard import merge_reports
 from acr_flight.config import load_config
 from acr_flight.replay.recording import MissionRecorder, read_recording
-from helpers import AcrRun, acr, assert_left_nothing
+from helpers import AcrRun, acr, assert_left_nothing, tlog_messages
 
 #: Only the distributed run writes these: each agent's report and log.
 AGENT_FILES = ("agent_*.jsonl", "agent_*.log")
@@ -176,14 +176,13 @@ def _non_agent_tracks(rrd: Path, k: int) -> dict[str, int]:
 
 def _vehicle_frames_signed(tlog: Path) -> bool:
     """Whether every HEARTBEAT the autopilot (not the bridge) sent in a .tlog is signed, and there were some."""
-    from pymavlink import mavutil
+    from acr_flight.mavlink.frames import mav
 
-    conn = mavutil.mavlink_connection(str(tlog), dialect="common")
-    flags = []
-    while (msg := conn.recv_match(type="HEARTBEAT")) is not None:
-        if msg.autopilot != mavutil.mavlink.MAV_AUTOPILOT_INVALID:  # a ground station's is INVALID
-            flags.append(msg.get_msgbuf()[2] & mavutil.mavlink.MAVLINK_IFLAG_SIGNED)
-    conn.close()
+    flags = [
+        m.get_msgbuf()[2] & mav.MAVLINK_IFLAG_SIGNED
+        for m in tlog_messages(tlog)
+        if m.get_type() == "HEARTBEAT" and m.autopilot != mav.MAV_AUTOPILOT_INVALID  # a ground station's is INVALID
+    ]
     return bool(flags) and all(flags)
 
 
